@@ -1,0 +1,470 @@
+//! Run configuration (TOML), the embedded default and its validation.
+//!
+//! A user file is merged key by key onto the embedded `configs/default.toml`, then
+//! deserialised with unknown keys rejected, so the default file is the single source of
+//! default values. System-dependent settings (via-points, gains) are optional and fall back
+//! to the system's preset ([`presets`]).
+
+use crate::model::regression::RegressionConfig;
+use crate::system::{Chain, LinearSystem, Link, System, MAX_LINKS};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The embedded default configuration (`configs/default.toml`).
+pub const DEFAULT_TOML: &str = include_str!("../configs/default.toml");
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ConfigError {
+    #[error("cannot read config {path}: {reason}")]
+    Read { path: String, reason: String },
+    #[error("invalid config: {0}")]
+    Parse(String),
+    #[error("invalid config value {key}: {reason}")]
+    Invalid { key: &'static str, reason: String },
+}
+
+fn invalid(key: &'static str, reason: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid { key, reason: reason.into() }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SystemKind {
+    Linear,
+    Pendulum,
+    DoublePendulum,
+    QuadPendulum,
+    /// A user-described chain (`system.links`).
+    Chain,
+}
+
+impl SystemKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            SystemKind::Linear => "linear",
+            SystemKind::Pendulum => "pendulum",
+            SystemKind::DoublePendulum => "double-pendulum",
+            SystemKind::QuadPendulum => "quad-pendulum",
+            SystemKind::Chain => "chain",
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModelKind {
+    Analytic,
+    /// Global linear regression.
+    Linear,
+    /// kd-tree weighted linear regression.
+    Weighted,
+}
+
+impl ModelKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::Analytic => "analytic",
+            ModelKind::Linear => "linear",
+            ModelKind::Weighted => "weighted",
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Backend {
+    /// The CPU engine (the only engine of this build, so `auto` resolves to it).
+    Cpu,
+    Auto,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkConfig {
+    pub mass: f64,
+    pub length: f64,
+    #[serde(default)]
+    pub damping: f64,
+}
+
+/// PD gains, the same for every joint: `u_i = q·e_qi + qd·e_q̇i`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Gains {
+    /// Proportional gain, N·m/rad.
+    pub q: f64,
+    /// Derivative gain, N·m·s/rad.
+    pub qd: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SystemConfig {
+    pub kind: SystemKind,
+    pub gravity: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub links: Option<Vec<LinkConfig>>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimeConfig {
+    /// Movement duration, s.
+    pub duration: f64,
+    /// Control step, s.
+    pub dt: f64,
+    /// RK4 substeps per control step.
+    pub substeps: usize,
+}
+
+impl TimeConfig {
+    /// Number of time steps `T = round(duration / dt) + 1` (DESIGN §3).
+    pub fn steps(&self) -> usize {
+        (self.duration / self.dt).round() as usize + 1
+    }
+
+    /// `t_k = k·dt` for k = 0..T.
+    pub fn times(&self) -> Vec<f64> {
+        (0..self.steps()).map(|k| k as f64 * self.dt).collect()
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DemoConfig {
+    pub n: usize,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub via_points: Option<Vec<Vec<f64>>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub via_noise: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gains: Option<Gains>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PrompConfig {
+    pub basis: usize,
+    pub width: f64,
+    pub ridge: f64,
+    pub obs_noise: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    pub kind: ModelKind,
+    pub neighbours: usize,
+    pub qdot_prior_var: f64,
+    pub prior_var: f64,
+    pub pinv_rcond: f64,
+}
+
+impl ModelConfig {
+    pub fn regression(&self) -> RegressionConfig {
+        RegressionConfig {
+            neighbours: self.neighbours,
+            qdot_prior_var: self.qdot_prior_var,
+            prior_var: self.prior_var,
+            pinv_rcond: self.pinv_rcond,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlConfig {
+    pub pd: bool,
+    pub clip: bool,
+    pub clip_quantile: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pd_gains: Option<Gains>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RolloutConfig {
+    pub n: usize,
+    pub online: bool,
+    pub online_batch: usize,
+    pub backend: Backend,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputConfig {
+    pub dir: String,
+    pub csv_rollouts: usize,
+    pub figure_rollouts: usize,
+}
+
+/// A whole `batch-eval` configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    pub seed: u64,
+    pub system: SystemConfig,
+    pub time: TimeConfig,
+    pub demos: DemoConfig,
+    pub promp: PrompConfig,
+    pub model: ModelConfig,
+    pub control: ControlConfig,
+    pub rollouts: RolloutConfig,
+    pub output: OutputConfig,
+}
+
+/// Deep-merges `over` onto `base` (tables key by key; anything else replaces).
+fn merge(base: &mut toml::Value, over: toml::Value) {
+    match (base, over) {
+        (toml::Value::Table(b), toml::Value::Table(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) => merge(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v,
+    }
+}
+
+impl Config {
+    /// The embedded default, validated.
+    pub fn embedded() -> Self {
+        // Invariant: the embedded file is checked by a unit test and cannot change at run time.
+        Self::from_toml_str("").expect("embedded default config is valid")
+    }
+
+    /// Parses `text` merged onto the embedded default. Does not validate.
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let mut base: toml::Value =
+            toml::from_str(DEFAULT_TOML).map_err(|e| ConfigError::Parse(format!("embedded default: {e}")))?;
+        let user: toml::Value = toml::from_str(text).map_err(|e| ConfigError::Parse(one_line(&e.to_string())))?;
+        merge(&mut base, user);
+        base.try_into().map_err(|e: toml::de::Error| ConfigError::Parse(one_line(&e.to_string())))
+    }
+
+    /// Reads a TOML file merged onto the embedded default. Does not validate.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ConfigError::Read { path: path.display().to_string(), reason: e.to_string() })?;
+        Self::from_toml_str(&text).map_err(|e| match e {
+            ConfigError::Parse(m) => ConfigError::Parse(format!("{}: {m}", path.display())),
+            other => other,
+        })
+    }
+
+    /// The system's degrees of freedom implied by the configuration.
+    pub fn dof(&self) -> usize {
+        match (&self.system.links, self.system.kind) {
+            (_, SystemKind::Linear) => 2,
+            (Some(links), _) => links.len(),
+            (_, SystemKind::Pendulum) => 1,
+            (_, SystemKind::DoublePendulum) => 2,
+            (_, SystemKind::QuadPendulum) => 4,
+            (None, SystemKind::Chain) => 0,
+        }
+    }
+
+    /// Checks every value a run depends on; the first violation is reported.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let positive = |key: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 { Ok(()) } else { Err(invalid(key, format!("must be a positive number, got {v}"))) }
+        };
+        if !self.system.gravity.is_finite() {
+            return Err(invalid("system.gravity", "must be finite"));
+        }
+        match (self.system.kind, &self.system.links) {
+            (SystemKind::Chain, None) => return Err(invalid("system.links", "kind = \"chain\" needs a list of links")),
+            (SystemKind::Linear, Some(_)) => return Err(invalid("system.links", "the linear system has no links")),
+            _ => {}
+        }
+        if let Some(links) = &self.system.links {
+            if links.is_empty() || links.len() > MAX_LINKS {
+                return Err(invalid("system.links", format!("need 1 to {MAX_LINKS} links, got {}", links.len())));
+            }
+            for l in links {
+                positive("system.links.mass", l.mass)?;
+                positive("system.links.length", l.length)?;
+                if !(l.damping.is_finite() && l.damping >= 0.0) {
+                    return Err(invalid("system.links.damping", format!("must be >= 0, got {}", l.damping)));
+                }
+            }
+        }
+        positive("time.duration", self.time.duration)?;
+        positive("time.dt", self.time.dt)?;
+        if self.time.dt > self.time.duration {
+            return Err(invalid("time.dt", "must not exceed time.duration"));
+        }
+        if self.time.substeps == 0 {
+            return Err(invalid("time.substeps", "must be at least 1"));
+        }
+        if self.time.steps() > 1_000_000 {
+            return Err(invalid("time.dt", "more than 10⁶ steps per rollout"));
+        }
+        if self.demos.n == 0 {
+            return Err(invalid("demos.n", "need at least 1 demonstration"));
+        }
+        let d = self.dof();
+        let presets = presets(self.system.kind, d);
+        let via = self.demos.via_points.as_ref().unwrap_or(&presets.via_points);
+        let noise = self.demos.via_noise.as_ref().unwrap_or(&presets.via_noise);
+        if via.len() < 2 {
+            return Err(invalid("demos.via_points", "need at least 2 via-points"));
+        }
+        if let Some(row) = via.iter().find(|r| r.len() != d) {
+            return Err(invalid("demos.via_points", format!("each via-point needs {d} values (one per joint), got {}", row.len())));
+        }
+        if via.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(invalid("demos.via_points", "must be finite"));
+        }
+        if noise.len() != via.len() {
+            return Err(invalid("demos.via_noise", format!("need one value per via-point ({}), got {}", via.len(), noise.len())));
+        }
+        if noise.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
+            return Err(invalid("demos.via_noise", "standard deviations must be >= 0"));
+        }
+        for (key, g) in [("demos.gains", self.demos.gains), ("control.pd_gains", self.control.pd_gains)] {
+            if let Some(g) = g {
+                if !(g.q.is_finite() && g.qd.is_finite() && g.q >= 0.0 && g.qd >= 0.0) {
+                    return Err(invalid(key, "gains must be >= 0"));
+                }
+            }
+        }
+        if self.promp.basis < 2 {
+            return Err(invalid("promp.basis", "need at least 2 basis functions"));
+        }
+        positive("promp.width", self.promp.width)?;
+        if !(self.promp.ridge.is_finite() && self.promp.ridge >= 0.0) {
+            return Err(invalid("promp.ridge", "must be >= 0"));
+        }
+        if !(self.promp.obs_noise.is_finite() && self.promp.obs_noise >= 0.0) {
+            return Err(invalid("promp.obs_noise", "must be >= 0"));
+        }
+        if self.model.neighbours == 0 {
+            return Err(invalid("model.neighbours", "must be at least 1"));
+        }
+        positive("model.qdot_prior_var", self.model.qdot_prior_var)?;
+        positive("model.prior_var", self.model.prior_var)?;
+        if !(self.model.pinv_rcond.is_finite() && (0.0..1.0).contains(&self.model.pinv_rcond)) {
+            return Err(invalid("model.pinv_rcond", "must be in [0, 1)"));
+        }
+        if !(self.control.clip_quantile > 0.0 && self.control.clip_quantile <= 1.0) {
+            return Err(invalid("control.clip_quantile", "must be in (0, 1]"));
+        }
+        if self.rollouts.n == 0 {
+            return Err(invalid("rollouts.n", "need at least 1 rollout"));
+        }
+        if self.rollouts.n > u32::MAX as usize {
+            return Err(invalid("rollouts.n", "at most 2³² − 1 rollouts"));
+        }
+        if self.rollouts.online_batch == 0 {
+            return Err(invalid("rollouts.online_batch", "must be at least 1"));
+        }
+        if self.rollouts.online && self.model.kind == ModelKind::Analytic {
+            return Err(invalid("rollouts.online", "online learning needs a learned model (--model linear|weighted)"));
+        }
+        if self.output.dir.is_empty() {
+            return Err(invalid("output.dir", "must not be empty"));
+        }
+        Ok(())
+    }
+
+    /// The simulated system. Call after [`Config::validate`].
+    pub fn build_system(&self) -> System {
+        let g = self.system.gravity;
+        let rods = |n: usize, mass: f64, length: f64| vec![Link { mass, length, damping: 0.0 }; n];
+        let links = match (&self.system.links, self.system.kind) {
+            (_, SystemKind::Linear) => return System::Linear(LinearSystem::preset()),
+            (Some(links), _) => links.iter().map(|l| Link { mass: l.mass, length: l.length, damping: l.damping }).collect(),
+            (None, SystemKind::Pendulum) => rods(1, 0.2, 0.5),
+            (None, SystemKind::DoublePendulum) => rods(2, 1.0, 1.0),
+            (None, SystemKind::QuadPendulum) | (None, SystemKind::Chain) => rods(4, 1.0, 1.0),
+        };
+        System::Chain(Chain::new(links, g))
+    }
+
+    /// System-dependent settings with preset fallbacks applied.
+    pub fn resolved(&self) -> Resolved {
+        let p = presets(self.system.kind, self.dof());
+        let demo_gains = self.demos.gains.unwrap_or(p.demo_gains);
+        Resolved {
+            via_points: self.demos.via_points.clone().unwrap_or(p.via_points),
+            via_noise: self.demos.via_noise.clone().unwrap_or(p.via_noise),
+            demo_gains,
+            pd_gains: self.control.pd_gains.unwrap_or(demo_gains),
+        }
+    }
+}
+
+/// The settings that depend on the system, after preset fallbacks.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Resolved {
+    pub via_points: Vec<Vec<f64>>,
+    pub via_noise: Vec<f64>,
+    pub demo_gains: Gains,
+    pub pd_gains: Gains,
+}
+
+/// Preset via-points, via-point noise and tracking gains for `dof` joints.
+///
+/// A stroke out and back: joint i follows `a_i · [0, 0.6, 1, 0.5, 0.2]` with
+/// `a_i = (−1)^i / (1 + 0.5 i)` rad, so joints move in opposite senses with decreasing
+/// amplitude. The noise is largest mid-movement (thesis §3.2: "varying variance").
+pub fn presets(kind: SystemKind, dof: usize) -> Resolved {
+    let shape = [0.0, 0.6, 1.0, 0.5, 0.2];
+    let via_points = shape
+        .iter()
+        .map(|s| (0..dof).map(|i| s * if i % 2 == 0 { 1.0 } else { -1.0 } / (1.0 + 0.5 * i as f64)).collect())
+        .collect();
+    let via_noise = vec![0.05, 0.1, 0.15, 0.1, 0.05];
+    let gains = match kind {
+        SystemKind::Linear => Gains { q: 50.0, qd: 10.0 },
+        SystemKind::Pendulum => Gains { q: 20.0, qd: 1.0 },
+        _ => Gains { q: 150.0, qd: 15.0 },
+    };
+    Resolved { via_points, via_noise, demo_gains: gains, pd_gains: gains }
+}
+
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_default_is_valid() {
+        let c = Config::embedded();
+        c.validate().unwrap();
+        assert_eq!(c.time.steps(), 301);
+    }
+
+    #[test]
+    fn partial_file_merges_onto_default() {
+        let c = Config::from_toml_str("[system]\nkind = \"pendulum\"\n[rollouts]\nn = 7\n").unwrap();
+        assert_eq!(c.system.kind, SystemKind::Pendulum);
+        assert_eq!(c.rollouts.n, 7);
+        assert_eq!(c.promp.basis, Config::embedded().promp.basis);
+        assert_eq!(c.dof(), 1);
+    }
+
+    #[test]
+    fn unknown_key_is_rejected() {
+        let e = Config::from_toml_str("[promp]\nbasis_count = 3\n").unwrap_err();
+        assert!(matches!(&e, ConfigError::Parse(m) if m.contains("basis_count")), "{e}");
+    }
+
+    #[test]
+    fn invalid_values_name_their_key() {
+        let mut c = Config::embedded();
+        c.rollouts.n = 0;
+        assert!(matches!(c.validate(), Err(ConfigError::Invalid { key: "rollouts.n", .. })));
+        let mut c = Config::embedded();
+        c.demos.via_points = Some(vec![vec![0.0], vec![1.0]]);
+        assert!(matches!(c.validate(), Err(ConfigError::Invalid { key: "demos.via_points", .. })));
+    }
+}

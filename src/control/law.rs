@@ -1,0 +1,148 @@
+//! The per-sample model-based law (DESIGN §4, thesis §2.3.2 with §3.1.5), generic over
+//! the scalar so the f32 instantiation mirrors the GPU shader.
+//!
+//! `u_MB = B⁺ (μ̇_k + G_k (y − μ_k) − h)` is algebraically `K y + k` of eqs. 2.2/2.3 and
+//! `K* y + k*` of §3.1.5 (tested below); it never needs `A`.
+
+use super::terms::StepTerms;
+use crate::model::LocalModel;
+use crate::scalar::Real;
+use crate::system::MAX_STATE;
+
+/// Writes `u_MB` (D entries) for the state `y` (n = 2D entries).
+#[inline]
+pub fn model_based_signal<T: Real>(step: &StepTerms<T>, local: &LocalModel<T>, y: &[T], u_mb: &mut [T]) {
+    let n = step.n;
+    let mut dev = [T::zero(); MAX_STATE];
+    for i in 0..n {
+        dev[i] = y[i] - step.mu[i];
+    }
+    // v = μ̇ + G (y − μ) − h
+    let mut v = [T::zero(); MAX_STATE];
+    for i in 0..n {
+        let mut acc = step.mu_dot[i] - local.h[i];
+        let row = &step.gain[i * n..(i + 1) * n];
+        for j in 0..n {
+            acc += row[j] * dev[j];
+        }
+        v[i] = acc;
+    }
+    apply_pinv(local, &v[..n], u_mb);
+}
+
+/// Motor noise `ε = B⁺ L_k ξ` (D entries) from `n` standard normals `ξ`:
+/// covariance `B⁺ Σ_s B⁺ᵀ / dt = Σ_u / dt`.
+#[inline]
+pub fn motor_noise<T: Real>(step: &StepTerms<T>, local: &LocalModel<T>, xi: &[T], eps: &mut [T]) {
+    let n = step.n;
+    let mut v = [T::zero(); MAX_STATE];
+    for i in 0..n {
+        let row = &step.noise[i * n..(i + 1) * n];
+        let mut acc = T::zero();
+        for j in 0..n {
+            acc += row[j] * xi[j];
+        }
+        v[i] = acc;
+    }
+    apply_pinv(local, &v[..n], eps);
+}
+
+/// `out = B⁺ v`.
+#[inline]
+fn apply_pinv<T: Real>(local: &LocalModel<T>, v: &[T], out: &mut [T]) {
+    let (n, d) = (local.n, local.d);
+    for (j, o) in out.iter_mut().enumerate().take(d) {
+        let row = &local.b_pinv[j * n..(j + 1) * n];
+        let mut acc = T::zero();
+        for i in 0..n {
+            acc += row[i] * v[i];
+        }
+        *o = acc;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{DMatrix, DVector};
+
+    struct Lcg(u64);
+    impl Lcg {
+        fn next(&mut self) -> f64 {
+            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        }
+        fn matrix(&mut self, r: usize, c: usize) -> DMatrix<f64> {
+            DMatrix::from_fn(r, c, |_, _| self.next())
+        }
+    }
+
+    /// `u_MB` of DESIGN §4 equals `K y + k` (eqs. 2.2, 2.3) and `K* y + k*` (§3.1.5).
+    #[test]
+    fn law_equals_thesis_feedback_forms() {
+        let mut rng = Lcg(42);
+        for d in [1usize, 2, 4] {
+            let n = 2 * d;
+            for _ in 0..50 {
+                let a = rng.matrix(n, n) * 3.0;
+                let b = rng.matrix(n, d) + DMatrix::from_fn(n, d, |i, j| if i == 2 * j + 1 { 2.0 } else { 0.0 });
+                let c = DVector::from_fn(n, |_, _| rng.next());
+                let r = rng.matrix(n, n);
+                let sigma = &r * r.transpose() + DMatrix::identity(n, n) * 0.5;
+                let q = rng.matrix(n, n);
+                let sigma_s = &q * q.transpose();
+                let p = rng.matrix(n, n);
+                let mu = DVector::from_fn(n, |_, _| rng.next());
+                let mu_dot = DVector::from_fn(n, |_, _| rng.next());
+                let y = DVector::from_fn(n, |_, _| rng.next() * 2.0);
+                let b_pinv = b.clone().pseudo_inverse(1e-14).unwrap();
+                let sinv = sigma.clone().try_inverse().unwrap();
+                let h = &a * &y + &c;
+
+                // Eqs. 2.2 and 2.3.
+                let k_fb = &b_pinv * (&p - &a * &sigma - &sigma_s * 0.5) * &sinv;
+                let k_ff = &b_pinv * (&mu_dot - (&a + &b * &k_fb) * &mu - &c);
+                let thesis = &k_fb * &y + &k_ff;
+                // §3.1.5.
+                let k_star = &b_pinv * (&p - &sigma_s * 0.5) * &sinv;
+                let k_star_ff = &b_pinv * (&mu_dot - &b * &k_star * &mu - &h);
+                let altered = &k_star * &y + &k_star_ff;
+
+                // DESIGN §4 through the engine's code path.
+                let g = (&p - &sigma_s * 0.5) * &sinv;
+                let flat = |m: &DMatrix<f64>| m.transpose().iter().cloned().collect::<Vec<f64>>();
+                let (gf, zeros) = (flat(&g), vec![0.0; n * n]);
+                let mu_v: Vec<f64> = mu.iter().cloned().collect();
+                let mu_dot_v: Vec<f64> = mu_dot.iter().cloned().collect();
+                let step = StepTerms { n, mu: &mu_v, mu_next: &mu_v, mu_dot: &mu_dot_v, gain: &gf, cond: &zeros, noise: &zeros };
+                let mut local = LocalModel::<f64>::new(d);
+                local.b[..n * d].copy_from_slice(&flat(&b));
+                local.b_pinv[..n * d].copy_from_slice(&flat(&b_pinv));
+                local.h[..n].copy_from_slice(h.as_slice());
+                let mut u = vec![0.0; d];
+                model_based_signal(&step, &local, y.as_slice(), &mut u);
+
+                let scale = thesis.amax().max(1e-3);
+                for j in 0..d {
+                    assert!((u[j] - thesis[j]).abs() < 1e-9 * scale, "d={d}: {} vs K y + k = {}", u[j], thesis[j]);
+                    assert!((u[j] - altered[j]).abs() < 1e-9 * scale, "d={d}: {} vs K* y + k* = {}", u[j], altered[j]);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn motor_noise_is_pinv_times_noise_factor() {
+        let n = 2;
+        let l = [2.0, 0.0, 1.0, 3.0];
+        let zeros = [0.0; 4];
+        let z2 = [0.0; 2];
+        let step = StepTerms { n, mu: &z2, mu_next: &z2, mu_dot: &z2, gain: &zeros, cond: &zeros, noise: &l };
+        let mut local = LocalModel::<f64>::new(1);
+        local.b_pinv[..2].copy_from_slice(&[0.5, 2.0]);
+        let mut eps = [0.0];
+        motor_noise(&step, &local, &[1.0, -1.0], &mut eps);
+        // L ξ = [2, -2]; B⁺ (L ξ) = 1 − 4.
+        assert_eq!(eps[0], -3.0);
+    }
+}

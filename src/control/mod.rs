@@ -1,0 +1,24 @@
+//! The ProMP controller (thesis §2.3.2, §3.1.4, §3.1.5; DESIGN §4).
+//!
+//! - [`terms`]: per-time terms, f64, computed once per step and shared by every rollout;
+//! - [`law`]: the per-sample model-based law `u_MB = B⁺ (μ̇_k + G_k (y − μ_k) − h)` and its noise;
+//! - [`pd`]: the PD backup on the conditioned mean reference;
+//! - [`clip`]: rate clipping of the model-based signal.
+
+pub mod clip;
+pub mod law;
+pub mod pd;
+pub mod terms;
+
+pub use terms::TimeTerms;
+
+use crate::config::Gains;
+
+/// Which corrective actions run beside the model-based law.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ControlSettings {
+    /// PD backup gains, when the backup is on.
+    pub pd: Option<Gains>,
+    /// Rate limit per joint (units of u per second), when clipping is on.
+    pub clip: Option<Vec<f64>>,
+}

@@ -1,0 +1,359 @@
+//! Demonstrations (thesis §3.2): goal trajectories as cubic splines through noisy
+//! via-points, tracked by a PD controller in the simulator; the recorded states and motor
+//! signals are the demonstrations. CSV in and out (DESIGN §6).
+
+use crate::config::Gains;
+use crate::model::Sample;
+use crate::rng::{Rng, Stream};
+use crate::system::{rk4, System};
+use std::fmt::Write as _;
+use std::path::Path;
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum DemoError {
+    #[error("cannot read {path}: {reason}")]
+    Read { path: String, reason: String },
+    #[error("demonstration CSV line {line}: {reason}")]
+    Format { line: usize, reason: String },
+    #[error("demonstration CSV line {line}, column {column}: value is not a finite number")]
+    NonFinite { line: usize, column: String },
+    #[error("demonstration CSV has no data rows")]
+    Empty,
+}
+
+/// One recorded movement.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Demo {
+    /// States `y_k` (T rows of 2D).
+    pub states: Vec<Vec<f64>>,
+    /// Motor signals `u_k` held over `[t_k, t_{k+1})` (T − 1 rows of D).
+    pub controls: Vec<Vec<f64>>,
+}
+
+/// A set of demonstrations on a common time grid.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Demonstrations {
+    pub dof: usize,
+    /// `t_k = k·dt`, T entries.
+    pub times: Vec<f64>,
+    pub demos: Vec<Demo>,
+}
+
+/// Settings of the demonstration generator.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DemoSpec<'a> {
+    /// Nominal via-points, P rows of D values (rad), at times uniform on `[0, duration]`.
+    pub via_points: &'a [Vec<f64>],
+    /// Standard deviation (rad) of the noise added to each via-point, P values.
+    pub via_noise: &'a [f64],
+    /// PD tracking gains.
+    pub gains: Gains,
+    /// Time grid `t_k`, T entries.
+    pub times: &'a [f64],
+    pub dt: f64,
+    pub substeps: usize,
+}
+
+/// A cubic spline with zero end slopes (the movement starts and ends at rest).
+#[derive(Clone, Debug)]
+pub struct Spline {
+    knots: Vec<f64>,
+    values: Vec<f64>,
+    /// Second derivatives at the knots.
+    curvature: Vec<f64>,
+}
+
+impl Spline {
+    /// Clamped spline through `(knots[j], values[j])`; knots strictly increasing, ≥ 2 of them.
+    pub fn clamped(knots: &[f64], values: &[f64]) -> Self {
+        let n = knots.len();
+        // Tridiagonal system for the knot curvatures (Thomas algorithm), end slopes 0.
+        let mut diag = vec![0.0; n];
+        let mut upper = vec![0.0; n];
+        let mut rhs = vec![0.0; n];
+        let h: Vec<f64> = knots.windows(2).map(|w| w[1] - w[0]).collect();
+        diag[0] = h[0] / 3.0;
+        upper[0] = h[0] / 6.0;
+        rhs[0] = (values[1] - values[0]) / h[0];
+        for j in 1..n - 1 {
+            diag[j] = (h[j - 1] + h[j]) / 3.0;
+            upper[j] = h[j] / 6.0;
+            rhs[j] = (values[j + 1] - values[j]) / h[j] - (values[j] - values[j - 1]) / h[j - 1];
+        }
+        diag[n - 1] = h[n - 2] / 3.0;
+        rhs[n - 1] = -(values[n - 1] - values[n - 2]) / h[n - 2];
+        let lower = |j: usize| h[j - 1] / 6.0;
+        for j in 1..n {
+            let m = lower(j) / diag[j - 1];
+            diag[j] -= m * upper[j - 1];
+            rhs[j] -= m * rhs[j - 1];
+        }
+        let mut curvature = vec![0.0; n];
+        curvature[n - 1] = rhs[n - 1] / diag[n - 1];
+        for j in (0..n - 1).rev() {
+            curvature[j] = (rhs[j] - upper[j] * curvature[j + 1]) / diag[j];
+        }
+        Self { knots: knots.to_vec(), values: values.to_vec(), curvature }
+    }
+
+    /// Value and first derivative at `t` (clamped to the knot range).
+    pub fn eval(&self, t: f64) -> (f64, f64) {
+        let n = self.knots.len();
+        let t = t.clamp(self.knots[0], self.knots[n - 1]);
+        let j = match self.knots.iter().rposition(|&k| k <= t) {
+            Some(j) if j >= n - 1 => n - 2,
+            Some(j) => j,
+            None => 0,
+        };
+        let h = self.knots[j + 1] - self.knots[j];
+        let a = (self.knots[j + 1] - t) / h;
+        let b = (t - self.knots[j]) / h;
+        let (m0, m1) = (self.curvature[j], self.curvature[j + 1]);
+        let (y0, y1) = (self.values[j], self.values[j + 1]);
+        let value = a * y0 + b * y1 + ((a * a * a - a) * m0 + (b * b * b - b) * m1) * h * h / 6.0;
+        let slope = (y1 - y0) / h + (-(3.0 * a * a - 1.0) * m0 + (3.0 * b * b - 1.0) * m1) * h / 6.0;
+        (value, slope)
+    }
+}
+
+impl Demonstrations {
+    /// Generates `n` demonstrations; demonstration `j` draws its via-point noise from
+    /// `(seed, Stream::Demo, rollout = j, step = via-point, lane = joint)`.
+    pub fn generate(system: &System, spec: &DemoSpec, n: usize, rng: Rng) -> Self {
+        let d = system.dof();
+        let p = spec.via_points.len();
+        let duration = spec.times[spec.times.len() - 1];
+        let knots: Vec<f64> = (0..p).map(|j| duration * j as f64 / (p - 1) as f64).collect();
+        let mut demos = Vec::with_capacity(n);
+        let mut z = vec![0.0; d];
+        for j in 0..n {
+            let mut noisy = vec![vec![0.0; p]; d];
+            for (v, row) in spec.via_points.iter().enumerate() {
+                rng.normals(Stream::Demo, j as u32, v as u32, &mut z);
+                for i in 0..d {
+                    noisy[i][v] = row[i] + spec.via_noise[v] * z[i];
+                }
+            }
+            let splines: Vec<Spline> = noisy.iter().map(|vals| Spline::clamped(&knots, vals)).collect();
+            demos.push(track(system, &splines, spec));
+        }
+        Self { dof: d, times: spec.times.to_vec(), demos }
+    }
+
+    pub fn steps(&self) -> usize {
+        self.times.len()
+    }
+
+    pub fn dt(&self) -> f64 {
+        self.times[1] - self.times[0]
+    }
+
+    /// Positions of joint `i` of demonstration `j` over time.
+    pub fn positions(&self, j: usize, i: usize) -> Vec<f64> {
+        self.demos[j].states.iter().map(|y| y[2 * i]).collect()
+    }
+
+    /// Motor signal of joint `i` of demonstration `j` on all T steps (the last repeats).
+    pub fn controls(&self, j: usize, i: usize) -> Vec<f64> {
+        let c = &self.demos[j].controls;
+        (0..self.steps()).map(|k| c[k.min(c.len() - 1)][i]).collect()
+    }
+
+    /// Regression samples `(y_k, u_k) → (y_{k+1} − y_k)/dt` of all demonstrations.
+    pub fn samples(&self) -> Vec<Sample> {
+        let dt = self.dt();
+        let mut out = Vec::with_capacity(self.demos.len() * (self.steps() - 1));
+        for demo in &self.demos {
+            for k in 0..self.steps() - 1 {
+                let (y0, y1) = (&demo.states[k], &demo.states[k + 1]);
+                out.push(Sample {
+                    y: y0.clone(),
+                    u: demo.controls[k].clone(),
+                    ydot: y0.iter().zip(y1).map(|(a, b)| (b - a) / dt).collect(),
+                });
+            }
+        }
+        out
+    }
+
+    /// CSV `demo,t,q1,dq1,…,qD,dqD,u1,…,uD`; the last row of a demo has empty `u`.
+    pub fn to_csv(&self) -> String {
+        let d = self.dof;
+        let mut s = String::from("demo,t");
+        for i in 1..=d {
+            let _ = write!(s, ",q{i},dq{i}");
+        }
+        for i in 1..=d {
+            let _ = write!(s, ",u{i}");
+        }
+        s.push('\n');
+        for (j, demo) in self.demos.iter().enumerate() {
+            for (k, y) in demo.states.iter().enumerate() {
+                let _ = write!(s, "{j},{}", self.times[k]);
+                for v in y {
+                    let _ = write!(s, ",{v}");
+                }
+                match demo.controls.get(k) {
+                    Some(u) => u.iter().for_each(|v| {
+                        let _ = write!(s, ",{v}");
+                    }),
+                    None => (0..d).for_each(|_| s.push(',')),
+                }
+                s.push('\n');
+            }
+        }
+        s
+    }
+
+    pub fn read_csv(path: &Path) -> Result<Self, DemoError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| DemoError::Read { path: path.display().to_string(), reason: e.to_string() })?;
+        Self::parse_csv(&text)
+    }
+
+    /// Parses the DESIGN §6 demonstration CSV. Every demo must share one uniform time grid.
+    pub fn parse_csv(text: &str) -> Result<Self, DemoError> {
+        let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+        let (_, header) = lines.next().ok_or(DemoError::Empty)?;
+        let cols: Vec<&str> = header.split(',').map(str::trim).collect();
+        let fmt = |line: usize, reason: String| DemoError::Format { line, reason };
+        let d = cols.iter().filter(|c| c.starts_with('u')).count();
+        let mut expected = vec!["demo".to_string(), "t".to_string()];
+        for i in 1..=d {
+            expected.push(format!("q{i}"));
+            expected.push(format!("dq{i}"));
+        }
+        expected.extend((1..=d).map(|i| format!("u{i}")));
+        if d == 0 || cols != expected {
+            return Err(fmt(1, format!("header must be {}", if d == 0 { "demo,t,q1,dq1,…,u1,…".into() } else { expected.join(",") })));
+        }
+        let mut demos: Vec<Demo> = Vec::new();
+        let mut times: Vec<Vec<f64>> = Vec::new();
+        let mut ids: Vec<String> = Vec::new();
+        let mut open_last = false;
+        for (idx, line) in lines {
+            let ln = idx + 1;
+            let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+            if fields.len() != cols.len() {
+                return Err(fmt(ln, format!("expected {} fields, got {}", cols.len(), fields.len())));
+            }
+            let num = |c: usize| -> Result<f64, DemoError> {
+                let v: f64 = fields[c].parse().map_err(|_| fmt(ln, format!("column {}: not a number: {:?}", cols[c], fields[c])))?;
+                if v.is_finite() { Ok(v) } else { Err(DemoError::NonFinite { line: ln, column: cols[c].to_string() }) }
+            };
+            if ids.last().map(String::as_str) != Some(fields[0]) {
+                if ids.iter().any(|id| id == fields[0]) {
+                    return Err(fmt(ln, format!("rows of demo {} are not contiguous", fields[0])));
+                }
+                ids.push(fields[0].to_string());
+                demos.push(Demo { states: Vec::new(), controls: Vec::new() });
+                times.push(Vec::new());
+                open_last = false;
+            } else if open_last {
+                return Err(fmt(ln, "only the last row of a demo may have empty u".into()));
+            }
+            let demo = demos.last_mut().ok_or(DemoError::Empty)?;
+            times.last_mut().ok_or(DemoError::Empty)?.push(num(1)?);
+            demo.states.push((0..2 * d).map(|c| num(2 + c)).collect::<Result<_, _>>()?);
+            let u_cols = 2 + 2 * d..2 + 3 * d;
+            if fields[u_cols.clone()].iter().all(|f| f.is_empty()) {
+                open_last = true;
+            } else {
+                demo.controls.push(u_cols.map(num).collect::<Result<_, _>>()?);
+            }
+        }
+        if demos.is_empty() {
+            return Err(DemoError::Empty);
+        }
+        let grid = times[0].clone();
+        if grid.len() < 2 {
+            return Err(fmt(2, "a demo needs at least 2 time steps".into()));
+        }
+        let dt = grid[1] - grid[0];
+        if !(dt > 0.0) || grid.windows(2).any(|w| ((w[1] - w[0]) - dt).abs() > 1e-9 * dt.max(1.0)) {
+            return Err(fmt(2, "times must be uniformly spaced and increasing".into()));
+        }
+        for (j, (t, demo)) in times.iter().zip(demos.iter_mut()).enumerate() {
+            if t.len() != grid.len() || t.iter().zip(&grid).any(|(a, b)| (a - b).abs() > 1e-9 * dt) {
+                return Err(fmt(1, format!("demo {} does not share the time grid of demo {}", ids[j], ids[0])));
+            }
+            // `u` on the last row "is empty or repeats": keep T − 1 controls.
+            demo.controls.truncate(grid.len() - 1);
+            if demo.controls.len() != grid.len() - 1 {
+                return Err(fmt(1, format!("demo {} lacks motor signals", ids[j])));
+            }
+        }
+        Ok(Self { dof: d, times: grid, demos })
+    }
+}
+
+/// PD tracking of the goal splines from rest at their start.
+fn track(system: &System, splines: &[Spline], spec: &DemoSpec) -> Demo {
+    let d = splines.len();
+    let t_len = spec.times.len();
+    let mut y: Vec<f64> = splines.iter().flat_map(|s| [s.eval(0.0).0, 0.0]).collect();
+    let mut states = Vec::with_capacity(t_len);
+    let mut controls = Vec::with_capacity(t_len - 1);
+    let mut u = vec![0.0; d];
+    states.push(y.clone());
+    for &t in &spec.times[..t_len - 1] {
+        for (i, s) in splines.iter().enumerate() {
+            let (q_ref, qd_ref) = s.eval(t);
+            u[i] = spec.gains.q * (q_ref - y[2 * i]) + spec.gains.qd * (qd_ref - y[2 * i + 1]);
+        }
+        rk4(system, &mut y, &u, spec.dt, spec.substeps);
+        controls.push(u.clone());
+        states.push(y.clone());
+    }
+    Demo { states, controls }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::system::LinearSystem;
+
+    #[test]
+    fn spline_interpolates_with_zero_end_slopes() {
+        let knots = [0.0, 0.75, 1.5, 2.25, 3.0];
+        let vals = [0.1, 0.7, 1.0, 0.4, 0.2];
+        let s = Spline::clamped(&knots, &vals);
+        for (k, v) in knots.iter().zip(vals) {
+            assert!((s.eval(*k).0 - v).abs() < 1e-12);
+        }
+        assert!(s.eval(0.0).1.abs() < 1e-12 && s.eval(3.0).1.abs() < 1e-12);
+        // Slope is the derivative of the value.
+        let (t, e) = (1.1, 1e-6);
+        let fd = (s.eval(t + e).0 - s.eval(t - e).0) / (2.0 * e);
+        assert!((fd - s.eval(t).1).abs() < 1e-7);
+    }
+
+    #[test]
+    fn csv_round_trips() {
+        let sys = System::Linear(LinearSystem::preset());
+        let times: Vec<f64> = (0..31).map(|k| k as f64 * 0.01).collect();
+        let via = vec![vec![0.0, 0.0], vec![0.5, -0.2], vec![0.1, 0.0]];
+        let spec = DemoSpec {
+            via_points: &via,
+            via_noise: &[0.1, 0.1, 0.1],
+            gains: Gains { q: 50.0, qd: 10.0 },
+            times: &times,
+            dt: 0.01,
+            substeps: 10,
+        };
+        let demos = Demonstrations::generate(&sys, &spec, 3, Rng::new(4));
+        let back = Demonstrations::parse_csv(&demos.to_csv()).unwrap();
+        assert_eq!(back, demos);
+        assert_eq!(back.samples().len(), 3 * 30);
+    }
+
+    #[test]
+    fn csv_errors_name_the_line() {
+        let ok = "demo,t,q1,dq1,u1\n0,0,0,0,1\n0,0.01,0,0,\n";
+        assert!(Demonstrations::parse_csv(ok).is_ok());
+        let nan = "demo,t,q1,dq1,u1\n0,0,0,NaN,1\n0,0.01,0,0,\n";
+        assert_eq!(Demonstrations::parse_csv(nan), Err(DemoError::NonFinite { line: 2, column: "dq1".into() }));
+        let header = "demo,t,q1,u1\n0,0,0,1\n";
+        assert!(matches!(Demonstrations::parse_csv(header), Err(DemoError::Format { line: 1, .. })));
+    }
+}

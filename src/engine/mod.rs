@@ -1,0 +1,92 @@
+//! Rollout engines: execute the ProMP controller on a batch of rollouts.
+//!
+//! An engine takes the run's fixed inputs ([`RolloutSetup`]), a dynamics [`Model`] and a
+//! contiguous range of rollout indices ([`BatchRequest`]), and adds the batch to the
+//! run's [`Moments`]. Rollout `r` draws its randomness from `(seed, stream, r, step, lane)`,
+//! so results do not depend on how rollouts are split into batches or threads.
+
+pub mod cpu;
+
+pub use cpu::CpuEngine;
+
+use crate::control::{ControlSettings, TimeTerms};
+use crate::metrics::{Moments, StatSums};
+use crate::model::{Model, Sample};
+use crate::rng::Rng;
+use crate::system::System;
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum EngineError {
+    #[error("batch of rollouts {first}..{end} is not contiguous with the {done} already run")]
+    OutOfOrder { first: usize, end: usize, done: usize },
+}
+
+/// What every batch of a run shares.
+pub struct RolloutSetup<'a> {
+    pub system: &'a System,
+    pub terms: &'a TimeTerms<f64>,
+    pub control: &'a ControlSettings,
+    pub rng: Rng,
+    /// RK4 substeps per control step.
+    pub substeps: usize,
+    /// Divergence bound per joint: a rollout diverges when `|q_ki − μ_ki|` exceeds it
+    /// (DESIGN §5: `5·max_k σ_ki`) or its state is not finite.
+    pub bounds: &'a [f64],
+    /// Compare the model with the true central-difference linearisation at every step
+    /// (costly; only meaningful for learned models).
+    pub measure_prediction: bool,
+}
+
+/// A contiguous range of rollouts to run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BatchRequest {
+    pub first: usize,
+    pub count: usize,
+    /// Record full trajectories of rollouts with index below this.
+    pub record_below: usize,
+    /// Return every finite transition as a regression sample (online learning).
+    pub collect_samples: bool,
+}
+
+/// One rollout's recorded trajectory. Entries after a divergence are NaN.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trajectory {
+    pub rollout: usize,
+    /// `y_k`, T × 2D row-major.
+    pub states: Vec<f64>,
+    /// Applied `u_k`, (T − 1) × D row-major.
+    pub controls: Vec<f64>,
+    pub diverged: bool,
+}
+
+/// Per-rollout outcome, for learning curves.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RolloutOutcome {
+    pub diverged: bool,
+    pub stats: StatSums,
+}
+
+/// What a batch returns besides its contribution to the moments (all in rollout order).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BatchOutput {
+    pub trajectories: Vec<Trajectory>,
+    pub samples: Vec<Sample>,
+    pub outcomes: Vec<RolloutOutcome>,
+}
+
+/// A rollout engine.
+pub trait Engine {
+    /// Human-readable backend, e.g. "cpu-f64".
+    fn backend(&self) -> String;
+
+    /// Runs rollouts `req.first .. req.first + req.count`, adding them to `moments`.
+    /// `progress` is called with the number of rollouts just finished.
+    fn run_batch(
+        &mut self,
+        setup: &RolloutSetup,
+        model: &Model,
+        req: &BatchRequest,
+        moments: &mut Moments,
+        progress: &(dyn Fn(u64) + Sync),
+    ) -> Result<BatchOutput, EngineError>;
+}

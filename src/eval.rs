@@ -1,0 +1,254 @@
+//! The `batch-eval` pipeline (DESIGN §1): config → system → demonstrations → ProMPs →
+//! dynamics model → batched rollouts (online: absorb each batch) → metrics, and for learned
+//! models the analytic baseline on the same seed and initial states.
+
+use crate::config::{Config, ModelKind};
+use crate::control::{clip, ControlSettings, TimeTerms};
+use crate::demo::{DemoSpec, Demonstrations};
+use crate::engine::{BatchRequest, CpuEngine, Engine, RolloutSetup, Trajectory};
+use crate::metrics::{run_metrics, Moments, RunMetrics, StatSums};
+use crate::model::{AnalyticModel, GlobalModel, Model, WeightedModel};
+use crate::promp::{Basis, Promp};
+use crate::rng::Rng;
+use crate::system::System;
+use crate::Error;
+use serde::Serialize;
+use std::time::Instant;
+
+/// One point of an online learning curve: means over one batch of rollouts.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct CurvePoint {
+    /// Batch index, from 0.
+    pub batch: usize,
+    /// Rollouts executed once this batch finished.
+    pub rollouts_done: usize,
+    /// Samples in the model while this batch ran.
+    pub model_samples: usize,
+    pub diverged_fraction: f64,
+    pub pred_err_ydot: Option<f64>,
+    #[serde(rename = "pred_err_B")]
+    pub pred_err_b: Option<f64>,
+    pub pred_err_h: Option<f64>,
+    pub pd_share: Option<f64>,
+    pub clipped: Option<f64>,
+}
+
+/// The result of executing one model.
+pub struct Run {
+    /// "weighted", "linear", "analytic".
+    pub model: String,
+    pub metrics: RunMetrics,
+    /// Recorded rollouts (the first `output.csv_rollouts` / `figure_rollouts`).
+    pub trajectories: Vec<Trajectory>,
+    /// Online learning curve (empty offline).
+    pub curve: Vec<CurvePoint>,
+    pub wall_seconds: f64,
+    pub backend: String,
+}
+
+/// Everything `batch-eval` produced.
+pub struct Evaluation {
+    pub config: Config,
+    pub times: Vec<f64>,
+    pub dof: usize,
+    /// Learned position marginals `μ_ki`, `σ_ki` (T × D).
+    pub learned_mean: Vec<Vec<f64>>,
+    pub learned_std: Vec<Vec<f64>>,
+    /// The configured model's run.
+    pub main: Run,
+    /// The analytic baseline (learned models only).
+    pub baseline: Option<Run>,
+    /// Rate limits per joint when clipping is on.
+    pub clip_limits: Option<Vec<f64>>,
+    pub clamped_steps: usize,
+    pub most_negative_eig: f64,
+    pub wall_seconds: f64,
+}
+
+impl Evaluation {
+    /// Whether the learned model reproduces the distribution (DESIGN §5):
+    /// `diverged_fraction ≤ 0.02` and `dist_error ≤ baseline + 0.15`.
+    pub fn reproduces(&self) -> Option<bool> {
+        let base = self.baseline.as_ref()?;
+        let (m, b) = (self.main.metrics.dist_error?, base.metrics.dist_error?);
+        Some(self.main.metrics.diverged_fraction <= 0.02 && m <= b + 0.15)
+    }
+
+    /// Rollout-steps (one control step with its substeps) per second over all runs.
+    pub fn rollout_steps_per_second(&self) -> f64 {
+        let steps = (self.times.len() - 1) as f64;
+        let runs = std::iter::once(&self.main).chain(self.baseline.as_ref());
+        let (work, secs) = runs.fold((0.0, 0.0), |(w, s), r| (w + r.metrics.rollouts as f64 * steps, s + r.wall_seconds));
+        if secs > 0.0 { work / secs } else { 0.0 }
+    }
+}
+
+/// Progress sink: called with the total number of rollouts to run, then per finished rollout.
+pub trait Progress: Sync {
+    fn start(&self, _total: u64) {}
+    fn inc(&self, _n: u64) {}
+}
+
+/// No progress reporting.
+pub struct Silent;
+impl Progress for Silent {}
+
+/// Learns the ProMP of the demonstrations' positions on the configured basis.
+pub fn fit_promp(config: &Config, demos: &Demonstrations) -> Result<Promp, Error> {
+    let basis = Basis::uniform(config.promp.basis, config.promp.width, demos.times[demos.times.len() - 1]);
+    let trajs: Vec<Vec<Vec<f64>>> =
+        (0..demos.demos.len()).map(|j| (0..demos.dof).map(|i| demos.positions(j, i)).collect()).collect();
+    Ok(Promp::fit(&trajs, &demos.times, basis, config.promp.ridge, config.promp.obs_noise)?)
+}
+
+/// Generates the configured demonstrations.
+pub fn generate_demos(config: &Config, system: &System) -> Demonstrations {
+    let resolved = config.resolved();
+    let times = config.time.times();
+    let spec = DemoSpec {
+        via_points: &resolved.via_points,
+        via_noise: &resolved.via_noise,
+        gains: resolved.demo_gains,
+        times: &times,
+        dt: config.time.dt,
+        substeps: config.time.substeps,
+    };
+    Demonstrations::generate(system, &spec, config.demos.n, Rng::new(config.seed))
+}
+
+/// Builds the configured dynamics model from the demonstrations.
+pub fn build_model(config: &Config, system: &System, demos: &Demonstrations) -> Result<Model, Error> {
+    let reg = config.model.regression();
+    Ok(match config.model.kind {
+        ModelKind::Analytic => Model::Analytic(AnalyticModel::new(system.clone())),
+        ModelKind::Linear => Model::Global(GlobalModel::fit(system.dof(), &demos.samples(), &reg)?),
+        ModelKind::Weighted => Model::Weighted(WeightedModel::fit(system.dof(), &demos.samples(), &reg)?),
+    })
+}
+
+/// Runs `batch-eval` for a validated or unvalidated config.
+pub fn batch_eval(config: &Config, progress: &dyn Progress) -> Result<Evaluation, Error> {
+    config.validate()?;
+    let started = Instant::now();
+    let system = config.build_system();
+    let demos = generate_demos(config, &system);
+    let promp = fit_promp(config, &demos)?;
+    let times = demos.times.clone();
+    let steps = times.len();
+    let terms = TimeTerms::new(&promp, steps, config.time.dt)?;
+    let dof = system.dof();
+    let (state_mean, state_std) = promp.state_marginals(&times);
+    let learned_mean: Vec<Vec<f64>> = state_mean.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();
+    let learned_std: Vec<Vec<f64>> = state_std.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();
+    let bounds: Vec<f64> = (0..dof).map(|i| 5.0 * learned_std.iter().map(|s| s[i]).fold(0.0, f64::max)).collect();
+
+    let resolved = config.resolved();
+    let clip_limits = if config.control.clip {
+        let motor = Promp::fit(
+            &(0..demos.demos.len()).map(|j| (0..dof).map(|i| demos.controls(j, i)).collect()).collect::<Vec<_>>(),
+            &times,
+            promp.basis.clone(),
+            config.promp.ridge,
+            0.0,
+        )?;
+        Some(clip::rate_limits(&motor, &times, config.control.clip_quantile))
+    } else {
+        None
+    };
+    let control = ControlSettings { pd: config.control.pd.then_some(resolved.pd_gains), clip: clip_limits.clone() };
+    let mut model = build_model(config, &system, &demos)?;
+    let learned = model.is_learned();
+    let record = config.output.csv_rollouts.max(config.output.figure_rollouts);
+    let n = config.rollouts.n;
+    progress.start(if learned { 2 * n as u64 } else { n as u64 });
+
+    let setup = RolloutSetup {
+        system: &system,
+        terms: &terms,
+        control: &control,
+        rng: Rng::new(config.seed),
+        substeps: config.time.substeps,
+        bounds: &bounds,
+        measure_prediction: learned,
+    };
+    let batch = if config.rollouts.online { config.rollouts.online_batch } else { n };
+    let main = execute(&setup, &mut model, config.model.kind.name(), n, batch, config.rollouts.online, record, &learned_mean, &learned_std, progress)?;
+
+    let baseline = if learned {
+        let plain = ControlSettings { pd: None, clip: None };
+        let base_setup = RolloutSetup { control: &plain, measure_prediction: false, ..setup };
+        let mut analytic = Model::Analytic(AnalyticModel::new(system.clone()));
+        Some(execute(&base_setup, &mut analytic, "analytic", n, n, false, record, &learned_mean, &learned_std, progress)?)
+    } else {
+        None
+    };
+    Ok(Evaluation {
+        config: config.clone(),
+        times,
+        dof,
+        learned_mean,
+        learned_std,
+        main,
+        baseline,
+        clip_limits,
+        clamped_steps: terms.clamped_steps,
+        most_negative_eig: terms.most_negative_eig,
+        wall_seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// Executes `n` rollouts of `model` in batches, absorbing each batch's samples when online.
+#[allow(clippy::too_many_arguments)]
+fn execute(
+    setup: &RolloutSetup,
+    model: &mut Model,
+    name: &str,
+    n: usize,
+    batch: usize,
+    online: bool,
+    record: usize,
+    mu: &[Vec<f64>],
+    sigma: &[Vec<f64>],
+    progress: &dyn Progress,
+) -> Result<Run, Error> {
+    let started = Instant::now();
+    let mut engine = CpuEngine::<f64>::new(setup.terms);
+    let mut moments = Moments::new(setup.terms.steps, setup.system.dof());
+    let mut trajectories = Vec::new();
+    let mut curve = Vec::new();
+    let tick = |k: u64| progress.inc(k);
+    let mut first = 0;
+    while first < n {
+        let count = batch.min(n - first);
+        let req = BatchRequest { first, count, record_below: record, collect_samples: online };
+        let out = engine.run_batch(setup, model, &req, &mut moments, &tick)?;
+        if online {
+            let mut sums = StatSums::default();
+            let diverged = out.outcomes.iter().filter(|o| o.diverged).count();
+            out.outcomes.iter().for_each(|o| sums.add(&o.stats));
+            curve.push(CurvePoint {
+                batch: curve.len(),
+                rollouts_done: first + count,
+                model_samples: model.sample_count(),
+                diverged_fraction: diverged as f64 / count as f64,
+                pred_err_ydot: sums.pred_ydot_mean(),
+                pred_err_b: sums.pred_b_mean(),
+                pred_err_h: sums.pred_h_mean(),
+                pd_share: sums.pd_share_mean(),
+                clipped: sums.clipped_mean(),
+            });
+            model.absorb(&out.samples)?;
+        }
+        trajectories.extend(out.trajectories);
+        first += count;
+    }
+    let metrics = run_metrics(&moments.finish(), mu, sigma);
+    Ok(Run {
+        model: name.to_string(),
+        metrics,
+        trajectories,
+        curve,
+        wall_seconds: started.elapsed().as_secs_f64(),
+        backend: engine.backend(),
+    })
+}

@@ -1,0 +1,268 @@
+//! Metrics of DESIGN §5, accumulated so that results are bit-identical for any thread count
+//! and batch split.
+//!
+//! Rollouts are grouped in fixed chunks of [`CHUNK`] consecutive indices. Within a chunk,
+//! rollouts are always added in index order (whatever the batch boundaries: a chunk's
+//! partial sum carries over between batches), and completed chunks are folded into the
+//! total in chunk order. So the floating-point summation order is a function of the
+//! rollout count alone. Positions are accumulated as deviations from the learned mean
+//! `q_ki − μ_ki` to keep the sum-of-squares variance free of cancellation.
+
+use serde::Serialize;
+
+/// Rollouts per accumulation chunk.
+pub const CHUNK: usize = 64;
+
+/// Sums of per-step controller statistics over the steps of kept rollouts.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StatSums {
+    /// Σ ‖u_PD‖ / (‖u_PD‖ + ‖u_MB‖).
+    pub pd_share: f64,
+    /// Σ ‖uᶜ_MB − u_MB‖ / ‖u_MB‖.
+    pub clipped: f64,
+    /// Controlled steps counted in `pd_share` and `clipped`.
+    pub control_steps: u64,
+    /// Σ ‖(B u + h) − ẏ_obs‖ / ‖ẏ_obs‖.
+    pub pred_ydot: f64,
+    /// Σ mean|B − B*| / mean|B*|.
+    pub pred_b: f64,
+    /// Σ ‖h − h*‖ / ‖h*‖.
+    pub pred_h: f64,
+    /// Steps counted in the three prediction errors.
+    pub pred_steps: u64,
+}
+
+impl StatSums {
+    pub fn add(&mut self, o: &StatSums) {
+        self.pd_share += o.pd_share;
+        self.clipped += o.clipped;
+        self.control_steps += o.control_steps;
+        self.pred_ydot += o.pred_ydot;
+        self.pred_b += o.pred_b;
+        self.pred_h += o.pred_h;
+        self.pred_steps += o.pred_steps;
+    }
+
+    fn mean(sum: f64, n: u64) -> Option<f64> {
+        (n > 0).then(|| sum / n as f64)
+    }
+
+    pub fn pd_share_mean(&self) -> Option<f64> {
+        Self::mean(self.pd_share, self.control_steps)
+    }
+    pub fn clipped_mean(&self) -> Option<f64> {
+        Self::mean(self.clipped, self.control_steps)
+    }
+    pub fn pred_ydot_mean(&self) -> Option<f64> {
+        Self::mean(self.pred_ydot, self.pred_steps)
+    }
+    pub fn pred_b_mean(&self) -> Option<f64> {
+        Self::mean(self.pred_b, self.pred_steps)
+    }
+    pub fn pred_h_mean(&self) -> Option<f64> {
+        Self::mean(self.pred_h, self.pred_steps)
+    }
+}
+
+/// Sums over the kept rollouts of one chunk (or of everything folded so far).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChunkAccum {
+    pub kept: u64,
+    pub diverged: u64,
+    /// Σ (q_ki − μ_ki), T × D row-major.
+    pub sum: Vec<f64>,
+    /// Σ (q_ki − μ_ki)², T × D row-major.
+    pub sumsq: Vec<f64>,
+    pub stats: StatSums,
+}
+
+impl ChunkAccum {
+    pub fn new(steps: usize, dof: usize) -> Self {
+        Self { kept: 0, diverged: 0, sum: vec![0.0; steps * dof], sumsq: vec![0.0; steps * dof], stats: StatSums::default() }
+    }
+
+    /// Adds one finished rollout: `deviations` are its `q_ki − μ_ki` (T × D).
+    /// A diverged rollout only counts as diverged.
+    pub fn add_rollout(&mut self, deviations: &[f64], diverged: bool, stats: &StatSums) {
+        if diverged {
+            self.diverged += 1;
+            return;
+        }
+        self.kept += 1;
+        for ((s, q), &x) in self.sum.iter_mut().zip(self.sumsq.iter_mut()).zip(deviations) {
+            *s += x;
+            *q += x * x;
+        }
+        self.stats.add(stats);
+    }
+
+    fn fold(&mut self, o: &ChunkAccum) {
+        self.kept += o.kept;
+        self.diverged += o.diverged;
+        for (a, b) in self.sum.iter_mut().zip(&o.sum) {
+            *a += b;
+        }
+        for (a, b) in self.sumsq.iter_mut().zip(&o.sumsq) {
+            *a += b;
+        }
+        self.stats.add(&o.stats);
+    }
+}
+
+/// Chunked accumulation over a whole run (see the module docs).
+#[derive(Clone, Debug)]
+pub struct Moments {
+    steps: usize,
+    dof: usize,
+    folded: ChunkAccum,
+    /// Index of `open[0]`.
+    first_open: usize,
+    open: Vec<ChunkAccum>,
+}
+
+impl Moments {
+    pub fn new(steps: usize, dof: usize) -> Self {
+        Self { steps, dof, folded: ChunkAccum::new(steps, dof), first_open: 0, open: Vec::new() }
+    }
+
+    /// The accumulators of the chunks touched by rollouts `first..end` (in chunk order) and
+    /// the index of the first of them. Rollouts must arrive in increasing batches.
+    pub fn chunks_mut(&mut self, first: usize, end: usize) -> (usize, &mut [ChunkAccum]) {
+        let (c0, c1) = (first / CHUNK, (end - 1) / CHUNK);
+        debug_assert!(c0 >= self.first_open, "batches must arrive in rollout order");
+        while self.first_open + self.open.len() <= c1 {
+            self.open.push(ChunkAccum::new(self.steps, self.dof));
+        }
+        let lo = c0 - self.first_open;
+        (c0, &mut self.open[lo..=c1 - self.first_open])
+    }
+
+    /// Folds every chunk that lies entirely below `done` rollouts, in chunk order.
+    pub fn fold_completed(&mut self, done: usize) {
+        while !self.open.is_empty() && (self.first_open + 1) * CHUNK <= done {
+            let c = self.open.remove(0);
+            self.folded.fold(&c);
+            self.first_open += 1;
+        }
+    }
+
+    /// The total over all rollouts.
+    pub fn finish(mut self) -> ChunkAccum {
+        for c in std::mem::take(&mut self.open) {
+            self.folded.fold(&c);
+        }
+        self.folded
+    }
+}
+
+/// Distribution metrics of one run (DESIGN §5) plus the reproduced moments for figures.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunMetrics {
+    /// Mean over steps and joints of `√((m − μ)² + (s − σ)²) / σ̄_i`; `None` if < 2 rollouts kept.
+    pub dist_error: Option<f64>,
+    /// Max of the same over steps and joints.
+    pub dist_error_max: Option<f64>,
+    pub diverged_fraction: f64,
+    pub rollouts: u64,
+    pub diverged: u64,
+    pub pd_share: Option<f64>,
+    pub clipped: Option<f64>,
+    pub pred_err_ydot: Option<f64>,
+    #[serde(rename = "pred_err_B")]
+    pub pred_err_b: Option<f64>,
+    pub pred_err_h: Option<f64>,
+    /// Reproduced position mean and standard deviation (T × D), for the figure.
+    #[serde(skip)]
+    pub mean: Vec<Vec<f64>>,
+    #[serde(skip)]
+    pub std: Vec<Vec<f64>>,
+}
+
+/// Metrics from the run totals against the learned position marginals `N(μ_ki, σ_ki²)`
+/// (`mu`, `sigma`: T rows of D).
+pub fn run_metrics(acc: &ChunkAccum, mu: &[Vec<f64>], sigma: &[Vec<f64>]) -> RunMetrics {
+    let (steps, dof) = (mu.len(), mu[0].len());
+    let n = acc.kept as f64;
+    let total = acc.kept + acc.diverged;
+    let mut mean = vec![vec![f64::NAN; dof]; steps];
+    let mut std = vec![vec![f64::NAN; dof]; steps];
+    let (mut err_sum, mut err_max) = (0.0, 0.0f64);
+    let sigma_bar: Vec<f64> = (0..dof).map(|i| sigma.iter().map(|s| s[i]).sum::<f64>() / steps as f64).collect();
+    for k in 0..steps {
+        for i in 0..dof {
+            let (s1, s2) = (acc.sum[k * dof + i], acc.sumsq[k * dof + i]);
+            let m_dev = s1 / n;
+            let var = if acc.kept > 1 { ((s2 - s1 * m_dev) / (n - 1.0)).max(0.0) } else { 0.0 };
+            mean[k][i] = mu[k][i] + m_dev;
+            std[k][i] = var.sqrt();
+            let e = (m_dev * m_dev + (std[k][i] - sigma[k][i]).powi(2)).sqrt() / sigma_bar[i];
+            err_sum += e;
+            err_max = err_max.max(e);
+        }
+    }
+    let ok = acc.kept >= 2;
+    RunMetrics {
+        dist_error: ok.then(|| err_sum / (steps * dof) as f64),
+        dist_error_max: ok.then_some(err_max),
+        diverged_fraction: if total > 0 { acc.diverged as f64 / total as f64 } else { 0.0 },
+        rollouts: total,
+        diverged: acc.diverged,
+        pd_share: acc.stats.pd_share_mean(),
+        clipped: acc.stats.clipped_mean(),
+        pred_err_ydot: acc.stats.pred_ydot_mean(),
+        pred_err_b: acc.stats.pred_b_mean(),
+        pred_err_h: acc.stats.pred_h_mean(),
+        mean,
+        std,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dev(r: usize, steps: usize) -> Vec<f64> {
+        (0..steps).map(|k| ((r * 31 + k * 7) % 13) as f64 * 0.1 - 0.6).collect()
+    }
+
+    /// The same rollouts give bit-identical totals for any batch split.
+    #[test]
+    fn totals_do_not_depend_on_batch_split() {
+        let (steps, total) = (5, 300);
+        let run = |batch: usize| {
+            let mut m = Moments::new(steps, 1);
+            let mut first = 0;
+            while first < total {
+                let end = (first + batch).min(total);
+                let (c0, chunks) = m.chunks_mut(first, end);
+                for r in first..end {
+                    chunks[r / CHUNK - c0].add_rollout(&dev(r, steps), r % 17 == 0, &StatSums::default());
+                }
+                m.fold_completed(end);
+                first = end;
+            }
+            m.finish()
+        };
+        let whole = run(total);
+        for b in [1, 7, 64, 100] {
+            assert_eq!(run(b), whole, "batch {b}");
+        }
+        assert_eq!(whole.kept + whole.diverged, total as u64);
+    }
+
+    #[test]
+    fn perfect_reproduction_has_small_error() {
+        // Rollouts ±σ around μ: mean μ, sample std slightly above σ.
+        let steps = 3;
+        let mut acc = ChunkAccum::new(steps, 1);
+        for r in 0..1000 {
+            let x = if r % 2 == 0 { 0.5 } else { -0.5 };
+            acc.add_rollout(&vec![x; steps], false, &StatSums::default());
+        }
+        let mu = vec![vec![1.0]; steps];
+        let sigma = vec![vec![0.5]; steps];
+        let m = run_metrics(&acc, &mu, &sigma);
+        assert!(m.dist_error.unwrap() < 1e-3, "{:?}", m.dist_error);
+        assert_eq!(m.diverged_fraction, 0.0);
+    }
+}

@@ -1,0 +1,148 @@
+//! Dynamics models for the ProMP controller (DESIGN §4, thesis §3.1).
+//!
+//! A model answers, at a state `y`, the local linear model `ẏ ≈ B u + h` the controller needs:
+//! `B` (2D × D), its pseudo-inverse `B⁺` (D × 2D) and the drift `h = A y + c` (2D). The
+//! engine never needs `A` itself (thesis §3.1.5).
+
+pub mod analytic;
+pub mod global;
+pub mod local;
+pub mod regression;
+
+pub use analytic::AnalyticModel;
+pub use global::GlobalModel;
+pub use local::WeightedModel;
+
+use crate::scalar::Real;
+use crate::system::{MAX_LINKS, MAX_STATE};
+
+/// `B`, `B⁺` and `h` at one state. Fixed capacity so the per-sample path never allocates;
+/// only the leading `n × d` (resp. `d × n`, `n`) entries are meaningful.
+#[derive(Clone, Debug)]
+pub struct LocalModel<T> {
+    /// State dimension `n = 2D`.
+    pub n: usize,
+    /// Control dimension `d = D`.
+    pub d: usize,
+    /// `B`, row-major `n × d`: `b[i * d + j]`.
+    pub b: [T; MAX_STATE * MAX_LINKS],
+    /// `B⁺`, row-major `d × n`: `b_pinv[j * n + i]`.
+    pub b_pinv: [T; MAX_STATE * MAX_LINKS],
+    /// `h = A y + c`, length `n`.
+    pub h: [T; MAX_STATE],
+}
+
+impl<T: Real> LocalModel<T> {
+    pub fn new(dof: usize) -> Self {
+        Self {
+            n: 2 * dof,
+            d: dof,
+            b: [T::zero(); MAX_STATE * MAX_LINKS],
+            b_pinv: [T::zero(); MAX_STATE * MAX_LINKS],
+            h: [T::zero(); MAX_STATE],
+        }
+    }
+
+    /// `B[i][j]`.
+    #[inline(always)]
+    pub fn b_at(&self, i: usize, j: usize) -> T {
+        self.b[i * self.d + j]
+    }
+
+    /// `B⁺[j][i]`.
+    #[inline(always)]
+    pub fn b_pinv_at(&self, j: usize, i: usize) -> T {
+        self.b_pinv[j * self.n + i]
+    }
+
+    /// Converts every entry to another scalar (used where a model is evaluated in f64
+    /// and consumed in f32).
+    pub fn convert_from<S: Real>(&mut self, other: &LocalModel<S>) {
+        self.n = other.n;
+        self.d = other.d;
+        for (dst, src) in self.b.iter_mut().zip(&other.b) {
+            *dst = T::of(src.to_f64());
+        }
+        for (dst, src) in self.b_pinv.iter_mut().zip(&other.b_pinv) {
+            *dst = T::of(src.to_f64());
+        }
+        for (dst, src) in self.h.iter_mut().zip(&other.h) {
+            *dst = T::of(src.to_f64());
+        }
+    }
+}
+
+/// One observed transition, the unit a learner absorbs (thesis §3.1.1):
+/// input `x = [y; u; 1]` and target `ẏ = (y_{k+1} − y_k) / dt`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sample {
+    /// State `y_k` (2D).
+    pub y: Vec<f64>,
+    /// Applied control `u_k` (D).
+    pub u: Vec<f64>,
+    /// Finite-difference state derivative `(y_{k+1} − y_k) / dt` (2D).
+    pub ydot: Vec<f64>,
+}
+
+/// Errors of model learning.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ModelError {
+    #[error("weighted regression needs K + 1 = {needed} samples but only {have} are available (lower model.neighbours or add demonstrations)")]
+    TooFewSamples { needed: usize, have: usize },
+    #[error("sample {index} is not finite")]
+    NonFiniteSample { index: usize },
+    #[error("sample {index} has dimension {got}, expected {expected}")]
+    DimensionMismatch { index: usize, got: usize, expected: usize },
+    #[error("the regression's normal equations are not positive definite (prior precision must be > 0)")]
+    NotPositiveDefinite,
+}
+
+/// A dynamics model queried by the engine, per sample, in the engine's scalar `T`.
+pub trait DynamicsModel<T: Real>: Sync {
+    /// Fills `out` with `B`, `B⁺`, `h` at the state `y` (length 2D).
+    fn local_model(&self, y: &[T], out: &mut LocalModel<T>);
+}
+
+/// Every model the evaluation can use; an enum so the engine dispatches statically and the
+/// learners can absorb samples between online batches.
+pub enum Model {
+    Analytic(AnalyticModel),
+    Global(GlobalModel),
+    Weighted(WeightedModel),
+}
+
+impl Model {
+    /// Adds observed transitions (online learning). The analytic model ignores them.
+    pub fn absorb(&mut self, samples: &[Sample]) -> Result<(), ModelError> {
+        match self {
+            Model::Analytic(_) => Ok(()),
+            Model::Global(m) => m.absorb(samples),
+            Model::Weighted(m) => m.absorb(samples),
+        }
+    }
+
+    /// Whether the model is learned from data (and so is compared with the analytic baseline).
+    pub fn is_learned(&self) -> bool {
+        !matches!(self, Model::Analytic(_))
+    }
+
+    /// Number of stored samples (0 for the analytic model).
+    pub fn sample_count(&self) -> usize {
+        match self {
+            Model::Analytic(_) => 0,
+            Model::Global(m) => m.sample_count(),
+            Model::Weighted(m) => m.sample_count(),
+        }
+    }
+}
+
+impl<T: Real> DynamicsModel<T> for Model {
+    #[inline]
+    fn local_model(&self, y: &[T], out: &mut LocalModel<T>) {
+        match self {
+            Model::Analytic(m) => m.local_model(y, out),
+            Model::Global(m) => m.local_model(y, out),
+            Model::Weighted(m) => m.local_model(y, out),
+        }
+    }
+}

@@ -1,0 +1,149 @@
+//! Probabilistic Movement Primitives (thesis §2.3): a Gaussian over basis weights and the
+//! state distribution it implies.
+//!
+//! Weight layout: `w = [w_joint1 (M); …; w_jointD (M)]`, DM entries. `Ψ_t` (2D × DM) has, in
+//! block row i, the rows `φ(t)ᵀ` (position of joint i) and `φ̇(t)ᵀ` (its velocity), matching
+//! the interleaved state `y = [q1, q̇1, …]`; `Ψ̇_t` has `φ̇(t)ᵀ` and `φ̈(t)ᵀ`.
+
+pub mod basis;
+pub mod fit;
+
+pub use basis::Basis;
+
+use nalgebra::{DMatrix, DVector};
+use serde::Serialize;
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum PrompError {
+    #[error("the ridge system ΦᵀΦ + λI is not positive definite (λ = {ridge}); use promp.ridge > 0")]
+    SingularFit { ridge: f64 },
+    #[error("state covariance Σ_t is singular at step {step}; set promp.obs_noise > 0 or add demonstrations")]
+    SingularCovariance { step: usize },
+    #[error("need at least one demonstration")]
+    NoDemonstrations,
+}
+
+/// A ProMP over `dof` joints.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Promp {
+    pub basis: Basis,
+    pub dof: usize,
+    /// Mean weight vector `μ_w` (DM).
+    pub mu_w: DVector<f64>,
+    /// Maximum-likelihood weight covariance `Σ_w` (DM × DM).
+    pub sigma_w: DMatrix<f64>,
+    /// Observation noise σ_y: `Σ_t = Ψ_t Σ_w Ψ_tᵀ + σ_y² I`.
+    pub obs_noise: f64,
+}
+
+/// `Ψ_t` and `Ψ̇_t` at one time.
+pub struct Features {
+    pub psi: DMatrix<f64>,
+    pub psi_dot: DMatrix<f64>,
+}
+
+impl Promp {
+    /// Fits the ProMP to `trajectories[demo][joint]` (T samples on `times`).
+    pub fn fit(
+        trajectories: &[Vec<Vec<f64>>],
+        times: &[f64],
+        basis: Basis,
+        ridge: f64,
+        obs_noise: f64,
+    ) -> Result<Self, PrompError> {
+        let first = trajectories.first().ok_or(PrompError::NoDemonstrations)?;
+        let dof = first.len();
+        let m = basis.len();
+        let phi = DMatrix::from_fn(times.len(), m, |k, l| basis.eval(times[k]).phi[l]);
+        let solver = fit::RidgeFit::new(phi, ridge)?;
+        let weights: Vec<DVector<f64>> = trajectories
+            .iter()
+            .map(|demo| {
+                let mut w = DVector::zeros(dof * m);
+                for (i, tau) in demo.iter().enumerate() {
+                    w.rows_mut(i * m, m).copy_from(&solver.weights(tau));
+                }
+                w
+            })
+            .collect();
+        let (mu_w, sigma_w) = fit::gaussian_ml(&weights);
+        Ok(Self { basis, dof, mu_w, sigma_w, obs_noise })
+    }
+
+    /// `Ψ_t` and `Ψ̇_t` (2D × DM each).
+    pub fn features(&self, t: f64) -> Features {
+        let (d, m) = (self.dof, self.basis.len());
+        let v = self.basis.eval(t);
+        let mut psi = DMatrix::zeros(2 * d, d * m);
+        let mut psi_dot = DMatrix::zeros(2 * d, d * m);
+        for i in 0..d {
+            for l in 0..m {
+                psi[(2 * i, i * m + l)] = v.phi[l];
+                psi[(2 * i + 1, i * m + l)] = v.dphi[l];
+                psi_dot[(2 * i, i * m + l)] = v.dphi[l];
+                psi_dot[(2 * i + 1, i * m + l)] = v.ddphi[l];
+            }
+        }
+        Features { psi, psi_dot }
+    }
+
+    /// `μ_t = Ψ_t μ_w` (2D).
+    pub fn state_mean(&self, t: f64) -> DVector<f64> {
+        self.features(t).psi * &self.mu_w
+    }
+
+    /// `Σ_t = Ψ_t Σ_w Ψ_tᵀ + σ_y² I` (2D × 2D).
+    pub fn state_cov(&self, t: f64) -> DMatrix<f64> {
+        let psi = self.features(t).psi;
+        let n = psi.nrows();
+        &psi * &self.sigma_w * psi.transpose() + DMatrix::identity(n, n) * (self.obs_noise * self.obs_noise)
+    }
+
+    /// Mean and standard deviation of every state coordinate (T rows of 2D) on `times`.
+    pub fn state_marginals(&self, times: &[f64]) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+        times
+            .iter()
+            .map(|&t| {
+                let mean = self.state_mean(t);
+                let cov = self.state_cov(t);
+                (mean.iter().cloned().collect(), cov.diagonal().iter().map(|v| v.max(0.0).sqrt()).collect())
+            })
+            .unzip()
+    }
+
+    /// The serialisable summary written by `promp-rollout fit`.
+    pub fn to_json(&self, times: &[f64], ridge: f64) -> PrompJson {
+        let (mean, std) = self.state_marginals(times);
+        PrompJson {
+            dof: self.dof,
+            basis: self.basis.len(),
+            width: self.basis.width,
+            centres: self.basis.centres.clone(),
+            ridge,
+            obs_noise: self.obs_noise,
+            mu_w: self.mu_w.iter().cloned().collect(),
+            sigma_w: self.sigma_w.row_iter().map(|r| r.iter().cloned().collect()).collect(),
+            times: times.to_vec(),
+            state_mean: mean,
+            state_std: std,
+        }
+    }
+}
+
+/// JSON form of a fitted ProMP (`promp-rollout fit`): the basis configuration, `μ_w`, `Σ_w`
+/// and the per-step mean and standard deviation of every state coordinate
+/// (`[q1, dq1, …]` order).
+#[derive(Serialize)]
+pub struct PrompJson {
+    pub dof: usize,
+    pub basis: usize,
+    pub width: f64,
+    pub centres: Vec<f64>,
+    pub ridge: f64,
+    pub obs_noise: f64,
+    pub mu_w: Vec<f64>,
+    pub sigma_w: Vec<Vec<f64>>,
+    pub times: Vec<f64>,
+    pub state_mean: Vec<Vec<f64>>,
+    pub state_std: Vec<Vec<f64>>,
+}

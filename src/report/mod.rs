@@ -1,0 +1,229 @@
+//! Output of `batch-eval`: the stdout table, `summary.json`, `rollouts.csv`, SVG figures
+//! and, online, the learning curve (CSV + SVG).
+//!
+//! Files are written to `name.tmp` and renamed into place, so an interrupted or failed run
+//! never leaves a half-written file under the final name.
+
+pub mod figure;
+
+use crate::eval::{Evaluation, Run};
+use crate::metrics::RunMetrics;
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error("cannot write {path}: {reason}")]
+    Write { path: String, reason: String },
+    #[error("cannot draw figure: {0}")]
+    Figure(String),
+    #[error("cannot encode JSON: {0}")]
+    Json(String),
+}
+
+/// `summary.json` and the `--json` object: the DESIGN §5 metrics of the configured model at
+/// top level, the analytic baseline beside them, and an echo of the configuration.
+#[derive(Serialize)]
+pub struct Summary<'a> {
+    pub system: &'static str,
+    pub model: &'a str,
+    pub backend: &'a str,
+    /// GPU adapter name; `null` on the CPU.
+    pub adapter: Option<String>,
+    pub seed: u64,
+    pub demos: usize,
+    pub steps: usize,
+    pub pd: bool,
+    pub clip: bool,
+    pub online: bool,
+    #[serde(flatten)]
+    pub metrics: &'a RunMetrics,
+    /// Analytic model, same seed and initial states, no PD or clipping (learned models only).
+    pub baseline: Option<&'a RunMetrics>,
+    /// DESIGN §5 criterion against the baseline (learned models only).
+    pub reproduces: Option<bool>,
+    pub clip_limits: Option<&'a [f64]>,
+    /// Steps whose Σ_s had negative eigenvalues clamped to 0, and the most negative one.
+    pub sigma_s_clamped_steps: usize,
+    pub sigma_s_most_negative_eig: f64,
+    pub wall_seconds: f64,
+    pub rollout_steps_per_second: f64,
+    pub config: &'a crate::config::Config,
+}
+
+impl Evaluation {
+    pub fn summary(&self) -> Summary<'_> {
+        Summary {
+            system: self.config.system.kind.name(),
+            model: &self.main.model,
+            backend: &self.main.backend,
+            adapter: None,
+            seed: self.config.seed,
+            demos: self.config.demos.n,
+            steps: self.times.len(),
+            pd: self.config.control.pd,
+            clip: self.config.control.clip,
+            online: self.config.rollouts.online,
+            metrics: &self.main.metrics,
+            baseline: self.baseline.as_ref().map(|b| &b.metrics),
+            reproduces: self.reproduces(),
+            clip_limits: self.clip_limits.as_deref(),
+            sigma_s_clamped_steps: self.clamped_steps,
+            sigma_s_most_negative_eig: self.most_negative_eig,
+            wall_seconds: self.wall_seconds,
+            rollout_steps_per_second: self.rollout_steps_per_second(),
+            config: &self.config,
+        }
+    }
+
+    pub fn summary_json(&self) -> Result<String, ReportError> {
+        serde_json::to_string_pretty(&self.summary()).map_err(|e| ReportError::Json(e.to_string()))
+    }
+
+    /// The human-readable table printed on stdout.
+    pub fn table(&self) -> String {
+        let c = &self.config;
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "promp-rollout batch-eval: {} | {} demos | {} rollouts x {} steps | model {}{}{}{} | {}",
+            c.system.kind.name(),
+            c.demos.n,
+            c.rollouts.n,
+            self.times.len(),
+            self.main.model,
+            if c.control.pd { " +pd" } else { "" },
+            if c.control.clip { " +clip" } else { "" },
+            if c.rollouts.online { format!(" online(batch {})", c.rollouts.online_batch) } else { String::new() },
+            self.main.backend,
+        );
+        let runs: Vec<&Run> = std::iter::once(&self.main).chain(self.baseline.as_ref()).collect();
+        let _ = write!(s, "{:<20}", "metric");
+        for r in &runs {
+            let label = if std::ptr::eq(*r, &self.main) { r.model.clone() } else { format!("{} (baseline)", r.model) };
+            let _ = write!(s, "{label:>22}");
+        }
+        s.push('\n');
+        let f = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
+        let rows: [(&str, &dyn Fn(&RunMetrics) -> String); 8] = [
+            ("dist_error", &|m| f(m.dist_error)),
+            ("dist_error_max", &|m| f(m.dist_error_max)),
+            ("diverged_fraction", &|m| format!("{:.4}", m.diverged_fraction)),
+            ("pd_share", &|m| f(m.pd_share)),
+            ("clipped", &|m| f(m.clipped)),
+            ("pred_err_ydot", &|m| f(m.pred_err_ydot)),
+            ("pred_err_B", &|m| f(m.pred_err_b)),
+            ("pred_err_h", &|m| f(m.pred_err_h)),
+        ];
+        for (name, get) in rows.iter() {
+            let _ = write!(s, "{name:<20}");
+            for r in &runs {
+                let _ = write!(s, "{:>22}", get(&r.metrics));
+            }
+            s.push('\n');
+        }
+        let _ = write!(s, "{:<20}", "wall_seconds");
+        for r in &runs {
+            let _ = write!(s, "{:>22}", format!("{:.3}", r.wall_seconds));
+        }
+        s.push('\n');
+        if let Some(rep) = self.reproduces() {
+            let _ = writeln!(s, "reproduces (diverged <= 0.02, dist_error <= baseline + 0.15): {}", if rep { "yes" } else { "no" });
+        }
+        let _ = writeln!(s, "total {:.3} s, {:.0} rollout-steps/s", self.wall_seconds, self.rollout_steps_per_second());
+        s
+    }
+
+    /// `rollouts.csv`: `model,rollout,t,q1,dq1,…,u1,…,uD,diverged` for the recorded rollouts
+    /// (u empty on the last step; NaN after a divergence).
+    pub fn rollouts_csv(&self) -> String {
+        let d = self.dof;
+        let mut s = String::from("model,rollout,t");
+        for i in 1..=d {
+            let _ = write!(s, ",q{i},dq{i}");
+        }
+        for i in 1..=d {
+            let _ = write!(s, ",u{i}");
+        }
+        s.push_str(",diverged\n");
+        let limit = self.config.output.csv_rollouts;
+        for run in std::iter::once(&self.main).chain(self.baseline.as_ref()) {
+            for tr in run.trajectories.iter().filter(|t| t.rollout < limit) {
+                for (k, t) in self.times.iter().enumerate() {
+                    let _ = write!(s, "{},{},{t}", run.model, tr.rollout);
+                    for v in &tr.states[k * 2 * d..(k + 1) * 2 * d] {
+                        let _ = write!(s, ",{v}");
+                    }
+                    for j in 0..d {
+                        match tr.controls.get(k * d + j) {
+                            Some(v) => {
+                                let _ = write!(s, ",{v}");
+                            }
+                            None => s.push(','),
+                        }
+                    }
+                    let _ = writeln!(s, ",{}", tr.diverged as u8);
+                }
+            }
+        }
+        s
+    }
+
+    /// `learning_curve.csv` (online runs).
+    pub fn curve_csv(&self) -> String {
+        let mut s = String::from("batch,rollouts_done,model_samples,diverged_fraction,pred_err_ydot,pred_err_B,pred_err_h,pd_share,clipped\n");
+        let o = |v: Option<f64>| v.map_or(String::new(), |x| x.to_string());
+        for p in &self.main.curve {
+            let _ = writeln!(
+                s,
+                "{},{},{},{},{},{},{},{},{}",
+                p.batch,
+                p.rollouts_done,
+                p.model_samples,
+                p.diverged_fraction,
+                o(p.pred_err_ydot),
+                o(p.pred_err_b),
+                o(p.pred_err_h),
+                o(p.pd_share),
+                o(p.clipped)
+            );
+        }
+        s
+    }
+
+    /// Writes every output file into `dir` (created if needed); returns the paths written.
+    pub fn write_outputs(&self, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
+        std::fs::create_dir_all(dir).map_err(|e| ReportError::Write { path: dir.display().to_string(), reason: e.to_string() })?;
+        // Render everything first so a failure leaves no new file behind.
+        let mut files = vec![
+            ("summary.json", self.summary_json()?),
+            ("rollouts.csv", self.rollouts_csv()),
+            ("distribution.svg", figure::distribution_svg(self)?),
+        ];
+        if !self.main.curve.is_empty() {
+            files.push(("learning_curve.csv", self.curve_csv()));
+            files.push(("learning_curve.svg", figure::learning_curve_svg(&self.main.curve)?));
+        }
+        let mut written = Vec::new();
+        for (name, text) in files {
+            let path = dir.join(name);
+            write_atomic(&path, text.as_bytes())?;
+            written.push(path);
+        }
+        Ok(written)
+    }
+}
+
+/// Writes `bytes` to `path.tmp` then renames it to `path`.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
+    let err = |e: std::io::Error| ReportError::Write { path: path.display().to_string(), reason: e.to_string() };
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes).map_err(err)?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        err(e)
+    })
+}

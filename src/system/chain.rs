@@ -1,0 +1,298 @@
+//! Planar serial chain of uniform thin rods (DESIGN §3).
+//!
+//! Relative joint angles `q`, `q = 0` hangs straight down, every joint actuated, viscous
+//! damping per joint. The equations of motion `M(q) q̈ + b(q, q̇) = u` are assembled in
+//! absolute angles `θ = L q` (`L` lower-triangular ones), where the mass matrix has the
+//! closed form `Mθ_ij = S_ij cos(θ_i − θ_j)`, and mapped back with `M = Lᵀ Mθ L`,
+//! `b = Lᵀ bθ + d ∘ q̇` in O(n²) by suffix sums. No dynamic allocation: at most
+//! [`MAX_LINKS`] links, stack arrays.
+
+use crate::scalar::Real;
+
+/// Largest chain supported by the fixed-size hot path (and by the GPU shaders).
+pub const MAX_LINKS: usize = 8;
+
+/// Physical parameters of one link: a uniform thin rod.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Link {
+    /// Mass in kg (> 0).
+    pub mass: f64,
+    /// Length in m (> 0); centre of mass at `length / 2`, inertia `m l² / 12` about it.
+    pub length: f64,
+    /// Viscous joint damping in N·m·s/rad (≥ 0).
+    pub damping: f64,
+}
+
+/// A planar chain of 1 to [`MAX_LINKS`] links under gravity.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Chain {
+    links: Vec<Link>,
+    gravity: f64,
+    /// `S_ij = Σ_k m_k r_ki r_kj` (+ rod inertia on the diagonal): the constant part of `Mθ`.
+    s: [[f64; MAX_LINKS]; MAX_LINKS],
+    /// `a_i = l_i (m_i / 2 + Σ_{k>i} m_k)`: gravity torque `g a_i sin θ_i` in absolute angles.
+    a: [f64; MAX_LINKS],
+}
+
+/// `M(q)` (row-major, n × n) and `b(q, q̇)` at one state, in the scalar `T`.
+pub struct ChainTerms<T> {
+    pub mass: [[T; MAX_LINKS]; MAX_LINKS],
+    pub bias: [T; MAX_LINKS],
+}
+
+impl Chain {
+    /// Panics only through the caller's invariant: `config::validate` checks
+    /// `1 <= links.len() <= MAX_LINKS`, positive masses and lengths, before any `Chain` exists.
+    pub fn new(links: Vec<Link>, gravity: f64) -> Self {
+        let n = links.len();
+        assert!((1..=MAX_LINKS).contains(&n), "chain needs 1..={MAX_LINKS} links");
+        let mut s = [[0.0; MAX_LINKS]; MAX_LINKS];
+        let mut a = [0.0; MAX_LINKS];
+        let tail = |i: usize| links[i + 1..].iter().map(|l| l.mass).sum::<f64>();
+        for i in 0..n {
+            let (mi, li) = (links[i].mass, links[i].length);
+            s[i][i] = mi * li * li / 3.0 + li * li * tail(i);
+            a[i] = li * (mi / 2.0 + tail(i));
+            for j in i + 1..n {
+                let (mj, lj) = (links[j].mass, links[j].length);
+                s[i][j] = li * lj * (mj / 2.0 + tail(j));
+                s[j][i] = s[i][j];
+            }
+        }
+        Self { links, gravity, s, a }
+    }
+
+    pub fn links(&self) -> &[Link] {
+        &self.links
+    }
+
+    pub fn dof(&self) -> usize {
+        self.links.len()
+    }
+
+    pub fn gravity(&self) -> f64 {
+        self.gravity
+    }
+
+    /// Mass matrix and bias forces at the interleaved state `y = [q1, q̇1, …]`.
+    pub fn terms<T: Real>(&self, y: &[T]) -> ChainTerms<T> {
+        let n = self.dof();
+        let mut theta = [T::zero(); MAX_LINKS];
+        let mut omega = [T::zero(); MAX_LINKS];
+        let (mut th, mut om) = (T::zero(), T::zero());
+        for i in 0..n {
+            th += y[2 * i];
+            om += y[2 * i + 1];
+            theta[i] = th;
+            omega[i] = om;
+        }
+        let (mut sin, mut cos) = ([T::zero(); MAX_LINKS], [T::zero(); MAX_LINKS]);
+        for i in 0..n {
+            sin[i] = theta[i].sin();
+            cos[i] = theta[i].cos();
+        }
+        // Mθ and bθ in absolute angles; cos(θi−θj), sin(θi−θj) by angle-difference formulas.
+        let mut m_abs = [[T::zero(); MAX_LINKS]; MAX_LINKS];
+        let mut b_abs = [T::zero(); MAX_LINKS];
+        let g = T::of(self.gravity);
+        for i in 0..n {
+            let mut coriolis = T::zero();
+            for j in 0..n {
+                let sij = T::of(self.s[i][j]);
+                let c_ij = cos[i] * cos[j] + sin[i] * sin[j];
+                let s_ij = sin[i] * cos[j] - cos[i] * sin[j];
+                m_abs[i][j] = sij * c_ij;
+                coriolis += sij * s_ij * omega[j] * omega[j];
+            }
+            b_abs[i] = coriolis + g * T::of(self.a[i]) * sin[i];
+        }
+        // M = Lᵀ Mθ L: suffix sums over columns, then over rows.
+        for row in m_abs.iter_mut().take(n) {
+            for j in (0..n - 1).rev() {
+                row[j] = row[j] + row[j + 1];
+            }
+        }
+        for i in (0..n - 1).rev() {
+            for j in 0..n {
+                m_abs[i][j] = m_abs[i][j] + m_abs[i + 1][j];
+            }
+        }
+        for i in (0..n - 1).rev() {
+            b_abs[i] = b_abs[i] + b_abs[i + 1];
+        }
+        for (i, link) in self.links.iter().enumerate() {
+            b_abs[i] += T::of(link.damping) * y[2 * i + 1];
+        }
+        ChainTerms { mass: m_abs, bias: b_abs }
+    }
+
+    /// `ẏ = f(y, u)` with `q̈ = M⁻¹ (u − b)`.
+    pub fn derivative<T: Real>(&self, y: &[T], u: &[T], ydot: &mut [T]) {
+        let n = self.dof();
+        let terms = self.terms(y);
+        let mut rhs = [T::zero(); MAX_LINKS];
+        for i in 0..n {
+            rhs[i] = u[i] - terms.bias[i];
+        }
+        let chol = Cholesky::new(&terms.mass, n);
+        chol.solve_in_place(&mut rhs);
+        for i in 0..n {
+            ydot[2 * i] = y[2 * i + 1];
+            ydot[2 * i + 1] = rhs[i];
+        }
+    }
+
+    /// Total mechanical energy `½ q̇ᵀ M q̇ + V(q)` in J (f64; for conservation tests).
+    pub fn energy(&self, y: &[f64]) -> f64 {
+        let n = self.dof();
+        let terms = self.terms(y);
+        let mut kinetic = 0.0;
+        for i in 0..n {
+            for j in 0..n {
+                kinetic += 0.5 * y[2 * i + 1] * terms.mass[i][j] * y[2 * j + 1];
+            }
+        }
+        // V = Σ_k m_k g height_k, height of a rod's centre measured upwards from the base.
+        let (mut theta, mut joint_h, mut potential) = (0.0, 0.0, 0.0);
+        for (i, link) in self.links.iter().enumerate() {
+            theta += y[2 * i];
+            let centre = joint_h - 0.5 * link.length * theta.cos();
+            potential += link.mass * self.gravity * centre;
+            joint_h -= link.length * theta.cos();
+        }
+        kinetic + potential
+    }
+}
+
+/// Cholesky factor `M = L Lᵀ` of a small SPD matrix on the stack.
+///
+/// The chain's mass matrix is SPD for every `q` (it is a Gram matrix of link Jacobians plus
+/// rod inertias), so no pivoting or jitter is needed; a non-positive pivot can only come
+/// from a non-finite state and then propagates as NaN, which the engine counts as divergence.
+pub struct Cholesky<T> {
+    l: [[T; MAX_LINKS]; MAX_LINKS],
+    n: usize,
+}
+
+impl<T: Real> Cholesky<T> {
+    pub fn new(m: &[[T; MAX_LINKS]; MAX_LINKS], n: usize) -> Self {
+        let mut l = [[T::zero(); MAX_LINKS]; MAX_LINKS];
+        for j in 0..n {
+            let mut d = m[j][j];
+            for k in 0..j {
+                d -= l[j][k] * l[j][k];
+            }
+            let djj = d.sqrt();
+            l[j][j] = djj;
+            for i in j + 1..n {
+                let mut s = m[i][j];
+                for k in 0..j {
+                    s -= l[i][k] * l[j][k];
+                }
+                l[i][j] = s / djj;
+            }
+        }
+        Self { l, n }
+    }
+
+    /// Overwrites `x` (first `n` entries) with `M⁻¹ x`.
+    pub fn solve_in_place(&self, x: &mut [T]) {
+        let (l, n) = (&self.l, self.n);
+        for i in 0..n {
+            let mut s = x[i];
+            for k in 0..i {
+                s -= l[i][k] * x[k];
+            }
+            x[i] = s / l[i][i];
+        }
+        for i in (0..n).rev() {
+            let mut s = x[i];
+            for k in i + 1..n {
+                s -= l[k][i] * x[k];
+            }
+            x[i] = s / l[i][i];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::system::integrate::rk4;
+    use crate::system::System;
+
+    fn quad() -> Chain {
+        Chain::new(vec![Link { mass: 1.0, length: 1.0, damping: 0.0 }; 4], 9.81)
+    }
+
+    /// Small deterministic pseudo-random numbers in [-1, 1) for test inputs.
+    fn lcg(state: &mut u64) -> f64 {
+        *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((*state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    #[test]
+    fn mass_matrix_is_symmetric_positive_definite() {
+        let chain = Chain::new(
+            (0..6)
+                .map(|i| Link { mass: 0.5 + 0.3 * i as f64, length: 0.4 + 0.1 * i as f64, damping: 0.0 })
+                .collect(),
+            9.81,
+        );
+        let mut rng = 11u64;
+        for _ in 0..200 {
+            let y: Vec<f64> = (0..12).map(|_| 4.0 * lcg(&mut rng)).collect();
+            let t = chain.terms(&y);
+            let m = nalgebra::DMatrix::from_fn(6, 6, |i, j| t.mass[i][j]);
+            assert!((&m - m.transpose()).amax() < 1e-12 * m.amax());
+            let eig = m.symmetric_eigenvalues();
+            assert!(eig.min() > 0.0, "eigenvalues {eig}");
+        }
+    }
+
+    #[test]
+    fn single_link_matches_closed_form() {
+        let (m, l, g) = (0.2, 0.5, 9.81);
+        let chain = Chain::new(vec![Link { mass: m, length: l, damping: 0.0 }], g);
+        let mut rng = 5u64;
+        for _ in 0..50 {
+            let y = [3.0 * lcg(&mut rng), 5.0 * lcg(&mut rng)];
+            let u = [2.0 * lcg(&mut rng)];
+            let mut ydot = [0.0; 2];
+            chain.derivative(&y, &u, &mut ydot);
+            let expected = (u[0] - m * g * (l / 2.0) * y[0].sin()) / (m * l * l / 3.0);
+            assert!((ydot[1] - expected).abs() < 1e-12 * expected.abs().max(1.0));
+            assert_eq!(ydot[0], y[1]);
+        }
+    }
+
+    #[test]
+    fn energy_is_conserved_without_torque_and_damping() {
+        for chain in [quad(), Chain::new(vec![Link { mass: 1.0, length: 1.0, damping: 0.0 }; 2], 9.81)] {
+            let sys = System::Chain(chain.clone());
+            let n = chain.dof();
+            let mut y: Vec<f64> = (0..2 * n).map(|i| if i % 2 == 0 { 0.8 - 0.3 * i as f64 } else { 0.5 }).collect();
+            let u = vec![0.0; n];
+            let e0 = chain.energy(&y);
+            let scale = e0.abs().max(chain.links().iter().map(|l| l.mass * 9.81 * l.length).sum());
+            // 10 s at 1 ms RK4 steps (dt 0.01 s with 10 substeps, the defaults).
+            for _ in 0..1000 {
+                rk4(&sys, &mut y, &u, 0.01, 10);
+            }
+            let drift = (chain.energy(&y) - e0).abs() / scale;
+            assert!(drift < 1e-8, "{n} links: relative energy drift {drift:e}");
+        }
+    }
+
+    #[test]
+    fn damping_removes_energy() {
+        let chain = Chain::new(vec![Link { mass: 1.0, length: 1.0, damping: 0.5 }; 2], 9.81);
+        let sys = System::Chain(chain.clone());
+        let mut y = vec![1.0, 0.0, -0.5, 0.0];
+        let e0 = chain.energy(&y);
+        for _ in 0..300 {
+            rk4(&sys, &mut y, &[0.0, 0.0], 0.01, 10);
+        }
+        assert!(chain.energy(&y) < e0 - 0.1);
+    }
+}

@@ -1,0 +1,35 @@
+//! Classical fourth-order Runge–Kutta with the control held over the step (DESIGN §3).
+
+use super::{System, MAX_STATE};
+use crate::scalar::Real;
+
+/// Advances `y` by `dt` seconds in `substeps` RK4 substeps with `u` held constant.
+///
+/// Allocation-free: the stages live on the stack (state dimension ≤ [`MAX_STATE`]).
+pub fn rk4<T: Real>(sys: &System, y: &mut [T], u: &[T], dt: f64, substeps: usize) {
+    let n = y.len();
+    let h = T::of(dt / substeps as f64);
+    let half = T::of(0.5) * h;
+    let sixth = h / T::of(6.0);
+    let two = T::of(2.0);
+    let (mut k1, mut k2, mut k3, mut k4, mut tmp) =
+        ([T::zero(); MAX_STATE], [T::zero(); MAX_STATE], [T::zero(); MAX_STATE], [T::zero(); MAX_STATE], [T::zero(); MAX_STATE]);
+    for _ in 0..substeps {
+        sys.derivative(y, u, &mut k1[..n]);
+        for i in 0..n {
+            tmp[i] = y[i] + half * k1[i];
+        }
+        sys.derivative(&tmp[..n], u, &mut k2[..n]);
+        for i in 0..n {
+            tmp[i] = y[i] + half * k2[i];
+        }
+        sys.derivative(&tmp[..n], u, &mut k3[..n]);
+        for i in 0..n {
+            tmp[i] = y[i] + h * k3[i];
+        }
+        sys.derivative(&tmp[..n], u, &mut k4[..n]);
+        for i in 0..n {
+            y[i] += sixth * (k1[i] + two * k2[i] + two * k3[i] + k4[i]);
+        }
+    }
+}

@@ -2,16 +2,16 @@
 //! dynamics model → batched rollouts (online: absorb each batch) → metrics, and for learned
 //! models the analytic baseline on the same seed and initial states.
 
+use crate::Error;
 use crate::config::{Config, ModelKind};
-use crate::control::{clip, ControlSettings, TimeTerms};
+use crate::control::{ControlSettings, TimeTerms, clip};
 use crate::demo::{DemoSpec, Demonstrations};
 use crate::engine::{BatchRequest, CpuEngine, Engine, RolloutSetup, Trajectory};
-use crate::metrics::{run_metrics, Moments, RunMetrics, StatSums};
+use crate::metrics::{Moments, RunMetrics, StatSums, run_metrics};
 use crate::model::{AnalyticModel, GlobalModel, Model, WeightedModel};
 use crate::promp::{Basis, Promp};
 use crate::rng::Rng;
 use crate::system::System;
-use crate::Error;
 use serde::Serialize;
 use std::time::Instant;
 
@@ -78,7 +78,9 @@ impl Evaluation {
     pub fn rollout_steps_per_second(&self) -> f64 {
         let steps = (self.times.len() - 1) as f64;
         let runs = std::iter::once(&self.main).chain(self.baseline.as_ref());
-        let (work, secs) = runs.fold((0.0, 0.0), |(w, s), r| (w + r.metrics.rollouts as f64 * steps, s + r.wall_seconds));
+        let (work, secs) = runs.fold((0.0, 0.0), |(w, s), r| {
+            (w + r.metrics.rollouts as f64 * steps, s + r.wall_seconds)
+        });
         if secs > 0.0 { work / secs } else { 0.0 }
     }
 }
@@ -95,10 +97,21 @@ impl Progress for Silent {}
 
 /// Learns the ProMP of the demonstrations' positions on the configured basis.
 pub fn fit_promp(config: &Config, demos: &Demonstrations) -> Result<Promp, Error> {
-    let basis = Basis::uniform(config.promp.basis, config.promp.width, demos.times[demos.times.len() - 1]);
-    let trajs: Vec<Vec<Vec<f64>>> =
-        (0..demos.demos.len()).map(|j| (0..demos.dof).map(|i| demos.positions(j, i)).collect()).collect();
-    Ok(Promp::fit(&trajs, &demos.times, basis, config.promp.ridge, config.promp.obs_noise)?)
+    let basis = Basis::uniform(
+        config.promp.basis,
+        config.promp.width,
+        demos.times[demos.times.len() - 1],
+    );
+    let trajs: Vec<Vec<Vec<f64>>> = (0..demos.demos.len())
+        .map(|j| (0..demos.dof).map(|i| demos.positions(j, i)).collect())
+        .collect();
+    Ok(Promp::fit(
+        &trajs,
+        &demos.times,
+        basis,
+        config.promp.ridge,
+        config.promp.obs_noise,
+    )?)
 }
 
 /// Generates the configured demonstrations.
@@ -117,12 +130,18 @@ pub fn generate_demos(config: &Config, system: &System) -> Demonstrations {
 }
 
 /// Builds the configured dynamics model from the demonstrations.
-pub fn build_model(config: &Config, system: &System, demos: &Demonstrations) -> Result<Model, Error> {
+pub fn build_model(
+    config: &Config,
+    system: &System,
+    demos: &Demonstrations,
+) -> Result<Model, Error> {
     let reg = config.model.regression();
     Ok(match config.model.kind {
         ModelKind::Analytic => Model::Analytic(AnalyticModel::new(system.clone())),
         ModelKind::Linear => Model::Global(GlobalModel::fit(system.dof(), &demos.samples(), &reg)?),
-        ModelKind::Weighted => Model::Weighted(WeightedModel::fit(system.dof(), &demos.samples(), &reg)?),
+        ModelKind::Weighted => {
+            Model::Weighted(WeightedModel::fit(system.dof(), &demos.samples(), &reg)?)
+        }
     })
 }
 
@@ -138,27 +157,48 @@ pub fn batch_eval(config: &Config, progress: &dyn Progress) -> Result<Evaluation
     let terms = TimeTerms::new(&promp, steps, config.time.dt)?;
     let dof = system.dof();
     let (state_mean, state_std) = promp.state_marginals(&times);
-    let learned_mean: Vec<Vec<f64>> = state_mean.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();
-    let learned_std: Vec<Vec<f64>> = state_std.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();
-    let bounds: Vec<f64> = (0..dof).map(|i| 5.0 * learned_std.iter().map(|s| s[i]).fold(0.0, f64::max)).collect();
+    let learned_mean: Vec<Vec<f64>> = state_mean
+        .iter()
+        .map(|r| (0..dof).map(|i| r[2 * i]).collect())
+        .collect();
+    let learned_std: Vec<Vec<f64>> = state_std
+        .iter()
+        .map(|r| (0..dof).map(|i| r[2 * i]).collect())
+        .collect();
+    let bounds: Vec<f64> = (0..dof)
+        .map(|i| 5.0 * learned_std.iter().map(|s| s[i]).fold(0.0, f64::max))
+        .collect();
 
     let resolved = config.resolved();
     let clip_limits = if config.control.clip {
         let motor = Promp::fit(
-            &(0..demos.demos.len()).map(|j| (0..dof).map(|i| demos.controls(j, i)).collect()).collect::<Vec<_>>(),
+            &(0..demos.demos.len())
+                .map(|j| (0..dof).map(|i| demos.controls(j, i)).collect())
+                .collect::<Vec<_>>(),
             &times,
             promp.basis.clone(),
             config.promp.ridge,
             0.0,
         )?;
-        Some(clip::rate_limits(&motor, &times, config.control.clip_quantile))
+        Some(clip::rate_limits(
+            &motor,
+            &times,
+            config.control.clip_quantile,
+        ))
     } else {
         None
     };
-    let control = ControlSettings { pd: config.control.pd.then_some(resolved.pd_gains), clip: clip_limits.clone() };
+    let control = ControlSettings {
+        law: config.control.law,
+        pd: config.control.pd.then_some(resolved.pd_gains),
+        clip: clip_limits.clone(),
+    };
     let mut model = build_model(config, &system, &demos)?;
     let learned = model.is_learned();
-    let record = config.output.csv_rollouts.max(config.output.figure_rollouts);
+    let record = config
+        .output
+        .csv_rollouts
+        .max(config.output.figure_rollouts);
     let n = config.rollouts.n;
     progress.start(if learned { 2 * n as u64 } else { n as u64 });
 
@@ -171,14 +211,48 @@ pub fn batch_eval(config: &Config, progress: &dyn Progress) -> Result<Evaluation
         bounds: &bounds,
         measure_prediction: learned,
     };
-    let batch = if config.rollouts.online { config.rollouts.online_batch } else { n };
-    let main = execute(&setup, &mut model, config.model.kind.name(), n, batch, config.rollouts.online, record, &learned_mean, &learned_std, progress)?;
+    let batch = if config.rollouts.online {
+        config.rollouts.online_batch
+    } else {
+        n
+    };
+    let main = execute(
+        &setup,
+        &mut model,
+        config.model.kind.name(),
+        n,
+        batch,
+        config.rollouts.online,
+        record,
+        &learned_mean,
+        &learned_std,
+        progress,
+    )?;
 
     let baseline = if learned {
-        let plain = ControlSettings { pd: None, clip: None };
-        let base_setup = RolloutSetup { control: &plain, measure_prediction: false, ..setup };
+        let plain = ControlSettings {
+            law: config.control.law,
+            pd: None,
+            clip: None,
+        };
+        let base_setup = RolloutSetup {
+            control: &plain,
+            measure_prediction: false,
+            ..setup
+        };
         let mut analytic = Model::Analytic(AnalyticModel::new(system.clone()));
-        Some(execute(&base_setup, &mut analytic, "analytic", n, n, false, record, &learned_mean, &learned_std, progress)?)
+        Some(execute(
+            &base_setup,
+            &mut analytic,
+            "analytic",
+            n,
+            n,
+            false,
+            record,
+            &learned_mean,
+            &learned_std,
+            progress,
+        )?)
     } else {
         None
     };
@@ -220,7 +294,12 @@ fn execute(
     let mut first = 0;
     while first < n {
         let count = batch.min(n - first);
-        let req = BatchRequest { first, count, record_below: record, collect_samples: online };
+        let req = BatchRequest {
+            first,
+            count,
+            record_below: record,
+            collect_samples: online,
+        };
         let out = engine.run_batch(setup, model, &req, &mut moments, &tick)?;
         if online {
             let mut sums = StatSums::default();

@@ -2,18 +2,22 @@
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
+use promp_rollout::Error;
 use promp_rollout::config::{Backend, Config, ModelKind, SystemKind};
 use promp_rollout::demo::Demonstrations;
 use promp_rollout::eval::{self, Progress};
 use promp_rollout::promp::{Basis, Promp};
 use promp_rollout::report::write_atomic;
 use promp_rollout::system::rk4;
-use promp_rollout::Error;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "promp-rollout", version, about = "Execute Probabilistic Movement Primitives with learned dynamics, in batches")]
+#[command(
+    name = "promp-rollout",
+    version,
+    about = "Execute Probabilistic Movement Primitives with learned dynamics, in batches"
+)]
 struct Cli {
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long, global = true)]
@@ -175,7 +179,10 @@ fn load(path: &Option<PathBuf>) -> Result<Config, Error> {
 }
 
 fn usage(key: &'static str, reason: &str) -> Error {
-    Error::Config(promp_rollout::config::ConfigError::Invalid { key, reason: reason.to_string() })
+    Error::Config(promp_rollout::config::ConfigError::Invalid {
+        key,
+        reason: reason.to_string(),
+    })
 }
 
 /// Progress bar on stderr; indicatif hides it when stderr is not a terminal.
@@ -185,8 +192,10 @@ impl Progress for Bar {
     fn start(&self, total: u64) {
         self.0.set_length(total);
         self.0.set_style(
-            ProgressStyle::with_template("{spinner} rollouts {bar:40} {pos}/{len} [{elapsed_precise}, eta {eta}]")
-                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            ProgressStyle::with_template(
+                "{spinner} rollouts {bar:40} {pos}/{len} [{elapsed_precise}, eta {eta}]",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
     }
     fn inc(&self, n: u64) {
@@ -248,7 +257,11 @@ fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
     bar.0.finish_and_clear();
     let written = ev.write_outputs(std::path::Path::new(&c.output.dir))?;
     if a.json {
-        println!("{}", serde_json::to_string(&ev.summary()).map_err(|e| promp_rollout::report::ReportError::Json(e.to_string()))?);
+        println!(
+            "{}",
+            serde_json::to_string(&ev.summary())
+                .map_err(|e| promp_rollout::report::ReportError::Json(e.to_string()))?
+        );
     } else {
         print!("{}", ev.table());
         let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
@@ -272,10 +285,16 @@ fn simulate(a: SimulateArgs) -> Result<(), Error> {
     let sys = c.build_system();
     let (n, d) = (sys.state_dim(), sys.dof());
     if a.state.len() != n {
-        return Err(usage("--state", &format!("{} needs {n} values q1,dq1,…", c.system.kind.name())));
+        return Err(usage(
+            "--state",
+            &format!("{} needs {n} values q1,dq1,…", c.system.kind.name()),
+        ));
     }
     if a.torque.len() != d {
-        return Err(usage("--torque", &format!("{} needs {d} values", c.system.kind.name())));
+        return Err(usage(
+            "--torque",
+            &format!("{} needs {d} values", c.system.kind.name()),
+        ));
     }
     if a.state.iter().chain(&a.torque).any(|v| !v.is_finite()) {
         return Err(usage("--state/--torque", "values must be finite"));
@@ -317,7 +336,12 @@ fn demos(a: DemosArgs) -> Result<(), Error> {
     let sys = c.build_system();
     let demos = eval::generate_demos(&c, &sys);
     write_atomic(&a.out, demos.to_csv().as_bytes())?;
-    eprintln!("wrote {} demonstrations of {} to {}", a.n, c.system.kind.name(), a.out.display());
+    eprintln!(
+        "wrote {} demonstrations of {} to {}",
+        a.n,
+        c.system.kind.name(),
+        a.out.display()
+    );
     Ok(())
 }
 
@@ -338,20 +362,38 @@ fn fit(a: FitArgs) -> Result<(), Error> {
     c.validate()?;
     let demos = Demonstrations::read_csv(&a.demos)?;
     let duration = demos.times[demos.times.len() - 1];
-    let trajs: Vec<Vec<Vec<f64>>> =
-        (0..demos.demos.len()).map(|j| (0..demos.dof).map(|i| demos.positions(j, i)).collect()).collect();
-    let promp = Promp::fit(&trajs, &demos.times, Basis::uniform(c.promp.basis, c.promp.width, duration), c.promp.ridge, c.promp.obs_noise)?;
+    let trajs: Vec<Vec<Vec<f64>>> = (0..demos.demos.len())
+        .map(|j| (0..demos.dof).map(|i| demos.positions(j, i)).collect())
+        .collect();
+    let promp = Promp::fit(
+        &trajs,
+        &demos.times,
+        Basis::uniform(c.promp.basis, c.promp.width, duration),
+        c.promp.ridge,
+        c.promp.obs_noise,
+    )?;
     let json = serde_json::to_string_pretty(&promp.to_json(&demos.times, c.promp.ridge))
         .map_err(|e| promp_rollout::report::ReportError::Json(e.to_string()))?;
     write_atomic(&a.out, json.as_bytes())?;
-    eprintln!("fitted a ProMP ({} joints, {} demos, M = {}) to {}", demos.dof, demos.demos.len(), c.promp.basis, a.out.display());
+    eprintln!(
+        "fitted a ProMP ({} joints, {} demos, M = {}) to {}",
+        demos.dof,
+        demos.demos.len(),
+        c.promp.basis,
+        a.out.display()
+    );
     Ok(())
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     if let Some(t) = cli.threads {
-        if t == 0 || rayon::ThreadPoolBuilder::new().num_threads(t).build_global().is_err() {
+        if t == 0
+            || rayon::ThreadPoolBuilder::new()
+                .num_threads(t)
+                .build_global()
+                .is_err()
+        {
             eprintln!("error: --threads must be at least 1");
             return ExitCode::from(2);
         }

@@ -11,7 +11,12 @@ use crate::system::MAX_STATE;
 
 /// Writes `u_MB` (D entries) for the state `y` (n = 2D entries).
 #[inline]
-pub fn model_based_signal<T: Real>(step: &StepTerms<T>, local: &LocalModel<T>, y: &[T], u_mb: &mut [T]) {
+pub fn model_based_signal<T: Real>(
+    step: &StepTerms<T>,
+    local: &LocalModel<T>,
+    y: &[T],
+    u_mb: &mut [T],
+) {
     let n = step.n;
     let mut dev = [T::zero(); MAX_STATE];
     for i in 0..n {
@@ -28,6 +33,47 @@ pub fn model_based_signal<T: Real>(step: &StepTerms<T>, local: &LocalModel<T>, y
         v[i] = acc;
     }
     apply_pinv(local, &v[..n], u_mb);
+}
+
+/// The discrete-time variant (an extension, not in the thesis; `control.law = "discrete"`),
+/// step 1: the ProMP's conditional mean of the next state, `y* = μ_{k+1} + H_k (y − μ_k)`,
+/// written to `target`, and the point `(y + y*)/2` where the model should be queried,
+/// written to `query`.
+#[inline]
+pub fn discrete_target<T: Real>(step: &StepTerms<T>, y: &[T], target: &mut [T], query: &mut [T]) {
+    let n = step.n;
+    let mut dev = [T::zero(); MAX_STATE];
+    for i in 0..n {
+        dev[i] = y[i] - step.mu[i];
+    }
+    let half = T::of(0.5);
+    for i in 0..n {
+        let mut acc = step.mu_next[i];
+        let row = &step.cond[i * n..(i + 1) * n];
+        for j in 0..n {
+            acc += row[j] * dev[j];
+        }
+        target[i] = acc;
+        query[i] = half * (y[i] + acc);
+    }
+}
+
+/// Step 2: `u = B⁺ ((y* − y)/dt − h)` with `B⁺`, `h` of the model at the mid-step query.
+///
+/// The held signal then makes the step's *average* derivative hit `(y* − y)/dt`: with an
+/// exact linear model it propagates mean and covariance of the actuated coordinates exactly
+/// at any dt, and querying the model at the midpoint cancels the first-order error of a
+/// state-dependent drift (gravity) that the continuous law, evaluated at `y_k` and held,
+/// accumulates into a mean bias of order dt. As `dt → 0` it tends to the continuous law,
+/// since `(μ_{k+1} − μ_k)/dt → μ̇_k` and `(H_k − I)/dt → G_k`.
+#[inline]
+pub fn discrete_signal<T: Real>(local: &LocalModel<T>, y: &[T], target: &[T], dt: T, u: &mut [T]) {
+    let n = local.n;
+    let mut v = [T::zero(); MAX_STATE];
+    for i in 0..n {
+        v[i] = (target[i] - y[i]) / dt - local.h[i];
+    }
+    apply_pinv(local, &v[..n], u);
 }
 
 /// Motor noise `ε = B⁺ L_k ξ` (D entries) from `n` standard normals `ξ`:
@@ -69,7 +115,10 @@ mod tests {
     struct Lcg(u64);
     impl Lcg {
         fn next(&mut self) -> f64 {
-            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
         }
         fn matrix(&mut self, r: usize, c: usize) -> DMatrix<f64> {
@@ -85,7 +134,8 @@ mod tests {
             let n = 2 * d;
             for _ in 0..50 {
                 let a = rng.matrix(n, n) * 3.0;
-                let b = rng.matrix(n, d) + DMatrix::from_fn(n, d, |i, j| if i == 2 * j + 1 { 2.0 } else { 0.0 });
+                let b = rng.matrix(n, d)
+                    + DMatrix::from_fn(n, d, |i, j| if i == 2 * j + 1 { 2.0 } else { 0.0 });
                 let c = DVector::from_fn(n, |_, _| rng.next());
                 let r = rng.matrix(n, n);
                 let sigma = &r * r.transpose() + DMatrix::identity(n, n) * 0.5;
@@ -114,7 +164,15 @@ mod tests {
                 let (gf, zeros) = (flat(&g), vec![0.0; n * n]);
                 let mu_v: Vec<f64> = mu.iter().cloned().collect();
                 let mu_dot_v: Vec<f64> = mu_dot.iter().cloned().collect();
-                let step = StepTerms { n, mu: &mu_v, mu_next: &mu_v, mu_dot: &mu_dot_v, gain: &gf, cond: &zeros, noise: &zeros };
+                let step = StepTerms {
+                    n,
+                    mu: &mu_v,
+                    mu_next: &mu_v,
+                    mu_dot: &mu_dot_v,
+                    gain: &gf,
+                    cond: &zeros,
+                    noise: &zeros,
+                };
                 let mut local = LocalModel::<f64>::new(d);
                 local.b[..n * d].copy_from_slice(&flat(&b));
                 local.b_pinv[..n * d].copy_from_slice(&flat(&b_pinv));
@@ -124,8 +182,18 @@ mod tests {
 
                 let scale = thesis.amax().max(1e-3);
                 for j in 0..d {
-                    assert!((u[j] - thesis[j]).abs() < 1e-9 * scale, "d={d}: {} vs K y + k = {}", u[j], thesis[j]);
-                    assert!((u[j] - altered[j]).abs() < 1e-9 * scale, "d={d}: {} vs K* y + k* = {}", u[j], altered[j]);
+                    assert!(
+                        (u[j] - thesis[j]).abs() < 1e-9 * scale,
+                        "d={d}: {} vs K y + k = {}",
+                        u[j],
+                        thesis[j]
+                    );
+                    assert!(
+                        (u[j] - altered[j]).abs() < 1e-9 * scale,
+                        "d={d}: {} vs K* y + k* = {}",
+                        u[j],
+                        altered[j]
+                    );
                 }
             }
         }
@@ -137,7 +205,15 @@ mod tests {
         let l = [2.0, 0.0, 1.0, 3.0];
         let zeros = [0.0; 4];
         let z2 = [0.0; 2];
-        let step = StepTerms { n, mu: &z2, mu_next: &z2, mu_dot: &z2, gain: &zeros, cond: &zeros, noise: &l };
+        let step = StepTerms {
+            n,
+            mu: &z2,
+            mu_next: &z2,
+            mu_dot: &z2,
+            gain: &zeros,
+            cond: &zeros,
+            noise: &l,
+        };
         let mut local = LocalModel::<f64>::new(1);
         local.b_pinv[..2].copy_from_slice(&[0.5, 2.0]);
         let mut eps = [0.0];

@@ -12,11 +12,13 @@ pub mod terms;
 
 pub use terms::TimeTerms;
 
-use crate::config::Gains;
+use crate::config::{Gains, LawKind};
 
 /// Which corrective actions run beside the model-based law.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ControlSettings {
+    /// Which model-based law runs (DESIGN §4's continuous-time law by default).
+    pub law: LawKind,
     /// PD backup gains, when the backup is on.
     pub pd: Option<Gains>,
     /// Rate limit per joint (units of u per second), when clipping is on.

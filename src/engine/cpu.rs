@@ -1,13 +1,16 @@
 //! The CPU engine: rollouts in parallel (rayon), each stepped on the stack, generic over
 //! the scalar (`f64` reference, `f32` mirror of the shaders).
 
-use super::{BatchOutput, BatchRequest, Engine, EngineError, RolloutOutcome, RolloutSetup, Trajectory};
-use crate::control::{clip, law, pd, TimeTerms};
-use crate::metrics::{ChunkAccum, Moments, StatSums, CHUNK};
+use super::{
+    BatchOutput, BatchRequest, Engine, EngineError, RolloutOutcome, RolloutSetup, Trajectory,
+};
+use crate::config::LawKind;
+use crate::control::{TimeTerms, clip, law, pd};
+use crate::metrics::{CHUNK, ChunkAccum, Moments, StatSums};
 use crate::model::{DynamicsModel, LocalModel, Model, Sample};
 use crate::rng::Stream;
 use crate::scalar::Real;
-use crate::system::{rk4, MAX_LINKS, MAX_STATE};
+use crate::system::{MAX_LINKS, MAX_STATE, rk4};
 use rayon::prelude::*;
 
 /// Batched rollouts on the CPU in the scalar `T`.
@@ -19,12 +22,18 @@ pub struct CpuEngine<T: Real> {
 impl<T: Real> CpuEngine<T> {
     /// Converts the per-time terms to `T` once for the whole run.
     pub fn new(terms: &TimeTerms<f64>) -> Self {
-        Self { terms: terms.cast(), done: 0 }
+        Self {
+            terms: terms.cast(),
+            done: 0,
+        }
     }
 }
 
 fn norm<T: Real>(v: &[T]) -> f64 {
-    v.iter().map(|x| x.to_f64() * x.to_f64()).sum::<f64>().sqrt()
+    v.iter()
+        .map(|x| x.to_f64() * x.to_f64())
+        .sum::<f64>()
+        .sqrt()
 }
 
 /// Ratio with a 0/0 guard: steps where the denominator vanishes count as 0.
@@ -45,13 +54,19 @@ where
     Model: DynamicsModel<T>,
 {
     /// Runs rollout `r`; records into `traj` and `samples` when given.
-    fn rollout(&mut self, r: usize, mut traj: Option<&mut Trajectory>, mut samples: Option<&mut Vec<Sample>>) -> RolloutOutcome {
+    fn rollout(
+        &mut self,
+        r: usize,
+        mut traj: Option<&mut Trajectory>,
+        mut samples: Option<&mut Vec<Sample>>,
+    ) -> RolloutOutcome {
         let s = self.setup;
         let terms = self.terms;
         let (n, d) = (terms.n, terms.n / 2);
         let steps = terms.steps;
         let dt = terms.dt;
         let rng = s.rng;
+        let dt_t = T::of(dt);
         let ru = r as u32;
 
         // y_0 = μ_0 + L_0 z.
@@ -67,12 +82,24 @@ where
         }
         let mut mu_c = y;
         let mut local = LocalModel::<T>::new(d);
-        let (mut u_mb, mut u_c, mut u_c_prev, mut u_pd, mut eps, mut u) =
-            ([T::zero(); MAX_LINKS], [T::zero(); MAX_LINKS], [T::zero(); MAX_LINKS], [T::zero(); MAX_LINKS], [T::zero(); MAX_LINKS], [T::zero(); MAX_LINKS]);
-        let max_step: Vec<T> = s.control.clip.as_ref().map(|l| l.iter().map(|x| T::of(x * dt)).collect()).unwrap_or_default();
+        let (mut u_mb, mut u_c, mut u_c_prev, mut u_pd, mut eps, mut u) = (
+            [T::zero(); MAX_LINKS],
+            [T::zero(); MAX_LINKS],
+            [T::zero(); MAX_LINKS],
+            [T::zero(); MAX_LINKS],
+            [T::zero(); MAX_LINKS],
+            [T::zero(); MAX_LINKS],
+        );
+        let max_step: Vec<T> = s
+            .control
+            .clip
+            .as_ref()
+            .map(|l| l.iter().map(|x| T::of(x * dt)).collect())
+            .unwrap_or_default();
         let mut stats = StatSums::default();
         let mut diverged = false;
-        let mut y_prev = [T::zero(); MAX_STATE];
+        // Where the model was queried this step (y_k, or the mid-step point of the discrete law).
+        let (mut query, mut target) = ([T::zero(); MAX_STATE], [T::zero(); MAX_STATE]);
 
         for k in 0..steps {
             // Divergence test on y_k (DESIGN §5).
@@ -93,8 +120,18 @@ where
                 break;
             }
             let step = terms.step(k);
-            DynamicsModel::<T>::local_model(self.model, &y[..n], &mut local);
-            law::model_based_signal(&step, &local, &y[..n], &mut u_mb[..d]);
+            match s.control.law {
+                LawKind::Continuous => {
+                    query = y;
+                    DynamicsModel::<T>::local_model(self.model, &y[..n], &mut local);
+                    law::model_based_signal(&step, &local, &y[..n], &mut u_mb[..d]);
+                }
+                LawKind::Discrete => {
+                    law::discrete_target(&step, &y[..n], &mut target[..n], &mut query[..n]);
+                    DynamicsModel::<T>::local_model(self.model, &query[..n], &mut local);
+                    law::discrete_signal(&local, &y[..n], &target[..n], dt_t, &mut u_mb[..d]);
+                }
+            }
             if k > 0 && !max_step.is_empty() {
                 clip::rate_clip(&u_c_prev[..d], &u_mb[..d], &max_step, &mut u_c[..d]);
             } else {
@@ -110,12 +147,15 @@ where
                 u[j] = u_c[j] + u_pd[j] + eps[j];
             }
             let (n_pd, n_mb) = (norm(&u_pd[..d]), norm(&u_mb[..d]));
-            let n_clip = (0..d).map(|j| (u_c[j] - u_mb[j]).to_f64().powi(2)).sum::<f64>().sqrt();
+            let n_clip = (0..d)
+                .map(|j| (u_c[j] - u_mb[j]).to_f64().powi(2))
+                .sum::<f64>()
+                .sqrt();
             stats.pd_share += ratio(n_pd, n_pd + n_mb);
             stats.clipped += ratio(n_clip, n_mb);
             stats.control_steps += 1;
 
-            y_prev = y;
+            let y_prev = y;
             rk4(s.system, &mut y[..n], &u[..d], dt, s.substeps);
 
             if s.measure_prediction || samples.is_some() {
@@ -123,7 +163,8 @@ where
                 let uf: Vec<f64> = u[..d].iter().map(|v| v.to_f64()).collect();
                 let ydot: Vec<f64> = (0..n).map(|i| (y[i].to_f64() - yp[i]) / dt).collect();
                 if s.measure_prediction {
-                    prediction_errors(s, &local, &yp, &uf, &ydot, &mut stats);
+                    let yq: Vec<f64> = query[..n].iter().map(|v| v.to_f64()).collect();
+                    prediction_errors(s, &local, &yq, &uf, &ydot, &mut stats);
                 }
                 if let Some(out) = samples.as_deref_mut() {
                     if ydot.iter().chain(&uf).all(|v| v.is_finite()) {
@@ -141,7 +182,6 @@ where
             }
             u_c_prev = u_c;
         }
-        let _ = y_prev;
         if let Some(t) = traj {
             t.diverged = diverged;
         }
@@ -150,7 +190,14 @@ where
 }
 
 /// Adds the three DESIGN §5 prediction errors of step `(y, u) → ẏ_obs` to `stats`.
-fn prediction_errors<T: Real>(s: &RolloutSetup, local: &LocalModel<T>, y: &[f64], u: &[f64], ydot_obs: &[f64], stats: &mut StatSums) {
+fn prediction_errors<T: Real>(
+    s: &RolloutSetup,
+    local: &LocalModel<T>,
+    y: &[f64],
+    u: &[f64],
+    ydot_obs: &[f64],
+    stats: &mut StatSums,
+) {
     let (n, d) = (local.n, local.d);
     let truth = s.system.linearise(y, u);
     let mut pred = vec![0.0; n];
@@ -192,7 +239,11 @@ where
     ) -> Result<BatchOutput, EngineError> {
         let (first, end) = (req.first, req.first + req.count);
         if first != self.done || req.count == 0 {
-            return Err(EngineError::OutOfOrder { first, end, done: self.done });
+            return Err(EngineError::OutOfOrder {
+                first,
+                end,
+                done: self.done,
+            });
         }
         let terms = &self.terms;
         let (n, d, steps) = (terms.n, terms.n / 2, terms.steps);
@@ -204,7 +255,12 @@ where
                 let c = c0 + ci;
                 let lo = first.max(c * CHUNK);
                 let hi = end.min((c + 1) * CHUNK);
-                let mut worker = Worker { setup, terms, model, deviations: vec![0.0; steps * d] };
+                let mut worker = Worker {
+                    setup,
+                    terms,
+                    model,
+                    deviations: vec![0.0; steps * d],
+                };
                 let mut out = BatchOutput::default();
                 for r in lo..hi {
                     let mut traj = (r < req.record_below).then(|| Trajectory {

@@ -87,13 +87,21 @@ pub struct Sample {
 /// Errors of model learning.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ModelError {
-    #[error("weighted regression needs K + 1 = {needed} samples but only {have} are available (lower model.neighbours or add demonstrations)")]
+    #[error(
+        "weighted regression needs K + 1 = {needed} samples but only {have} are available (lower model.neighbours or add demonstrations)"
+    )]
     TooFewSamples { needed: usize, have: usize },
     #[error("sample {index} is not finite")]
     NonFiniteSample { index: usize },
     #[error("sample {index} has dimension {got}, expected {expected}")]
-    DimensionMismatch { index: usize, got: usize, expected: usize },
-    #[error("the regression's normal equations are not positive definite (prior precision must be > 0)")]
+    DimensionMismatch {
+        index: usize,
+        got: usize,
+        expected: usize,
+    },
+    #[error(
+        "the regression's normal equations are not positive definite (prior precision must be > 0)"
+    )]
     NotPositiveDefinite,
 }
 

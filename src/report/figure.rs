@@ -17,7 +17,11 @@ fn fig_err<E: std::fmt::Display>(e: E) -> ReportError {
 
 /// Colour of a run: blue for the analytic model, green for a learned one.
 fn colour(run: &Run) -> RGBColor {
-    if run.model == "analytic" { ANALYTIC } else { MODEL }
+    if run.model == "analytic" {
+        ANALYTIC
+    } else {
+        MODEL
+    }
 }
 
 /// One panel per joint: positions over time.
@@ -25,7 +29,11 @@ pub fn distribution_svg(ev: &Evaluation) -> Result<String, ReportError> {
     let d = ev.dof;
     let times = &ev.times;
     let t_end = times[times.len() - 1];
-    let runs: Vec<&Run> = ev.baseline.iter().chain(std::iter::once(&ev.main)).collect();
+    let runs: Vec<&Run> = ev
+        .baseline
+        .iter()
+        .chain(std::iter::once(&ev.main))
+        .collect();
     let n_single = ev.config.output.figure_rollouts;
     let mut svg = String::new();
     {
@@ -34,7 +42,11 @@ pub fn distribution_svg(ev: &Evaluation) -> Result<String, ReportError> {
         let panels = root.split_evenly((d, 1));
         for (i, area) in panels.iter().enumerate() {
             let band = |mean: &[Vec<f64>], std: &[Vec<f64>], sign: f64| -> Vec<(f64, f64)> {
-                times.iter().enumerate().map(|(k, &t)| (t, mean[k][i] + sign * 2.0 * std[k][i])).collect()
+                times
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &t)| (t, mean[k][i] + sign * 2.0 * std[k][i]))
+                    .collect()
             };
             // y range from the learned band, widened to include reproduced bands (finite only).
             let mut lo = f64::INFINITY;
@@ -45,7 +57,9 @@ pub fn distribution_svg(ev: &Evaluation) -> Result<String, ReportError> {
                     hi = hi.max(v);
                 }
             };
-            for (m, s) in std::iter::once((&ev.learned_mean, &ev.learned_std)).chain(runs.iter().map(|r| (&r.metrics.mean, &r.metrics.std))) {
+            for (m, s) in std::iter::once((&ev.learned_mean, &ev.learned_std))
+                .chain(runs.iter().map(|r| (&r.metrics.mean, &r.metrics.std)))
+            {
                 for k in 0..times.len() {
                     widen(m[k][i] - 2.0 * s[k][i]);
                     widen(m[k][i] + 2.0 * s[k][i]);
@@ -57,27 +71,60 @@ pub fn distribution_svg(ev: &Evaluation) -> Result<String, ReportError> {
             let pad = 0.1 * (hi - lo).max(1e-3);
             let (lo, hi) = (lo - pad, hi + pad);
             let mut chart = ChartBuilder::on(area)
-                .caption(format!("joint {} — {} ({} rollouts)", i + 1, ev.config.system.kind.name(), ev.config.rollouts.n), ("sans-serif", 18))
+                .caption(
+                    format!(
+                        "joint {} — {} ({} rollouts)",
+                        i + 1,
+                        ev.config.system.kind.name(),
+                        ev.config.rollouts.n
+                    ),
+                    ("sans-serif", 18),
+                )
                 .margin(12)
                 .x_label_area_size(35)
                 .y_label_area_size(60)
                 .build_cartesian_2d(0.0..t_end, lo..hi)
                 .map_err(fig_err)?;
-            chart.configure_mesh().x_desc("t [s]").y_desc(format!("q{} [rad]", i + 1)).draw().map_err(fig_err)?;
+            chart
+                .configure_mesh()
+                .x_desc("t [s]")
+                .y_desc(format!("q{} [rad]", i + 1))
+                .draw()
+                .map_err(fig_err)?;
 
-            let mut draw_dist = |mean: &[Vec<f64>], std: &[Vec<f64>], c: RGBColor, label: String| -> Result<(), ReportError> {
+            let mut draw_dist = |mean: &[Vec<f64>],
+                                 std: &[Vec<f64>],
+                                 c: RGBColor,
+                                 label: String|
+             -> Result<(), ReportError> {
                 let mut poly = band(mean, std, 1.0);
                 poly.extend(band(mean, std, -1.0).into_iter().rev());
                 poly.retain(|p| p.1.is_finite());
-                chart.draw_series(std::iter::once(Polygon::new(poly, c.mix(0.15)))).map_err(fig_err)?;
                 chart
-                    .draw_series(LineSeries::new(times.iter().enumerate().map(|(k, &t)| (t, mean[k][i])).filter(|p| p.1.is_finite()), c.stroke_width(2)))
+                    .draw_series(std::iter::once(Polygon::new(poly, c.mix(0.15))))
+                    .map_err(fig_err)?;
+                chart
+                    .draw_series(LineSeries::new(
+                        times
+                            .iter()
+                            .enumerate()
+                            .map(|(k, &t)| (t, mean[k][i]))
+                            .filter(|p| p.1.is_finite()),
+                        c.stroke_width(2),
+                    ))
                     .map_err(fig_err)?
                     .label(label)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                    });
                 Ok(())
             };
-            draw_dist(&ev.learned_mean, &ev.learned_std, LEARNED, "learned ProMP (mean ± 2σ)".into())?;
+            draw_dist(
+                &ev.learned_mean,
+                &ev.learned_std,
+                LEARNED,
+                "learned ProMP (mean ± 2σ)".into(),
+            )?;
             for r in &runs {
                 let label = format!("{} model (mean ± 2σ)", r.model);
                 draw_dist(&r.metrics.mean, &r.metrics.std, colour(r), label)?;
@@ -85,8 +132,14 @@ pub fn distribution_svg(ev: &Evaluation) -> Result<String, ReportError> {
             for r in &runs {
                 let c = colour(r);
                 for tr in r.trajectories.iter().take(n_single) {
-                    let pts = times.iter().enumerate().map(|(k, &t)| (t, tr.states[k * 2 * d + 2 * i])).filter(|p| p.1.is_finite() && p.1 >= lo && p.1 <= hi);
-                    chart.draw_series(LineSeries::new(pts, c.mix(0.5).stroke_width(1))).map_err(fig_err)?;
+                    let pts = times
+                        .iter()
+                        .enumerate()
+                        .map(|(k, &t)| (t, tr.states[k * 2 * d + 2 * i]))
+                        .filter(|p| p.1.is_finite() && p.1 >= lo && p.1 <= hi);
+                    chart
+                        .draw_series(LineSeries::new(pts, c.mix(0.5).stroke_width(1)))
+                        .map_err(fig_err)?;
                 }
             }
             chart
@@ -116,7 +169,14 @@ pub fn learning_curve_svg(curve: &[CurvePoint]) -> Result<String, ReportError> {
         ];
         let x_max = curve.last().map_or(1, |p| p.rollouts_done) as f64;
         for (area, (name, get)) in panels.iter().zip(series) {
-            let pts: Vec<(f64, f64)> = curve.iter().filter_map(|p| get(p).filter(|v| v.is_finite()).map(|v| (p.rollouts_done as f64, v))).collect();
+            let pts: Vec<(f64, f64)> = curve
+                .iter()
+                .filter_map(|p| {
+                    get(p)
+                        .filter(|v| v.is_finite())
+                        .map(|v| (p.rollouts_done as f64, v))
+                })
+                .collect();
             let hi = pts.iter().map(|p| p.1).fold(0.0, f64::max).max(1e-6) * 1.1;
             let mut chart = ChartBuilder::on(area)
                 .caption(name, ("sans-serif", 18))
@@ -125,8 +185,14 @@ pub fn learning_curve_svg(curve: &[CurvePoint]) -> Result<String, ReportError> {
                 .y_label_area_size(60)
                 .build_cartesian_2d(0.0..x_max, 0.0..hi)
                 .map_err(fig_err)?;
-            chart.configure_mesh().x_desc("executed rollouts").draw().map_err(fig_err)?;
-            chart.draw_series(LineSeries::new(pts, MODEL.stroke_width(2))).map_err(fig_err)?;
+            chart
+                .configure_mesh()
+                .x_desc("executed rollouts")
+                .draw()
+                .map_err(fig_err)?;
+            chart
+                .draw_series(LineSeries::new(pts, MODEL.stroke_width(2)))
+                .map_err(fig_err)?;
         }
         root.present().map_err(fig_err)?;
     }

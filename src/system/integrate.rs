@@ -1,6 +1,6 @@
 //! Classical fourth-order Runge–Kutta with the control held over the step (DESIGN §3).
 
-use super::{System, MAX_STATE};
+use super::{MAX_STATE, System};
 use crate::scalar::Real;
 
 /// Advances `y` by `dt` seconds in `substeps` RK4 substeps with `u` held constant.
@@ -12,8 +12,13 @@ pub fn rk4<T: Real>(sys: &System, y: &mut [T], u: &[T], dt: f64, substeps: usize
     let half = T::of(0.5) * h;
     let sixth = h / T::of(6.0);
     let two = T::of(2.0);
-    let (mut k1, mut k2, mut k3, mut k4, mut tmp) =
-        ([T::zero(); MAX_STATE], [T::zero(); MAX_STATE], [T::zero(); MAX_STATE], [T::zero(); MAX_STATE], [T::zero(); MAX_STATE]);
+    let (mut k1, mut k2, mut k3, mut k4, mut tmp) = (
+        [T::zero(); MAX_STATE],
+        [T::zero(); MAX_STATE],
+        [T::zero(); MAX_STATE],
+        [T::zero(); MAX_STATE],
+        [T::zero(); MAX_STATE],
+    );
     for _ in 0..substeps {
         sys.derivative(y, u, &mut k1[..n]);
         for i in 0..n {

@@ -1,0 +1,135 @@
+//! Statistical properties of whole `batch-eval` runs (fixed seeds).
+
+use promp_rollout::config::{Config, ModelKind, SystemKind};
+use promp_rollout::eval::{Evaluation, Silent, batch_eval};
+
+fn config(system: SystemKind, model: ModelKind, rollouts: usize) -> Config {
+    let mut c = Config::embedded();
+    c.system.kind = system;
+    c.model.kind = model;
+    c.control.pd = false;
+    c.control.clip = false;
+    c.rollouts.online = false;
+    c.rollouts.n = rollouts;
+    c
+}
+
+/// The summary without the wall-clock fields.
+fn numbers(ev: &Evaluation) -> serde_json::Value {
+    let mut v = serde_json::to_value(ev.summary()).unwrap();
+    let o = v.as_object_mut().unwrap();
+    o.remove("wall_seconds");
+    o.remove("rollout_steps_per_second");
+    v
+}
+
+fn in_pool<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(f)
+}
+
+#[test]
+fn same_seed_gives_identical_numbers_for_any_thread_count() {
+    let c = Config::embedded();
+    let one = in_pool(1, || batch_eval(&c, &Silent).unwrap());
+    let two = in_pool(2, || batch_eval(&c, &Silent).unwrap());
+    let three = in_pool(3, || batch_eval(&c, &Silent).unwrap());
+    assert_eq!(numbers(&one), numbers(&two));
+    assert_eq!(numbers(&one), numbers(&three));
+    assert_eq!(one.main.trajectories, two.main.trajectories);
+    // A different seed changes the numbers (the comparison above can fail).
+    let mut other = c.clone();
+    other.seed += 1;
+    assert_ne!(
+        numbers(&one)["dist_error"],
+        numbers(&batch_eval(&other, &Silent).unwrap())["dist_error"]
+    );
+}
+
+#[test]
+fn linear_system_with_analytic_model_reproduces() {
+    let ev = batch_eval(
+        &config(SystemKind::Linear, ModelKind::Analytic, 1000),
+        &Silent,
+    )
+    .unwrap();
+    let m = &ev.main.metrics;
+    eprintln!(
+        "linear analytic 1000 rollouts: dist_error {:?} max {:?} diverged {}",
+        m.dist_error, m.dist_error_max, m.diverged_fraction
+    );
+    // DESIGN §5 against a perfect baseline (dist_error 0): ≤ 0.15, and ≤ 2 % diverged.
+    assert!(m.diverged_fraction <= 0.02);
+    assert!(
+        m.dist_error.unwrap() <= 0.15,
+        "dist_error {:?}",
+        m.dist_error
+    );
+}
+
+#[test]
+fn pendulum_with_analytic_model_is_measured() {
+    let ev = batch_eval(
+        &config(SystemKind::Pendulum, ModelKind::Analytic, 1000),
+        &Silent,
+    )
+    .unwrap();
+    let m = &ev.main.metrics;
+    eprintln!(
+        "pendulum analytic 1000 rollouts: dist_error {:?} max {:?} diverged {}",
+        m.dist_error, m.dist_error_max, m.diverged_fraction
+    );
+    assert!(m.diverged_fraction <= 0.02);
+    assert!(m.dist_error.unwrap().is_finite());
+}
+
+#[test]
+fn smaller_control_step_reproduces_better() {
+    // The baseline's error comes from applying a continuous-time law over a finite dt.
+    let mut coarse = config(SystemKind::Pendulum, ModelKind::Analytic, 300);
+    coarse.time.dt = 0.01;
+    let mut fine = coarse.clone();
+    fine.time.dt = 0.0025;
+    fine.time.substeps = 3;
+    let e_coarse = batch_eval(&coarse, &Silent)
+        .unwrap()
+        .main
+        .metrics
+        .dist_error
+        .unwrap();
+    let e_fine = batch_eval(&fine, &Silent)
+        .unwrap()
+        .main
+        .metrics
+        .dist_error
+        .unwrap();
+    eprintln!("pendulum dist_error: dt 0.01 → {e_coarse:.3}, dt 0.0025 → {e_fine:.3}");
+    assert!(e_fine < 0.7 * e_coarse);
+}
+
+#[test]
+fn discrete_law_removes_most_of_the_baseline_error() {
+    use promp_rollout::config::LawKind;
+    for system in [SystemKind::Pendulum, SystemKind::DoublePendulum] {
+        let continuous = config(system, ModelKind::Analytic, 300);
+        let mut discrete = continuous.clone();
+        discrete.control.law = LawKind::Discrete;
+        let e_c = batch_eval(&continuous, &Silent)
+            .unwrap()
+            .main
+            .metrics
+            .dist_error
+            .unwrap();
+        let e_d = batch_eval(&discrete, &Silent)
+            .unwrap()
+            .main
+            .metrics
+            .dist_error
+            .unwrap();
+        eprintln!("{system:?}: dist_error continuous {e_c:.3}, discrete {e_d:.3}");
+        assert!(e_d < 0.5 * e_c, "{system:?}: {e_d} vs {e_c}");
+    }
+}

@@ -24,10 +24,7 @@ pub enum ConfigError {
 }
 
 fn invalid(key: &'static str, reason: impl Into<String>) -> ConfigError {
-    ConfigError::Invalid {
-        key,
-        reason: reason.into(),
-    }
+    ConfigError::Invalid { key, reason: reason.into() }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -254,21 +251,17 @@ impl Config {
 
     /// Parses `text` merged onto the embedded default. Does not validate.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let mut base: toml::Value = toml::from_str(DEFAULT_TOML)
-            .map_err(|e| ConfigError::Parse(format!("embedded default: {e}")))?;
-        let user: toml::Value =
-            toml::from_str(text).map_err(|e| ConfigError::Parse(one_line(&e.to_string())))?;
+        let mut base: toml::Value =
+            toml::from_str(DEFAULT_TOML).map_err(|e| ConfigError::Parse(format!("embedded default: {e}")))?;
+        let user: toml::Value = toml::from_str(text).map_err(|e| ConfigError::Parse(one_line(&e.to_string())))?;
         merge(&mut base, user);
-        base.try_into()
-            .map_err(|e: toml::de::Error| ConfigError::Parse(one_line(&e.to_string())))
+        base.try_into().map_err(|e: toml::de::Error| ConfigError::Parse(one_line(&e.to_string())))
     }
 
     /// Reads a TOML file merged onto the embedded default. Does not validate.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ConfigError::Read { path: path.display().to_string(), reason: e.to_string() })?;
         Self::from_toml_str(&text).map_err(|e| match e {
             ConfigError::Parse(m) => ConfigError::Parse(format!("{}: {m}", path.display())),
             other => other,
@@ -301,10 +294,7 @@ impl Config {
         }
         match (self.system.kind, &self.system.links) {
             (SystemKind::Chain, None) => {
-                return Err(invalid(
-                    "system.links",
-                    "kind = \"chain\" needs a list of links",
-                ));
+                return Err(invalid("system.links", "kind = \"chain\" needs a list of links"));
             }
             (SystemKind::Linear, Some(_)) => {
                 return Err(invalid("system.links", "the linear system has no links"));
@@ -313,19 +303,13 @@ impl Config {
         }
         if let Some(links) = &self.system.links {
             if links.is_empty() || links.len() > MAX_LINKS {
-                return Err(invalid(
-                    "system.links",
-                    format!("need 1 to {MAX_LINKS} links, got {}", links.len()),
-                ));
+                return Err(invalid("system.links", format!("need 1 to {MAX_LINKS} links, got {}", links.len())));
             }
             for l in links {
                 positive("system.links.mass", l.mass)?;
                 positive("system.links.length", l.length)?;
                 if !(l.damping.is_finite() && l.damping >= 0.0) {
-                    return Err(invalid(
-                        "system.links.damping",
-                        format!("must be >= 0, got {}", l.damping),
-                    ));
+                    return Err(invalid("system.links.damping", format!("must be >= 0, got {}", l.damping)));
                 }
             }
         }
@@ -345,11 +329,7 @@ impl Config {
         }
         let d = self.dof();
         let presets = presets(self.system.kind, d);
-        let via = self
-            .demos
-            .via_points
-            .as_ref()
-            .unwrap_or(&presets.via_points);
+        let via = self.demos.via_points.as_ref().unwrap_or(&presets.via_points);
         let noise = self.demos.via_noise.as_ref().unwrap_or(&presets.via_noise);
         if via.len() < 2 {
             return Err(invalid("demos.via_points", "need at least 2 via-points"));
@@ -357,10 +337,7 @@ impl Config {
         if let Some(row) = via.iter().find(|r| r.len() != d) {
             return Err(invalid(
                 "demos.via_points",
-                format!(
-                    "each via-point needs {d} values (one per joint), got {}",
-                    row.len()
-                ),
+                format!("each via-point needs {d} values (one per joint), got {}", row.len()),
             ));
         }
         if via.iter().flatten().any(|v| !v.is_finite()) {
@@ -369,23 +346,13 @@ impl Config {
         if noise.len() != via.len() {
             return Err(invalid(
                 "demos.via_noise",
-                format!(
-                    "need one value per via-point ({}), got {}",
-                    via.len(),
-                    noise.len()
-                ),
+                format!("need one value per via-point ({}), got {}", via.len(), noise.len()),
             ));
         }
         if noise.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
-            return Err(invalid(
-                "demos.via_noise",
-                "standard deviations must be >= 0",
-            ));
+            return Err(invalid("demos.via_noise", "standard deviations must be >= 0"));
         }
-        for (key, g) in [
-            ("demos.gains", self.demos.gains),
-            ("control.pd_gains", self.control.pd_gains),
-        ] {
+        for (key, g) in [("demos.gains", self.demos.gains), ("control.pd_gains", self.control.pd_gains)] {
             if let Some(g) = g {
                 if !(g.q.is_finite() && g.qd.is_finite() && g.q >= 0.0 && g.qd >= 0.0) {
                     return Err(invalid(key, "gains must be >= 0"));
@@ -423,10 +390,7 @@ impl Config {
             return Err(invalid("rollouts.online_batch", "must be at least 1"));
         }
         if self.rollouts.online && self.model.kind == ModelKind::Analytic {
-            return Err(invalid(
-                "rollouts.online",
-                "online learning needs a learned model (--model linear|weighted)",
-            ));
+            return Err(invalid("rollouts.online", "online learning needs a learned model (--model linear|weighted)"));
         }
         if self.output.dir.is_empty() {
             return Err(invalid("output.dir", "must not be empty"));
@@ -437,26 +401,12 @@ impl Config {
     /// The simulated system. Call after [`Config::validate`].
     pub fn build_system(&self) -> System {
         let g = self.system.gravity;
-        let rods = |n: usize, mass: f64, length: f64| {
-            vec![
-                Link {
-                    mass,
-                    length,
-                    damping: 0.0
-                };
-                n
-            ]
-        };
+        let rods = |n: usize, mass: f64, length: f64| vec![Link { mass, length, damping: 0.0 }; n];
         let links = match (&self.system.links, self.system.kind) {
             (_, SystemKind::Linear) => return System::Linear(LinearSystem::preset()),
-            (Some(links), _) => links
-                .iter()
-                .map(|l| Link {
-                    mass: l.mass,
-                    length: l.length,
-                    damping: l.damping,
-                })
-                .collect(),
+            (Some(links), _) => {
+                links.iter().map(|l| Link { mass: l.mass, length: l.length, damping: l.damping }).collect()
+            }
             (None, SystemKind::Pendulum) => rods(1, 0.2, 0.5),
             (None, SystemKind::DoublePendulum) => rods(2, 1.0, 1.0),
             (None, SystemKind::QuadPendulum) | (None, SystemKind::Chain) => rods(4, 1.0, 1.0),
@@ -495,11 +445,7 @@ pub fn presets(kind: SystemKind, dof: usize) -> Resolved {
     let shape = [0.0, 0.6, 1.0, 0.5, 0.2];
     let via_points = shape
         .iter()
-        .map(|s| {
-            (0..dof)
-                .map(|i| s * if i % 2 == 0 { 1.0 } else { -1.0 } / (1.0 + 0.5 * i as f64))
-                .collect()
-        })
+        .map(|s| (0..dof).map(|i| s * if i % 2 == 0 { 1.0 } else { -1.0 } / (1.0 + 0.5 * i as f64)).collect())
         .collect();
     let via_noise = vec![0.05, 0.1, 0.15, 0.1, 0.05];
     let gains = match kind {
@@ -507,12 +453,7 @@ pub fn presets(kind: SystemKind, dof: usize) -> Resolved {
         SystemKind::Pendulum => Gains { q: 20.0, qd: 1.0 },
         _ => Gains { q: 150.0, qd: 15.0 },
     };
-    Resolved {
-        via_points,
-        via_noise,
-        demo_gains: gains,
-        pd_gains: gains,
-    }
+    Resolved { via_points, via_noise, demo_gains: gains, pd_gains: gains }
 }
 
 fn one_line(s: &str) -> String {
@@ -532,8 +473,7 @@ mod tests {
 
     #[test]
     fn partial_file_merges_onto_default() {
-        let c =
-            Config::from_toml_str("[system]\nkind = \"pendulum\"\n[rollouts]\nn = 7\n").unwrap();
+        let c = Config::from_toml_str("[system]\nkind = \"pendulum\"\n[rollouts]\nn = 7\n").unwrap();
         assert_eq!(c.system.kind, SystemKind::Pendulum);
         assert_eq!(c.rollouts.n, 7);
         assert_eq!(c.promp.basis, Config::embedded().promp.basis);
@@ -543,31 +483,16 @@ mod tests {
     #[test]
     fn unknown_key_is_rejected() {
         let e = Config::from_toml_str("[promp]\nbasis_count = 3\n").unwrap_err();
-        assert!(
-            matches!(&e, ConfigError::Parse(m) if m.contains("basis_count")),
-            "{e}"
-        );
+        assert!(matches!(&e, ConfigError::Parse(m) if m.contains("basis_count")), "{e}");
     }
 
     #[test]
     fn invalid_values_name_their_key() {
         let mut c = Config::embedded();
         c.rollouts.n = 0;
-        assert!(matches!(
-            c.validate(),
-            Err(ConfigError::Invalid {
-                key: "rollouts.n",
-                ..
-            })
-        ));
+        assert!(matches!(c.validate(), Err(ConfigError::Invalid { key: "rollouts.n", .. })));
         let mut c = Config::embedded();
         c.demos.via_points = Some(vec![vec![0.0], vec![1.0]]);
-        assert!(matches!(
-            c.validate(),
-            Err(ConfigError::Invalid {
-                key: "demos.via_points",
-                ..
-            })
-        ));
+        assert!(matches!(c.validate(), Err(ConfigError::Invalid { key: "demos.via_points", .. })));
     }
 }

@@ -93,11 +93,7 @@ impl Spline {
         for j in (0..n - 1).rev() {
             curvature[j] = (rhs[j] - upper[j] * curvature[j + 1]) / diag[j];
         }
-        Self {
-            knots: knots.to_vec(),
-            values: values.to_vec(),
-            curvature,
-        }
+        Self { knots: knots.to_vec(), values: values.to_vec(), curvature }
     }
 
     /// Value and first derivative at `t` (clamped to the knot range).
@@ -115,8 +111,7 @@ impl Spline {
         let (m0, m1) = (self.curvature[j], self.curvature[j + 1]);
         let (y0, y1) = (self.values[j], self.values[j + 1]);
         let value = a * y0 + b * y1 + ((a * a * a - a) * m0 + (b * b * b - b) * m1) * h * h / 6.0;
-        let slope =
-            (y1 - y0) / h + (-(3.0 * a * a - 1.0) * m0 + (3.0 * b * b - 1.0) * m1) * h / 6.0;
+        let slope = (y1 - y0) / h + (-(3.0 * a * a - 1.0) * m0 + (3.0 * b * b - 1.0) * m1) * h / 6.0;
         (value, slope)
     }
 }
@@ -128,9 +123,7 @@ impl Demonstrations {
         let d = system.dof();
         let p = spec.via_points.len();
         let duration = spec.times[spec.times.len() - 1];
-        let knots: Vec<f64> = (0..p)
-            .map(|j| duration * j as f64 / (p - 1) as f64)
-            .collect();
+        let knots: Vec<f64> = (0..p).map(|j| duration * j as f64 / (p - 1) as f64).collect();
         let mut demos = Vec::with_capacity(n);
         let mut z = vec![0.0; d];
         for j in 0..n {
@@ -141,17 +134,10 @@ impl Demonstrations {
                     noisy[i][v] = row[i] + spec.via_noise[v] * z[i];
                 }
             }
-            let splines: Vec<Spline> = noisy
-                .iter()
-                .map(|vals| Spline::clamped(&knots, vals))
-                .collect();
+            let splines: Vec<Spline> = noisy.iter().map(|vals| Spline::clamped(&knots, vals)).collect();
             demos.push(track(system, &splines, spec));
         }
-        Self {
-            dof: d,
-            times: spec.times.to_vec(),
-            demos,
-        }
+        Self { dof: d, times: spec.times.to_vec(), demos }
     }
 
     pub fn steps(&self) -> usize {
@@ -170,9 +156,7 @@ impl Demonstrations {
     /// Motor signal of joint `i` of demonstration `j` on all T steps (the last repeats).
     pub fn controls(&self, j: usize, i: usize) -> Vec<f64> {
         let c = &self.demos[j].controls;
-        (0..self.steps())
-            .map(|k| c[k.min(c.len() - 1)][i])
-            .collect()
+        (0..self.steps()).map(|k| c[k.min(c.len() - 1)][i]).collect()
     }
 
     /// Regression samples `(y_k, u_k) → (y_{k+1} − y_k)/dt` of all demonstrations.
@@ -222,19 +206,14 @@ impl Demonstrations {
     }
 
     pub fn read_csv(path: &Path) -> Result<Self, DemoError> {
-        let text = std::fs::read_to_string(path).map_err(|e| DemoError::Read {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| DemoError::Read { path: path.display().to_string(), reason: e.to_string() })?;
         Self::parse_csv(&text)
     }
 
     /// Parses the DESIGN §6 demonstration CSV. Every demo must share one uniform time grid.
     pub fn parse_csv(text: &str) -> Result<Self, DemoError> {
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty());
+        let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
         let (_, header) = lines.next().ok_or(DemoError::Empty)?;
         let cols: Vec<&str> = header.split(',').map(str::trim).collect();
         let fmt = |line: usize, reason: String| DemoError::Format { line, reason };
@@ -248,14 +227,7 @@ impl Demonstrations {
         if d == 0 || cols != expected {
             return Err(fmt(
                 1,
-                format!(
-                    "header must be {}",
-                    if d == 0 {
-                        "demo,t,q1,dq1,…,u1,…".into()
-                    } else {
-                        expected.join(",")
-                    }
-                ),
+                format!("header must be {}", if d == 0 { "demo,t,q1,dq1,…,u1,…".into() } else { expected.join(",") }),
             ));
         }
         let mut demos: Vec<Demo> = Vec::new();
@@ -266,57 +238,33 @@ impl Demonstrations {
             let ln = idx + 1;
             let fields: Vec<&str> = line.split(',').map(str::trim).collect();
             if fields.len() != cols.len() {
-                return Err(fmt(
-                    ln,
-                    format!("expected {} fields, got {}", cols.len(), fields.len()),
-                ));
+                return Err(fmt(ln, format!("expected {} fields, got {}", cols.len(), fields.len())));
             }
             let num = |c: usize| -> Result<f64, DemoError> {
-                let v: f64 = fields[c].parse().map_err(|_| {
-                    fmt(
-                        ln,
-                        format!("column {}: not a number: {:?}", cols[c], fields[c]),
-                    )
-                })?;
-                if v.is_finite() {
-                    Ok(v)
-                } else {
-                    Err(DemoError::NonFinite {
-                        line: ln,
-                        column: cols[c].to_string(),
-                    })
-                }
+                let v: f64 = fields[c]
+                    .parse()
+                    .map_err(|_| fmt(ln, format!("column {}: not a number: {:?}", cols[c], fields[c])))?;
+                if v.is_finite() { Ok(v) } else { Err(DemoError::NonFinite { line: ln, column: cols[c].to_string() }) }
             };
             if ids.last().map(String::as_str) != Some(fields[0]) {
                 if ids.iter().any(|id| id == fields[0]) {
-                    return Err(fmt(
-                        ln,
-                        format!("rows of demo {} are not contiguous", fields[0]),
-                    ));
+                    return Err(fmt(ln, format!("rows of demo {} are not contiguous", fields[0])));
                 }
                 ids.push(fields[0].to_string());
-                demos.push(Demo {
-                    states: Vec::new(),
-                    controls: Vec::new(),
-                });
+                demos.push(Demo { states: Vec::new(), controls: Vec::new() });
                 times.push(Vec::new());
                 open_last = false;
             } else if open_last {
-                return Err(fmt(
-                    ln,
-                    "only the last row of a demo may have empty u".into(),
-                ));
+                return Err(fmt(ln, "only the last row of a demo may have empty u".into()));
             }
             let demo = demos.last_mut().ok_or(DemoError::Empty)?;
             times.last_mut().ok_or(DemoError::Empty)?.push(num(1)?);
-            demo.states
-                .push((0..2 * d).map(|c| num(2 + c)).collect::<Result<_, _>>()?);
+            demo.states.push((0..2 * d).map(|c| num(2 + c)).collect::<Result<_, _>>()?);
             let u_cols = 2 + 2 * d..2 + 3 * d;
             if fields[u_cols.clone()].iter().all(|f| f.is_empty()) {
                 open_last = true;
             } else {
-                demo.controls
-                    .push(u_cols.map(num).collect::<Result<_, _>>()?);
+                demo.controls.push(u_cols.map(num).collect::<Result<_, _>>()?);
             }
         }
         if demos.is_empty() {
@@ -327,26 +275,12 @@ impl Demonstrations {
             return Err(fmt(2, "a demo needs at least 2 time steps".into()));
         }
         let dt = grid[1] - grid[0];
-        if !(dt > 0.0)
-            || grid
-                .windows(2)
-                .any(|w| ((w[1] - w[0]) - dt).abs() > 1e-9 * dt.max(1.0))
-        {
-            return Err(fmt(
-                2,
-                "times must be uniformly spaced and increasing".into(),
-            ));
+        if !(dt > 0.0) || grid.windows(2).any(|w| ((w[1] - w[0]) - dt).abs() > 1e-9 * dt.max(1.0)) {
+            return Err(fmt(2, "times must be uniformly spaced and increasing".into()));
         }
         for (j, (t, demo)) in times.iter().zip(demos.iter_mut()).enumerate() {
-            if t.len() != grid.len() || t.iter().zip(&grid).any(|(a, b)| (a - b).abs() > 1e-9 * dt)
-            {
-                return Err(fmt(
-                    1,
-                    format!(
-                        "demo {} does not share the time grid of demo {}",
-                        ids[j], ids[0]
-                    ),
-                ));
+            if t.len() != grid.len() || t.iter().zip(&grid).any(|(a, b)| (a - b).abs() > 1e-9 * dt) {
+                return Err(fmt(1, format!("demo {} does not share the time grid of demo {}", ids[j], ids[0])));
             }
             // `u` on the last row "is empty or repeats": keep T − 1 controls.
             demo.controls.truncate(grid.len() - 1);
@@ -354,11 +288,7 @@ impl Demonstrations {
                 return Err(fmt(1, format!("demo {} lacks motor signals", ids[j])));
             }
         }
-        Ok(Self {
-            dof: d,
-            times: grid,
-            demos,
-        })
+        Ok(Self { dof: d, times: grid, demos })
     }
 }
 
@@ -427,17 +357,8 @@ mod tests {
         let ok = "demo,t,q1,dq1,u1\n0,0,0,0,1\n0,0.01,0,0,\n";
         assert!(Demonstrations::parse_csv(ok).is_ok());
         let nan = "demo,t,q1,dq1,u1\n0,0,0,NaN,1\n0,0.01,0,0,\n";
-        assert_eq!(
-            Demonstrations::parse_csv(nan),
-            Err(DemoError::NonFinite {
-                line: 2,
-                column: "dq1".into()
-            })
-        );
+        assert_eq!(Demonstrations::parse_csv(nan), Err(DemoError::NonFinite { line: 2, column: "dq1".into() }));
         let header = "demo,t,q1,u1\n0,0,0,1\n";
-        assert!(matches!(
-            Demonstrations::parse_csv(header),
-            Err(DemoError::Format { line: 1, .. })
-        ));
+        assert!(matches!(Demonstrations::parse_csv(header), Err(DemoError::Format { line: 1, .. })));
     }
 }

@@ -6,7 +6,7 @@ use crate::Error;
 use crate::config::{Config, ModelKind};
 use crate::control::{ControlSettings, TimeTerms, clip};
 use crate::demo::{DemoSpec, Demonstrations};
-use crate::engine::{BatchRequest, CpuEngine, Engine, RolloutSetup, Trajectory};
+use crate::engine::{BatchRequest, CpuEngine, Engine, EngineError, RolloutSetup, Trajectory};
 use crate::metrics::{Moments, RunMetrics, StatSums, run_metrics};
 use crate::model::{AnalyticModel, GlobalModel, Model, WeightedModel};
 use crate::promp::{Basis, Promp};
@@ -78,9 +78,8 @@ impl Evaluation {
     pub fn rollout_steps_per_second(&self) -> f64 {
         let steps = (self.times.len() - 1) as f64;
         let runs = std::iter::once(&self.main).chain(self.baseline.as_ref());
-        let (work, secs) = runs.fold((0.0, 0.0), |(w, s), r| {
-            (w + r.metrics.rollouts as f64 * steps, s + r.wall_seconds)
-        });
+        let (work, secs) =
+            runs.fold((0.0, 0.0), |(w, s), r| (w + r.metrics.rollouts as f64 * steps, s + r.wall_seconds));
         if secs > 0.0 { work / secs } else { 0.0 }
     }
 }
@@ -97,21 +96,10 @@ impl Progress for Silent {}
 
 /// Learns the ProMP of the demonstrations' positions on the configured basis.
 pub fn fit_promp(config: &Config, demos: &Demonstrations) -> Result<Promp, Error> {
-    let basis = Basis::uniform(
-        config.promp.basis,
-        config.promp.width,
-        demos.times[demos.times.len() - 1],
-    );
-    let trajs: Vec<Vec<Vec<f64>>> = (0..demos.demos.len())
-        .map(|j| (0..demos.dof).map(|i| demos.positions(j, i)).collect())
-        .collect();
-    Ok(Promp::fit(
-        &trajs,
-        &demos.times,
-        basis,
-        config.promp.ridge,
-        config.promp.obs_noise,
-    )?)
+    let basis = Basis::uniform(config.promp.basis, config.promp.width, demos.times[demos.times.len() - 1]);
+    let trajs: Vec<Vec<Vec<f64>>> =
+        (0..demos.demos.len()).map(|j| (0..demos.dof).map(|i| demos.positions(j, i)).collect()).collect();
+    Ok(Promp::fit(&trajs, &demos.times, basis, config.promp.ridge, config.promp.obs_noise)?)
 }
 
 /// Generates the configured demonstrations.
@@ -130,23 +118,31 @@ pub fn generate_demos(config: &Config, system: &System) -> Demonstrations {
 }
 
 /// Builds the configured dynamics model from the demonstrations.
-pub fn build_model(
-    config: &Config,
-    system: &System,
-    demos: &Demonstrations,
-) -> Result<Model, Error> {
+pub fn build_model(config: &Config, system: &System, demos: &Demonstrations) -> Result<Model, Error> {
     let reg = config.model.regression();
     Ok(match config.model.kind {
         ModelKind::Analytic => Model::Analytic(AnalyticModel::new(system.clone())),
         ModelKind::Linear => Model::Global(GlobalModel::fit(system.dof(), &demos.samples(), &reg)?),
-        ModelKind::Weighted => {
-            Model::Weighted(WeightedModel::fit(system.dof(), &demos.samples(), &reg)?)
-        }
+        ModelKind::Weighted => Model::Weighted(WeightedModel::fit(system.dof(), &demos.samples(), &reg)?),
     })
 }
 
-/// Runs `batch-eval` for a validated or unvalidated config.
+/// Creates the engine of one run from its per-time terms.
+pub type MakeEngine<'a> = &'a dyn Fn(&TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError>;
+
+/// The engine the configuration asks for (`rollouts.backend`; this build has the CPU engine
+/// only, in f64, so `auto` resolves to it).
+pub fn configured_engine(terms: &TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError> {
+    Ok(Box::new(CpuEngine::<f64>::new(terms)))
+}
+
+/// Runs `batch-eval` on the configured engine (validates the config first).
 pub fn batch_eval(config: &Config, progress: &dyn Progress) -> Result<Evaluation, Error> {
+    batch_eval_with(config, &configured_engine, progress)
+}
+
+/// Runs `batch-eval` with engines made by `make` (one per run: model and baseline).
+pub fn batch_eval_with(config: &Config, make: MakeEngine, progress: &dyn Progress) -> Result<Evaluation, Error> {
     config.validate()?;
     let started = Instant::now();
     let system = config.build_system();
@@ -157,34 +153,20 @@ pub fn batch_eval(config: &Config, progress: &dyn Progress) -> Result<Evaluation
     let terms = TimeTerms::new(&promp, steps, config.time.dt)?;
     let dof = system.dof();
     let (state_mean, state_std) = promp.state_marginals(&times);
-    let learned_mean: Vec<Vec<f64>> = state_mean
-        .iter()
-        .map(|r| (0..dof).map(|i| r[2 * i]).collect())
-        .collect();
-    let learned_std: Vec<Vec<f64>> = state_std
-        .iter()
-        .map(|r| (0..dof).map(|i| r[2 * i]).collect())
-        .collect();
-    let bounds: Vec<f64> = (0..dof)
-        .map(|i| 5.0 * learned_std.iter().map(|s| s[i]).fold(0.0, f64::max))
-        .collect();
+    let learned_mean: Vec<Vec<f64>> = state_mean.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();
+    let learned_std: Vec<Vec<f64>> = state_std.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();
+    let bounds: Vec<f64> = (0..dof).map(|i| 5.0 * learned_std.iter().map(|s| s[i]).fold(0.0, f64::max)).collect();
 
     let resolved = config.resolved();
     let clip_limits = if config.control.clip {
         let motor = Promp::fit(
-            &(0..demos.demos.len())
-                .map(|j| (0..dof).map(|i| demos.controls(j, i)).collect())
-                .collect::<Vec<_>>(),
+            &(0..demos.demos.len()).map(|j| (0..dof).map(|i| demos.controls(j, i)).collect()).collect::<Vec<_>>(),
             &times,
             promp.basis.clone(),
             config.promp.ridge,
             0.0,
         )?;
-        Some(clip::rate_limits(
-            &motor,
-            &times,
-            config.control.clip_quantile,
-        ))
+        Some(clip::rate_limits(&motor, &times, config.control.clip_quantile))
     } else {
         None
     };
@@ -195,10 +177,7 @@ pub fn batch_eval(config: &Config, progress: &dyn Progress) -> Result<Evaluation
     };
     let mut model = build_model(config, &system, &demos)?;
     let learned = model.is_learned();
-    let record = config
-        .output
-        .csv_rollouts
-        .max(config.output.figure_rollouts);
+    let record = config.output.csv_rollouts.max(config.output.figure_rollouts);
     let n = config.rollouts.n;
     progress.start(if learned { 2 * n as u64 } else { n as u64 });
 
@@ -211,48 +190,22 @@ pub fn batch_eval(config: &Config, progress: &dyn Progress) -> Result<Evaluation
         bounds: &bounds,
         measure_prediction: learned,
     };
-    let batch = if config.rollouts.online {
-        config.rollouts.online_batch
-    } else {
-        n
-    };
-    let main = execute(
-        &setup,
-        &mut model,
-        config.model.kind.name(),
-        n,
-        batch,
-        config.rollouts.online,
+    let target = Target { mu: &learned_mean, sigma: &learned_std };
+    let plan = RunPlan {
+        name: config.model.kind.name(),
+        rollouts: n,
+        batch: if config.rollouts.online { config.rollouts.online_batch } else { n },
+        online: config.rollouts.online,
         record,
-        &learned_mean,
-        &learned_std,
-        progress,
-    )?;
+    };
+    let main = execute(&setup, make, &mut model, &plan, &target, progress)?;
 
     let baseline = if learned {
-        let plain = ControlSettings {
-            law: config.control.law,
-            pd: None,
-            clip: None,
-        };
-        let base_setup = RolloutSetup {
-            control: &plain,
-            measure_prediction: false,
-            ..setup
-        };
+        let plain = ControlSettings { law: config.control.law, pd: None, clip: None };
+        let base_setup = RolloutSetup { control: &plain, measure_prediction: false, ..setup };
         let mut analytic = Model::Analytic(AnalyticModel::new(system.clone()));
-        Some(execute(
-            &base_setup,
-            &mut analytic,
-            "analytic",
-            n,
-            n,
-            false,
-            record,
-            &learned_mean,
-            &learned_std,
-            progress,
-        )?)
+        let base_plan = RunPlan { name: "analytic", batch: n, online: false, ..plan };
+        Some(execute(&base_setup, make, &mut analytic, &base_plan, &target, progress)?)
     } else {
         None
     };
@@ -271,22 +224,36 @@ pub fn batch_eval(config: &Config, progress: &dyn Progress) -> Result<Evaluation
     })
 }
 
-/// Executes `n` rollouts of `model` in batches, absorbing each batch's samples when online.
-#[allow(clippy::too_many_arguments)]
-fn execute(
-    setup: &RolloutSetup,
-    model: &mut Model,
-    name: &str,
-    n: usize,
+/// How one model is executed.
+#[derive(Clone, Copy)]
+struct RunPlan<'a> {
+    name: &'a str,
+    rollouts: usize,
+    /// Rollouts per batch (online: per learning update).
     batch: usize,
     online: bool,
+    /// Record trajectories of rollouts below this index.
     record: usize,
-    mu: &[Vec<f64>],
-    sigma: &[Vec<f64>],
+}
+
+/// The learned position marginals the rollouts are compared with (T × D each).
+struct Target<'a> {
+    mu: &'a [Vec<f64>],
+    sigma: &'a [Vec<f64>],
+}
+
+/// Executes a plan in batches, absorbing each batch's samples into the model when online.
+fn execute(
+    setup: &RolloutSetup,
+    make: MakeEngine,
+    model: &mut Model,
+    plan: &RunPlan,
+    target: &Target,
     progress: &dyn Progress,
 ) -> Result<Run, Error> {
+    let (n, batch, online, record) = (plan.rollouts, plan.batch, plan.online, plan.record);
     let started = Instant::now();
-    let mut engine = CpuEngine::<f64>::new(setup.terms);
+    let mut engine = make(setup.terms)?;
     let mut moments = Moments::new(setup.terms.steps, setup.system.dof());
     let mut trajectories = Vec::new();
     let mut curve = Vec::new();
@@ -294,12 +261,7 @@ fn execute(
     let mut first = 0;
     while first < n {
         let count = batch.min(n - first);
-        let req = BatchRequest {
-            first,
-            count,
-            record_below: record,
-            collect_samples: online,
-        };
+        let req = BatchRequest { first, count, record_below: record, collect_samples: online };
         let out = engine.run_batch(setup, model, &req, &mut moments, &tick)?;
         if online {
             let mut sums = StatSums::default();
@@ -321,9 +283,9 @@ fn execute(
         trajectories.extend(out.trajectories);
         first += count;
     }
-    let metrics = run_metrics(&moments.finish(), mu, sigma);
+    let metrics = run_metrics(&moments.finish(), target.mu, target.sigma);
     Ok(Run {
-        model: name.to_string(),
+        model: plan.name.to_string(),
         metrics,
         trajectories,
         curve,

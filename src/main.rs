@@ -179,10 +179,7 @@ fn load(path: &Option<PathBuf>) -> Result<Config, Error> {
 }
 
 fn usage(key: &'static str, reason: &str) -> Error {
-    Error::Config(promp_rollout::config::ConfigError::Invalid {
-        key,
-        reason: reason.to_string(),
-    })
+    Error::Config(promp_rollout::config::ConfigError::Invalid { key, reason: reason.to_string() })
 }
 
 /// Progress bar on stderr; indicatif hides it when stderr is not a terminal.
@@ -192,10 +189,8 @@ impl Progress for Bar {
     fn start(&self, total: u64) {
         self.0.set_length(total);
         self.0.set_style(
-            ProgressStyle::with_template(
-                "{spinner} rollouts {bar:40} {pos}/{len} [{elapsed_precise}, eta {eta}]",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            ProgressStyle::with_template("{spinner} rollouts {bar:40} {pos}/{len} [{elapsed_precise}, eta {eta}]")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
     }
     fn inc(&self, n: u64) {
@@ -285,16 +280,10 @@ fn simulate(a: SimulateArgs) -> Result<(), Error> {
     let sys = c.build_system();
     let (n, d) = (sys.state_dim(), sys.dof());
     if a.state.len() != n {
-        return Err(usage(
-            "--state",
-            &format!("{} needs {n} values q1,dq1,…", c.system.kind.name()),
-        ));
+        return Err(usage("--state", &format!("{} needs {n} values q1,dq1,…", c.system.kind.name())));
     }
     if a.torque.len() != d {
-        return Err(usage(
-            "--torque",
-            &format!("{} needs {d} values", c.system.kind.name()),
-        ));
+        return Err(usage("--torque", &format!("{} needs {d} values", c.system.kind.name())));
     }
     if a.state.iter().chain(&a.torque).any(|v| !v.is_finite()) {
         return Err(usage("--state/--torque", "values must be finite"));
@@ -336,12 +325,7 @@ fn demos(a: DemosArgs) -> Result<(), Error> {
     let sys = c.build_system();
     let demos = eval::generate_demos(&c, &sys);
     write_atomic(&a.out, demos.to_csv().as_bytes())?;
-    eprintln!(
-        "wrote {} demonstrations of {} to {}",
-        a.n,
-        c.system.kind.name(),
-        a.out.display()
-    );
+    eprintln!("wrote {} demonstrations of {} to {}", a.n, c.system.kind.name(), a.out.display());
     Ok(())
 }
 
@@ -362,9 +346,8 @@ fn fit(a: FitArgs) -> Result<(), Error> {
     c.validate()?;
     let demos = Demonstrations::read_csv(&a.demos)?;
     let duration = demos.times[demos.times.len() - 1];
-    let trajs: Vec<Vec<Vec<f64>>> = (0..demos.demos.len())
-        .map(|j| (0..demos.dof).map(|i| demos.positions(j, i)).collect())
-        .collect();
+    let trajs: Vec<Vec<Vec<f64>>> =
+        (0..demos.demos.len()).map(|j| (0..demos.dof).map(|i| demos.positions(j, i)).collect()).collect();
     let promp = Promp::fit(
         &trajs,
         &demos.times,
@@ -388,12 +371,7 @@ fn fit(a: FitArgs) -> Result<(), Error> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     if let Some(t) = cli.threads {
-        if t == 0
-            || rayon::ThreadPoolBuilder::new()
-                .num_threads(t)
-                .build_global()
-                .is_err()
-        {
+        if t == 0 || rayon::ThreadPoolBuilder::new().num_threads(t).build_global().is_err() {
             eprintln!("error: --threads must be at least 1");
             return ExitCode::from(2);
         }

@@ -95,12 +95,7 @@ impl ChunkAccum {
             return;
         }
         self.kept += 1;
-        for ((s, q), &x) in self
-            .sum
-            .iter_mut()
-            .zip(self.sumsq.iter_mut())
-            .zip(deviations)
-        {
+        for ((s, q), &x) in self.sum.iter_mut().zip(self.sumsq.iter_mut()).zip(deviations) {
             *s += x;
             *q += x * x;
         }
@@ -133,23 +128,14 @@ pub struct Moments {
 
 impl Moments {
     pub fn new(steps: usize, dof: usize) -> Self {
-        Self {
-            steps,
-            dof,
-            folded: ChunkAccum::new(steps, dof),
-            first_open: 0,
-            open: Vec::new(),
-        }
+        Self { steps, dof, folded: ChunkAccum::new(steps, dof), first_open: 0, open: Vec::new() }
     }
 
     /// The accumulators of the chunks touched by rollouts `first..end` (in chunk order) and
     /// the index of the first of them. Rollouts must arrive in increasing batches.
     pub fn chunks_mut(&mut self, first: usize, end: usize) -> (usize, &mut [ChunkAccum]) {
         let (c0, c1) = (first / CHUNK, (end - 1) / CHUNK);
-        debug_assert!(
-            c0 >= self.first_open,
-            "batches must arrive in rollout order"
-        );
+        debug_assert!(c0 >= self.first_open, "batches must arrive in rollout order");
         while self.first_open + self.open.len() <= c1 {
             self.open.push(ChunkAccum::new(self.steps, self.dof));
         }
@@ -207,18 +193,12 @@ pub fn run_metrics(acc: &ChunkAccum, mu: &[Vec<f64>], sigma: &[Vec<f64>]) -> Run
     let mut mean = vec![vec![f64::NAN; dof]; steps];
     let mut std = vec![vec![f64::NAN; dof]; steps];
     let (mut err_sum, mut err_max) = (0.0, 0.0f64);
-    let sigma_bar: Vec<f64> = (0..dof)
-        .map(|i| sigma.iter().map(|s| s[i]).sum::<f64>() / steps as f64)
-        .collect();
+    let sigma_bar: Vec<f64> = (0..dof).map(|i| sigma.iter().map(|s| s[i]).sum::<f64>() / steps as f64).collect();
     for k in 0..steps {
         for i in 0..dof {
             let (s1, s2) = (acc.sum[k * dof + i], acc.sumsq[k * dof + i]);
             let m_dev = s1 / n;
-            let var = if acc.kept > 1 {
-                ((s2 - s1 * m_dev) / (n - 1.0)).max(0.0)
-            } else {
-                0.0
-            };
+            let var = if acc.kept > 1 { ((s2 - s1 * m_dev) / (n - 1.0)).max(0.0) } else { 0.0 };
             mean[k][i] = mu[k][i] + m_dev;
             std[k][i] = var.sqrt();
             let e = (m_dev * m_dev + (std[k][i] - sigma[k][i]).powi(2)).sqrt() / sigma_bar[i];
@@ -230,11 +210,7 @@ pub fn run_metrics(acc: &ChunkAccum, mu: &[Vec<f64>], sigma: &[Vec<f64>]) -> Run
     RunMetrics {
         dist_error: ok.then(|| err_sum / (steps * dof) as f64),
         dist_error_max: ok.then_some(err_max),
-        diverged_fraction: if total > 0 {
-            acc.diverged as f64 / total as f64
-        } else {
-            0.0
-        },
+        diverged_fraction: if total > 0 { acc.diverged as f64 / total as f64 } else { 0.0 },
         rollouts: total,
         diverged: acc.diverged,
         pd_share: acc.stats.pd_share_mean(),
@@ -252,9 +228,7 @@ mod tests {
     use super::*;
 
     fn dev(r: usize, steps: usize) -> Vec<f64> {
-        (0..steps)
-            .map(|k| ((r * 31 + k * 7) % 13) as f64 * 0.1 - 0.6)
-            .collect()
+        (0..steps).map(|k| ((r * 31 + k * 7) % 13) as f64 * 0.1 - 0.6).collect()
     }
 
     /// The same rollouts give bit-identical totals for any batch split.
@@ -268,11 +242,7 @@ mod tests {
                 let end = (first + batch).min(total);
                 let (c0, chunks) = m.chunks_mut(first, end);
                 for r in first..end {
-                    chunks[r / CHUNK - c0].add_rollout(
-                        &dev(r, steps),
-                        r % 17 == 0,
-                        &StatSums::default(),
-                    );
+                    chunks[r / CHUNK - c0].add_rollout(&dev(r, steps), r % 17 == 0, &StatSums::default());
                 }
                 m.fold_completed(end);
                 first = end;

@@ -25,19 +25,9 @@ fn assert_bad_input(out: &Output, needle: &str) {
     assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
     let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
     assert!(!stderr.contains("panicked"), "{stderr}");
-    assert!(
-        stderr.to_lowercase().contains(&needle.to_lowercase()),
-        "expected {needle:?} in {stderr}"
-    );
-    assert!(
-        lines.len() == 1 || stderr.contains("Usage"),
-        "more than one line: {stderr}"
-    );
-    assert!(
-        out.stdout.is_empty(),
-        "stdout: {}",
-        String::from_utf8_lossy(&out.stdout)
-    );
+    assert!(stderr.to_lowercase().contains(&needle.to_lowercase()), "expected {needle:?} in {stderr}");
+    assert!(lines.len() == 1 || stderr.contains("Usage"), "more than one line: {stderr}");
+    assert!(out.stdout.is_empty(), "stdout: {}", String::from_utf8_lossy(&out.stdout));
 }
 
 fn no_outputs(dir: &Path) {
@@ -61,15 +51,8 @@ fn batch_eval_writes_table_and_files() {
         dir.to_str().unwrap(),
     ]);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(
-        stdout.contains("dist_error") && stdout.contains("diverged_fraction"),
-        "{stdout}"
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("dist_error") && stdout.contains("diverged_fraction"), "{stdout}");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert!(summary["dist_error"].as_f64().unwrap() > 0.0);
@@ -116,9 +99,7 @@ fn json_flag_prints_exactly_one_object() {
 
 #[test]
 fn simulate_prints_one_row_per_step_with_header() {
-    let out = run(&[
-        "simulate", "--system", "pendulum", "--state", "0.5,0", "--torque", "0", "--steps", "10",
-    ]);
+    let out = run(&["simulate", "--system", "pendulum", "--state", "0.5,0", "--torque", "0", "--steps", "10"]);
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
     let lines: Vec<&str> = text.lines().collect();
@@ -134,39 +115,12 @@ fn simulate_prints_one_row_per_step_with_header() {
 fn demos_then_fit_round_trip() {
     let dir = tmp("fit");
     let csv = dir.join("demos.csv");
-    let out = run(&[
-        "demos",
-        "--system",
-        "double-pendulum",
-        "--n",
-        "4",
-        "--seed",
-        "3",
-        "--out",
-        csv.to_str().unwrap(),
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = run(&["demos", "--system", "double-pendulum", "--n", "4", "--seed", "3", "--out", csv.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let json = dir.join("promp.json");
-    let out = run(&[
-        "fit",
-        "--demos",
-        csv.to_str().unwrap(),
-        "--basis",
-        "20",
-        "--out",
-        json.to_str().unwrap(),
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    let out = run(&["fit", "--demos", csv.to_str().unwrap(), "--basis", "20", "--out", json.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
     assert_eq!(v["basis"], 20);
     assert_eq!(v["mu_w"].as_array().unwrap().len(), 40);
     assert_eq!(v["sigma_w"].as_array().unwrap().len(), 40);
@@ -185,16 +139,10 @@ fn unknown_system_is_rejected() {
 fn zero_counts_are_rejected() {
     let dir = tmp("zero");
     let d = dir.to_str().unwrap();
-    assert_bad_input(
-        &run(&["batch-eval", "--rollouts", "0", "--out", d]),
-        "rollouts.n",
-    );
+    assert_bad_input(&run(&["batch-eval", "--rollouts", "0", "--out", d]), "rollouts.n");
     assert_bad_input(&run(&["batch-eval", "--demos", "0", "--out", d]), "demos.n");
     assert_bad_input(
-        &run(&[
-            "simulate", "--system", "linear", "--state", "0,0,0,0", "--torque", "0,0", "--steps",
-            "0",
-        ]),
+        &run(&["simulate", "--system", "linear", "--state", "0,0,0,0", "--torque", "0,0", "--steps", "0"]),
         "--steps",
     );
     no_outputs(&dir);
@@ -203,9 +151,7 @@ fn zero_counts_are_rejected() {
 #[test]
 fn wrong_state_length_is_rejected() {
     assert_bad_input(
-        &run(&[
-            "simulate", "--system", "pendulum", "--state", "0,0,1", "--torque", "0", "--steps", "3",
-        ]),
+        &run(&["simulate", "--system", "pendulum", "--state", "0,0,1", "--torque", "0", "--steps", "3"]),
         "--state",
     );
 }
@@ -214,18 +160,8 @@ fn wrong_state_length_is_rejected() {
 fn too_few_samples_for_the_neighbourhood_is_rejected() {
     let dir = tmp("knn");
     let cfg = dir.join("c.toml");
-    std::fs::write(
-        &cfg,
-        "[model]\nkind = \"weighted\"\nneighbours = 5000\n[demos]\nn = 2\n",
-    )
-    .unwrap();
-    let out = run(&[
-        "batch-eval",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--out",
-        dir.join("o").to_str().unwrap(),
-    ]);
+    std::fs::write(&cfg, "[model]\nkind = \"weighted\"\nneighbours = 5000\n[demos]\nn = 2\n").unwrap();
+    let out = run(&["batch-eval", "--config", cfg.to_str().unwrap(), "--out", dir.join("o").to_str().unwrap()]);
     assert_bad_input(&out, "K + 1");
     no_outputs(&dir.join("o"));
 }
@@ -236,16 +172,7 @@ fn nan_in_demonstration_csv_is_rejected() {
     let csv = dir.join("d.csv");
     std::fs::write(&csv, "demo,t,q1,dq1,u1\n0,0,0.1,0,1\n0,0.01,NaN,0,\n").unwrap();
     let json = dir.join("p.json");
-    assert_bad_input(
-        &run(&[
-            "fit",
-            "--demos",
-            csv.to_str().unwrap(),
-            "--out",
-            json.to_str().unwrap(),
-        ]),
-        "line 3",
-    );
+    assert_bad_input(&run(&["fit", "--demos", csv.to_str().unwrap(), "--out", json.to_str().unwrap()]), "line 3");
     assert!(!json.exists());
 }
 
@@ -255,13 +182,7 @@ fn unknown_config_key_is_rejected() {
     let cfg = dir.join("c.toml");
     std::fs::write(&cfg, "[rollouts]\ncount = 3\n").unwrap();
     assert_bad_input(
-        &run(&[
-            "batch-eval",
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            dir.join("o").to_str().unwrap(),
-        ]),
+        &run(&["batch-eval", "--config", cfg.to_str().unwrap(), "--out", dir.join("o").to_str().unwrap()]),
         "count",
     );
     no_outputs(&dir.join("o"));
@@ -272,19 +193,9 @@ fn singular_covariance_is_rejected() {
     let dir = tmp("singular");
     let cfg = dir.join("c.toml");
     // One demonstration and no observation noise: Σ_t = 0.
-    std::fs::write(
-        &cfg,
-        "[demos]\nn = 1\n[promp]\nobs_noise = 0.0\n[model]\nkind = \"analytic\"\n",
-    )
-    .unwrap();
+    std::fs::write(&cfg, "[demos]\nn = 1\n[promp]\nobs_noise = 0.0\n[model]\nkind = \"analytic\"\n").unwrap();
     assert_bad_input(
-        &run(&[
-            "batch-eval",
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            dir.join("o").to_str().unwrap(),
-        ]),
+        &run(&["batch-eval", "--config", cfg.to_str().unwrap(), "--out", dir.join("o").to_str().unwrap()]),
         "singular",
     );
     no_outputs(&dir.join("o"));
@@ -292,8 +203,5 @@ fn singular_covariance_is_rejected() {
 
 #[test]
 fn missing_config_file_is_rejected() {
-    assert_bad_input(
-        &run(&["batch-eval", "--config", "/nonexistent/x.toml"]),
-        "cannot read config",
-    );
+    assert_bad_input(&run(&["batch-eval", "--config", "/nonexistent/x.toml"]), "cannot read config");
 }

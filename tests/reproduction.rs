@@ -24,11 +24,7 @@ fn numbers(ev: &Evaluation) -> serde_json::Value {
 }
 
 fn in_pool<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .unwrap()
-        .install(f)
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(f)
 }
 
 #[test]
@@ -43,19 +39,12 @@ fn same_seed_gives_identical_numbers_for_any_thread_count() {
     // A different seed changes the numbers (the comparison above can fail).
     let mut other = c.clone();
     other.seed += 1;
-    assert_ne!(
-        numbers(&one)["dist_error"],
-        numbers(&batch_eval(&other, &Silent).unwrap())["dist_error"]
-    );
+    assert_ne!(numbers(&one)["dist_error"], numbers(&batch_eval(&other, &Silent).unwrap())["dist_error"]);
 }
 
 #[test]
 fn linear_system_with_analytic_model_reproduces() {
-    let ev = batch_eval(
-        &config(SystemKind::Linear, ModelKind::Analytic, 1000),
-        &Silent,
-    )
-    .unwrap();
+    let ev = batch_eval(&config(SystemKind::Linear, ModelKind::Analytic, 1000), &Silent).unwrap();
     let m = &ev.main.metrics;
     eprintln!(
         "linear analytic 1000 rollouts: dist_error {:?} max {:?} diverged {}",
@@ -63,20 +52,12 @@ fn linear_system_with_analytic_model_reproduces() {
     );
     // DESIGN §5 against a perfect baseline (dist_error 0): ≤ 0.15, and ≤ 2 % diverged.
     assert!(m.diverged_fraction <= 0.02);
-    assert!(
-        m.dist_error.unwrap() <= 0.15,
-        "dist_error {:?}",
-        m.dist_error
-    );
+    assert!(m.dist_error.unwrap() <= 0.15, "dist_error {:?}", m.dist_error);
 }
 
 #[test]
 fn pendulum_with_analytic_model_is_measured() {
-    let ev = batch_eval(
-        &config(SystemKind::Pendulum, ModelKind::Analytic, 1000),
-        &Silent,
-    )
-    .unwrap();
+    let ev = batch_eval(&config(SystemKind::Pendulum, ModelKind::Analytic, 1000), &Silent).unwrap();
     let m = &ev.main.metrics;
     eprintln!(
         "pendulum analytic 1000 rollouts: dist_error {:?} max {:?} diverged {}",
@@ -94,18 +75,8 @@ fn smaller_control_step_reproduces_better() {
     let mut fine = coarse.clone();
     fine.time.dt = 0.0025;
     fine.time.substeps = 3;
-    let e_coarse = batch_eval(&coarse, &Silent)
-        .unwrap()
-        .main
-        .metrics
-        .dist_error
-        .unwrap();
-    let e_fine = batch_eval(&fine, &Silent)
-        .unwrap()
-        .main
-        .metrics
-        .dist_error
-        .unwrap();
+    let e_coarse = batch_eval(&coarse, &Silent).unwrap().main.metrics.dist_error.unwrap();
+    let e_fine = batch_eval(&fine, &Silent).unwrap().main.metrics.dist_error.unwrap();
     eprintln!("pendulum dist_error: dt 0.01 → {e_coarse:.3}, dt 0.0025 → {e_fine:.3}");
     assert!(e_fine < 0.7 * e_coarse);
 }
@@ -117,18 +88,8 @@ fn discrete_law_removes_most_of_the_baseline_error() {
         let continuous = config(system, ModelKind::Analytic, 300);
         let mut discrete = continuous.clone();
         discrete.control.law = LawKind::Discrete;
-        let e_c = batch_eval(&continuous, &Silent)
-            .unwrap()
-            .main
-            .metrics
-            .dist_error
-            .unwrap();
-        let e_d = batch_eval(&discrete, &Silent)
-            .unwrap()
-            .main
-            .metrics
-            .dist_error
-            .unwrap();
+        let e_c = batch_eval(&continuous, &Silent).unwrap().main.metrics.dist_error.unwrap();
+        let e_d = batch_eval(&discrete, &Silent).unwrap().main.metrics.dist_error.unwrap();
         eprintln!("{system:?}: dist_error continuous {e_c:.3}, discrete {e_d:.3}");
         assert!(e_d < 0.5 * e_c, "{system:?}: {e_d} vs {e_c}");
     }

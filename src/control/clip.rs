@@ -17,16 +17,8 @@ pub fn rate_limits(motor: &Promp, times: &[f64], quantile: f64) -> Vec<f64> {
     (0..motor.dof)
         .map(|i| {
             let w = motor.mu_w.rows(i * m, m);
-            let mut rates: Vec<f64> = values
-                .iter()
-                .map(|dphi| {
-                    dphi.iter()
-                        .zip(w.iter())
-                        .map(|(a, b)| a * b)
-                        .sum::<f64>()
-                        .abs()
-                })
-                .collect();
+            let mut rates: Vec<f64> =
+                values.iter().map(|dphi| dphi.iter().zip(w.iter()).map(|(a, b)| a * b).sum::<f64>().abs()).collect();
             rates.sort_by(f64::total_cmp);
             let rank = ((quantile * rates.len() as f64).ceil() as usize).clamp(1, rates.len());
             rates[rank - 1]

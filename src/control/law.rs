@@ -11,12 +11,7 @@ use crate::system::MAX_STATE;
 
 /// Writes `u_MB` (D entries) for the state `y` (n = 2D entries).
 #[inline]
-pub fn model_based_signal<T: Real>(
-    step: &StepTerms<T>,
-    local: &LocalModel<T>,
-    y: &[T],
-    u_mb: &mut [T],
-) {
+pub fn model_based_signal<T: Real>(step: &StepTerms<T>, local: &LocalModel<T>, y: &[T], u_mb: &mut [T]) {
     let n = step.n;
     let mut dev = [T::zero(); MAX_STATE];
     for i in 0..n {
@@ -115,10 +110,7 @@ mod tests {
     struct Lcg(u64);
     impl Lcg {
         fn next(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
+            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
         }
         fn matrix(&mut self, r: usize, c: usize) -> DMatrix<f64> {
@@ -134,8 +126,7 @@ mod tests {
             let n = 2 * d;
             for _ in 0..50 {
                 let a = rng.matrix(n, n) * 3.0;
-                let b = rng.matrix(n, d)
-                    + DMatrix::from_fn(n, d, |i, j| if i == 2 * j + 1 { 2.0 } else { 0.0 });
+                let b = rng.matrix(n, d) + DMatrix::from_fn(n, d, |i, j| if i == 2 * j + 1 { 2.0 } else { 0.0 });
                 let c = DVector::from_fn(n, |_, _| rng.next());
                 let r = rng.matrix(n, n);
                 let sigma = &r * r.transpose() + DMatrix::identity(n, n) * 0.5;
@@ -182,18 +173,8 @@ mod tests {
 
                 let scale = thesis.amax().max(1e-3);
                 for j in 0..d {
-                    assert!(
-                        (u[j] - thesis[j]).abs() < 1e-9 * scale,
-                        "d={d}: {} vs K y + k = {}",
-                        u[j],
-                        thesis[j]
-                    );
-                    assert!(
-                        (u[j] - altered[j]).abs() < 1e-9 * scale,
-                        "d={d}: {} vs K* y + k* = {}",
-                        u[j],
-                        altered[j]
-                    );
+                    assert!((u[j] - thesis[j]).abs() < 1e-9 * scale, "d={d}: {} vs K y + k = {}", u[j], thesis[j]);
+                    assert!((u[j] - altered[j]).abs() < 1e-9 * scale, "d={d}: {} vs K* y + k* = {}", u[j], altered[j]);
                 }
             }
         }
@@ -205,15 +186,7 @@ mod tests {
         let l = [2.0, 0.0, 1.0, 3.0];
         let zeros = [0.0; 4];
         let z2 = [0.0; 2];
-        let step = StepTerms {
-            n,
-            mu: &z2,
-            mu_next: &z2,
-            mu_dot: &z2,
-            gain: &zeros,
-            cond: &zeros,
-            noise: &l,
-        };
+        let step = StepTerms { n, mu: &z2, mu_next: &z2, mu_dot: &z2, gain: &zeros, cond: &zeros, noise: &l };
         let mut local = LocalModel::<f64>::new(1);
         local.b_pinv[..2].copy_from_slice(&[0.5, 2.0]);
         let mut eps = [0.0];

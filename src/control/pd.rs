@@ -45,15 +45,7 @@ mod tests {
         let mu_next = [1.1, 0.2];
         let cond = [0.5, 0.0, 0.0, 0.5];
         let z = [0.0; 4];
-        let step = StepTerms {
-            n: 2,
-            mu: &mu,
-            mu_next: &mu_next,
-            mu_dot: &mu,
-            gain: &z,
-            cond: &cond,
-            noise: &z,
-        };
+        let step = StepTerms { n: 2, mu: &mu, mu_next: &mu_next, mu_dot: &mu, gain: &z, cond: &cond, noise: &z };
         let mut mu_c = [3.0, 2.0];
         advance_reference(&step, &mut mu_c);
         assert_eq!(mu_c, [1.1 + 1.0, 0.2 + 1.0]);

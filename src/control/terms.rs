@@ -109,16 +109,9 @@ impl TimeTerms<f64> {
         let times: Vec<f64> = (0..steps).map(|k| k as f64 * dt).collect();
         let feats: Vec<_> = times.iter().map(|&t| promp.features(t)).collect();
         // Σ_w Ψ_kᵀ once per step: every other product is small (n × n).
-        let sw_psi_t: Vec<DMatrix<f64>> = feats
-            .iter()
-            .map(|f| &promp.sigma_w * f.psi.transpose())
-            .collect();
+        let sw_psi_t: Vec<DMatrix<f64>> = feats.iter().map(|f| &promp.sigma_w * f.psi.transpose()).collect();
         let sigma = |k: usize| &feats[k].psi * &sw_psi_t[k] + DMatrix::identity(n, n) * noise_var;
-        let chol_of = |k: usize| {
-            sigma(k)
-                .cholesky()
-                .ok_or(PrompError::SingularCovariance { step: k })
-        };
+        let chol_of = |k: usize| sigma(k).cholesky().ok_or(PrompError::SingularCovariance { step: k });
 
         let mut out = Self {
             n,
@@ -187,23 +180,13 @@ mod tests {
                     .map(|i| {
                         times
                             .iter()
-                            .map(|t| {
-                                (1.0 + 0.1 * j as f64)
-                                    * (t * (1.0 + i as f64) + 0.2 * j as f64).sin()
-                            })
+                            .map(|t| (1.0 + 0.1 * j as f64) * (t * (1.0 + i as f64) + 0.2 * j as f64).sin())
                             .collect()
                     })
                     .collect()
             })
             .collect();
-        let p = Promp::fit(
-            &trajs,
-            &times,
-            Basis::uniform(12, 0.02, 1.0),
-            1e-7,
-            obs_noise,
-        )
-        .unwrap();
+        let p = Promp::fit(&trajs, &times, Basis::uniform(12, 0.02, 1.0), 1e-7, obs_noise).unwrap();
         (p, times)
     }
 
@@ -221,15 +204,11 @@ mod tests {
             let f0 = p.features(times[k]);
             let f1 = p.features(times[k + 1]);
             let c = &f0.psi * &p.sigma_w * f1.psi.transpose();
-            let direct = (p.state_cov(times[k + 1])
-                - c.transpose() * p.state_cov(times[k]).try_inverse().unwrap() * &c)
-                / dt;
+            let direct =
+                (p.state_cov(times[k + 1]) - c.transpose() * p.state_cov(times[k]).try_inverse().unwrap() * &c) / dt;
             let eig = direct.clone().symmetric_eigen().eigenvalues;
             if eig.min() >= 0.0 {
-                assert!(
-                    (&s - &direct).amax() < 1e-8 * direct.amax(),
-                    "step {k}: {s} vs {direct}"
-                );
+                assert!((&s - &direct).amax() < 1e-8 * direct.amax(), "step {k}: {s} vs {direct}");
             }
             assert!(s.symmetric_eigen().eigenvalues.min() > -1e-12);
         }
@@ -253,9 +232,6 @@ mod tests {
         let times: Vec<f64> = (0..51).map(|k| k as f64 * 0.02).collect();
         let one = vec![vec![times.iter().map(|t| t.sin()).collect::<Vec<_>>()]];
         let p = Promp::fit(&one, &times, Basis::uniform(10, 0.02, 1.0), 1e-7, 0.0).unwrap();
-        assert_eq!(
-            TimeTerms::new(&p, times.len(), 0.02).unwrap_err(),
-            PrompError::SingularCovariance { step: 0 }
-        );
+        assert_eq!(TimeTerms::new(&p, times.len(), 0.02).unwrap_err(), PrompError::SingularCovariance { step: 0 });
     }
 }

@@ -1,9 +1,7 @@
 //! The CPU engine: rollouts in parallel (rayon), each stepped on the stack, generic over
 //! the scalar (`f64` reference, `f32` mirror of the shaders).
 
-use super::{
-    BatchOutput, BatchRequest, Engine, EngineError, RolloutOutcome, RolloutSetup, Trajectory,
-};
+use super::{BatchOutput, BatchRequest, Engine, EngineError, RolloutOutcome, RolloutSetup, Trajectory};
 use crate::config::LawKind;
 use crate::control::{TimeTerms, clip, law, pd};
 use crate::metrics::{CHUNK, ChunkAccum, Moments, StatSums};
@@ -22,18 +20,12 @@ pub struct CpuEngine<T: Real> {
 impl<T: Real> CpuEngine<T> {
     /// Converts the per-time terms to `T` once for the whole run.
     pub fn new(terms: &TimeTerms<f64>) -> Self {
-        Self {
-            terms: terms.cast(),
-            done: 0,
-        }
+        Self { terms: terms.cast(), done: 0 }
     }
 }
 
 fn norm<T: Real>(v: &[T]) -> f64 {
-    v.iter()
-        .map(|x| x.to_f64() * x.to_f64())
-        .sum::<f64>()
-        .sqrt()
+    v.iter().map(|x| x.to_f64() * x.to_f64()).sum::<f64>().sqrt()
 }
 
 /// Ratio with a 0/0 guard: steps where the denominator vanishes count as 0.
@@ -90,12 +82,8 @@ where
             [T::zero(); MAX_LINKS],
             [T::zero(); MAX_LINKS],
         );
-        let max_step: Vec<T> = s
-            .control
-            .clip
-            .as_ref()
-            .map(|l| l.iter().map(|x| T::of(x * dt)).collect())
-            .unwrap_or_default();
+        let max_step: Vec<T> =
+            s.control.clip.as_ref().map(|l| l.iter().map(|x| T::of(x * dt)).collect()).unwrap_or_default();
         let mut stats = StatSums::default();
         let mut diverged = false;
         // Where the model was queried this step (y_k, or the mid-step point of the discrete law).
@@ -147,10 +135,7 @@ where
                 u[j] = u_c[j] + u_pd[j] + eps[j];
             }
             let (n_pd, n_mb) = (norm(&u_pd[..d]), norm(&u_mb[..d]));
-            let n_clip = (0..d)
-                .map(|j| (u_c[j] - u_mb[j]).to_f64().powi(2))
-                .sum::<f64>()
-                .sqrt();
+            let n_clip = (0..d).map(|j| (u_c[j] - u_mb[j]).to_f64().powi(2)).sum::<f64>().sqrt();
             stats.pd_share += ratio(n_pd, n_pd + n_mb);
             stats.clipped += ratio(n_clip, n_mb);
             stats.control_steps += 1;
@@ -239,11 +224,7 @@ where
     ) -> Result<BatchOutput, EngineError> {
         let (first, end) = (req.first, req.first + req.count);
         if first != self.done || req.count == 0 {
-            return Err(EngineError::OutOfOrder {
-                first,
-                end,
-                done: self.done,
-            });
+            return Err(EngineError::OutOfOrder { first, end, done: self.done });
         }
         let terms = &self.terms;
         let (n, d, steps) = (terms.n, terms.n / 2, terms.steps);
@@ -255,12 +236,7 @@ where
                 let c = c0 + ci;
                 let lo = first.max(c * CHUNK);
                 let hi = end.min((c + 1) * CHUNK);
-                let mut worker = Worker {
-                    setup,
-                    terms,
-                    model,
-                    deviations: vec![0.0; steps * d],
-                };
+                let mut worker = Worker { setup, terms, model, deviations: vec![0.0; steps * d] };
                 let mut out = BatchOutput::default();
                 for r in lo..hi {
                     let mut traj = (r < req.record_below).then(|| Trajectory {

@@ -18,11 +18,7 @@ use crate::system::System;
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum EngineError {
     #[error("batch of rollouts {first}..{end} is not contiguous with the {done} already run")]
-    OutOfOrder {
-        first: usize,
-        end: usize,
-        done: usize,
-    },
+    OutOfOrder { first: usize, end: usize, done: usize },
 }
 
 /// What every batch of a run shares.

@@ -25,9 +25,7 @@ impl AnalyticModel {
                 let d = lin.dof;
                 let bu = nalgebra::DMatrix::from_row_slice(d, d, &lin.bu);
                 // Invariant: validated invertible before a system is built.
-                let inv = bu
-                    .try_inverse()
-                    .unwrap_or_else(|| nalgebra::DMatrix::zeros(d, d));
+                let inv = bu.try_inverse().unwrap_or_else(|| nalgebra::DMatrix::zeros(d, d));
                 (0..d * d).map(|k| inv[(k / d, k % d)]).collect()
             }
             System::Chain(_) => Vec::new(),
@@ -102,10 +100,7 @@ mod tests {
             for j in 0..d {
                 assert!((lm.b_at(i, j) - lin.b[(i, j)]).abs() < 1e-6, "B[{i}][{j}]");
             }
-            assert!(
-                (lm.h[i] - lin.h[i]).abs() < 1e-5 * lin.h[i].abs().max(1.0),
-                "h[{i}]"
-            );
+            assert!((lm.h[i] - lin.h[i]).abs() < 1e-5 * lin.h[i].abs().max(1.0), "h[{i}]");
         }
         // B⁺ B = I.
         for a in 0..d {
@@ -118,24 +113,8 @@ mod tests {
 
     #[test]
     fn analytic_matches_central_differences() {
-        check_against_linearisation(
-            System::Linear(LinearSystem::preset()),
-            &[0.2, -0.1, 0.4, 0.3],
-        );
-        let quad = Chain::new(
-            vec![
-                Link {
-                    mass: 1.0,
-                    length: 1.0,
-                    damping: 0.1
-                };
-                4
-            ],
-            9.81,
-        );
-        check_against_linearisation(
-            System::Chain(quad),
-            &[0.3, 1.0, -0.7, 0.2, 1.1, -2.0, 0.4, 0.5],
-        );
+        check_against_linearisation(System::Linear(LinearSystem::preset()), &[0.2, -0.1, 0.4, 0.3]);
+        let quad = Chain::new(vec![Link { mass: 1.0, length: 1.0, damping: 0.1 }; 4], 9.81);
+        check_against_linearisation(System::Chain(quad), &[0.3, 1.0, -0.7, 0.2, 1.1, -2.0, 0.4, 0.5]);
     }
 }

@@ -94,14 +94,8 @@ pub enum ModelError {
     #[error("sample {index} is not finite")]
     NonFiniteSample { index: usize },
     #[error("sample {index} has dimension {got}, expected {expected}")]
-    DimensionMismatch {
-        index: usize,
-        got: usize,
-        expected: usize,
-    },
-    #[error(
-        "the regression's normal equations are not positive definite (prior precision must be > 0)"
-    )]
+    DimensionMismatch { index: usize, got: usize, expected: usize },
+    #[error("the regression's normal equations are not positive definite (prior precision must be > 0)")]
     NotPositiveDefinite,
 }
 

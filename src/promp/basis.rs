@@ -23,9 +23,7 @@ pub struct BasisValues {
 impl Basis {
     /// `m ≥ 2` centres uniform on `[0, duration]`.
     pub fn uniform(m: usize, width: f64, duration: f64) -> Self {
-        let centres = (0..m)
-            .map(|l| duration * l as f64 / (m - 1) as f64)
-            .collect();
+        let centres = (0..m).map(|l| duration * l as f64 / (m - 1) as f64).collect();
         Self { centres, width }
     }
 
@@ -45,11 +43,7 @@ impl Basis {
     pub fn eval(&self, t: f64) -> BasisValues {
         let h = self.width;
         let m = self.len();
-        let expo: Vec<f64> = self
-            .centres
-            .iter()
-            .map(|c| -(t - c) * (t - c) / (2.0 * h))
-            .collect();
+        let expo: Vec<f64> = self.centres.iter().map(|c| -(t - c) * (t - c) / (2.0 * h)).collect();
         let top = expo.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
         let (mut b, mut db, mut ddb) = (vec![0.0; m], vec![0.0; m], vec![0.0; m]);
         for l in 0..m {
@@ -63,9 +57,7 @@ impl Basis {
         let dds: f64 = ddb.iter().sum();
         let phi: Vec<f64> = b.iter().map(|x| x / s).collect();
         let dphi: Vec<f64> = (0..m).map(|l| (db[l] - phi[l] * ds) / s).collect();
-        let ddphi: Vec<f64> = (0..m)
-            .map(|l| (ddb[l] - 2.0 * dphi[l] * ds - phi[l] * dds) / s)
-            .collect();
+        let ddphi: Vec<f64> = (0..m).map(|l| (ddb[l] - 2.0 * dphi[l] * ds - phi[l] * dds) / s).collect();
         BasisValues { phi, dphi, ddphi }
     }
 }
@@ -86,16 +78,8 @@ mod tests {
                     let fd2 = (p.dphi[l] - n.dphi[l]) / (2.0 * e);
                     let scale1 = c.dphi.iter().map(|x| x.abs()).fold(1e-3, f64::max);
                     let scale2 = c.ddphi.iter().map(|x| x.abs()).fold(1e-3, f64::max);
-                    assert!(
-                        (fd1 - c.dphi[l]).abs() < 1e-6 * scale1,
-                        "M={m} t={t} l={l}: φ̇ {} vs {fd1}",
-                        c.dphi[l]
-                    );
-                    assert!(
-                        (fd2 - c.ddphi[l]).abs() < 1e-6 * scale2,
-                        "M={m} t={t} l={l}: φ̈ {} vs {fd2}",
-                        c.ddphi[l]
-                    );
+                    assert!((fd1 - c.dphi[l]).abs() < 1e-6 * scale1, "M={m} t={t} l={l}: φ̇ {} vs {fd1}", c.dphi[l]);
+                    assert!((fd2 - c.ddphi[l]).abs() < 1e-6 * scale2, "M={m} t={t} l={l}: φ̈ {} vs {fd2}", c.ddphi[l]);
                 }
             }
         }
@@ -114,12 +98,6 @@ mod tests {
     fn narrow_basis_far_from_centres_stays_finite() {
         let basis = Basis::uniform(3, 1e-4, 1.0);
         let v = basis.eval(0.25);
-        assert!(
-            v.phi
-                .iter()
-                .chain(&v.dphi)
-                .chain(&v.ddphi)
-                .all(|x| x.is_finite())
-        );
+        assert!(v.phi.iter().chain(&v.dphi).chain(&v.ddphi).all(|x| x.is_finite()));
     }
 }

@@ -20,8 +20,7 @@ impl RidgeFit {
 
     /// Weights for one trajectory `τ` (T values).
     pub fn weights(&self, tau: &[f64]) -> DVector<f64> {
-        self.chol
-            .solve(&(self.phi.transpose() * DVector::from_column_slice(tau)))
+        self.chol.solve(&(self.phi.transpose() * DVector::from_column_slice(tau)))
     }
 }
 
@@ -57,19 +56,12 @@ mod tests {
         let tau: Vec<f64> = (&phi * &w_true).iter().cloned().collect();
         let fit = RidgeFit::new(phi, 1e-10).unwrap();
         let w = fit.weights(&tau);
-        assert!(
-            (&w - &w_true).amax() < 1e-6,
-            "max error {}",
-            (&w - &w_true).amax()
-        );
+        assert!((&w - &w_true).amax() < 1e-6, "max error {}", (&w - &w_true).amax());
     }
 
     #[test]
     fn ml_covariance_divides_by_n() {
-        let ws = [
-            DVector::from_vec(vec![1.0, 0.0]),
-            DVector::from_vec(vec![3.0, 2.0]),
-        ];
+        let ws = [DVector::from_vec(vec![1.0, 0.0]), DVector::from_vec(vec![3.0, 2.0])];
         let (m, c) = gaussian_ml(&ws);
         assert_eq!(m, DVector::from_vec(vec![2.0, 1.0]));
         assert_eq!(c, DMatrix::from_row_slice(2, 2, &[1.0, 1.0, 1.0, 1.0]));

@@ -15,13 +15,9 @@ use serde::Serialize;
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum PrompError {
-    #[error(
-        "the ridge system ΦᵀΦ + λI is not positive definite (λ = {ridge}); use promp.ridge > 0"
-    )]
+    #[error("the ridge system ΦᵀΦ + λI is not positive definite (λ = {ridge}); use promp.ridge > 0")]
     SingularFit { ridge: f64 },
-    #[error(
-        "state covariance Σ_t is singular at step {step}; set promp.obs_noise > 0 or add demonstrations"
-    )]
+    #[error("state covariance Σ_t is singular at step {step}; set promp.obs_noise > 0 or add demonstrations")]
     SingularCovariance { step: usize },
     #[error("need at least one demonstration")]
     NoDemonstrations,
@@ -71,13 +67,7 @@ impl Promp {
             })
             .collect();
         let (mu_w, sigma_w) = fit::gaussian_ml(&weights);
-        Ok(Self {
-            basis,
-            dof,
-            mu_w,
-            sigma_w,
-            obs_noise,
-        })
+        Ok(Self { basis, dof, mu_w, sigma_w, obs_noise })
     }
 
     /// `Ψ_t` and `Ψ̇_t` (2D × DM each).
@@ -106,8 +96,7 @@ impl Promp {
     pub fn state_cov(&self, t: f64) -> DMatrix<f64> {
         let psi = self.features(t).psi;
         let n = psi.nrows();
-        &psi * &self.sigma_w * psi.transpose()
-            + DMatrix::identity(n, n) * (self.obs_noise * self.obs_noise)
+        &psi * &self.sigma_w * psi.transpose() + DMatrix::identity(n, n) * (self.obs_noise * self.obs_noise)
     }
 
     /// Mean and standard deviation of every state coordinate (T rows of 2D) on `times`.
@@ -117,10 +106,7 @@ impl Promp {
             .map(|&t| {
                 let mean = self.state_mean(t);
                 let cov = self.state_cov(t);
-                (
-                    mean.iter().cloned().collect(),
-                    cov.diagonal().iter().map(|v| v.max(0.0).sqrt()).collect(),
-                )
+                (mean.iter().cloned().collect(), cov.diagonal().iter().map(|v| v.max(0.0).sqrt()).collect())
             })
             .unzip()
     }
@@ -136,11 +122,7 @@ impl Promp {
             ridge,
             obs_noise: self.obs_noise,
             mu_w: self.mu_w.iter().cloned().collect(),
-            sigma_w: self
-                .sigma_w
-                .row_iter()
-                .map(|r| r.iter().cloned().collect())
-                .collect(),
+            sigma_w: self.sigma_w.row_iter().map(|r| r.iter().cloned().collect()).collect(),
             times: times.to_vec(),
             state_mean: mean,
             state_std: std,

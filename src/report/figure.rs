@@ -17,11 +17,7 @@ fn fig_err<E: std::fmt::Display>(e: E) -> ReportError {
 
 /// Colour of a run: blue for the analytic model, green for a learned one.
 fn colour(run: &Run) -> RGBColor {
-    if run.model == "analytic" {
-        ANALYTIC
-    } else {
-        MODEL
-    }
+    if run.model == "analytic" { ANALYTIC } else { MODEL }
 }
 
 /// One panel per joint: positions over time.
@@ -29,11 +25,7 @@ pub fn distribution_svg(ev: &Evaluation) -> Result<String, ReportError> {
     let d = ev.dof;
     let times = &ev.times;
     let t_end = times[times.len() - 1];
-    let runs: Vec<&Run> = ev
-        .baseline
-        .iter()
-        .chain(std::iter::once(&ev.main))
-        .collect();
+    let runs: Vec<&Run> = ev.baseline.iter().chain(std::iter::once(&ev.main)).collect();
     let n_single = ev.config.output.figure_rollouts;
     let mut svg = String::new();
     {
@@ -42,11 +34,7 @@ pub fn distribution_svg(ev: &Evaluation) -> Result<String, ReportError> {
         let panels = root.split_evenly((d, 1));
         for (i, area) in panels.iter().enumerate() {
             let band = |mean: &[Vec<f64>], std: &[Vec<f64>], sign: f64| -> Vec<(f64, f64)> {
-                times
-                    .iter()
-                    .enumerate()
-                    .map(|(k, &t)| (t, mean[k][i] + sign * 2.0 * std[k][i]))
-                    .collect()
+                times.iter().enumerate().map(|(k, &t)| (t, mean[k][i] + sign * 2.0 * std[k][i])).collect()
             };
             // y range from the learned band, widened to include reproduced bands (finite only).
             let mut lo = f64::INFINITY;
@@ -72,12 +60,7 @@ pub fn distribution_svg(ev: &Evaluation) -> Result<String, ReportError> {
             let (lo, hi) = (lo - pad, hi + pad);
             let mut chart = ChartBuilder::on(area)
                 .caption(
-                    format!(
-                        "joint {} — {} ({} rollouts)",
-                        i + 1,
-                        ev.config.system.kind.name(),
-                        ev.config.rollouts.n
-                    ),
+                    format!("joint {} — {} ({} rollouts)", i + 1, ev.config.system.kind.name(), ev.config.rollouts.n),
                     ("sans-serif", 18),
                 )
                 .margin(12)
@@ -85,46 +68,25 @@ pub fn distribution_svg(ev: &Evaluation) -> Result<String, ReportError> {
                 .y_label_area_size(60)
                 .build_cartesian_2d(0.0..t_end, lo..hi)
                 .map_err(fig_err)?;
-            chart
-                .configure_mesh()
-                .x_desc("t [s]")
-                .y_desc(format!("q{} [rad]", i + 1))
-                .draw()
-                .map_err(fig_err)?;
+            chart.configure_mesh().x_desc("t [s]").y_desc(format!("q{} [rad]", i + 1)).draw().map_err(fig_err)?;
 
-            let mut draw_dist = |mean: &[Vec<f64>],
-                                 std: &[Vec<f64>],
-                                 c: RGBColor,
-                                 label: String|
-             -> Result<(), ReportError> {
-                let mut poly = band(mean, std, 1.0);
-                poly.extend(band(mean, std, -1.0).into_iter().rev());
-                poly.retain(|p| p.1.is_finite());
-                chart
-                    .draw_series(std::iter::once(Polygon::new(poly, c.mix(0.15))))
-                    .map_err(fig_err)?;
-                chart
-                    .draw_series(LineSeries::new(
-                        times
-                            .iter()
-                            .enumerate()
-                            .map(|(k, &t)| (t, mean[k][i]))
-                            .filter(|p| p.1.is_finite()),
-                        c.stroke_width(2),
-                    ))
-                    .map_err(fig_err)?
-                    .label(label)
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-                    });
-                Ok(())
-            };
-            draw_dist(
-                &ev.learned_mean,
-                &ev.learned_std,
-                LEARNED,
-                "learned ProMP (mean ± 2σ)".into(),
-            )?;
+            let mut draw_dist =
+                |mean: &[Vec<f64>], std: &[Vec<f64>], c: RGBColor, label: String| -> Result<(), ReportError> {
+                    let mut poly = band(mean, std, 1.0);
+                    poly.extend(band(mean, std, -1.0).into_iter().rev());
+                    poly.retain(|p| p.1.is_finite());
+                    chart.draw_series(std::iter::once(Polygon::new(poly, c.mix(0.15)))).map_err(fig_err)?;
+                    chart
+                        .draw_series(LineSeries::new(
+                            times.iter().enumerate().map(|(k, &t)| (t, mean[k][i])).filter(|p| p.1.is_finite()),
+                            c.stroke_width(2),
+                        ))
+                        .map_err(fig_err)?
+                        .label(label)
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+                    Ok(())
+                };
+            draw_dist(&ev.learned_mean, &ev.learned_std, LEARNED, "learned ProMP (mean ± 2σ)".into())?;
             for r in &runs {
                 let label = format!("{} model (mean ± 2σ)", r.model);
                 draw_dist(&r.metrics.mean, &r.metrics.std, colour(r), label)?;
@@ -137,9 +99,7 @@ pub fn distribution_svg(ev: &Evaluation) -> Result<String, ReportError> {
                         .enumerate()
                         .map(|(k, &t)| (t, tr.states[k * 2 * d + 2 * i]))
                         .filter(|p| p.1.is_finite() && p.1 >= lo && p.1 <= hi);
-                    chart
-                        .draw_series(LineSeries::new(pts, c.mix(0.5).stroke_width(1)))
-                        .map_err(fig_err)?;
+                    chart.draw_series(LineSeries::new(pts, c.mix(0.5).stroke_width(1))).map_err(fig_err)?;
                 }
             }
             chart
@@ -162,20 +122,13 @@ pub fn learning_curve_svg(curve: &[CurvePoint]) -> Result<String, ReportError> {
         let root = SVGBackend::with_string(&mut svg, (1200, 360)).into_drawing_area();
         root.fill(&WHITE).map_err(fig_err)?;
         let panels = root.split_evenly((1, 3));
-        let series: [(&str, fn(&CurvePoint) -> Option<f64>); 3] = [
-            ("prediction error of ẏ", |p| p.pred_err_ydot),
-            ("PD share", |p| p.pd_share),
-            ("clipped", |p| p.clipped),
-        ];
+        let series: [(&str, fn(&CurvePoint) -> Option<f64>); 3] =
+            [("prediction error of ẏ", |p| p.pred_err_ydot), ("PD share", |p| p.pd_share), ("clipped", |p| p.clipped)];
         let x_max = curve.last().map_or(1, |p| p.rollouts_done) as f64;
         for (area, (name, get)) in panels.iter().zip(series) {
             let pts: Vec<(f64, f64)> = curve
                 .iter()
-                .filter_map(|p| {
-                    get(p)
-                        .filter(|v| v.is_finite())
-                        .map(|v| (p.rollouts_done as f64, v))
-                })
+                .filter_map(|p| get(p).filter(|v| v.is_finite()).map(|v| (p.rollouts_done as f64, v)))
                 .collect();
             let hi = pts.iter().map(|p| p.1).fold(0.0, f64::max).max(1e-6) * 1.1;
             let mut chart = ChartBuilder::on(area)
@@ -185,14 +138,8 @@ pub fn learning_curve_svg(curve: &[CurvePoint]) -> Result<String, ReportError> {
                 .y_label_area_size(60)
                 .build_cartesian_2d(0.0..x_max, 0.0..hi)
                 .map_err(fig_err)?;
-            chart
-                .configure_mesh()
-                .x_desc("executed rollouts")
-                .draw()
-                .map_err(fig_err)?;
-            chart
-                .draw_series(LineSeries::new(pts, MODEL.stroke_width(2)))
-                .map_err(fig_err)?;
+            chart.configure_mesh().x_desc("executed rollouts").draw().map_err(fig_err)?;
+            chart.draw_series(LineSeries::new(pts, MODEL.stroke_width(2))).map_err(fig_err)?;
         }
         root.present().map_err(fig_err)?;
     }

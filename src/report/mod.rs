@@ -95,23 +95,13 @@ impl Evaluation {
             self.main.model,
             if c.control.pd { " +pd" } else { "" },
             if c.control.clip { " +clip" } else { "" },
-            if c.rollouts.online {
-                format!(" online(batch {})", c.rollouts.online_batch)
-            } else {
-                String::new()
-            },
+            if c.rollouts.online { format!(" online(batch {})", c.rollouts.online_batch) } else { String::new() },
             self.main.backend,
         );
-        let runs: Vec<&Run> = std::iter::once(&self.main)
-            .chain(self.baseline.as_ref())
-            .collect();
+        let runs: Vec<&Run> = std::iter::once(&self.main).chain(self.baseline.as_ref()).collect();
         let _ = write!(s, "{:<20}", "metric");
         for r in &runs {
-            let label = if std::ptr::eq(*r, &self.main) {
-                r.model.clone()
-            } else {
-                format!("{} (baseline)", r.model)
-            };
+            let label = if std::ptr::eq(*r, &self.main) { r.model.clone() } else { format!("{} (baseline)", r.model) };
             let _ = write!(s, "{label:>22}");
         }
         s.push('\n');
@@ -119,9 +109,7 @@ impl Evaluation {
         let rows: [(&str, &dyn Fn(&RunMetrics) -> String); 8] = [
             ("dist_error", &|m| f(m.dist_error)),
             ("dist_error_max", &|m| f(m.dist_error_max)),
-            ("diverged_fraction", &|m| {
-                format!("{:.4}", m.diverged_fraction)
-            }),
+            ("diverged_fraction", &|m| format!("{:.4}", m.diverged_fraction)),
             ("pd_share", &|m| f(m.pd_share)),
             ("clipped", &|m| f(m.clipped)),
             ("pred_err_ydot", &|m| f(m.pred_err_ydot)),
@@ -147,12 +135,7 @@ impl Evaluation {
                 if rep { "yes" } else { "no" }
             );
         }
-        let _ = writeln!(
-            s,
-            "total {:.3} s, {:.0} rollout-steps/s",
-            self.wall_seconds,
-            self.rollout_steps_per_second()
-        );
+        let _ = writeln!(s, "total {:.3} s, {:.0} rollout-steps/s", self.wall_seconds, self.rollout_steps_per_second());
         s
     }
 
@@ -217,10 +200,8 @@ impl Evaluation {
 
     /// Writes every output file into `dir` (created if needed); returns the paths written.
     pub fn write_outputs(&self, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
-        std::fs::create_dir_all(dir).map_err(|e| ReportError::Write {
-            path: dir.display().to_string(),
-            reason: e.to_string(),
-        })?;
+        std::fs::create_dir_all(dir)
+            .map_err(|e| ReportError::Write { path: dir.display().to_string(), reason: e.to_string() })?;
         // Render everything first so a failure leaves no new file behind.
         let mut files = vec![
             ("summary.json", self.summary_json()?),
@@ -229,10 +210,7 @@ impl Evaluation {
         ];
         if !self.main.curve.is_empty() {
             files.push(("learning_curve.csv", self.curve_csv()));
-            files.push((
-                "learning_curve.svg",
-                figure::learning_curve_svg(&self.main.curve)?,
-            ));
+            files.push(("learning_curve.svg", figure::learning_curve_svg(&self.main.curve)?));
         }
         let mut written = Vec::new();
         for (name, text) in files {
@@ -246,10 +224,7 @@ impl Evaluation {
 
 /// Writes `bytes` to `path.tmp` then renames it to `path`.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
-    let err = |e: std::io::Error| ReportError::Write {
-        path: path.display().to_string(),
-        reason: e.to_string(),
-    };
+    let err = |e: std::io::Error| ReportError::Write { path: path.display().to_string(), reason: e.to_string() };
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = PathBuf::from(tmp);

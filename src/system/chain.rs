@@ -45,10 +45,7 @@ impl Chain {
     /// `1 <= links.len() <= MAX_LINKS`, positive masses and lengths, before any `Chain` exists.
     pub fn new(links: Vec<Link>, gravity: f64) -> Self {
         let n = links.len();
-        assert!(
-            (1..=MAX_LINKS).contains(&n),
-            "chain needs 1..={MAX_LINKS} links"
-        );
+        assert!((1..=MAX_LINKS).contains(&n), "chain needs 1..={MAX_LINKS} links");
         let mut s = [[0.0; MAX_LINKS]; MAX_LINKS];
         let mut a = [0.0; MAX_LINKS];
         let tail = |i: usize| links[i + 1..].iter().map(|l| l.mass).sum::<f64>();
@@ -62,12 +59,7 @@ impl Chain {
                 s[j][i] = s[i][j];
             }
         }
-        Self {
-            links,
-            gravity,
-            s,
-            a,
-        }
+        Self { links, gravity, s, a }
     }
 
     pub fn links(&self) -> &[Link] {
@@ -131,10 +123,7 @@ impl Chain {
         for (i, link) in self.links.iter().enumerate() {
             b_abs[i] += T::of(link.damping) * y[2 * i + 1];
         }
-        ChainTerms {
-            mass: m_abs,
-            bias: b_abs,
-        }
+        ChainTerms { mass: m_abs, bias: b_abs }
     }
 
     /// `ẏ = f(y, u)` with `q̈ = M⁻¹ (u − b)`.
@@ -233,37 +222,19 @@ mod tests {
     use crate::system::integrate::rk4;
 
     fn quad() -> Chain {
-        Chain::new(
-            vec![
-                Link {
-                    mass: 1.0,
-                    length: 1.0,
-                    damping: 0.0
-                };
-                4
-            ],
-            9.81,
-        )
+        Chain::new(vec![Link { mass: 1.0, length: 1.0, damping: 0.0 }; 4], 9.81)
     }
 
     /// Small deterministic pseudo-random numbers in [-1, 1) for test inputs.
     fn lcg(state: &mut u64) -> f64 {
-        *state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
+        *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((*state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
     }
 
     #[test]
     fn mass_matrix_is_symmetric_positive_definite() {
         let chain = Chain::new(
-            (0..6)
-                .map(|i| Link {
-                    mass: 0.5 + 0.3 * i as f64,
-                    length: 0.4 + 0.1 * i as f64,
-                    damping: 0.0,
-                })
-                .collect(),
+            (0..6).map(|i| Link { mass: 0.5 + 0.3 * i as f64, length: 0.4 + 0.1 * i as f64, damping: 0.0 }).collect(),
             9.81,
         );
         let mut rng = 11u64;
@@ -280,14 +251,7 @@ mod tests {
     #[test]
     fn single_link_matches_closed_form() {
         let (m, l, g) = (0.2, 0.5, 9.81);
-        let chain = Chain::new(
-            vec![Link {
-                mass: m,
-                length: l,
-                damping: 0.0,
-            }],
-            g,
-        );
+        let chain = Chain::new(vec![Link { mass: m, length: l, damping: 0.0 }], g);
         let mut rng = 5u64;
         for _ in 0..50 {
             let y = [3.0 * lcg(&mut rng), 5.0 * lcg(&mut rng)];
@@ -302,36 +266,13 @@ mod tests {
 
     #[test]
     fn energy_is_conserved_without_torque_and_damping() {
-        for chain in [
-            quad(),
-            Chain::new(
-                vec![
-                    Link {
-                        mass: 1.0,
-                        length: 1.0,
-                        damping: 0.0
-                    };
-                    2
-                ],
-                9.81,
-            ),
-        ] {
+        for chain in [quad(), Chain::new(vec![Link { mass: 1.0, length: 1.0, damping: 0.0 }; 2], 9.81)] {
             let sys = System::Chain(chain.clone());
             let n = chain.dof();
-            let mut y: Vec<f64> = (0..2 * n)
-                .map(|i| {
-                    if i % 2 == 0 {
-                        0.8 - 0.3 * i as f64
-                    } else {
-                        0.5
-                    }
-                })
-                .collect();
+            let mut y: Vec<f64> = (0..2 * n).map(|i| if i % 2 == 0 { 0.8 - 0.3 * i as f64 } else { 0.5 }).collect();
             let u = vec![0.0; n];
             let e0 = chain.energy(&y);
-            let scale = e0
-                .abs()
-                .max(chain.links().iter().map(|l| l.mass * 9.81 * l.length).sum());
+            let scale = e0.abs().max(chain.links().iter().map(|l| l.mass * 9.81 * l.length).sum());
             // 10 s at 1 ms RK4 steps (dt 0.01 s with 10 substeps, the defaults).
             for _ in 0..1000 {
                 rk4(&sys, &mut y, &u, 0.01, 10);
@@ -343,17 +284,7 @@ mod tests {
 
     #[test]
     fn damping_removes_energy() {
-        let chain = Chain::new(
-            vec![
-                Link {
-                    mass: 1.0,
-                    length: 1.0,
-                    damping: 0.5
-                };
-                2
-            ],
-            9.81,
-        );
+        let chain = Chain::new(vec![Link { mass: 1.0, length: 1.0, damping: 0.5 }; 2], 9.81);
         let sys = System::Chain(chain.clone());
         let mut y = vec![1.0, 0.0, -0.5, 0.0];
         let e0 = chain.energy(&y);

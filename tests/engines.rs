@@ -1,0 +1,94 @@
+//! Engine equivalence, written once and instantiated per engine (cubecl style): every
+//! engine must reproduce the CPU f64 reference on the same seed.
+//!
+//! Tolerances: whole 300-step rollouts of controlled systems are compared by state
+//! (`STATE_TOL`, absolute, in rad and rad/s; f32 rounding is amplified where the ProMP's
+//! feedback expands the distribution) and by the distribution metrics (within 0.02).
+
+use promp_rollout::config::{Config, ModelKind, SystemKind};
+use promp_rollout::control::TimeTerms;
+use promp_rollout::engine::{CpuEngine, Engine, EngineError};
+use promp_rollout::eval::{batch_eval_with, Evaluation, Silent};
+
+type Make = fn(&TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError>;
+
+fn reference(terms: &TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError> {
+    Ok(Box::new(CpuEngine::<f64>::new(terms)))
+}
+
+fn config(system: SystemKind, model: ModelKind, pd_clip: bool) -> Config {
+    let mut c = Config::embedded();
+    c.system.kind = system;
+    c.model.kind = model;
+    c.control.pd = pd_clip;
+    c.control.clip = pd_clip;
+    c.rollouts.online = false;
+    c.rollouts.n = 100;
+    c.time.duration = 2.99; // 300 steps
+    c.output.csv_rollouts = 100;
+    c
+}
+
+/// Largest per-step state difference over the recorded rollouts that stayed finite in both.
+fn max_state_difference(a: &Evaluation, b: &Evaluation) -> f64 {
+    let mut worst = 0.0f64;
+    for (ta, tb) in a.main.trajectories.iter().zip(&b.main.trajectories) {
+        assert_eq!(ta.rollout, tb.rollout);
+        if ta.diverged || tb.diverged {
+            continue;
+        }
+        for (x, y) in ta.states.iter().zip(&tb.states) {
+            worst = worst.max((x - y).abs());
+        }
+    }
+    worst
+}
+
+fn assert_metrics_close(a: &Evaluation, b: &Evaluation) {
+    let (ma, mb) = (&a.main.metrics, &b.main.metrics);
+    let close = |x: Option<f64>, y: Option<f64>, what: &str| match (x, y) {
+        (Some(x), Some(y)) => assert!((x - y).abs() <= 0.02, "{what}: {x} vs {y}"),
+        (None, None) => {}
+        _ => panic!("{what}: {x:?} vs {y:?}"),
+    };
+    close(ma.dist_error, mb.dist_error, "dist_error");
+    close(Some(ma.diverged_fraction), Some(mb.diverged_fraction), "diverged_fraction");
+    close(ma.pd_share, mb.pd_share, "pd_share");
+    close(ma.clipped, mb.clipped, "clipped");
+}
+
+pub fn rollouts_match_reference(make: Make, system: SystemKind, model: ModelKind, pd_clip: bool, state_tol: f64) {
+    let c = config(system, model, pd_clip);
+    let reference = batch_eval_with(&c, &reference, &Silent).unwrap();
+    let candidate = batch_eval_with(&c, &make, &Silent).unwrap();
+    assert_eq!(candidate.times.len(), 300);
+    let diff = max_state_difference(&reference, &candidate);
+    eprintln!("{system:?} {model:?} pd/clip {pd_clip}: max state difference {diff:e}");
+    assert!(diff <= state_tol, "{system:?}: state difference {diff} > {state_tol}");
+    assert_metrics_close(&reference, &candidate);
+}
+
+macro_rules! engine_tests {
+    ($name:ident, $make:expr) => {
+        mod $name {
+            use super::*;
+            const MAKE: Make = $make;
+
+            #[test]
+            fn linear_analytic() {
+                rollouts_match_reference(MAKE, SystemKind::Linear, ModelKind::Analytic, false, 1e-4);
+            }
+            #[test]
+            fn double_pendulum_analytic() {
+                rollouts_match_reference(MAKE, SystemKind::DoublePendulum, ModelKind::Analytic, false, 2e-3);
+            }
+            #[test]
+            fn quad_pendulum_analytic() {
+                rollouts_match_reference(MAKE, SystemKind::QuadPendulum, ModelKind::Analytic, false, 2e-3);
+            }
+        }
+    };
+}
+
+engine_tests!(cpu_f64, |t| Ok(Box::new(CpuEngine::<f64>::new(t))));
+engine_tests!(cpu_f32, |t| Ok(Box::new(CpuEngine::<f32>::new(t))));

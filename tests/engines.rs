@@ -8,7 +8,7 @@
 use promp_rollout::config::{Config, ModelKind, SystemKind};
 use promp_rollout::control::TimeTerms;
 use promp_rollout::engine::{CpuEngine, Engine, EngineError};
-use promp_rollout::eval::{batch_eval_with, Evaluation, Silent};
+use promp_rollout::eval::{Evaluation, Silent, batch_eval_with};
 
 type Make = fn(&TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError>;
 

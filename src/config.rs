@@ -422,7 +422,7 @@ impl Config {
             via_points: self.demos.via_points.clone().unwrap_or(p.via_points),
             via_noise: self.demos.via_noise.clone().unwrap_or(p.via_noise),
             demo_gains,
-            pd_gains: self.control.pd_gains.unwrap_or(demo_gains),
+            pd_gains: self.control.pd_gains.unwrap_or(p.pd_gains),
         }
     }
 }
@@ -453,7 +453,10 @@ pub fn presets(kind: SystemKind, dof: usize) -> Resolved {
         SystemKind::Pendulum => Gains { q: 20.0, qd: 1.0 },
         _ => Gains { q: 150.0, qd: 15.0 },
     };
-    Resolved { via_points, via_noise, demo_gains: gains, pd_gains: gains }
+    // The PD backup runs at a third of the tracking gains (the thesis uses "the same or lower
+    // values"): stiffer backups fight the controller's own motor noise, see the README.
+    let pd_gains = Gains { q: gains.q / 3.0, qd: gains.qd / 3.0 };
+    Resolved { via_points, via_noise, demo_gains: gains, pd_gains }
 }
 
 fn one_line(s: &str) -> String {

@@ -1,21 +1,18 @@
-use promp_rollout::{config::Config, control::TimeTerms, eval};
+use promp_rollout::system::*;
 fn main() {
-    let mut c = Config::embedded();
-    c.system.kind = promp_rollout::config::SystemKind::Pendulum;
-    let sys = c.build_system();
-    let demos = eval::generate_demos(&c, &sys);
-    let p = eval::fit_promp(&c, &demos).unwrap();
-    let t = TimeTerms::new(&p, 301, 0.01).unwrap();
-    let n = t.n;
-    for k in (0..300).step_by(20) {
-        let g = nalgebra::DMatrix::from_row_slice(n, n, &t.gain[k * n * n..(k + 1) * n * n]);
-        let ev = g.clone().complex_eigenvalues();
-        let cov = p.state_cov(k as f64 * 0.01);
+    for n in [1usize, 2, 4] {
+        let (m, l) = if n == 1 { (0.2, 0.5) } else { (1.0, 1.0) };
+        let c = Chain::new(vec![Link { mass: m, length: l, damping: 0.0 }; n], 9.81);
+        let t = c.terms(&vec![0.0; 2 * n]);
+        let mm = nalgebra::DMatrix::from_fn(n, n, |i, j| t.mass[i][j]);
+        let diag = nalgebra::DMatrix::from_diagonal(&mm.diagonal());
+        let ev = (mm.clone().try_inverse().unwrap() * &diag).complex_eigenvalues();
+        let minv = mm.clone().try_inverse().unwrap();
         println!(
-            "k={k:3} G={:?} eig={:?} std={:?}",
-            g.as_slice(),
-            ev.as_slice(),
-            cov.diagonal().map(|x| x.sqrt()).as_slice()
+            "{n} links: diag M(0) {:?}; eig(M^-1 diag M) {:?}; max eig M^-1 {:?}",
+            mm.diagonal().as_slice(),
+            ev.iter().map(|c| c.re).collect::<Vec<_>>(),
+            minv.symmetric_eigenvalues().max()
         );
     }
 }

@@ -98,14 +98,68 @@ pub struct LinkConfig {
     pub damping: f64,
 }
 
-/// PD gains, the same for every joint: `u_i = q·e_qi + qd·e_q̇i`.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// One gain for every joint, or a list with one value per joint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum PerJoint {
+    All(f64),
+    Each(Vec<f64>),
+}
+
+impl PerJoint {
+    /// The values for `dof` joints (a single value is repeated).
+    pub fn resolve(&self, dof: usize) -> Vec<f64> {
+        match self {
+            PerJoint::All(v) => vec![*v; dof],
+            PerJoint::Each(v) => v.clone(),
+        }
+    }
+
+    fn check(&self, key: &'static str, dof: usize) -> Result<(), ConfigError> {
+        let v = self.resolve(dof);
+        if v.len() != dof {
+            return Err(invalid(key, format!("need one gain or {dof} (one per joint), got {}", v.len())));
+        }
+        if v.iter().any(|g| !(g.is_finite() && *g >= 0.0)) {
+            return Err(invalid(key, "gains must be >= 0"));
+        }
+        Ok(())
+    }
+}
+
+/// PD gains as written in a config: `u_i = q_i·e_qi + qd_i·e_q̇i`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Gains {
-    /// Proportional gain, N·m/rad.
-    pub q: f64,
-    /// Derivative gain, N·m·s/rad.
-    pub qd: f64,
+    /// Proportional gains, N·m/rad.
+    pub q: PerJoint,
+    /// Derivative gains, N·m·s/rad.
+    pub qd: PerJoint,
+}
+
+/// PD gains resolved per joint (D entries each).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct JointGains {
+    /// Proportional gains, N·m/rad.
+    pub q: Vec<f64>,
+    /// Derivative gains, N·m·s/rad.
+    pub qd: Vec<f64>,
+}
+
+impl JointGains {
+    pub fn uniform(dof: usize, q: f64, qd: f64) -> Self {
+        Self { q: vec![q; dof], qd: vec![qd; dof] }
+    }
+
+    fn scaled(&self, f: f64) -> Self {
+        Self { q: self.q.iter().map(|g| g * f).collect(), qd: self.qd.iter().map(|g| g * f).collect() }
+    }
+}
+
+impl Gains {
+    fn resolve(&self, dof: usize) -> JointGains {
+        JointGains { q: self.q.resolve(dof), qd: self.qd.resolve(dof) }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -352,11 +406,10 @@ impl Config {
         if noise.iter().any(|s| !(s.is_finite() && *s >= 0.0)) {
             return Err(invalid("demos.via_noise", "standard deviations must be >= 0"));
         }
-        for (key, g) in [("demos.gains", self.demos.gains), ("control.pd_gains", self.control.pd_gains)] {
+        for (key, g) in [("demos.gains", &self.demos.gains), ("control.pd_gains", &self.control.pd_gains)] {
             if let Some(g) = g {
-                if !(g.q.is_finite() && g.qd.is_finite() && g.q >= 0.0 && g.qd >= 0.0) {
-                    return Err(invalid(key, "gains must be >= 0"));
-                }
+                g.q.check(key, d)?;
+                g.qd.check(key, d)?;
             }
         }
         if self.promp.basis < 2 {
@@ -414,15 +467,19 @@ impl Config {
         System::Chain(Chain::new(links, g))
     }
 
-    /// System-dependent settings with preset fallbacks applied.
+    /// System-dependent settings with preset fallbacks applied. Call after [`Config::validate`].
     pub fn resolved(&self) -> Resolved {
-        let p = presets(self.system.kind, self.dof());
-        let demo_gains = self.demos.gains.unwrap_or(p.demo_gains);
+        let d = self.dof();
+        let p = presets(self.system.kind, d);
+        let preset_gains = tracking_gains(&self.build_system(), self.time.dt);
+        let demo_gains = self.demos.gains.as_ref().map_or_else(|| preset_gains.clone(), |g| g.resolve(d));
         Resolved {
             via_points: self.demos.via_points.clone().unwrap_or(p.via_points),
             via_noise: self.demos.via_noise.clone().unwrap_or(p.via_noise),
+            // The PD backup runs at a third of the tracking gains (the thesis uses "the same or
+            // lower values"): stiffer backups fight the controller's own motor noise.
+            pd_gains: self.control.pd_gains.as_ref().map_or_else(|| demo_gains.scaled(1.0 / 3.0), |g| g.resolve(d)),
             demo_gains,
-            pd_gains: self.control.pd_gains.unwrap_or(p.pd_gains),
         }
     }
 }
@@ -432,31 +489,54 @@ impl Config {
 pub struct Resolved {
     pub via_points: Vec<Vec<f64>>,
     pub via_noise: Vec<f64>,
-    pub demo_gains: Gains,
-    pub pd_gains: Gains,
+    pub demo_gains: JointGains,
+    pub pd_gains: JointGains,
 }
 
-/// Preset via-points, via-point noise and tracking gains for `dof` joints.
+/// Preset via-points and via-point noise for `dof` joints.
 ///
 /// A stroke out and back: joint i follows `a_i · [0, 0.6, 1, 0.5, 0.2]` with
 /// `a_i = (−1)^i / (1 + 0.5 i)` rad, so joints move in opposite senses with decreasing
 /// amplitude. The noise is largest mid-movement (thesis §3.2: "varying variance").
-pub fn presets(kind: SystemKind, dof: usize) -> Resolved {
+pub struct ViaPreset {
+    pub via_points: Vec<Vec<f64>>,
+    pub via_noise: Vec<f64>,
+}
+
+pub fn presets(_kind: SystemKind, dof: usize) -> ViaPreset {
     let shape = [0.0, 0.6, 1.0, 0.5, 0.2];
     let via_points = shape
         .iter()
         .map(|s| (0..dof).map(|i| s * if i % 2 == 0 { 1.0 } else { -1.0 } / (1.0 + 0.5 * i as f64)).collect())
         .collect();
-    let via_noise = vec![0.05, 0.1, 0.15, 0.1, 0.05];
-    let gains = match kind {
-        SystemKind::Linear => Gains { q: 50.0, qd: 10.0 },
-        SystemKind::Pendulum => Gains { q: 20.0, qd: 1.0 },
-        _ => Gains { q: 150.0, qd: 15.0 },
-    };
-    // The PD backup runs at a third of the tracking gains (the thesis uses "the same or lower
-    // values"): stiffer backups fight the controller's own motor noise, see the README.
-    let pd_gains = Gains { q: gains.q / 3.0, qd: gains.qd / 3.0 };
-    Resolved { via_points, via_noise, demo_gains: gains, pd_gains }
+    ViaPreset { via_points, via_noise: vec![0.05, 0.1, 0.15, 0.1, 0.05] }
+}
+
+/// Preset PD tracking gains of the demonstrations.
+///
+/// A PD loop whose signal is held over `dt` is unstable once `eig(M⁻¹ K_d)·dt` nears 2, and
+/// the chain's `M(q)⁻¹` has large eigenvalues at the tip (a single gain for all joints made
+/// the quad-pendulum's demonstrations chatter). So each joint gets gains scaled by its
+/// effective inertia `m_i = 1 / (M(0)⁻¹)_ii`: `K_p,i = ω² m_i`, `K_d,i = 2ω m_i` (critical
+/// damping per joint). With that scaling `eig(M⁻¹ K_d) ≤ 2ωD`, so `ω = min(20, 0.5 / (D·dt))`
+/// keeps the sampled loop at `eig·dt ≤ 1`. The linear system has `M⁻¹ = Bu` = O(1): fixed gains.
+pub fn tracking_gains(system: &System, dt: f64) -> JointGains {
+    match system {
+        System::Linear(lin) => JointGains::uniform(lin.dof, 50.0, 10.0),
+        System::Chain(chain) => {
+            let d = chain.dof();
+            let terms = chain.terms(&vec![0.0; 2 * d]);
+            let m = nalgebra::DMatrix::from_fn(d, d, |i, j| terms.mass[i][j]);
+            // Invariant: the chain's mass matrix is SPD, so it is invertible.
+            let minv = m.try_inverse().unwrap_or_else(|| nalgebra::DMatrix::identity(d, d));
+            let omega = (0.5 / (d as f64 * dt)).min(20.0);
+            let eff: Vec<f64> = (0..d).map(|i| 1.0 / minv[(i, i)]).collect();
+            JointGains {
+                q: eff.iter().map(|m| omega * omega * m).collect(),
+                qd: eff.iter().map(|m| 2.0 * omega * m).collect(),
+            }
+        }
+    }
 }
 
 fn one_line(s: &str) -> String {

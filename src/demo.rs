@@ -2,7 +2,7 @@
 //! via-points, tracked by a PD controller in the simulator; the recorded states and motor
 //! signals are the demonstrations. CSV in and out (DESIGN §6).
 
-use crate::config::Gains;
+use crate::config::JointGains;
 use crate::model::Sample;
 use crate::rng::{Rng, Stream};
 use crate::system::{System, rk4};
@@ -47,7 +47,7 @@ pub struct DemoSpec<'a> {
     /// Standard deviation (rad) of the noise added to each via-point, P values.
     pub via_noise: &'a [f64],
     /// PD tracking gains.
-    pub gains: Gains,
+    pub gains: JointGains,
     /// Time grid `t_k`, T entries.
     pub times: &'a [f64],
     pub dt: f64,
@@ -304,7 +304,7 @@ fn track(system: &System, splines: &[Spline], spec: &DemoSpec) -> Demo {
     for &t in &spec.times[..t_len - 1] {
         for (i, s) in splines.iter().enumerate() {
             let (q_ref, qd_ref) = s.eval(t);
-            u[i] = spec.gains.q * (q_ref - y[2 * i]) + spec.gains.qd * (qd_ref - y[2 * i + 1]);
+            u[i] = spec.gains.q[i] * (q_ref - y[2 * i]) + spec.gains.qd[i] * (qd_ref - y[2 * i + 1]);
         }
         rk4(system, &mut y, &u, spec.dt, spec.substeps);
         controls.push(u.clone());
@@ -341,7 +341,7 @@ mod tests {
         let spec = DemoSpec {
             via_points: &via,
             via_noise: &[0.1, 0.1, 0.1],
-            gains: Gains { q: 50.0, qd: 10.0 },
+            gains: JointGains::uniform(2, 50.0, 10.0),
             times: &times,
             dt: 0.01,
             substeps: 10,

@@ -172,7 +172,7 @@ pub fn batch_eval_with(config: &Config, make: MakeEngine, progress: &dyn Progres
     };
     let control = ControlSettings {
         law: config.control.law,
-        pd: config.control.pd.then_some(resolved.pd_gains),
+        pd: config.control.pd.then(|| resolved.pd_gains.clone()),
         clip: clip_limits.clone(),
     };
     let mut model = build_model(config, &system, &demos)?;

@@ -1,9 +1,9 @@
 //! Learned dynamics end to end (issue: global and weighted LR, PD backup, clipping, online).
 
-use promp_rollout::config::{Config, Gains, ModelKind, SystemKind};
+use promp_rollout::config::{Config, JointGains, ModelKind, SystemKind};
 use promp_rollout::control::{ControlSettings, TimeTerms};
 use promp_rollout::engine::{BatchRequest, CpuEngine, Engine, RolloutSetup, Trajectory};
-use promp_rollout::eval::{batch_eval, build_model, fit_promp, generate_demos, Silent};
+use promp_rollout::eval::{Silent, batch_eval, build_model, fit_promp, generate_demos};
 use promp_rollout::metrics::Moments;
 use promp_rollout::model::{AnalyticModel, GlobalModel, Model};
 use promp_rollout::rng::Rng;
@@ -39,7 +39,8 @@ fn global_lr_recovers_the_linear_system_from_five_demonstrations() {
     let model = GlobalModel::fit(2, &demos.samples(), &c.model.regression()).unwrap();
     let theta = model.theta(); // 4 × 7: columns [q1 dq1 q2 dq2 | u1 u2 | 1]
     let System::Linear(lin) = &system else { unreachable!() };
-    let (mut a_est, mut a_true, mut b_est, mut b_true, mut c_est, mut c_true) = (vec![], vec![], vec![], vec![], vec![], vec![]);
+    let (mut a_est, mut a_true, mut b_est, mut b_true, mut c_est, mut c_true) =
+        (vec![], vec![], vec![], vec![], vec![], vec![]);
     for i in 0..2 {
         let row = 2 * i + 1; // q̈_i
         for j in 0..2 {
@@ -62,7 +63,10 @@ fn global_lr_on_the_linear_system_reproduces() {
     c.demos.n = 5;
     let ev = batch_eval(&c, &Silent).unwrap();
     let (m, b) = (&ev.main.metrics, &ev.baseline.as_ref().unwrap().metrics);
-    eprintln!("linear, global LR: dist_error {:?} (baseline {:?}), diverged {}", m.dist_error, b.dist_error, m.diverged_fraction);
+    eprintln!(
+        "linear, global LR: dist_error {:?} (baseline {:?}), diverged {}",
+        m.dist_error, b.dist_error, m.diverged_fraction
+    );
     assert_eq!(ev.reproduces(), Some(true));
     assert!(m.pred_err_ydot.unwrap() < 0.05, "{:?}", m.pred_err_ydot);
 }
@@ -93,8 +97,10 @@ fn trajectories(c: &Config, control: &ControlSettings, n: usize) -> Vec<Trajecto
 fn neutral_pd_and_clip_leave_the_controller_exactly_unchanged() {
     let c = base(SystemKind::DoublePendulum, ModelKind::Analytic);
     let plain = ControlSettings { law: c.control.law, pd: None, clip: None };
-    let neutral = ControlSettings { law: c.control.law, pd: Some(Gains { q: 0.0, qd: 0.0 }), clip: Some(vec![1e30; 2]) };
-    let active = ControlSettings { law: c.control.law, pd: Some(Gains { q: 50.0, qd: 5.0 }), clip: Some(vec![1.0; 2]) };
+    let neutral =
+        ControlSettings { law: c.control.law, pd: Some(JointGains::uniform(2, 0.0, 0.0)), clip: Some(vec![1e30; 2]) };
+    let active =
+        ControlSettings { law: c.control.law, pd: Some(JointGains::uniform(2, 50.0, 5.0)), clip: Some(vec![1.0; 2]) };
     let a = trajectories(&c, &plain, 8);
     assert_eq!(a, trajectories(&c, &neutral, 8));
     // And the switches do act when they are not neutral (this comparison can fail).
@@ -103,28 +109,33 @@ fn neutral_pd_and_clip_leave_the_controller_exactly_unchanged() {
 
 #[test]
 fn corrective_actions_make_five_demonstrations_enough_on_the_double_pendulum() {
-    // Thesis §4.3: weighted LR alone fails with 5 demonstrations; with the PD backup and
-    // clipping the learned distribution is reproduced.
-    let plain = base(SystemKind::DoublePendulum, ModelKind::Weighted);
-    let bare = batch_eval(&plain, &Silent).unwrap();
-    let mut corrected = plain.clone();
-    corrected.control.pd = true;
-    corrected.control.clip = true;
-    let ev = batch_eval(&corrected, &Silent).unwrap();
-    let m = &ev.main.metrics;
-    eprintln!(
-        "double-pendulum 5 demos: weighted alone diverged {:.3}; +pd +clip diverged {:.3}, dist_error {:?} (baseline {:?}), pd_share {:?}, clipped {:?}",
-        bare.main.metrics.diverged_fraction,
-        m.diverged_fraction,
-        m.dist_error,
-        ev.baseline.as_ref().unwrap().metrics.dist_error,
-        m.pd_share,
-        m.clipped
-    );
-    assert!(bare.main.metrics.diverged_fraction > 0.5);
-    assert_eq!(ev.reproduces(), Some(true));
-    assert!(ev.clip_limits.as_ref().unwrap().iter().all(|l| *l > 0.0));
-    assert!(m.clipped.unwrap() > 0.0 && m.pd_share.unwrap() > 0.0);
+    // Thesis §4.3: weighted LR alone is unreliable with 5 demonstrations; with the PD backup
+    // and clipping the learned distribution is reproduced. Three seeds (= demonstration sets).
+    let mut bare_diverged = 0.0;
+    for seed in 1..=3 {
+        let mut plain = base(SystemKind::DoublePendulum, ModelKind::Weighted);
+        plain.seed = seed;
+        let bare = batch_eval(&plain, &Silent).unwrap();
+        bare_diverged += bare.main.metrics.diverged_fraction / 3.0;
+        let mut corrected = plain.clone();
+        corrected.control.pd = true;
+        corrected.control.clip = true;
+        let ev = batch_eval(&corrected, &Silent).unwrap();
+        let m = &ev.main.metrics;
+        eprintln!(
+            "double-pendulum 5 demos seed {seed}: weighted alone diverged {:.3}; +pd +clip diverged {:.3}, dist_error {:?} (baseline {:?}), pd_share {:?}, clipped {:?}",
+            bare.main.metrics.diverged_fraction,
+            m.diverged_fraction,
+            m.dist_error,
+            ev.baseline.as_ref().unwrap().metrics.dist_error,
+            m.pd_share,
+            m.clipped
+        );
+        assert_eq!(ev.reproduces(), Some(true), "seed {seed}");
+        assert!(ev.clip_limits.as_ref().unwrap().iter().all(|l| *l > 0.0));
+        assert!(m.clipped.unwrap() > 0.0 && m.pd_share.unwrap() > 0.0);
+    }
+    assert!(bare_diverged > 0.5, "weighted LR alone diverged on average {bare_diverged}");
 }
 
 #[test]

@@ -12,7 +12,7 @@ pub mod terms;
 
 pub use terms::TimeTerms;
 
-use crate::config::{Gains, LawKind};
+use crate::config::{JointGains, LawKind};
 
 /// Which corrective actions run beside the model-based law.
 #[derive(Clone, Debug, PartialEq)]
@@ -20,7 +20,7 @@ pub struct ControlSettings {
     /// Which model-based law runs (DESIGN §4's continuous-time law by default).
     pub law: LawKind,
     /// PD backup gains, when the backup is on.
-    pub pd: Option<Gains>,
+    pub pd: Option<JointGains>,
     /// Rate limit per joint (units of u per second), when clipping is on.
     pub clip: Option<Vec<f64>>,
 }

@@ -4,7 +4,7 @@
 //! `u_PD = G_pd e_k` with `G_pd` block-diagonal, gains `(g_q, g_q̇)` per joint.
 
 use super::terms::StepTerms;
-use crate::config::Gains;
+use crate::config::JointGains;
 use crate::scalar::Real;
 use crate::system::MAX_STATE;
 
@@ -28,9 +28,9 @@ pub fn advance_reference<T: Real>(step: &StepTerms<T>, mu_c: &mut [T]) {
 
 /// `u_PD = G_pd (μᶜ − y)` (D entries).
 #[inline]
-pub fn pd_signal<T: Real>(gains: Gains, mu_c: &[T], y: &[T], u_pd: &mut [T]) {
-    let (gq, gqd) = (T::of(gains.q), T::of(gains.qd));
+pub fn pd_signal<T: Real>(gains: &JointGains, mu_c: &[T], y: &[T], u_pd: &mut [T]) {
     for (i, u) in u_pd.iter_mut().enumerate() {
+        let (gq, gqd) = (T::of(gains.q[i]), T::of(gains.qd[i]));
         *u = gq * (mu_c[2 * i] - y[2 * i]) + gqd * (mu_c[2 * i + 1] - y[2 * i + 1]);
     }
 }
@@ -50,7 +50,7 @@ mod tests {
         advance_reference(&step, &mut mu_c);
         assert_eq!(mu_c, [1.1 + 1.0, 0.2 + 1.0]);
         let mut u = [0.0f64];
-        pd_signal(Gains { q: 10.0, qd: 2.0 }, &mu_c, &[2.0, 1.0], &mut u);
+        pd_signal(&JointGains::uniform(1, 10.0, 2.0), &mu_c, &[2.0, 1.0], &mut u);
         assert!((u[0] - (10.0 * 0.1 + 2.0 * 0.2)).abs() < 1e-12);
     }
 }

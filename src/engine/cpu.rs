@@ -125,7 +125,7 @@ where
             } else {
                 u_c = u_mb;
             }
-            if let Some(g) = s.control.pd {
+            if let Some(g) = &s.control.pd {
                 pd::pd_signal(g, &mu_c[..n], &y[..n], &mut u_pd[..d]);
             }
             let mut xi = [T::zero(); MAX_STATE];

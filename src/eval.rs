@@ -141,85 +141,106 @@ pub fn batch_eval(config: &Config, progress: &dyn Progress) -> Result<Evaluation
     batch_eval_with(config, &configured_engine, progress)
 }
 
+/// Everything a run needs before the first rollout: the system, demonstrations, the ProMP,
+/// its per-time terms, the controller settings and the dynamics model.
+pub struct Prepared {
+    pub system: System,
+    pub demos: Demonstrations,
+    pub promp: Promp,
+    pub terms: TimeTerms<f64>,
+    /// Learned position marginals `μ_ki`, `σ_ki` (T × D).
+    pub learned_mean: Vec<Vec<f64>>,
+    pub learned_std: Vec<Vec<f64>>,
+    /// Divergence bound per joint, `5·max_k σ_ki`.
+    pub bounds: Vec<f64>,
+    pub control: ControlSettings,
+    pub model: Model,
+}
+
+impl Prepared {
+    /// Validates `config` and builds every piece (DESIGN §1 up to the rollouts).
+    pub fn new(config: &Config) -> Result<Self, Error> {
+        config.validate()?;
+        let system = config.build_system();
+        let demos = generate_demos(config, &system);
+        let promp = fit_promp(config, &demos)?;
+        let times = &demos.times;
+        let terms = TimeTerms::new(&promp, times.len(), config.time.dt)?;
+        let dof = system.dof();
+        let (state_mean, state_std) = promp.state_marginals(times);
+        let learned_mean: Vec<Vec<f64>> = state_mean.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();
+        let learned_std: Vec<Vec<f64>> = state_std.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();
+        let bounds = (0..dof).map(|i| 5.0 * learned_std.iter().map(|s| s[i]).fold(0.0, f64::max)).collect();
+        let clip = if config.control.clip {
+            let signals: Vec<Vec<Vec<f64>>> =
+                (0..demos.demos.len()).map(|j| (0..dof).map(|i| demos.controls(j, i)).collect()).collect();
+            let motor = Promp::fit(&signals, times, promp.basis.clone(), config.promp.ridge, 0.0)?;
+            Some(clip::rate_limits(&motor, times, config.control.clip_quantile))
+        } else {
+            None
+        };
+        let control = ControlSettings {
+            law: config.control.law,
+            pd: config.control.pd.then(|| config.resolved().pd_gains),
+            clip,
+            open_loop: None,
+        };
+        let model = build_model(config, &system, &demos)?;
+        Ok(Self { system, demos, promp, terms, learned_mean, learned_std, bounds, control, model })
+    }
+
+    /// The rollout setup shared by every batch of a run with `control`.
+    pub fn setup<'a>(&'a self, config: &Config, control: &'a ControlSettings, measure_prediction: bool) -> RolloutSetup<'a> {
+        RolloutSetup {
+            system: &self.system,
+            terms: &self.terms,
+            control,
+            rng: Rng::new(config.seed),
+            substeps: config.time.substeps,
+            bounds: &self.bounds,
+            measure_prediction,
+        }
+    }
+}
+
 /// Runs `batch-eval` with engines made by `make` (one per run: model and baseline).
 pub fn batch_eval_with(config: &Config, make: MakeEngine, progress: &dyn Progress) -> Result<Evaluation, Error> {
-    config.validate()?;
     let started = Instant::now();
-    let system = config.build_system();
-    let demos = generate_demos(config, &system);
-    let promp = fit_promp(config, &demos)?;
-    let times = demos.times.clone();
-    let steps = times.len();
-    let terms = TimeTerms::new(&promp, steps, config.time.dt)?;
-    let dof = system.dof();
-    let (state_mean, state_std) = promp.state_marginals(&times);
-    let learned_mean: Vec<Vec<f64>> = state_mean.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();
-    let learned_std: Vec<Vec<f64>> = state_std.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();
-    let bounds: Vec<f64> = (0..dof).map(|i| 5.0 * learned_std.iter().map(|s| s[i]).fold(0.0, f64::max)).collect();
-
-    let resolved = config.resolved();
-    let clip_limits = if config.control.clip {
-        let motor = Promp::fit(
-            &(0..demos.demos.len()).map(|j| (0..dof).map(|i| demos.controls(j, i)).collect()).collect::<Vec<_>>(),
-            &times,
-            promp.basis.clone(),
-            config.promp.ridge,
-            0.0,
-        )?;
-        Some(clip::rate_limits(&motor, &times, config.control.clip_quantile))
-    } else {
-        None
-    };
-    let control = ControlSettings {
-        law: config.control.law,
-        pd: config.control.pd.then(|| resolved.pd_gains.clone()),
-        clip: clip_limits.clone(),
-    };
-    let mut model = build_model(config, &system, &demos)?;
+    let mut prep = Prepared::new(config)?;
+    let mut model = std::mem::replace(&mut prep.model, Model::Analytic(AnalyticModel::new(prep.system.clone())));
     let learned = model.is_learned();
-    let record = config.output.csv_rollouts.max(config.output.figure_rollouts);
     let n = config.rollouts.n;
     progress.start(if learned { 2 * n as u64 } else { n as u64 });
-
-    let setup = RolloutSetup {
-        system: &system,
-        terms: &terms,
-        control: &control,
-        rng: Rng::new(config.seed),
-        substeps: config.time.substeps,
-        bounds: &bounds,
-        measure_prediction: learned,
-    };
-    let target = Target { mu: &learned_mean, sigma: &learned_std };
+    let target = Target { mu: &prep.learned_mean, sigma: &prep.learned_std };
     let plan = RunPlan {
         name: config.model.kind.name(),
         rollouts: n,
         batch: if config.rollouts.online { config.rollouts.online_batch } else { n },
         online: config.rollouts.online,
-        record,
+        record: config.output.csv_rollouts.max(config.output.figure_rollouts),
     };
-    let main = execute(&setup, make, &mut model, &plan, &target, progress)?;
+    let main = execute(&prep.setup(config, &prep.control, learned), make, &mut model, &plan, &target, progress)?;
 
     let baseline = if learned {
-        let plain = ControlSettings { law: config.control.law, pd: None, clip: None };
-        let base_setup = RolloutSetup { control: &plain, measure_prediction: false, ..setup };
-        let mut analytic = Model::Analytic(AnalyticModel::new(system.clone()));
+        // The analytic model with the plain law: the thesis' blue reference.
+        let plain = ControlSettings { pd: None, clip: None, ..prep.control.clone() };
+        let mut analytic = Model::Analytic(AnalyticModel::new(prep.system.clone()));
         let base_plan = RunPlan { name: "analytic", batch: n, online: false, ..plan };
-        Some(execute(&base_setup, make, &mut analytic, &base_plan, &target, progress)?)
+        Some(execute(&prep.setup(config, &plain, false), make, &mut analytic, &base_plan, &target, progress)?)
     } else {
         None
     };
     Ok(Evaluation {
         config: config.clone(),
-        times,
-        dof,
-        learned_mean,
-        learned_std,
+        times: prep.demos.times.clone(),
+        dof: prep.system.dof(),
+        clip_limits: prep.control.clip.clone(),
+        clamped_steps: prep.terms.clamped_steps,
+        most_negative_eig: prep.terms.most_negative_eig,
+        learned_mean: prep.learned_mean,
+        learned_std: prep.learned_std,
         main,
         baseline,
-        clip_limits,
-        clamped_steps: terms.clamped_steps,
-        most_negative_eig: terms.most_negative_eig,
         wall_seconds: started.elapsed().as_secs_f64(),
     })
 }

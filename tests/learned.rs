@@ -96,11 +96,19 @@ fn trajectories(c: &Config, control: &ControlSettings, n: usize) -> Vec<Trajecto
 #[test]
 fn neutral_pd_and_clip_leave_the_controller_exactly_unchanged() {
     let c = base(SystemKind::DoublePendulum, ModelKind::Analytic);
-    let plain = ControlSettings { law: c.control.law, pd: None, clip: None };
-    let neutral =
-        ControlSettings { law: c.control.law, pd: Some(JointGains::uniform(2, 0.0, 0.0)), clip: Some(vec![1e30; 2]) };
-    let active =
-        ControlSettings { law: c.control.law, pd: Some(JointGains::uniform(2, 50.0, 5.0)), clip: Some(vec![1.0; 2]) };
+    let plain = ControlSettings { law: c.control.law, pd: None, clip: None, open_loop: None };
+    let neutral = ControlSettings {
+        law: c.control.law,
+        pd: Some(JointGains::uniform(2, 0.0, 0.0)),
+        clip: Some(vec![1e30; 2]),
+        open_loop: None,
+    };
+    let active = ControlSettings {
+        law: c.control.law,
+        pd: Some(JointGains::uniform(2, 50.0, 5.0)),
+        clip: Some(vec![1.0; 2]),
+        open_loop: None,
+    };
     let a = trajectories(&c, &plain, 8);
     assert_eq!(a, trajectories(&c, &neutral, 8));
     // And the switches do act when they are not neutral (this comparison can fail).

@@ -23,4 +23,7 @@ pub struct ControlSettings {
     pub pd: Option<JointGains>,
     /// Rate limit per joint (units of u per second), when clipping is on.
     pub clip: Option<Vec<f64>>,
+    /// Open-loop torques `u_k` ((T − 1) × D, row-major) applied *instead of* the controller:
+    /// no model query, law, noise, PD or clipping (benchmarks of the integration alone).
+    pub open_loop: Option<Vec<f64>>,
 }

@@ -108,6 +108,13 @@ where
                 break;
             }
             let step = terms.step(k);
+            if let Some(torques) = &s.control.open_loop {
+                for j in 0..d {
+                    u[j] = T::of(torques[k * d + j]);
+                }
+                rk4(s.system, &mut y[..n], &u[..d], dt, s.substeps);
+                continue;
+            }
             match s.control.law {
                 LawKind::Continuous => {
                     query = y;

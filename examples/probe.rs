@@ -1,18 +1,31 @@
-use promp_rollout::system::*;
+use promp_rollout::{config::*, control::ControlSettings, engine::*, eval::Prepared, metrics::Moments};
 fn main() {
-    for n in [1usize, 2, 4] {
-        let (m, l) = if n == 1 { (0.2, 0.5) } else { (1.0, 1.0) };
-        let c = Chain::new(vec![Link { mass: m, length: l, damping: 0.0 }; n], 9.81);
-        let t = c.terms(&vec![0.0; 2 * n]);
-        let mm = nalgebra::DMatrix::from_fn(n, n, |i, j| t.mass[i][j]);
-        let diag = nalgebra::DMatrix::from_diagonal(&mm.diagonal());
-        let ev = (mm.clone().try_inverse().unwrap() * &diag).complex_eigenvalues();
-        let minv = mm.clone().try_inverse().unwrap();
-        println!(
-            "{n} links: diag M(0) {:?}; eig(M^-1 diag M) {:?}; max eig M^-1 {:?}",
-            mm.diagonal().as_slice(),
-            ev.iter().map(|c| c.re).collect::<Vec<_>>(),
-            minv.symmetric_eigenvalues().max()
-        );
+    let mut c = Config::embedded();
+    c.system.kind = SystemKind::QuadPendulum;
+    c.model.kind = ModelKind::Analytic;
+    let prep = Prepared::new(&c).unwrap();
+    let d = 4;
+    let steps = 300;
+    let n_demos = prep.demos.demos.len() as f64;
+    let torques: Vec<f64> = (0..steps)
+        .flat_map(|k| (0..d).map(move |j| (k, j)))
+        .map(|(k, j)| prep.demos.demos.iter().map(|demo| demo.controls[k][j]).sum::<f64>() / n_demos)
+        .collect();
+    let ol = ControlSettings { open_loop: Some(torques), ..prep.control.clone() };
+    let setup = prep.setup(&c, &ol, false);
+    let mut e = CpuEngine::<f64>::new(&prep.terms);
+    let mut m = Moments::new(301, 4);
+    let out = e
+        .run_batch(
+            &setup,
+            &prep.model,
+            &BatchRequest { first: 0, count: 4, record_below: 4, collect_samples: false },
+            &mut m,
+            &|_| {},
+        )
+        .unwrap();
+    for t in &out.trajectories {
+        println!("{:?}", &t.states[300 * 8..301 * 8]);
+        println!("mid {:?}", &t.states[150 * 8..151 * 8]);
     }
 }

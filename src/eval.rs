@@ -190,7 +190,12 @@ impl Prepared {
     }
 
     /// The rollout setup shared by every batch of a run with `control`.
-    pub fn setup<'a>(&'a self, config: &Config, control: &'a ControlSettings, measure_prediction: bool) -> RolloutSetup<'a> {
+    pub fn setup<'a>(
+        &'a self,
+        config: &Config,
+        control: &'a ControlSettings,
+        measure_prediction: bool,
+    ) -> RolloutSetup<'a> {
         RolloutSetup {
             system: &self.system,
             terms: &self.terms,

@@ -20,7 +20,9 @@
 //! | [`metrics`] | `dist_error`, `diverged_fraction`, `pd_share`, `clipped`, prediction errors (DESIGN §5) |
 //! | [`eval`] | the `batch-eval` pipeline |
 //! | [`report`] | table, `summary.json`, `rollouts.csv`, SVG figures |
+//! | [`bench`] | `promp-rollout bench`: throughput and its split |
 
+pub mod bench;
 pub mod config;
 pub mod control;
 pub mod demo;

@@ -69,6 +69,35 @@ enum Command {
     Demos(DemosArgs),
     /// Fit a ProMP to demonstrations from a CSV file and write it as JSON.
     Fit(FitArgs),
+    /// Measure rollout throughput and where the time goes.
+    Bench(BenchArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum OnOff {
+    On,
+    Off,
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    #[arg(long, value_enum, default_value = "quad-pendulum")]
+    system: SystemArg,
+    /// Batch sizes, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [200usize, 2000, 20000])]
+    rollouts: Vec<usize>,
+    #[arg(long, value_enum, default_value = "cpu")]
+    backend: BackendArg,
+    #[arg(long, value_enum, default_value = "analytic")]
+    model: ModelArg,
+    /// `off`: open-loop torques instead of the controller (the integration alone).
+    #[arg(long, value_enum, default_value = "on")]
+    controller: OnOff,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -211,11 +240,7 @@ fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
         c.rollouts.n = n;
     }
     if let Some(m) = a.model {
-        c.model.kind = match m {
-            ModelArg::Analytic => ModelKind::Analytic,
-            ModelArg::Linear => ModelKind::Linear,
-            ModelArg::Weighted => ModelKind::Weighted,
-        };
+        c.model.kind = model_kind(m);
     }
     if a.pd {
         c.control.pd = true;
@@ -368,6 +393,47 @@ fn fit(a: FitArgs) -> Result<(), Error> {
     Ok(())
 }
 
+fn bench(a: BenchArgs) -> Result<(), Error> {
+    if a.rollouts.iter().any(|&n| n == 0) {
+        return Err(usage("--rollouts", "batch sizes must be at least 1"));
+    }
+    let opts = promp_rollout::bench::BenchOptions {
+        system: a.system.into(),
+        model: model_kind(a.model),
+        rollouts: a.rollouts,
+        controller: matches!(a.controller, OnOff::On),
+        seed: a.seed,
+    };
+    let rows = match a.backend {
+        BackendArg::Auto | BackendArg::Cpu => promp_rollout::bench::run(&opts, "cpu-f64", &eval::configured_engine)?,
+    };
+    let report = promp_rollout::bench::BenchReport { threads: rayon::current_num_threads(), rows };
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string(&report).map_err(|e| promp_rollout::report::ReportError::Json(e.to_string()))?
+        );
+    } else {
+        println!(
+            "promp-rollout bench: {} | model {} | controller {} | {} threads",
+            opts.system.name(),
+            opts.model.name(),
+            if opts.controller { "on" } else { "off" },
+            report.threads
+        );
+        print!("{}", report.table());
+    }
+    Ok(())
+}
+
+fn model_kind(m: ModelArg) -> ModelKind {
+    match m {
+        ModelArg::Analytic => ModelKind::Analytic,
+        ModelArg::Linear => ModelKind::Linear,
+        ModelArg::Weighted => ModelKind::Weighted,
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     if let Some(t) = cli.threads {
@@ -381,6 +447,7 @@ fn main() -> ExitCode {
         Command::Simulate(a) => simulate(a),
         Command::Demos(a) => demos(a),
         Command::Fit(a) => fit(a),
+        Command::Bench(a) => bench(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -104,7 +104,8 @@ where
                     t.states[k * n + i] = y[i].to_f64();
                 }
             }
-            if diverged || k == steps - 1 {
+            // Open-loop runs (benchmarks) integrate every step whatever the state does.
+            if (diverged && s.control.open_loop.is_none()) || k == steps - 1 {
                 break;
             }
             let step = terms.step(k);

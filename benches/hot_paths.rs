@@ -1,0 +1,96 @@
+//! Criterion benchmarks of the hot pieces (issue: throughput benchmarks).
+//!
+//! `cargo bench --bench hot_paths` (add `-- NAME` to filter).
+
+use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
+use promp_rollout::config::{Config, ModelKind, SystemKind};
+use promp_rollout::control::law;
+use promp_rollout::eval::{Prepared, Silent, batch_eval};
+use promp_rollout::model::regression::RegressionConfig;
+use promp_rollout::model::{DynamicsModel, LocalModel, Sample, WeightedModel};
+use promp_rollout::system::{Chain, Link, System, rk4};
+use rayon::prelude::*;
+use std::hint::black_box;
+
+fn chain(n: usize) -> System {
+    System::Chain(Chain::new(vec![Link { mass: 1.0, length: 1.0, damping: 0.0 }; n], 9.81))
+}
+
+fn state(n: usize, seed: usize) -> Vec<f64> {
+    (0..2 * n).map(|i| ((i * 7 + seed * 13) % 17) as f64 * 0.1 - 0.8).collect()
+}
+
+/// `ẏ = f(y, u)`: mass matrix, bias forces and the Cholesky solve, 1 to 8 links.
+fn chain_dynamics(c: &mut Criterion) {
+    let mut g = c.benchmark_group("chain_dynamics");
+    for n in [1usize, 2, 4, 8] {
+        let sys = chain(n);
+        let (y, u) = (state(n, 1), vec![0.5; n]);
+        let mut ydot = vec![0.0; 2 * n];
+        g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| sys.derivative(black_box(&y), black_box(&u), &mut ydot))
+        });
+    }
+    g.finish();
+}
+
+/// One control step (10 RK4 substeps) for a batch of 2 000 quad-pendulum states.
+fn rk4_batch(c: &mut Criterion) {
+    let sys = chain(4);
+    let states: Vec<Vec<f64>> = (0..2000).map(|r| state(4, r)).collect();
+    c.bench_function("rk4_step_batch_2000_quad", |b| {
+        b.iter_batched(
+            || states.clone(),
+            |mut ys| ys.par_iter_mut().for_each(|y| rk4(&sys, y, &[0.5; 4], 0.01, 10)),
+            BatchSize::LargeInput,
+        )
+    });
+}
+
+/// One weighted-regression query (K = 100) on 60 000 and 300 000 stored double-pendulum samples.
+fn weighted_query(c: &mut Criterion) {
+    let mut g = c.benchmark_group("weighted_query_k100");
+    for stored in [60_000usize, 300_000] {
+        let samples: Vec<Sample> = (0..stored)
+            .map(|i| {
+                let t = i as f64 * 1e-3;
+                let y = vec![t.sin(), t.cos(), (1.3 * t).sin() * 0.5, (0.7 * t).cos()];
+                Sample { ydot: vec![y[1], -y[0], y[3], -y[2]], u: vec![(3.1 * t).sin(), (2.3 * t).cos()], y }
+            })
+            .collect();
+        let model = WeightedModel::fit(2, &samples, &RegressionConfig::default()).expect("enough samples");
+        let mut lm = LocalModel::<f64>::new(2);
+        let q = [0.3, 0.9, -0.2, 0.5];
+        g.bench_with_input(BenchmarkId::from_parameter(stored), &stored, |b, _| {
+            b.iter(|| DynamicsModel::<f64>::local_model(&model, black_box(&q), &mut lm))
+        });
+    }
+    g.finish();
+}
+
+/// The per-sample law `u_MB = B⁺(μ̇ + G(y − μ) − h)` for the quad pendulum.
+fn controller_law(c: &mut Criterion) {
+    let mut cfg = Config::embedded();
+    cfg.system.kind = SystemKind::QuadPendulum;
+    cfg.model.kind = ModelKind::Analytic;
+    let prep = Prepared::new(&cfg).expect("default quad config is valid");
+    let y = prep.terms.mean(100).to_vec();
+    let mut lm = LocalModel::<f64>::new(4);
+    DynamicsModel::<f64>::local_model(&prep.model, &y, &mut lm);
+    let step = prep.terms.step(100);
+    let mut u = [0.0; 4];
+    c.bench_function("controller_law_quad", |b| b.iter(|| law::model_based_signal(&step, &lm, black_box(&y), &mut u)));
+}
+
+/// The whole default `batch-eval` (double pendulum, weighted LR + PD + clip, 200 rollouts,
+/// plus the analytic baseline).
+fn default_batch_eval(c: &mut Criterion) {
+    let cfg = Config::embedded();
+    let mut g = c.benchmark_group("batch_eval");
+    g.sample_size(10);
+    g.bench_function("default", |b| b.iter(|| batch_eval(&cfg, &Silent).expect("default runs")));
+    g.finish();
+}
+
+criterion_group!(benches, chain_dynamics, rk4_batch, weighted_query, controller_law, default_batch_eval);
+criterion_main!(benches);

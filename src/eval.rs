@@ -15,6 +15,10 @@ use crate::system::System;
 use serde::Serialize;
 use std::time::Instant;
 
+/// Offline runs are executed in batches of at most this many rollouts, which bounds the
+/// accumulators held open at once (the numbers do not depend on the split).
+pub const OFFLINE_BATCH: usize = 4096;
+
 /// One point of an online learning curve: means over one batch of rollouts.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct CurvePoint {
@@ -220,7 +224,7 @@ pub fn batch_eval_with(config: &Config, make: MakeEngine, progress: &dyn Progres
     let plan = RunPlan {
         name: config.model.kind.name(),
         rollouts: n,
-        batch: if config.rollouts.online { config.rollouts.online_batch } else { n },
+        batch: if config.rollouts.online { config.rollouts.online_batch } else { n.min(OFFLINE_BATCH) },
         online: config.rollouts.online,
         record: config.output.csv_rollouts.max(config.output.figure_rollouts),
     };
@@ -230,7 +234,7 @@ pub fn batch_eval_with(config: &Config, make: MakeEngine, progress: &dyn Progres
         // The analytic model with the plain law: the thesis' blue reference.
         let plain = ControlSettings { pd: None, clip: None, ..prep.control.clone() };
         let mut analytic = Model::Analytic(AnalyticModel::new(prep.system.clone()));
-        let base_plan = RunPlan { name: "analytic", batch: n, online: false, ..plan };
+        let base_plan = RunPlan { name: "analytic", batch: n.min(OFFLINE_BATCH), online: false, ..plan };
         Some(execute(&prep.setup(config, &plain, false), make, &mut analytic, &base_plan, &target, progress)?)
     } else {
         None

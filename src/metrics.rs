@@ -10,8 +10,9 @@
 
 use serde::Serialize;
 
-/// Rollouts per accumulation chunk.
-pub const CHUNK: usize = 64;
+/// Rollouts per accumulation chunk: small enough to balance a few hundred rollouts over the
+/// threads, large enough that per-chunk sums stay cheap.
+pub const CHUNK: usize = 16;
 
 /// Sums of per-step controller statistics over the steps of kept rollouts.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

@@ -152,16 +152,22 @@ where
             rk4(s.system, &mut y[..n], &u[..d], dt, s.substeps);
 
             if s.measure_prediction || samples.is_some() {
-                let yp: Vec<f64> = y_prev[..n].iter().map(|v| v.to_f64()).collect();
-                let uf: Vec<f64> = u[..d].iter().map(|v| v.to_f64()).collect();
-                let ydot: Vec<f64> = (0..n).map(|i| (y[i].to_f64() - yp[i]) / dt).collect();
+                let (mut yp, mut uf, mut ydot, mut yq) =
+                    ([0.0; MAX_STATE], [0.0; MAX_LINKS], [0.0; MAX_STATE], [0.0; MAX_STATE]);
+                for i in 0..n {
+                    yp[i] = y_prev[i].to_f64();
+                    yq[i] = query[i].to_f64();
+                    ydot[i] = (y[i].to_f64() - yp[i]) / dt;
+                }
+                for j in 0..d {
+                    uf[j] = u[j].to_f64();
+                }
                 if s.measure_prediction {
-                    let yq: Vec<f64> = query[..n].iter().map(|v| v.to_f64()).collect();
-                    prediction_errors(s, &local, &yq, &uf, &ydot, &mut stats);
+                    prediction_errors(s, &local, &yq[..n], &uf[..d], &ydot[..n], &mut stats);
                 }
                 if let Some(out) = samples.as_deref_mut() {
-                    if ydot.iter().chain(&uf).all(|v| v.is_finite()) {
-                        out.push(Sample { y: yp, u: uf, ydot });
+                    if ydot[..n].iter().chain(&uf[..d]).all(|v| v.is_finite()) {
+                        out.push(Sample { y: yp[..n].to_vec(), u: uf[..d].to_vec(), ydot: ydot[..n].to_vec() });
                     }
                 }
             }
@@ -182,7 +188,8 @@ where
     }
 }
 
-/// Adds the three DESIGN §5 prediction errors of step `(y, u) → ẏ_obs` to `stats`.
+/// Adds the three DESIGN §5 prediction errors of step `(y, u) → ẏ_obs` to `stats`; `y` is
+/// where the model was queried.
 fn prediction_errors<T: Real>(
     s: &RolloutSetup,
     local: &LocalModel<T>,
@@ -192,23 +199,23 @@ fn prediction_errors<T: Real>(
     stats: &mut StatSums,
 ) {
     let (n, d) = (local.n, local.d);
-    let truth = s.system.linearise(y, u);
-    let mut pred = vec![0.0; n];
-    let (mut db, mut bstar, mut dh, mut hstar, mut dy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    let truth = s.system.input_linearisation(y, u);
+    let (mut db, mut bstar, mut dh, mut hstar, mut dy, mut ny) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for i in 0..n {
-        pred[i] = local.h[i].to_f64();
+        let h = local.h[i].to_f64();
+        let mut pred = h;
         for j in 0..d {
-            let b = local.b_at(i, j).to_f64();
-            pred[i] += b * u[j];
-            db += (b - truth.b[(i, j)]).abs();
-            bstar += truth.b[(i, j)].abs();
+            let (b, b_true) = (local.b_at(i, j).to_f64(), truth.b[i * d + j]);
+            pred += b * u[j];
+            db += (b - b_true).abs();
+            bstar += b_true.abs();
         }
-        dh += (local.h[i].to_f64() - truth.h[i]).powi(2);
+        dh += (h - truth.h[i]).powi(2);
         hstar += truth.h[i].powi(2);
-        dy += (pred[i] - ydot_obs[i]).powi(2);
+        dy += (pred - ydot_obs[i]).powi(2);
+        ny += ydot_obs[i].powi(2);
     }
-    let ny = ydot_obs.iter().map(|v| v * v).sum::<f64>().sqrt();
-    stats.pred_ydot += ratio(dy.sqrt(), ny);
+    stats.pred_ydot += ratio(dy.sqrt(), ny.sqrt());
     stats.pred_b += ratio(db, bstar);
     stats.pred_h += ratio(dh.sqrt(), hstar.sqrt());
     stats.pred_steps += 1;

@@ -62,12 +62,11 @@ impl System {
 
     /// Central-difference linearisation of `f` at `(y, u)`, valid for any system.
     ///
-    /// Step `1e-6·max(1, |x|)` per coordinate: the optimum for central differences of a
+    /// Step `1e-6·max(1, |x|)` per coordinate: near the optimum for central differences of a
     /// smooth f64 function (error ~ ε^(2/3)).
     pub fn linearise(&self, y: &[f64], u: &[f64]) -> Linearisation {
         let (n, d) = (self.state_dim(), self.dof());
         let mut a = DMatrix::zeros(n, n);
-        let mut b = DMatrix::zeros(n, d);
         let (mut fp, mut fm) = (vec![0.0; n], vec![0.0; n]);
         let mut yp = y.to_vec();
         for j in 0..n {
@@ -81,23 +80,49 @@ impl System {
                 a[(i, j)] = (fp[i] - fm[i]) / (2.0 * step);
             }
         }
-        let mut up = u.to_vec();
+        let input = self.input_linearisation(y, u);
+        Linearisation {
+            a,
+            b: DMatrix::from_fn(n, d, |i, j| input.b[i * d + j]),
+            h: DVector::from_column_slice(&input.h[..n]),
+        }
+    }
+
+    /// `B* = ∂f/∂u` by central differences and `h* = f(y, u) − B* u`: the ground truth the
+    /// prediction errors compare with (DESIGN §5). Allocation-free (it runs every step of
+    /// every rollout of a learned model).
+    pub fn input_linearisation(&self, y: &[f64], u: &[f64]) -> InputLinearisation {
+        let (n, d) = (self.state_dim(), self.dof());
+        let mut out = InputLinearisation { b: [0.0; MAX_STATE * MAX_LINKS], h: [0.0; MAX_STATE] };
+        let (mut fp, mut fm) = ([0.0; MAX_STATE], [0.0; MAX_STATE]);
+        let mut up = [0.0; MAX_LINKS];
+        up[..d].copy_from_slice(&u[..d]);
         for j in 0..d {
             let step = 1e-6 * u[j].abs().max(1.0);
             up[j] = u[j] + step;
-            self.derivative(y, &up, &mut fp);
+            self.derivative(y, &up[..d], &mut fp[..n]);
             up[j] = u[j] - step;
-            self.derivative(y, &up, &mut fm);
+            self.derivative(y, &up[..d], &mut fm[..n]);
             up[j] = u[j];
             for i in 0..n {
-                b[(i, j)] = (fp[i] - fm[i]) / (2.0 * step);
+                out.b[i * d + j] = (fp[i] - fm[i]) / (2.0 * step);
             }
         }
-        let mut f0 = vec![0.0; n];
-        self.derivative(y, u, &mut f0);
-        let h = DVector::from_vec(f0) - &b * DVector::from_column_slice(u);
-        Linearisation { a, b, h }
+        self.derivative(y, &u[..d], &mut out.h[..n]);
+        for i in 0..n {
+            for j in 0..d {
+                out.h[i] -= out.b[i * d + j] * u[j];
+            }
+        }
+        out
     }
+}
+
+/// `B*` (row-major n × d) and `h*` (n) of [`System::input_linearisation`].
+#[derive(Clone, Copy, Debug)]
+pub struct InputLinearisation {
+    pub b: [f64; MAX_STATE * MAX_LINKS],
+    pub h: [f64; MAX_STATE],
 }
 
 #[cfg(test)]

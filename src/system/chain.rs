@@ -88,23 +88,33 @@ impl Chain {
         }
         let (mut sin, mut cos) = ([T::zero(); MAX_LINKS], [T::zero(); MAX_LINKS]);
         for i in 0..n {
-            sin[i] = theta[i].sin();
-            cos[i] = theta[i].cos();
+            (sin[i], cos[i]) = theta[i].sin_cos();
         }
         // Mθ and bθ in absolute angles; cos(θi−θj), sin(θi−θj) by angle-difference formulas.
+        // Mθ is symmetric and sin(θi−θj) antisymmetric: one pass over j ≥ i fills both halves.
         let mut m_abs = [[T::zero(); MAX_LINKS]; MAX_LINKS];
-        let mut b_abs = [T::zero(); MAX_LINKS];
-        let g = T::of(self.gravity);
+        let mut coriolis = [T::zero(); MAX_LINKS];
+        let mut omega_sq = [T::zero(); MAX_LINKS];
         for i in 0..n {
-            let mut coriolis = T::zero();
-            for j in 0..n {
+            omega_sq[i] = omega[i] * omega[i];
+        }
+        for i in 0..n {
+            m_abs[i][i] = T::of(self.s[i][i]);
+            for j in i + 1..n {
                 let sij = T::of(self.s[i][j]);
                 let c_ij = cos[i] * cos[j] + sin[i] * sin[j];
                 let s_ij = sin[i] * cos[j] - cos[i] * sin[j];
                 m_abs[i][j] = sij * c_ij;
-                coriolis += sij * s_ij * omega[j] * omega[j];
+                m_abs[j][i] = m_abs[i][j];
+                let t = sij * s_ij;
+                coriolis[i] += t * omega_sq[j];
+                coriolis[j] -= t * omega_sq[i];
             }
-            b_abs[i] = coriolis + g * T::of(self.a[i]) * sin[i];
+        }
+        let g = T::of(self.gravity);
+        let mut b_abs = [T::zero(); MAX_LINKS];
+        for i in 0..n {
+            b_abs[i] = coriolis[i] + g * T::of(self.a[i]) * sin[i];
         }
         // M = Lᵀ Mθ L: suffix sums over columns, then over rows.
         for row in m_abs.iter_mut().take(n) {

@@ -3,7 +3,7 @@
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use promp_rollout::Error;
-use promp_rollout::config::{Backend, Config, ModelKind, SystemKind};
+use promp_rollout::config::{Backend, Config, LawKind, ModelKind, SystemKind};
 use promp_rollout::demo::Demonstrations;
 use promp_rollout::eval::{self, Progress};
 use promp_rollout::promp::{Basis, Promp};
@@ -50,6 +50,12 @@ enum ModelArg {
     Analytic,
     Linear,
     Weighted,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum LawArg {
+    Continuous,
+    Discrete,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -105,6 +111,7 @@ struct BatchEvalArgs {
     /// TOML config merged onto the embedded default (configs/default.toml).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// The system to execute the ProMP on (a preset; other chains via --config).
     #[arg(long, value_enum)]
     system: Option<SystemArg>,
     /// Number of demonstrations.
@@ -113,16 +120,22 @@ struct BatchEvalArgs {
     /// Number of rollouts.
     #[arg(long)]
     rollouts: Option<usize>,
+    /// Dynamics model: analytic, global linear regression, or kd-tree weighted linear regression.
     #[arg(long, value_enum)]
     model: Option<ModelArg>,
+    /// Model-based law: the thesis' continuous-time law, or the discrete-time midpoint law.
+    #[arg(long, value_enum)]
+    law: Option<LawArg>,
     /// PD backup controller on (thesis §3.1.4).
     #[arg(long, overrides_with = "no_pd")]
     pd: bool,
+    /// PD backup controller off.
     #[arg(long)]
     no_pd: bool,
     /// Rate clipping of the model-based signal on (thesis §3.1.4).
     #[arg(long, overrides_with = "no_clip")]
     clip: bool,
+    /// Rate clipping off.
     #[arg(long)]
     no_clip: bool,
     /// Add each batch's observations to the learned model before the next batch.
@@ -131,8 +144,10 @@ struct BatchEvalArgs {
     /// Rollouts per online batch.
     #[arg(long)]
     online_batch: Option<usize>,
+    /// Rollout engine.
     #[arg(long, value_enum)]
     backend: Option<BackendArg>,
+    /// Seed of every random draw (demonstrations, initial states, motor noise).
     #[arg(long)]
     seed: Option<u64>,
     /// Output directory (summary.json, rollouts.csv, distribution.svg).
@@ -241,6 +256,12 @@ fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
     }
     if let Some(m) = a.model {
         c.model.kind = model_kind(m);
+    }
+    if let Some(l) = a.law {
+        c.control.law = match l {
+            LawArg::Continuous => LawKind::Continuous,
+            LawArg::Discrete => LawKind::Discrete,
+        };
     }
     if a.pd {
         c.control.pd = true;

@@ -84,8 +84,11 @@ pub enum LawKind {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Backend {
-    /// The CPU engine (the only engine of this build, so `auto` resolves to it).
+    /// The CPU engine (f64).
     Cpu,
+    /// The GPU engine (wgpu, f32); no adapter is an error.
+    Gpu,
+    /// The GPU engine on a hardware GPU, else the CPU engine.
     Auto,
 }
 

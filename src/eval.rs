@@ -3,10 +3,10 @@
 //! models the analytic baseline on the same seed and initial states.
 
 use crate::Error;
-use crate::config::{Config, ModelKind};
+use crate::config::{Backend, Config, ModelKind};
 use crate::control::{ControlSettings, TimeTerms, clip};
 use crate::demo::{DemoSpec, Demonstrations};
-use crate::engine::{BatchRequest, CpuEngine, Engine, EngineError, RolloutSetup, Trajectory};
+use crate::engine::{BatchRequest, CpuEngine, Engine, EngineError, GpuEngine, RolloutSetup, Trajectory};
 use crate::metrics::{Moments, RunMetrics, StatSums, run_metrics};
 use crate::model::{AnalyticModel, GlobalModel, Model, WeightedModel};
 use crate::promp::{Basis, Promp};
@@ -44,6 +44,8 @@ pub struct Run {
     pub curve: Vec<CurvePoint>,
     pub wall_seconds: f64,
     pub backend: String,
+    /// GPU adapter name; `None` on the CPU.
+    pub adapter: Option<String>,
 }
 
 /// Everything `batch-eval` produced.
@@ -130,15 +132,23 @@ pub fn build_model(config: &Config, system: &System, demos: &Demonstrations) -> 
 /// Creates the engine of one run from its per-time terms.
 pub type MakeEngine<'a> = &'a dyn Fn(&TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError>;
 
-/// The engine the configuration asks for (`rollouts.backend`; this build has the CPU engine
-/// only, in f64, so `auto` resolves to it).
-pub fn configured_engine(terms: &TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError> {
-    Ok(Box::new(CpuEngine::<f64>::new(terms)))
+/// The engine of `rollouts.backend`: `cpu` the f64 CPU engine, `gpu` the GPU engine (a typed
+/// error without an adapter), `auto` the GPU engine on a hardware GPU (discrete or
+/// integrated), else the CPU engine.
+pub fn configured_engine(backend: Backend, terms: &TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError> {
+    match backend {
+        Backend::Cpu => Ok(Box::new(CpuEngine::<f64>::new(terms))),
+        Backend::Gpu => Ok(Box::new(GpuEngine::new(terms)?)),
+        Backend::Auto => match crate::engine::gpu::context() {
+            Ok(ctx) if ctx.is_hardware() => Ok(Box::new(GpuEngine::with_context(ctx, terms))),
+            _ => Ok(Box::new(CpuEngine::<f64>::new(terms))),
+        },
+    }
 }
 
 /// Runs `batch-eval` on the configured engine (validates the config first).
 pub fn batch_eval(config: &Config, progress: &dyn Progress) -> Result<Evaluation, Error> {
-    batch_eval_with(config, &configured_engine, progress)
+    batch_eval_with(config, &|t| configured_engine(config.rollouts.backend, t), progress)
 }
 
 /// Runs `batch-eval` with engines made by `make` (one per run: model and baseline).
@@ -291,5 +301,6 @@ fn execute(
         curve,
         wall_seconds: started.elapsed().as_secs_f64(),
         backend: engine.backend(),
+        adapter: engine.adapter(),
     })
 }

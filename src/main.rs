@@ -56,6 +56,7 @@ enum ModelArg {
 enum BackendArg {
     Auto,
     Cpu,
+    Gpu,
 }
 
 #[derive(Subcommand)]
@@ -239,6 +240,7 @@ fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
         c.rollouts.backend = match b {
             BackendArg::Auto => Backend::Auto,
             BackendArg::Cpu => Backend::Cpu,
+            BackendArg::Gpu => Backend::Gpu,
         };
     }
     if let Some(s) = a.seed {

@@ -152,6 +152,12 @@ impl Moments {
         }
     }
 
+    /// Adds totals reduced elsewhere (the GPU engine sums on the device, see
+    /// `engine::gpu`) straight to the run total.
+    pub fn add_totals(&mut self, acc: &ChunkAccum) {
+        self.folded.fold(acc);
+    }
+
     /// The total over all rollouts.
     pub fn finish(mut self) -> ChunkAccum {
         for c in std::mem::take(&mut self.open) {

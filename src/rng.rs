@@ -70,6 +70,11 @@ impl Rng {
         Self { key: [seed as u32, (seed >> 32) as u32] }
     }
 
+    /// The Philox key `(seed_lo, seed_hi)` (uploaded to the shaders).
+    pub fn key(&self) -> [u32; 2] {
+        self.key
+    }
+
     /// The raw block number `block` for `(stream, rollout, step)`.
     #[inline]
     pub fn block(&self, stream: Stream, rollout: u32, step: u32, block: u32) -> [u32; 4] {

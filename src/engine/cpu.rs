@@ -175,7 +175,7 @@ where
 }
 
 /// Adds the three DESIGN §5 prediction errors of step `(y, u) → ẏ_obs` to `stats`.
-fn prediction_errors<T: Real>(
+pub(crate) fn prediction_errors<T: Real>(
     s: &RolloutSetup,
     local: &LocalModel<T>,
     y: &[f64],

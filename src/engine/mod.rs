@@ -6,8 +6,10 @@
 //! so results do not depend on how rollouts are split into batches or threads.
 
 pub mod cpu;
+pub mod gpu;
 
 pub use cpu::CpuEngine;
+pub use gpu::GpuEngine;
 
 use crate::control::{ControlSettings, TimeTerms};
 use crate::metrics::{Moments, StatSums};
@@ -19,6 +21,12 @@ use crate::system::System;
 pub enum EngineError {
     #[error("batch of rollouts {first}..{end} is not contiguous with the {done} already run")]
     OutOfOrder { first: usize, end: usize, done: usize },
+    #[error("no GPU adapter: {reason} (use --backend cpu, or install a Vulkan driver such as mesa-vulkan-drivers)")]
+    NoAdapter { reason: String },
+    #[error("GPU error: {reason}")]
+    Gpu { reason: String },
+    #[error("the run does not fit the GPU adapter's limits: {reason}")]
+    TooLarge { reason: String },
 }
 
 /// What every batch of a run shares.
@@ -78,6 +86,11 @@ pub struct BatchOutput {
 pub trait Engine {
     /// Human-readable backend, e.g. "cpu-f64".
     fn backend(&self) -> String;
+
+    /// The GPU adapter the engine runs on ("name (backend, device type)"); `None` on the CPU.
+    fn adapter(&self) -> Option<String> {
+        None
+    }
 
     /// Runs rollouts `req.first .. req.first + req.count`, adding them to `moments`.
     /// `progress` is called with the number of rollouts just finished.

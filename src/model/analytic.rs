@@ -36,6 +36,11 @@ impl AnalyticModel {
     pub fn system(&self) -> &System {
         &self.system
     }
+
+    /// `Bu⁻¹` of a linear system (row-major D × D); empty for a chain.
+    pub fn bu_inverse(&self) -> &[f64] {
+        &self.bu_inv
+    }
 }
 
 impl<T: Real> DynamicsModel<T> for AnalyticModel {

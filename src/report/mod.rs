@@ -58,7 +58,7 @@ impl Evaluation {
             system: self.config.system.kind.name(),
             model: &self.main.model,
             backend: &self.main.backend,
-            adapter: None,
+            adapter: self.main.adapter.clone(),
             seed: self.config.seed,
             demos: self.config.demos.n,
             steps: self.times.len(),

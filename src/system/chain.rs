@@ -74,6 +74,16 @@ impl Chain {
         self.gravity
     }
 
+    /// `S_ij`, the constant part of the absolute-angle mass matrix (uploaded to the shaders).
+    pub fn inertia_coupling(&self) -> &[[f64; MAX_LINKS]; MAX_LINKS] {
+        &self.s
+    }
+
+    /// `a_i`, the gravity lever of joint i in absolute angles (uploaded to the shaders).
+    pub fn gravity_lever(&self) -> &[f64; MAX_LINKS] {
+        &self.a
+    }
+
     /// Mass matrix and bias forces at the interleaved state `y = [q1, q̇1, …]`.
     pub fn terms<T: Real>(&self, y: &[T]) -> ChainTerms<T> {
         let n = self.dof();

@@ -1,0 +1,124 @@
+// Planar serial chain of uniform thin rods (mirrors src/system/chain.rs operation by
+// operation): mass matrix and bias forces in absolute angles, mapped back to relative joint
+// angles by suffix sums, and a small stack Cholesky solve. Up to 8 links; the chain's
+// constants S_ij, a_i, damping and gravity come from the `setup` buffer (step.wgsl).
+
+const MAX_LINKS: u32 = 8u;
+const MAX_STATE: u32 = 16u;
+
+struct ChainTerms {
+    // M(q), row-major 8 × 8 (leading D × D used).
+    mass: array<f32, 64>,
+    bias: array<f32, 8>,
+}
+
+fn chain_terms(y: array<f32, 16>) -> ChainTerms {
+    var theta: array<f32, 8>;
+    var omega: array<f32, 8>;
+    var th = 0.0;
+    var om = 0.0;
+    for (var i = 0u; i < D; i++) {
+        th = th + y[2u * i];
+        om = om + y[2u * i + 1u];
+        theta[i] = th;
+        omega[i] = om;
+    }
+    var sn: array<f32, 8>;
+    var cs: array<f32, 8>;
+    for (var i = 0u; i < D; i++) {
+        sn[i] = sin(theta[i]);
+        cs[i] = cos(theta[i]);
+    }
+    var t: ChainTerms;
+    let g = setup.gravity;
+    for (var i = 0u; i < D; i++) {
+        var coriolis = 0.0;
+        for (var j = 0u; j < D; j++) {
+            let sij = setup.chain_s[i * MAX_LINKS + j];
+            let c_ij = cs[i] * cs[j] + sn[i] * sn[j];
+            let s_ij = sn[i] * cs[j] - cs[i] * sn[j];
+            t.mass[i * MAX_LINKS + j] = sij * c_ij;
+            coriolis = coriolis + sij * s_ij * omega[j] * omega[j];
+        }
+        t.bias[i] = coriolis + g * setup.chain_a[i] * sn[i];
+    }
+    // M = Lᵀ Mθ L: suffix sums over columns, then over rows.
+    for (var i = 0u; i < D; i++) {
+        for (var j = i32(D) - 2; j >= 0; j--) {
+            let c = u32(j);
+            t.mass[i * MAX_LINKS + c] = t.mass[i * MAX_LINKS + c] + t.mass[i * MAX_LINKS + c + 1u];
+        }
+    }
+    for (var i = i32(D) - 2; i >= 0; i--) {
+        let r = u32(i);
+        for (var j = 0u; j < D; j++) {
+            t.mass[r * MAX_LINKS + j] = t.mass[r * MAX_LINKS + j] + t.mass[(r + 1u) * MAX_LINKS + j];
+        }
+    }
+    for (var i = i32(D) - 2; i >= 0; i--) {
+        let r = u32(i);
+        t.bias[r] = t.bias[r] + t.bias[r + 1u];
+    }
+    for (var i = 0u; i < D; i++) {
+        t.bias[i] = t.bias[i] + setup.damping[i] * y[2u * i + 1u];
+    }
+    return t;
+}
+
+// Lower Cholesky factor of the leading D × D block of `m` (row-major 8 × 8).
+fn cholesky(m: array<f32, 64>) -> array<f32, 64> {
+    var l: array<f32, 64>;
+    for (var j = 0u; j < D; j++) {
+        var d = m[j * MAX_LINKS + j];
+        for (var k = 0u; k < j; k++) {
+            d = d - l[j * MAX_LINKS + k] * l[j * MAX_LINKS + k];
+        }
+        let djj = sqrt(d);
+        l[j * MAX_LINKS + j] = djj;
+        for (var i = j + 1u; i < D; i++) {
+            var s = m[i * MAX_LINKS + j];
+            for (var k = 0u; k < j; k++) {
+                s = s - l[i * MAX_LINKS + k] * l[j * MAX_LINKS + k];
+            }
+            l[i * MAX_LINKS + j] = s / djj;
+        }
+    }
+    return l;
+}
+
+// M⁻¹ x from the factor `l`.
+fn cholesky_solve(l: array<f32, 64>, x_in: array<f32, 8>) -> array<f32, 8> {
+    var x = x_in;
+    for (var i = 0u; i < D; i++) {
+        var s = x[i];
+        for (var k = 0u; k < i; k++) {
+            s = s - l[i * MAX_LINKS + k] * x[k];
+        }
+        x[i] = s / l[i * MAX_LINKS + i];
+    }
+    for (var i = i32(D) - 1; i >= 0; i--) {
+        let r = u32(i);
+        var s = x[r];
+        for (var k = r + 1u; k < D; k++) {
+            s = s - l[k * MAX_LINKS + r] * x[k];
+        }
+        x[r] = s / l[r * MAX_LINKS + r];
+    }
+    return x;
+}
+
+// ẏ = f(y, u) with q̈ = M⁻¹ (u − b).
+fn chain_derivative(y: array<f32, 16>, u: array<f32, 8>) -> array<f32, 16> {
+    let t = chain_terms(y);
+    var rhs: array<f32, 8>;
+    for (var i = 0u; i < D; i++) {
+        rhs[i] = u[i] - t.bias[i];
+    }
+    let acc = cholesky_solve(cholesky(t.mass), rhs);
+    var ydot: array<f32, 16>;
+    for (var i = 0u; i < D; i++) {
+        ydot[2u * i] = y[2u * i + 1u];
+        ydot[2u * i + 1u] = acc[i];
+    }
+    return ydot;
+}

@@ -1,0 +1,273 @@
+// The ProMP controller per rollout (mirrors src/control/{law,pd,clip}.rs, the analytic model of
+// src/model/analytic.rs, RK4 of src/system/integrate.rs and the step order of
+// src/engine/cpu.rs `Worker::rollout`). Per-time terms come from the `terms` buffer in the
+// `TimeTerms::cast::<f32>()` layout (offsets in `setup`).
+
+// System selected at pipeline creation: 0 linear, 1 chain.
+fn system_derivative(y: array<f32, 16>, u: array<f32, 8>) -> array<f32, 16> {
+    if SYS == 0u {
+        return linear_derivative(y, u);
+    }
+    return chain_derivative(y, u);
+}
+
+// Classical RK4 over one control step in `setup.substeps` substeps, u held.
+fn rk4(y_in: array<f32, 16>, u: array<f32, 8>) -> array<f32, 16> {
+    var y = y_in;
+    let h = setup.h;
+    let half = setup.half_h;
+    let sixth = setup.sixth_h;
+    var tmp: array<f32, 16>;
+    for (var s = 0u; s < setup.substeps; s++) {
+        let k1 = system_derivative(y, u);
+        for (var i = 0u; i < N; i++) {
+            tmp[i] = y[i] + half * k1[i];
+        }
+        let k2 = system_derivative(tmp, u);
+        for (var i = 0u; i < N; i++) {
+            tmp[i] = y[i] + half * k2[i];
+        }
+        let k3 = system_derivative(tmp, u);
+        for (var i = 0u; i < N; i++) {
+            tmp[i] = y[i] + h * k3[i];
+        }
+        let k4 = system_derivative(tmp, u);
+        for (var i = 0u; i < N; i++) {
+            y[i] = y[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+    }
+    return y;
+}
+
+// B⁺ (row-major D × N, row stride 16) and h of the local model ẏ ≈ B u + h.
+struct Local {
+    bp: array<f32, 128>,
+    h: array<f32, 16>,
+}
+
+// The analytic model: chain B⁺ = M(q) in the q̈ columns, h = f(y, 0); linear B⁺ = Bu⁻¹ in
+// the q̈ columns, h = Aq q + Ad q̇ + c.
+fn analytic_local(y: array<f32, 16>) -> Local {
+    var lm: Local;
+    if SYS == 0u {
+        for (var i = 0u; i < D; i++) {
+            for (var j = 0u; j < D; j++) {
+                lm.bp[j * MAX_STATE + 2u * i + 1u] = setup.lin_bu_inv[j * MAX_LINKS + i];
+            }
+        }
+        var zero: array<f32, 8>;
+        lm.h = linear_derivative(y, zero);
+        return lm;
+    }
+    let t = chain_terms(y);
+    for (var j = 0u; j < D; j++) {
+        for (var i = 0u; i < D; i++) {
+            lm.bp[j * MAX_STATE + 2u * i + 1u] = t.mass[j * MAX_LINKS + i];
+        }
+    }
+    var acc: array<f32, 8>;
+    for (var i = 0u; i < D; i++) {
+        acc[i] = -t.bias[i];
+    }
+    acc = cholesky_solve(cholesky(t.mass), acc);
+    for (var i = 0u; i < D; i++) {
+        lm.h[2u * i] = y[2u * i + 1u];
+        lm.h[2u * i + 1u] = acc[i];
+    }
+    return lm;
+}
+
+// The local model at `q`: computed in-shader (analytic) or uploaded by the host per slot
+// (learned models: B⁺ row-major D × N, then h, N + D·N floats per slot).
+fn local_at(q: array<f32, 16>, slot: u32) -> Local {
+    if MODEL_SRC == 0u {
+        return analytic_local(q);
+    }
+    var lm: Local;
+    let base = slot * (N * D + N);
+    for (var j = 0u; j < D; j++) {
+        for (var i = 0u; i < N; i++) {
+            lm.bp[j * MAX_STATE + i] = model[base + j * N + i];
+        }
+    }
+    for (var i = 0u; i < N; i++) {
+        lm.h[i] = model[base + N * D + i];
+    }
+    return lm;
+}
+
+// out = B⁺ v.
+fn apply_pinv(lm: Local, v: array<f32, 16>) -> array<f32, 8> {
+    var out: array<f32, 8>;
+    for (var j = 0u; j < D; j++) {
+        var acc = 0.0;
+        for (var i = 0u; i < N; i++) {
+            acc = acc + lm.bp[j * MAX_STATE + i] * v[i];
+        }
+        out[j] = acc;
+    }
+    return out;
+}
+
+fn term_mu(k: u32, i: u32) -> f32 {
+    return terms[k * N + i];
+}
+
+fn term_mu_dot(k: u32, i: u32) -> f32 {
+    return terms[setup.off_mu_dot + k * N + i];
+}
+
+fn term_gain(k: u32, i: u32, j: u32) -> f32 {
+    return terms[setup.off_gain + (k * N + i) * N + j];
+}
+
+fn term_cond(k: u32, i: u32, j: u32) -> f32 {
+    return terms[setup.off_cond + (k * N + i) * N + j];
+}
+
+fn term_noise(k: u32, i: u32, j: u32) -> f32 {
+    return terms[setup.off_noise + (k * N + i) * N + j];
+}
+
+// Continuous law u_MB = B⁺ (μ̇_k + G_k (y − μ_k) − h).
+fn model_based_signal(k: u32, lm: Local, y: array<f32, 16>) -> array<f32, 8> {
+    var dev: array<f32, 16>;
+    for (var i = 0u; i < N; i++) {
+        dev[i] = y[i] - term_mu(k, i);
+    }
+    var v: array<f32, 16>;
+    for (var i = 0u; i < N; i++) {
+        var acc = term_mu_dot(k, i) - lm.h[i];
+        for (var j = 0u; j < N; j++) {
+            acc = acc + term_gain(k, i, j) * dev[j];
+        }
+        v[i] = acc;
+    }
+    return apply_pinv(lm, v);
+}
+
+struct DiscreteTarget {
+    goal: array<f32, 16>,
+    query: array<f32, 16>,
+}
+
+// Discrete law, step 1: y* = μ_{k+1} + H_k (y − μ_k) and the query point (y + y*)/2.
+fn discrete_target(k: u32, y: array<f32, 16>) -> DiscreteTarget {
+    var dev: array<f32, 16>;
+    for (var i = 0u; i < N; i++) {
+        dev[i] = y[i] - term_mu(k, i);
+    }
+    var out: DiscreteTarget;
+    for (var i = 0u; i < N; i++) {
+        var acc = term_mu(k + 1u, i);
+        for (var j = 0u; j < N; j++) {
+            acc = acc + term_cond(k, i, j) * dev[j];
+        }
+        out.goal[i] = acc;
+        out.query[i] = 0.5 * (y[i] + acc);
+    }
+    return out;
+}
+
+// Discrete law, step 2: u = B⁺ ((y* − y)/dt − h).
+fn discrete_signal(lm: Local, y: array<f32, 16>, goal: array<f32, 16>) -> array<f32, 8> {
+    var v: array<f32, 16>;
+    for (var i = 0u; i < N; i++) {
+        v[i] = (goal[i] - y[i]) / setup.dt - lm.h[i];
+    }
+    return apply_pinv(lm, v);
+}
+
+// Motor noise ε = B⁺ L_k ξ.
+fn motor_noise(k: u32, lm: Local, xi: array<f32, 16>) -> array<f32, 8> {
+    var v: array<f32, 16>;
+    for (var i = 0u; i < N; i++) {
+        var acc = 0.0;
+        for (var j = 0u; j < N; j++) {
+            acc = acc + term_noise(k, i, j) * xi[j];
+        }
+        v[i] = acc;
+    }
+    return apply_pinv(lm, v);
+}
+
+// uᶜ = prev + clamp(u_MB − prev, ±max_step); within the limit u_MB passes unchanged, NaN too.
+fn rate_clip(prev: array<f32, 8>, u_mb: array<f32, 8>) -> array<f32, 8> {
+    var out: array<f32, 8>;
+    for (var i = 0u; i < D; i++) {
+        let delta = u_mb[i] - prev[i];
+        let lim = setup.max_step[i];
+        if delta > lim {
+            out[i] = prev[i] + lim;
+        } else if delta < -lim {
+            out[i] = prev[i] - lim;
+        } else {
+            out[i] = u_mb[i];
+        }
+    }
+    return out;
+}
+
+// u_PD = G_pd (μᶜ − y).
+fn pd_signal(mu_c: array<f32, 16>, y: array<f32, 16>) -> array<f32, 8> {
+    var out: array<f32, 8>;
+    for (var i = 0u; i < D; i++) {
+        out[i] = setup.gain_q * (mu_c[2u * i] - y[2u * i]) + setup.gain_qd * (mu_c[2u * i + 1u] - y[2u * i + 1u]);
+    }
+    return out;
+}
+
+// μᶜ ← μ_{k+1} + H_k (μᶜ − μ_k).
+fn advance_reference(k: u32, mu_c: array<f32, 16>) -> array<f32, 16> {
+    var dev: array<f32, 16>;
+    for (var i = 0u; i < N; i++) {
+        dev[i] = mu_c[i] - term_mu(k, i);
+    }
+    var out: array<f32, 16>;
+    for (var i = 0u; i < N; i++) {
+        var acc = term_mu(k + 1u, i);
+        for (var j = 0u; j < N; j++) {
+            acc = acc + term_cond(k, i, j) * dev[j];
+        }
+        out[i] = acc;
+    }
+    return out;
+}
+
+struct ControlOut {
+    // Applied u = uᶜ_MB + u_PD + ε.
+    u: array<f32, 8>,
+    u_mb: array<f32, 8>,
+    u_c: array<f32, 8>,
+    u_pd: array<f32, 8>,
+}
+
+// One controller evaluation of rollout `r` (held in `slot`) at step k, in the order of
+// `Worker::rollout`: law, clip, PD, noise, sum.
+fn control(k: u32, r: u32, slot: u32, y: array<f32, 16>, mu_c: array<f32, 16>, u_c_prev: array<f32, 8>) -> ControlOut {
+    var out: ControlOut;
+    var lm: Local;
+    if setup.law == 0u {
+        lm = local_at(y, slot);
+        out.u_mb = model_based_signal(k, lm, y);
+    } else {
+        let dt = discrete_target(k, y);
+        lm = local_at(dt.query, slot);
+        out.u_mb = discrete_signal(lm, y, dt.goal);
+    }
+    if k > 0u && setup.clip_on != 0u {
+        out.u_c = rate_clip(u_c_prev, out.u_mb);
+    } else {
+        out.u_c = out.u_mb;
+    }
+    if setup.pd_on != 0u {
+        out.u_pd = pd_signal(mu_c, y);
+    }
+    let key = vec2<u32>(setup.seed_lo, setup.seed_hi);
+    let xi = rng_normals(key, STREAM_CONTROL_NOISE, r, k, N);
+    let eps = motor_noise(k, lm, xi);
+    for (var j = 0u; j < D; j++) {
+        out.u[j] = out.u_c[j] + out.u_pd[j] + eps[j];
+    }
+    return out;
+}

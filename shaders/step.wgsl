@@ -1,0 +1,251 @@
+// Bindings and entry points of the rollout engine. Composed after rng, chain, linear and
+// control (src/engine/gpu/pipelines.rs concatenates the files).
+//
+// One invocation per rollout slot; a workgroup of 64 slots reduces, per step and joint, the
+// sum and sum of squares of q − μ over its slots that have not diverged yet into `partials`.
+
+// Pipeline-overridable: degrees of freedom, system (0 linear, 1 chain), model source
+// (0 analytic in-shader, 1 uploaded per slot by the host).
+override D: u32 = 2u;
+override SYS: u32 = 0u;
+override MODEL_SRC: u32 = 0u;
+override N: u32 = 2u * D;
+
+const WG: u32 = 64u;
+const ALIVE: u32 = 0xffffffffu;
+
+struct Setup {
+    n: u32,
+    d: u32,
+    steps: u32,
+    substeps: u32,
+    dt: f32,
+    h: f32,
+    half_h: f32,
+    sixth_h: f32,
+    law: u32,
+    pd_on: u32,
+    clip_on: u32,
+    seed_lo: u32,
+    seed_hi: u32,
+    gain_q: f32,
+    gain_qd: f32,
+    gravity: f32,
+    off_mu_dot: u32,
+    off_gain: u32,
+    off_cond: u32,
+    off_noise: u32,
+    off_init: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
+    bound: array<f32, 8>,
+    max_step: array<f32, 8>,
+    damping: array<f32, 8>,
+    chain_a: array<f32, 8>,
+    lin_c: array<f32, 8>,
+    chain_s: array<f32, 64>,
+    lin_aq: array<f32, 64>,
+    lin_ad: array<f32, 64>,
+    lin_bu: array<f32, 64>,
+    lin_bu_inv: array<f32, 64>,
+}
+
+// Per dispatch (dynamic offset): steps k0..k1, in_range slots, slots recording trajectories.
+struct Params {
+    k0: u32,
+    k1: u32,
+    count: u32,
+    nrec: u32,
+}
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<storage, read> setup: Setup;
+@group(0) @binding(2) var<storage, read> terms: array<f32>;
+// Rollout index of each slot.
+@group(0) @binding(3) var<storage, read> ids: array<u32>;
+// Per slot: y (N), μᶜ (N), uᶜ_{k−1} (D), u_k (D), Σ pd_share, Σ clipped.
+@group(0) @binding(4) var<storage, read_write> roll: array<f32>;
+// Per slot: step of divergence, ALIVE if none yet.
+@group(0) @binding(5) var<storage, read_write> status: array<u32>;
+// Per workgroup, step and joint: Σ (q − μ), then Σ (q − μ)² (2D floats per step).
+@group(0) @binding(6) var<storage, read_write> partials: array<f32>;
+// Learned local models per slot (MODEL_SRC = 1).
+@group(0) @binding(7) var<storage, read> model: array<f32>;
+// Trajectories of slots < nrec: states T × N, then controls (T − 1) × D.
+@group(0) @binding(8) var<storage, read_write> traj: array<f32>;
+
+var<workgroup> red: array<f32, 1024>;
+
+fn roll_stride() -> u32 {
+    return 2u * N + 2u * D + 2u;
+}
+
+fn traj_stride() -> u32 {
+    return setup.steps * N + (setup.steps - 1u) * D;
+}
+
+fn is_finite(x: f32) -> bool {
+    return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u;
+}
+
+const NAN_BITS: u32 = 0x7fc00000u;
+
+@compute @workgroup_size(64)
+fn init(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let slot = gid.x;
+    if slot >= params.count {
+        return;
+    }
+    let r = ids[slot];
+    let key = vec2<u32>(setup.seed_lo, setup.seed_hi);
+    let z = rng_normals(key, STREAM_INITIAL_STATE, r, 0u, N);
+    let base = slot * roll_stride();
+    for (var i = 0u; i < N; i++) {
+        var acc = terms[i];
+        for (var j = 0u; j <= i; j++) {
+            acc = acc + terms[setup.off_init + i * N + j] * z[j];
+        }
+        roll[base + i] = acc;
+        roll[base + N + i] = acc;
+    }
+    for (var j = 2u * N; j < roll_stride(); j++) {
+        roll[base + j] = 0.0;
+    }
+    status[slot] = ALIVE;
+}
+
+// Advances one slot through step k; returns its deviations q − μ_k (zeros unless it is
+// still alive after the divergence test on y_k).
+fn advance(slot: u32, k: u32) -> array<f32, 8> {
+    var dev: array<f32, 8>;
+    let steps = setup.steps;
+    let rec = slot < params.nrec;
+    let tb = slot * traj_stride();
+    let cb = tb + steps * N;
+    let nan = bitcast<f32>(NAN_BITS);
+    if status[slot] != ALIVE {
+        if rec {
+            for (var i = 0u; i < N; i++) {
+                traj[tb + k * N + i] = nan;
+            }
+            if k + 1u < steps {
+                for (var j = 0u; j < D; j++) {
+                    traj[cb + k * D + j] = nan;
+                }
+            }
+        }
+        return dev;
+    }
+    let base = slot * roll_stride();
+    var y: array<f32, 16>;
+    for (var i = 0u; i < N; i++) {
+        y[i] = roll[base + i];
+    }
+    // Divergence test on y_k (DESIGN §5).
+    var diverged = false;
+    for (var i = 0u; i < D; i++) {
+        dev[i] = y[2u * i] - term_mu(k, 2u * i);
+        if !is_finite(dev[i]) || !(abs(dev[i]) <= setup.bound[i]) || !is_finite(y[2u * i + 1u]) {
+            diverged = true;
+        }
+    }
+    if rec {
+        for (var i = 0u; i < N; i++) {
+            traj[tb + k * N + i] = y[i];
+        }
+    }
+    if diverged {
+        status[slot] = k;
+        if rec && k + 1u < steps {
+            for (var j = 0u; j < D; j++) {
+                traj[cb + k * D + j] = nan;
+            }
+        }
+        var zero: array<f32, 8>;
+        return zero;
+    }
+    if k + 1u >= steps {
+        return dev;
+    }
+    var mu_c: array<f32, 16>;
+    for (var i = 0u; i < N; i++) {
+        mu_c[i] = roll[base + N + i];
+    }
+    var u_c_prev: array<f32, 8>;
+    for (var j = 0u; j < D; j++) {
+        u_c_prev[j] = roll[base + 2u * N + j];
+    }
+    let c = control(k, ids[slot], slot, y, mu_c, u_c_prev);
+    var n_pd = 0.0;
+    var n_mb = 0.0;
+    var n_clip = 0.0;
+    for (var j = 0u; j < D; j++) {
+        n_pd = n_pd + c.u_pd[j] * c.u_pd[j];
+        n_mb = n_mb + c.u_mb[j] * c.u_mb[j];
+        let dc = c.u_c[j] - c.u_mb[j];
+        n_clip = n_clip + dc * dc;
+    }
+    n_pd = sqrt(n_pd);
+    n_mb = sqrt(n_mb);
+    n_clip = sqrt(n_clip);
+    let sb = base + 2u * N + 2u * D;
+    if n_pd + n_mb > 0.0 {
+        roll[sb] = roll[sb] + n_pd / (n_pd + n_mb);
+    }
+    if n_mb > 0.0 {
+        roll[sb + 1u] = roll[sb + 1u] + n_clip / n_mb;
+    }
+    let y_next = rk4(y, c.u);
+    for (var i = 0u; i < N; i++) {
+        roll[base + i] = y_next[i];
+    }
+    if setup.pd_on != 0u {
+        let mc = advance_reference(k, mu_c);
+        for (var i = 0u; i < N; i++) {
+            roll[base + N + i] = mc[i];
+        }
+    }
+    for (var j = 0u; j < D; j++) {
+        roll[base + 2u * N + j] = c.u_c[j];
+        roll[base + 2u * N + D + j] = c.u[j];
+    }
+    if rec {
+        for (var j = 0u; j < D; j++) {
+            traj[cb + k * D + j] = c.u[j];
+        }
+    }
+    return dev;
+}
+
+@compute @workgroup_size(64)
+fn steps(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wg: vec3<u32>) {
+    let slot = wg.x * WG + lid;
+    let in_range = slot < params.count;
+    for (var k = params.k0; k < params.k1; k++) {
+        var dev: array<f32, 8>;
+        if in_range {
+            dev = advance(slot, k);
+        }
+        for (var j = 0u; j < D; j++) {
+            red[j * WG + lid] = dev[j];
+            red[(D + j) * WG + lid] = dev[j] * dev[j];
+        }
+        workgroupBarrier();
+        for (var s = WG / 2u; s > 0u; s = s >> 1u) {
+            if lid < s {
+                for (var j = 0u; j < 2u * D; j++) {
+                    red[j * WG + lid] = red[j * WG + lid] + red[j * WG + lid + s];
+                }
+            }
+            workgroupBarrier();
+        }
+        if lid == 0u {
+            let pb = (wg.x * setup.steps + k) * 2u * D;
+            for (var j = 0u; j < 2u * D; j++) {
+                partials[pb + j] = red[j * WG];
+            }
+        }
+        workgroupBarrier();
+    }
+}

@@ -1,0 +1,70 @@
+// Kernel-test entry points (composed after step.wgsl only for `engine::gpu::kernels`): each
+// invocation handles one item; inputs come through `ids` (u32) and `model` (f32), outputs go
+// to `status` (u32) and `roll` (f32). The host poisons the outputs before each dispatch.
+
+// Item: (seed_lo, seed_hi, stream, rollout, step, block) → 4 raw u32 and 4 normals.
+@compute @workgroup_size(64)
+fn test_rng(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if i >= params.count {
+        return;
+    }
+    let b = 6u * i;
+    let key = vec2<u32>(ids[b], ids[b + 1u]);
+    let u = rng_block(key, ids[b + 2u], ids[b + 3u], ids[b + 4u], ids[b + 5u]);
+    let z = box_muller4(u);
+    for (var j = 0u; j < 4u; j++) {
+        status[4u * i + j] = u[j];
+        roll[4u * i + j] = z[j];
+    }
+}
+
+// Item: y (N), u (D) → y after one control step of RK4 (setup.substeps substeps).
+@compute @workgroup_size(64)
+fn test_rk4(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if i >= params.count {
+        return;
+    }
+    let b = i * (N + D);
+    var y: array<f32, 16>;
+    var u: array<f32, 8>;
+    for (var j = 0u; j < N; j++) {
+        y[j] = model[b + j];
+    }
+    for (var j = 0u; j < D; j++) {
+        u[j] = model[b + N + j];
+    }
+    let out = rk4(y, u);
+    for (var j = 0u; j < N; j++) {
+        roll[i * N + j] = out[j];
+    }
+}
+
+// Item: ids (k, rollout), model floats y (N), μᶜ (N), uᶜ_{k−1} (D) → u, u_MB, uᶜ, u_PD (4D).
+@compute @workgroup_size(64)
+fn test_control(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if i >= params.count {
+        return;
+    }
+    let b = i * (2u * N + D);
+    var y: array<f32, 16>;
+    var mu_c: array<f32, 16>;
+    var ucp: array<f32, 8>;
+    for (var j = 0u; j < N; j++) {
+        y[j] = model[b + j];
+        mu_c[j] = model[b + N + j];
+    }
+    for (var j = 0u; j < D; j++) {
+        ucp[j] = model[b + 2u * N + j];
+    }
+    let c = control(ids[2u * i], ids[2u * i + 1u], i, y, mu_c, ucp);
+    let o = 4u * D * i;
+    for (var j = 0u; j < D; j++) {
+        roll[o + j] = c.u[j];
+        roll[o + D + j] = c.u_mb[j];
+        roll[o + 2u * D + j] = c.u_c[j];
+        roll[o + 3u * D + j] = c.u_pd[j];
+    }
+}

@@ -1,0 +1,91 @@
+//! Adapter and device set-up.
+//!
+//! The adapter honours `WGPU_BACKEND` (through
+//! [`wgpu::InstanceDescriptor::new_without_display_handle_from_env`]) and `WGPU_ADAPTER_NAME`
+//! (through [`wgpu::util::initialize_adapter_from_env_or_default`]). The device requests the
+//! adapter's own limits (wgpu's defaults are lower than what large batches need); every size
+//! is checked against them before a buffer is created. One device per process is shared by
+//! all engines (cheap to reuse, and it keeps the compiled pipelines in one cache).
+
+use super::super::EngineError;
+use super::pipelines::PipelineCache;
+use std::sync::{Arc, Mutex};
+
+/// The device every GPU engine of the process shares.
+pub struct GpuContext {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: wgpu::AdapterInfo,
+    pub limits: wgpu::Limits,
+    /// Errors wgpu reported outside an error scope (instead of its default panic).
+    pub(super) errors: Arc<Mutex<Vec<String>>>,
+    pub(super) pipelines: PipelineCache,
+}
+
+impl GpuContext {
+    /// "name (backend, device type)", for `summary.json`.
+    pub fn adapter_name(&self) -> String {
+        format!("{} ({:?}, {:?})", self.info.name, self.info.backend, self.info.device_type)
+    }
+
+    /// Whether the adapter is a hardware GPU (what `backend = "auto"` wants).
+    pub fn is_hardware(&self) -> bool {
+        matches!(self.info.device_type, wgpu::DeviceType::DiscreteGpu | wgpu::DeviceType::IntegratedGpu)
+    }
+
+    /// Fails with the first error wgpu reported since the last call, if any.
+    pub(super) fn take_error(&self) -> Result<(), EngineError> {
+        let mut errs = self.errors.lock().unwrap_or_else(|p| p.into_inner());
+        match errs.drain(..).next() {
+            Some(reason) => Err(EngineError::Gpu { reason }),
+            None => Ok(()),
+        }
+    }
+
+    /// Waits for all submitted work.
+    pub(super) fn wait(&self) -> Result<(), EngineError> {
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| EngineError::Gpu { reason: format!("poll: {e}") })?;
+        self.take_error()
+    }
+}
+
+static CONTEXT: Mutex<Option<Arc<GpuContext>>> = Mutex::new(None);
+
+/// The process's GPU context, created on first use; a typed error when no adapter exists.
+pub fn context() -> Result<Arc<GpuContext>, EngineError> {
+    let mut slot = CONTEXT.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some(ctx) = slot.as_ref() {
+        return Ok(ctx.clone());
+    }
+    let ctx = Arc::new(open()?);
+    *slot = Some(ctx.clone());
+    Ok(ctx)
+}
+
+fn open() -> Result<GpuContext, EngineError> {
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let adapter = pollster::block_on(wgpu::util::initialize_adapter_from_env_or_default(&instance, None))
+        .map_err(|e| EngineError::NoAdapter { reason: e.to_string() })?;
+    let info = adapter.get_info();
+    let limits = adapter.limits();
+    let desc = wgpu::DeviceDescriptor {
+        label: Some("promp-rollout"),
+        required_features: wgpu::Features::empty(),
+        required_limits: limits.clone(),
+        ..Default::default()
+    };
+    let (device, queue) = pollster::block_on(adapter.request_device(&desc))
+        .map_err(|e| EngineError::NoAdapter { reason: format!("{}: cannot open a device: {e}", info.name) })?;
+    let errors = Arc::new(Mutex::new(Vec::new()));
+    let sink = errors.clone();
+    device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+        sink.lock().unwrap_or_else(|p| p.into_inner()).push(one_line(&e.to_string()));
+    }));
+    Ok(GpuContext { device, queue, info, limits, errors, pipelines: PipelineCache::default() })
+}
+
+pub(super) fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}

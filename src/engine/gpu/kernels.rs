@@ -1,0 +1,231 @@
+//! Single-kernel dispatches for the equivalence tests (`tests/gpu_kernels.rs`): the RNG, one
+//! RK4 control step and one controller evaluation, on the same composed shader as the engine.
+//! Outputs are poisoned (f32 NaN, u32 `0xDEADBEEF`) before each dispatch so an unwritten
+//! element fails the comparison.
+//!
+//! Needs no optional feature; limits: 8 storage buffers per stage (wgpu's default).
+
+use super::super::EngineError;
+use super::buffers::{self, SetupInput, SetupWords};
+use super::device::GpuContext;
+use super::pipelines::{self, Variant};
+use crate::control::{ControlSettings, TimeTerms};
+use crate::model::AnalyticModel;
+use crate::rng::Rng;
+use crate::system::System;
+
+/// Poison of u32 outputs.
+pub const POISON_U32: u32 = 0xDEAD_BEEF;
+
+struct TestIo<'a> {
+    variant: Variant,
+    setup: &'a [u32],
+    terms: &'a [f32],
+    ids: &'a [u32],
+    model: &'a [f32],
+    items: usize,
+    out_f32: usize,
+    out_u32: usize,
+}
+
+fn dispatch(ctx: &GpuContext, io: &TestIo) -> Result<(Vec<f32>, Vec<u32>), EngineError> {
+    let pipe = pipelines::pipeline(ctx, io.variant)?;
+    let layout = pipelines::layout(ctx)?;
+    let none = wgpu::BufferUsages::empty();
+    let mk = |label: &str, bytes: &[u8]| {
+        let b = buffers::storage(ctx, label, bytes.len() as u64, none);
+        if !bytes.is_empty() {
+            ctx.queue.write_buffer(&b, 0, bytes);
+        }
+        b
+    };
+    let params = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("params"),
+        size: 16,
+        usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let p = [0u32, 0, io.items as u32, 0];
+    ctx.queue.write_buffer(&params, 0, bytemuck::cast_slice(&p));
+    let setup = mk("setup", bytemuck::cast_slice(io.setup));
+    let terms = mk("terms", bytemuck::cast_slice(io.terms));
+    let ids = mk("ids", bytemuck::cast_slice(io.ids));
+    let poison_f = vec![f32::NAN; io.out_f32];
+    let poison_u = vec![POISON_U32; io.out_u32];
+    let roll = mk("out_f32", bytemuck::cast_slice(&poison_f));
+    let status = mk("out_u32", bytemuck::cast_slice(&poison_u));
+    let partials = mk("partials", &[]);
+    let model = mk("model", bytemuck::cast_slice(io.model));
+    let traj = mk("traj", &[]);
+    let bufs = [&setup, &terms, &ids, &roll, &status, &partials, &model, &traj];
+    let mut entries = vec![wgpu::BindGroupEntry {
+        binding: 0,
+        resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+            buffer: &params,
+            offset: 0,
+            size: wgpu::BufferSize::new(16),
+        }),
+    }];
+    for (i, b) in bufs.iter().enumerate() {
+        entries.push(wgpu::BindGroupEntry { binding: i as u32 + 1, resource: b.as_entire_binding() });
+    }
+    let bind =
+        ctx.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &layout.0, entries: &entries });
+    let (fb, ub) = (4 * io.out_f32 as u64, 4 * io.out_u32 as u64);
+    let st_f = buffers::staging(ctx, "st_f", fb);
+    let st_u = buffers::staging(ctx, "st_u", ub);
+    let mut enc = ctx.device.create_command_encoder(&Default::default());
+    {
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
+        pass.set_pipeline(&pipe);
+        pass.set_bind_group(0, &bind, &[0]);
+        pass.dispatch_workgroups(io.items.div_ceil(buffers::WG) as u32, 1, 1);
+    }
+    if fb > 0 {
+        enc.copy_buffer_to_buffer(&roll, 0, &st_f, 0, fb);
+    }
+    if ub > 0 {
+        enc.copy_buffer_to_buffer(&status, 0, &st_u, 0, ub);
+    }
+    ctx.queue.submit([enc.finish()]);
+    let mut want = Vec::new();
+    if fb > 0 {
+        want.push((&st_f, fb));
+    }
+    if ub > 0 {
+        want.push((&st_u, ub));
+    }
+    let got = buffers::read_staged(ctx, &want)?;
+    let mut it = got.iter();
+    let f = if fb > 0 { it.next().map(|b| buffers::as_f32(b)).unwrap_or_default() } else { Vec::new() };
+    let u = if ub > 0 { it.next().map(|b| buffers::as_u32(b)).unwrap_or_default() } else { Vec::new() };
+    Ok((f, u))
+}
+
+/// Raw Philox blocks and their Box–Muller normals for items
+/// `(seed_lo, seed_hi, stream, rollout, step, block)`.
+pub fn rng_blocks(ctx: &GpuContext, items: &[[u32; 6]]) -> Result<(Vec<[u32; 4]>, Vec<[f32; 4]>), EngineError> {
+    let ids: Vec<u32> = items.iter().flatten().copied().collect();
+    let setup = vec![0u32; 384];
+    let io = TestIo {
+        variant: Variant { entry: "test_rng", dof: 2, system: 0, model_source: 0 },
+        setup: &setup,
+        terms: &[],
+        ids: &ids,
+        model: &[],
+        items: items.len(),
+        out_f32: 4 * items.len(),
+        out_u32: 4 * items.len(),
+    };
+    let (f, u) = dispatch(ctx, &io)?;
+    let blocks = u.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]]).collect();
+    let normals = f.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]]).collect();
+    Ok((blocks, normals))
+}
+
+/// Everything the RK4 and controller kernels read from `setup` and `terms`.
+pub struct KernelSetup<'a> {
+    pub system: &'a System,
+    pub terms: &'a TimeTerms<f64>,
+    pub control: &'a ControlSettings,
+    pub rng: Rng,
+    pub substeps: usize,
+}
+
+fn setup_words(s: &KernelSetup) -> (Vec<u32>, Vec<f32>, TimeTerms<f32>) {
+    let t32: TimeTerms<f32> = s.terms.cast();
+    let (terms, offsets) = buffers::pack_terms(&t32);
+    let analytic = AnalyticModel::new(s.system.clone());
+    let bounds = vec![f64::INFINITY; s.system.dof()];
+    let w = SetupWords::new(
+        &SetupInput {
+            system: s.system,
+            bu_inv: analytic.bu_inverse(),
+            terms: &t32,
+            control: s.control,
+            key: s.rng.key(),
+            substeps: s.substeps,
+            bounds: &bounds,
+        },
+        offsets,
+    );
+    (w.words, terms, t32)
+}
+
+fn variant(entry: &'static str, system: &System) -> Variant {
+    Variant {
+        entry,
+        dof: system.dof() as u32,
+        system: match system {
+            System::Linear(_) => 0,
+            System::Chain(_) => 1,
+        },
+        model_source: 0,
+    }
+}
+
+/// One control step of RK4 (`s.substeps` substeps of `s.terms.dt / substeps`) from each
+/// `(y, u)`; returns the new states.
+pub fn rk4_steps(ctx: &GpuContext, s: &KernelSetup, items: &[(Vec<f32>, Vec<f32>)]) -> Result<Vec<Vec<f32>>, EngineError> {
+    let (setup, terms, _) = setup_words(s);
+    let n = s.system.state_dim();
+    let model: Vec<f32> = items.iter().flat_map(|(y, u)| y.iter().chain(u).copied()).collect();
+    let io = TestIo {
+        variant: variant("test_rk4", s.system),
+        setup: &setup,
+        terms: &terms,
+        ids: &[],
+        model: &model,
+        items: items.len(),
+        out_f32: n * items.len(),
+        out_u32: 0,
+    };
+    let (f, _) = dispatch(ctx, &io)?;
+    Ok(f.chunks_exact(n).map(|c| c.to_vec()).collect())
+}
+
+/// One controller input: step, rollout, state, PD reference, previous clipped signal.
+pub struct ControlItem {
+    pub k: u32,
+    pub rollout: u32,
+    pub y: Vec<f32>,
+    pub mu_c: Vec<f32>,
+    pub u_c_prev: Vec<f32>,
+}
+
+/// Controller outputs of one item (D each).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ControlResult {
+    pub u: Vec<f32>,
+    pub u_mb: Vec<f32>,
+    pub u_c: Vec<f32>,
+    pub u_pd: Vec<f32>,
+}
+
+/// The analytic-model controller (law, clip, PD, noise) at each item.
+pub fn control(ctx: &GpuContext, s: &KernelSetup, items: &[ControlItem]) -> Result<Vec<ControlResult>, EngineError> {
+    let (setup, terms, _) = setup_words(s);
+    let d = s.system.dof();
+    let ids: Vec<u32> = items.iter().flat_map(|c| [c.k, c.rollout]).collect();
+    let model: Vec<f32> =
+        items.iter().flat_map(|c| c.y.iter().chain(&c.mu_c).chain(&c.u_c_prev).copied().collect::<Vec<_>>()).collect();
+    let io = TestIo {
+        variant: variant("test_control", s.system),
+        setup: &setup,
+        terms: &terms,
+        ids: &ids,
+        model: &model,
+        items: items.len(),
+        out_f32: 4 * d * items.len(),
+        out_u32: 0,
+    };
+    let (f, _) = dispatch(ctx, &io)?;
+    Ok(f.chunks_exact(4 * d)
+        .map(|c| ControlResult {
+            u: c[..d].to_vec(),
+            u_mb: c[d..2 * d].to_vec(),
+            u_c: c[2 * d..3 * d].to_vec(),
+            u_pd: c[3 * d..].to_vec(),
+        })
+        .collect())
+}

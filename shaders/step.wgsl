@@ -1,8 +1,12 @@
 // Bindings and entry points of the rollout engine. Composed after rng, chain, linear and
 // control (src/engine/gpu/pipelines.rs concatenates the files).
 //
-// One invocation per rollout slot; a workgroup of 64 slots reduces, per step and joint, the
-// sum and sum of squares of q − μ over its slots that have not diverged yet into `partials`.
+// `steps`: one invocation per rollout slot advances it through steps k0..k1 and writes its
+// per-step deviations q − μ (zero once it has diverged) to the `model` (scratch) buffer.
+// `reduce`: one invocation per (group of 64 slots, step, component) sums them in slot order
+// into `partials` (Σ (q − μ), then Σ (q − μ)²). No workgroup barriers anywhere: lavapipe
+// runs barrier shaders as coroutines with small stacks, which the large private arrays of
+// the chain dynamics overflowed (observed as silently truncated dispatches).
 
 // Pipeline-overridable: degrees of freedom, system (0 linear, 1 chain), model source
 // (0 analytic in-shader, 1 uploaded per slot by the host).
@@ -10,6 +14,7 @@ override D: u32 = 2u;
 override SYS: u32 = 0u;
 override MODEL_SRC: u32 = 0u;
 override N: u32 = 2u * D;
+
 
 const WG: u32 = 64u;
 const ALIVE: u32 = 0xffffffffu;
@@ -51,12 +56,17 @@ struct Setup {
     lin_bu_inv: array<f32, 64>,
 }
 
-// Per dispatch (dynamic offset): steps k0..k1, in_range slots, slots recording trajectories.
+// Per dispatch (dynamic offset): steps k0..k1, active slots, slots recording trajectories,
+// offset of the deviations in `model` and the slot capacity (their row stride).
 struct Params {
     k0: u32,
     k1: u32,
     count: u32,
     nrec: u32,
+    dev_off: u32,
+    cap: u32,
+    pad0: u32,
+    pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -66,16 +76,15 @@ struct Params {
 @group(0) @binding(3) var<storage, read> ids: array<u32>;
 // Per slot: y (N), μᶜ (N), uᶜ_{k−1} (D), u_k (D), Σ pd_share, Σ clipped.
 @group(0) @binding(4) var<storage, read_write> roll: array<f32>;
-// Per slot: step of divergence, ALIVE if none yet.
+// Per slot: step of divergence (ALIVE if none yet), steps processed (a completion check).
 @group(0) @binding(5) var<storage, read_write> status: array<u32>;
-// Per workgroup, step and joint: Σ (q − μ), then Σ (q − μ)² (2D floats per step).
+// Per group of 64 slots, step and joint: Σ (q − μ), then Σ (q − μ)² (2D floats per step).
 @group(0) @binding(6) var<storage, read_write> partials: array<f32>;
-// Learned local models per slot (MODEL_SRC = 1).
-@group(0) @binding(7) var<storage, read> model: array<f32>;
+// Scratch: learned local models per slot (MODEL_SRC = 1) from offset 0; per-step
+// deviations from `params.dev_off`, at ((k − k0) · cap + slot) · D + i.
+@group(0) @binding(7) var<storage, read_write> model: array<f32>;
 // Trajectories of slots < nrec: states T × N, then controls (T − 1) × D.
 @group(0) @binding(8) var<storage, read_write> traj: array<f32>;
-
-var<workgroup> red: array<f32, 1024>;
 
 fn roll_stride() -> u32 {
     return 2u * N + 2u * D + 2u;
@@ -112,7 +121,8 @@ fn init(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var j = 2u * N; j < roll_stride(); j++) {
         roll[base + j] = 0.0;
     }
-    status[slot] = ALIVE;
+    status[2u * slot] = ALIVE;
+    status[2u * slot + 1u] = 0u;
 }
 
 // Advances one slot through step k; returns its deviations q − μ_k (zeros unless it is
@@ -124,7 +134,7 @@ fn advance(slot: u32, k: u32) -> array<f32, 8> {
     let tb = slot * traj_stride();
     let cb = tb + steps * N;
     let nan = bitcast<f32>(NAN_BITS);
-    if status[slot] != ALIVE {
+    if status[2u * slot] != ALIVE {
         if rec {
             for (var i = 0u; i < N; i++) {
                 traj[tb + k * N + i] = nan;
@@ -156,7 +166,7 @@ fn advance(slot: u32, k: u32) -> array<f32, 8> {
         }
     }
     if diverged {
-        status[slot] = k;
+        status[2u * slot] = k;
         if rec && k + 1u < steps {
             for (var j = 0u; j < D; j++) {
                 traj[cb + k * D + j] = nan;
@@ -219,33 +229,45 @@ fn advance(slot: u32, k: u32) -> array<f32, 8> {
 }
 
 @compute @workgroup_size(64)
-fn steps(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wg: vec3<u32>) {
-    let slot = wg.x * WG + lid;
-    let in_range = slot < params.count;
-    for (var k = params.k0; k < params.k1; k++) {
-        var dev: array<f32, 8>;
-        if in_range {
-            dev = advance(slot, k);
-        }
-        for (var j = 0u; j < D; j++) {
-            red[j * WG + lid] = dev[j];
-            red[(D + j) * WG + lid] = dev[j] * dev[j];
-        }
-        workgroupBarrier();
-        for (var s = WG / 2u; s > 0u; s = s >> 1u) {
-            if lid < s {
-                for (var j = 0u; j < 2u * D; j++) {
-                    red[j * WG + lid] = red[j * WG + lid] + red[j * WG + lid + s];
-                }
-            }
-            workgroupBarrier();
-        }
-        if lid == 0u {
-            let pb = (wg.x * setup.steps + k) * 2u * D;
-            for (var j = 0u; j < 2u * D; j++) {
-                partials[pb + j] = red[j * WG];
-            }
-        }
-        workgroupBarrier();
+fn steps(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let slot = gid.x;
+    if slot >= params.count {
+        return;
     }
+    for (var k = params.k0; k < params.k1; k++) {
+        let dev = advance(slot, k);
+        let o = params.dev_off + ((k - params.k0) * params.cap + slot) * D;
+        for (var i = 0u; i < D; i++) {
+            model[o + i] = dev[i];
+        }
+        status[2u * slot + 1u] = k + 1u;
+    }
+}
+
+@compute @workgroup_size(64)
+fn reduce(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let per_step = 2u * D;
+    let seg = params.k1 - params.k0;
+    let groups = (params.count + WG - 1u) / WG;
+    let idx = gid.x;
+    if idx >= groups * seg * per_step {
+        return;
+    }
+    let j = idx % per_step;
+    let kl = (idx / per_step) % seg;
+    let g = idx / (per_step * seg);
+    let i = j % D;
+    var acc = 0.0;
+    for (var l = 0u; l < WG; l++) {
+        let slot = g * WG + l;
+        if slot < params.count {
+            let v = model[params.dev_off + (kl * params.cap + slot) * D + i];
+            if j < D {
+                acc = acc + v;
+            } else {
+                acc = acc + v * v;
+            }
+        }
+    }
+    partials[(g * setup.steps + params.k0 + kl) * per_step + j] = acc;
 }

@@ -1,5 +1,5 @@
 // Kernel-test entry points (composed after step.wgsl only for `engine::gpu::kernels`): each
-// invocation handles one item; inputs come through `ids` (u32) and `model` (f32), outputs go
+// invocation handles one item; inputs come through `ids` (u32) and `model` (f32, only read here), outputs go
 // to `status` (u32) and `roll` (f32). The host poisons the outputs before each dispatch.
 
 // Item: (seed_lo, seed_hi, stream, rollout, step, block) → 4 raw u32 and 4 normals.

@@ -11,8 +11,13 @@ use std::sync::mpsc;
 
 /// Rollout slots per workgroup (`WG` in step.wgsl).
 pub const WG: usize = 64;
-/// Steps encoded per dispatch of the analytic path (many dispatches per submission).
-pub const STEPS_PER_DISPATCH: usize = 32;
+/// Steps per dispatch of the analytic path; all dispatches of a group go in one submission.
+///
+/// One step: on lavapipe (Mesa 22.3) a dispatch whose invocations loop over more than about
+/// 200 RK4 substeps of the chain silently stops doing work (the per-iteration private arrays
+/// apparently grow llvmpipe's stack), and longer dispatches are also slower there. The
+/// completion counter per slot (`check_complete`) and the trajectory tests guard this.
+pub const STEPS_PER_DISPATCH: usize = 1;
 /// `status` of a slot that has not diverged.
 pub const ALIVE: u32 = u32::MAX;
 
@@ -25,6 +30,9 @@ pub fn roll_stride(n: usize, d: usize) -> usize {
 pub fn traj_stride(steps: usize, n: usize, d: usize) -> usize {
     steps * n + (steps - 1) * d
 }
+
+/// Bytes of one entry of the per-dispatch `Params` uniform (step.wgsl).
+pub const PARAMS_BYTES: u64 = 32;
 
 /// Per-slot floats of an uploaded local model: B⁺ (d × n) and h (n).
 pub fn model_stride(n: usize, d: usize) -> usize {
@@ -68,7 +76,10 @@ pub struct SetupInput<'a> {
 impl SetupWords {
     pub fn new(s: &SetupInput, offsets: [u32; 5]) -> Self {
         let t = s.terms;
-        let (n, d) = (t.n, t.n / 2);
+        let d = t.n / 2;
+        // System constants have the system's dimension (equal to the terms' in the engine;
+        // the kernel tests pair one set of terms with several systems).
+        let ds = s.system.dof();
         let f = |x: f64| (x as f32).to_bits();
         // RK4 constants exactly as src/system/integrate.rs forms them in f32.
         let h = (t.dt / s.substeps as f64) as f32;
@@ -78,9 +89,10 @@ impl SetupWords {
             System::Chain(c) => c.gravity(),
             System::Linear(_) => 0.0,
         };
+        // Dimensions of the system (equal to the terms' in the engine).
         let mut w = vec![
-            n as u32,
-            d as u32,
+            2 * s.system.dof() as u32,
+            s.system.dof() as u32,
             t.steps as u32,
             s.substeps as u32,
             f(t.dt),
@@ -101,21 +113,22 @@ impl SetupWords {
         ];
         w.extend_from_slice(&offsets);
         w.extend_from_slice(&[0, 0, 0]);
-        let vec8 = |vals: &dyn Fn(usize) -> f64| -> Vec<u32> {
-            (0..MAX_LINKS).map(|i| if i < d { f(vals(i)) } else { 0 }).collect()
+        let vec_n = |len: usize, vals: &dyn Fn(usize) -> f64| -> Vec<u32> {
+            (0..MAX_LINKS).map(|i| if i < len { f(vals(i)) } else { 0 }).collect()
         };
+        let vec8 = |vals: &dyn Fn(usize) -> f64| vec_n(ds, vals);
         let mat8 = |vals: &dyn Fn(usize, usize) -> f64| -> Vec<u32> {
             (0..MAX_LINKS * MAX_LINKS)
                 .map(|e| {
                     let (i, j) = (e / MAX_LINKS, e % MAX_LINKS);
-                    if i < d && j < d { f(vals(i, j)) } else { 0 }
+                    if i < ds && j < ds { f(vals(i, j)) } else { 0 }
                 })
                 .collect()
         };
-        w.extend(vec8(&|i| s.bounds[i]));
+        w.extend(vec_n(d.min(s.bounds.len()), &|i| s.bounds[i]));
         let clip = s.control.clip.as_deref();
         // max_step = limit·dt rounded once to f32, as the CPU engine does.
-        w.extend(vec8(&|i| clip.map_or(0.0, |l| l[i] * t.dt)));
+        w.extend(vec_n(d.min(clip.map_or(0, |l| l.len())), &|i| clip.map_or(0.0, |l| l[i] * t.dt)));
         match s.system {
             System::Chain(c) => {
                 let (s_ij, a) = (c.inertia_coupling(), c.gravity_lever());
@@ -132,10 +145,10 @@ impl SetupWords {
                 w.extend(vec8(&|_| 0.0));
                 w.extend(vec8(&|i| lin.c[i]));
                 w.extend(mat8(&|_, _| 0.0));
-                w.extend(mat8(&|i, j| lin.aq[i * d + j]));
-                w.extend(mat8(&|i, j| lin.ad[i * d + j]));
-                w.extend(mat8(&|i, j| lin.bu[i * d + j]));
-                w.extend(mat8(&|i, j| s.bu_inv.get(i * d + j).copied().unwrap_or(0.0)));
+                w.extend(mat8(&|i, j| lin.aq[i * ds + j]));
+                w.extend(mat8(&|i, j| lin.ad[i * ds + j]));
+                w.extend(mat8(&|i, j| lin.bu[i * ds + j]));
+                w.extend(mat8(&|i, j| s.bu_inv.get(i * ds + j).copied().unwrap_or(0.0)));
             }
         }
         debug_assert_eq!(w.len(), 24 + 5 * 8 + 5 * 64);

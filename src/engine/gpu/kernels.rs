@@ -41,11 +41,11 @@ fn dispatch(ctx: &GpuContext, io: &TestIo) -> Result<(Vec<f32>, Vec<u32>), Engin
     };
     let params = ctx.device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("params"),
-        size: 16,
+        size: buffers::PARAMS_BYTES,
         usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
         mapped_at_creation: false,
     });
-    let p = [0u32, 0, io.items as u32, 0];
+    let p = [0u32, 0, io.items as u32, 0, 0, 0, 0, 0];
     ctx.queue.write_buffer(&params, 0, bytemuck::cast_slice(&p));
     let setup = mk("setup", bytemuck::cast_slice(io.setup));
     let terms = mk("terms", bytemuck::cast_slice(io.terms));
@@ -63,7 +63,7 @@ fn dispatch(ctx: &GpuContext, io: &TestIo) -> Result<(Vec<f32>, Vec<u32>), Engin
         resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
             buffer: &params,
             offset: 0,
-            size: wgpu::BufferSize::new(16),
+            size: wgpu::BufferSize::new(buffers::PARAMS_BYTES),
         }),
     }];
     for (i, b) in bufs.iter().enumerate() {

@@ -81,6 +81,7 @@ struct RunState {
     shape: Shape,
     init: Arc<wgpu::ComputePipeline>,
     steps: Arc<wgpu::ComputePipeline>,
+    reduce: Arc<wgpu::ComputePipeline>,
     bind: wgpu::BindGroup,
     params: wgpu::Buffer,
     params_stride: u64,
@@ -105,6 +106,23 @@ struct GroupOut {
     traj: Vec<f32>,
     samples: Vec<Vec<Sample>>,
     pred: Vec<StatSums>,
+}
+
+/// Per-slot floats of the scratch (`model`) buffer: the uploaded local model (host path),
+/// then the deviations of one dispatch's steps.
+fn scratch_stride(n: usize, d: usize, host_model: bool) -> usize {
+    if host_model { buffers::model_stride(n, d) + d } else { STEPS_PER_DISPATCH * d }
+}
+
+/// Every slot must have processed `steps` steps (guards against a dispatch the driver cut
+/// short, which would otherwise go unnoticed).
+fn check_complete(status: &[u32], steps: usize) -> Result<(), EngineError> {
+    match status.chunks_exact(2).position(|s| s[1] as usize != steps) {
+        Some(slot) => Err(EngineError::Gpu {
+            reason: format!("slot {slot} processed {} of {steps} steps", status[2 * slot + 1]),
+        }),
+        None => Ok(()),
+    }
 }
 
 fn system_code(s: &System) -> u32 {
@@ -141,9 +159,7 @@ impl GpuEngine {
             )));
         }
         let mut cap = (bind / (4 * buffers::roll_stride(n, d) as u64)) as usize;
-        if host_model {
-            cap = cap.min((bind / (4 * buffers::model_stride(n, d) as u64)) as usize);
-        }
+        cap = cap.min((bind / (4 * scratch_stride(n, d, host_model) as u64)) as usize);
         cap = cap.min((bind / per_wg) as usize * WG);
         cap = cap.min(lim.max_compute_workgroups_per_dimension as usize * WG).min(MAX_GROUP);
         cap -= cap % WG;
@@ -170,6 +186,7 @@ impl GpuEngine {
         };
         let init = pipelines::pipeline(ctx, variant("init"))?;
         let steps_pipe = pipelines::pipeline(ctx, variant("steps"))?;
+        let reduce = pipelines::pipeline(ctx, variant("reduce"))?;
         let layout = pipelines::layout(ctx)?;
 
         let analytic = AnalyticModel::new(setup.system.clone());
@@ -192,7 +209,7 @@ impl GpuEngine {
         ctx.queue.write_buffer(&setup_buf, 0, bytemuck::cast_slice(&words.words));
         let terms_buf = buffers::storage(ctx, "terms", 4 * terms_f.len() as u64, none);
         ctx.queue.write_buffer(&terms_buf, 0, bytemuck::cast_slice(&terms_f));
-        let params_stride = (ctx.limits.min_uniform_buffer_offset_alignment as u64).max(16);
+        let params_stride = (ctx.limits.min_uniform_buffer_offset_alignment as u64).max(buffers::PARAMS_BYTES);
         let params = ctx.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("params"),
             size: params_stride * (steps as u64 + 1),
@@ -201,11 +218,11 @@ impl GpuEngine {
         });
         let roll_bytes = 4 * cap * buffers::roll_stride(n, d) as u64;
         let part_bytes = 4 * (cap / WG as u64) * (steps * 2 * d) as u64;
-        let model_bytes = if shape.host_model { 4 * cap * buffers::model_stride(n, d) as u64 } else { 4 };
+        let model_bytes = 4 * cap * scratch_stride(n, d, shape.host_model) as u64;
         let traj_bytes = 4 * shape.rec_cap as u64 * buffers::traj_stride(steps, n, d) as u64;
         let ids = buffers::storage(ctx, "ids", 4 * cap, none);
         let roll = buffers::storage(ctx, "roll", roll_bytes, none);
-        let status = buffers::storage(ctx, "status", 4 * cap, none);
+        let status = buffers::storage(ctx, "status", 8 * cap, none);
         let partials = buffers::storage(ctx, "partials", part_bytes, none);
         let model = buffers::storage(ctx, "model", model_bytes, none);
         let traj = buffers::storage(ctx, "traj", traj_bytes, none);
@@ -215,7 +232,7 @@ impl GpuEngine {
             resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
                 buffer: &params,
                 offset: 0,
-                size: wgpu::BufferSize::new(16),
+                size: wgpu::BufferSize::new(buffers::PARAMS_BYTES),
             }),
         }];
         for (i, b) in bufs.iter().enumerate() {
@@ -230,11 +247,12 @@ impl GpuEngine {
             shape,
             init,
             steps: steps_pipe,
+            reduce,
             bind,
             params,
             params_stride,
             st_roll: buffers::staging(ctx, "st_roll", roll_bytes),
-            st_status: buffers::staging(ctx, "st_status", 4 * cap),
+            st_status: buffers::staging(ctx, "st_status", 8 * cap),
             st_partials: buffers::staging(ctx, "st_partials", part_bytes),
             st_traj: buffers::staging(ctx, "st_traj", traj_bytes),
             ids,
@@ -274,25 +292,36 @@ impl GpuEngine {
         } else {
             (0..steps).step_by(STEPS_PER_DISPATCH).map(|k| (k, (k + STEPS_PER_DISPATCH).min(steps))).collect()
         };
+        let cap = run.shape.cap;
+        let dev_off = if host { cap * buffers::model_stride(n, d) } else { 0 };
         let mut pbytes = vec![0u8; run.params_stride as usize * (ranges.len() + 1)];
         for (e, &(k0, k1)) in std::iter::once(&(0, 0)).chain(&ranges).enumerate() {
             let o = e * run.params_stride as usize;
-            for (w, v) in [k0 as u32, k1 as u32, count as u32, nrec as u32].iter().enumerate() {
+            let words = [k0 as u32, k1 as u32, count as u32, nrec as u32, dev_off as u32, cap as u32, 0, 0];
+            for (w, v) in words.iter().enumerate() {
                 pbytes[o + 4 * w..o + 4 * w + 4].copy_from_slice(&v.to_le_bytes());
             }
         }
         ctx.queue.write_buffer(&run.params, 0, &pbytes);
         let roll_bytes = (4 * count * rs) as u64;
-        let status_bytes = 4 * count as u64;
+        let status_bytes = 8 * count as u64;
         let part_bytes = 4 * wgs as u64 * (steps * 2 * d) as u64;
         let traj_bytes = 4 * (nrec * buffers::traj_stride(steps, n, d)) as u64;
 
         let dispatch = |enc: &mut wgpu::CommandEncoder, entries: &[usize]| {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
             for &e in entries {
-                pass.set_pipeline(if e == 0 { &run.init } else { &run.steps });
                 pass.set_bind_group(0, &run.bind, &[(e as u64 * run.params_stride) as u32]);
-                pass.dispatch_workgroups(wgs, 1, 1);
+                if e == 0 {
+                    pass.set_pipeline(&run.init);
+                    pass.dispatch_workgroups(wgs, 1, 1);
+                } else {
+                    let (k0, k1) = ranges[e - 1];
+                    pass.set_pipeline(&run.steps);
+                    pass.dispatch_workgroups(wgs, 1, 1);
+                    pass.set_pipeline(&run.reduce);
+                    pass.dispatch_workgroups((wgs as usize * (k1 - k0) * 2 * d).div_ceil(WG) as u32, 1, 1);
+                }
             }
         };
         let copy_state = |enc: &mut wgpu::CommandEncoder| {
@@ -311,6 +340,7 @@ impl GpuEngine {
             let got = buffers::read_staged(ctx, &[(&run.st_roll, roll_bytes), (&run.st_status, status_bytes)])?;
             roll = buffers::as_f32(&got[0]);
             status = buffers::as_u32(&got[1]);
+            check_complete(&status, steps)?;
         } else {
             let mut enc = ctx.device.create_command_encoder(&Default::default());
             dispatch(&mut enc, &[0]);
@@ -328,7 +358,7 @@ impl GpuEngine {
                     let step = t.step(k);
                     upload.par_chunks_mut(ms).zip(locals.par_iter_mut()).enumerate().for_each(|(s, (up, lq))| {
                         let y = &cur_roll[s * rs..s * rs + n];
-                        if cur_status[s] != ALIVE || !y.iter().all(|v| v.is_finite()) {
+                        if cur_status[2 * s] != ALIVE || !y.iter().all(|v| v.is_finite()) {
                             up.fill(0.0);
                             return;
                         }
@@ -353,11 +383,12 @@ impl GpuEngine {
                 let got =
                     buffers::read_staged(ctx, &[(&run.st_roll, roll_bytes), (&run.st_status, status_bytes)])?;
                 let (next_roll, next_status) = (buffers::as_f32(&got[0]), buffers::as_u32(&got[1]));
+                check_complete(&next_status, k + 1)?;
                 if controlled && (collect || setup.measure_prediction) {
                     let dt = t.dt;
                     let work: Vec<(usize, Option<Sample>, StatSums)> = (0..count)
                         .into_par_iter()
-                        .filter(|&s| cur_status[s] == ALIVE && (next_status[s] == ALIVE || next_status[s] > k as u32))
+                        .filter(|&s| cur_status[2 * s] == ALIVE && next_status[2 * s] > k as u32)
                         .map(|s| {
                             let yp: Vec<f64> = cur_roll[s * rs..s * rs + n].iter().map(|&v| v as f64).collect();
                             let yn = &next_roll[s * rs..s * rs + n];
@@ -472,7 +503,7 @@ impl Engine for GpuEngine {
             }
             let rs = buffers::roll_stride(n, d);
             for s in 0..size {
-                let div = g.status[s];
+                let div = g.status[2 * s];
                 let diverged = div != ALIVE;
                 if diverged && div > 0 {
                     diverged_ids.push(ids[s]);

@@ -36,7 +36,8 @@ pub const BINDINGS: u32 = 9;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct Variant {
     pub entry: &'static str,
-    /// Degrees of freedom (1..=8).
+    /// Degrees of freedom (1..=8): `setup.d`, runtime in the shader; kept in the key so
+    /// that test and engine pipelines stay distinct per system.
     pub dof: u32,
     /// 0 linear, 1 chain.
     pub system: u32,
@@ -65,8 +66,8 @@ fn scoped<T>(ctx: &GpuContext, what: &str, f: impl FnOnce() -> T) -> Result<T, E
 }
 
 /// The shared bind group layout: 0 uniform params (dynamic offset), 1 setup, 2 terms,
-/// 3 ids (read-only storage), 4 roll, 5 status, 6 partials (read-write), 7 model
-/// (read-only), 8 traj (read-write).
+/// 3 ids (read-only storage), 4 roll, 5 status, 6 partials, 7 model/scratch, 8 traj
+/// (read-write).
 pub fn layout(ctx: &GpuContext) -> Result<Arc<(wgpu::BindGroupLayout, wgpu::PipelineLayout)>, EngineError> {
     let mut slot = lock(&ctx.pipelines.layout);
     if let Some(l) = slot.as_ref() {
@@ -75,7 +76,7 @@ pub fn layout(ctx: &GpuContext) -> Result<Arc<(wgpu::BindGroupLayout, wgpu::Pipe
     let entry = |binding: u32| {
         let ty = match binding {
             0 => wgpu::BufferBindingType::Uniform,
-            1 | 2 | 3 | 7 => wgpu::BufferBindingType::Storage { read_only: true },
+            1..=3 => wgpu::BufferBindingType::Storage { read_only: true },
             _ => wgpu::BufferBindingType::Storage { read_only: false },
         };
         wgpu::BindGroupLayoutEntry {

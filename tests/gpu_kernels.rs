@@ -1,0 +1,236 @@
+//! Single-kernel equivalence of the WGSL shaders with the CPU f32 path (DESIGN §7).
+//!
+//! Each test dispatches one test entry point of `shaders/test.wgsl` (composed with the
+//! engine's shader files) on random inputs, with outputs poisoned (NaN / 0xDEADBEEF) before
+//! the dispatch so an unwritten element fails.
+//!
+//! Requirements (wgpu style): any adapter (lavapipe is enough); no optional features; limits:
+//! 8 storage buffers per shader stage, 64 invocations per workgroup, 4 KiB workgroup
+//! storage (all within wgpu's defaults). Without an adapter the tests print why and skip,
+//! unless `PROMP_REQUIRE_GPU=1`, which makes a missing adapter fail.
+//!
+//! Tolerances: the RNG's u32 stream is compared bit for bit; its normals within 32 f32 ULP
+//! of max(1, |z|) (`log`, `sin`, `cos` are the GPU's; lavapipe's `log` gives up to 15 ULP
+//! where −2 ln u is small, WGSL itself only promises 2⁻¹¹ absolute for sin/cos). RK4 steps and
+//! controller outputs within 1e-5 relative to max(1, |value|) of the vector; RK4 steps within
+//! 1e-5 of max(1, |y|) plus 4× the CPU f32 mirror's own error against f64 (the chain's
+//! sin/cos differ by an ULP, amplified by the mass-matrix solve over 10 substeps: random
+//! states of the 8-link chain are ill-conditioned enough that the f32 mirror itself is off by
+//! ~1e-5).
+
+use promp_rollout::config::{Config, Gains, LawKind, SystemKind};
+use promp_rollout::control::{ControlSettings, TimeTerms, clip, law, pd};
+use promp_rollout::engine::gpu::{context, device::GpuContext, kernels};
+use promp_rollout::eval::{fit_promp, generate_demos};
+use promp_rollout::model::{AnalyticModel, DynamicsModel, LocalModel};
+use promp_rollout::rng::{Rng, Stream, box_muller4};
+use promp_rollout::system::{Chain, LinearSystem, Link, System, rk4};
+use std::sync::Arc;
+
+/// The shared GPU context, or `None` (skip) without an adapter unless `PROMP_REQUIRE_GPU=1`.
+pub fn gpu_or_skip(test: &str) -> Option<Arc<GpuContext>> {
+    match context() {
+        Ok(c) => Some(c),
+        Err(e) => {
+            if std::env::var("PROMP_REQUIRE_GPU").as_deref() == Ok("1") {
+                panic!("{test}: PROMP_REQUIRE_GPU=1 but {e}");
+            }
+            eprintln!("skipping {test}: {e}");
+            None
+        }
+    }
+}
+
+struct Lcg(u64);
+impl Lcg {
+    fn next_u32(&mut self) -> u32 {
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (self.0 >> 32) as u32
+    }
+    /// Uniform in [-1, 1).
+    fn next(&mut self) -> f64 {
+        self.next_u32() as f64 / 2f64.powi(31) - 1.0
+    }
+}
+
+fn assert_close(what: &str, gpu: &[f32], cpu: &[f32], rel: f32) {
+    assert_eq!(gpu.len(), cpu.len(), "{what}: length");
+    let scale = cpu.iter().fold(1.0f32, |m, v| m.max(v.abs()));
+    for (i, (g, c)) in gpu.iter().zip(cpu).enumerate() {
+        assert!(g.is_finite(), "{what}[{i}]: unwritten or non-finite GPU value {g} (CPU {c})");
+        assert!((g - c).abs() <= rel * scale, "{what}[{i}]: GPU {g} vs CPU {c} (scale {scale})");
+    }
+}
+
+#[test]
+fn rng_stream_is_bit_identical_to_cpu() {
+    let Some(ctx) = gpu_or_skip("rng_stream_is_bit_identical_to_cpu") else { return };
+    let mut lcg = Lcg(99);
+    let mut items = Vec::new();
+    for i in 0..4096u32 {
+        let seed = if i % 3 == 0 { lcg.next_u32() as u64 | ((lcg.next_u32() as u64) << 32) } else { (i % 7) as u64 };
+        let stream = i % 3;
+        let (rollout, step, block) = match i % 4 {
+            0 => (lcg.next_u32(), lcg.next_u32(), lcg.next_u32()),
+            1 => (i, i % 300, i % 4),
+            2 => (u32::MAX - i, 299, 3),
+            _ => (0, 0, 0),
+        };
+        items.push([seed as u32, (seed >> 32) as u32, stream, rollout, step, block]);
+    }
+    let (blocks, normals) = kernels::rng_blocks(&ctx, &items).unwrap();
+    let streams = [Stream::InitialState, Stream::ControlNoise, Stream::Demo];
+    let mut worst_ulp = 0i64;
+    for (i, it) in items.iter().enumerate() {
+        let seed = it[0] as u64 | ((it[1] as u64) << 32);
+        let cpu = Rng::new(seed).block(streams[it[2] as usize], it[3], it[4], it[5]);
+        assert_eq!(blocks[i], cpu, "item {i} {it:?}");
+        let z = box_muller4::<f32>(cpu);
+        for j in 0..4 {
+            let (g, c) = (normals[i][j], z[j]);
+            assert!(g.is_finite(), "normal {i}/{j} unwritten");
+            // ULPs measured against the larger of |c| and 1 (sin/cos near 0 are absolute).
+            let ulp = (c.abs().max(1.0) * f32::EPSILON) as f64;
+            let e = ((g - c).abs() as f64 / ulp).ceil() as i64;
+            worst_ulp = worst_ulp.max(e);
+        }
+    }
+    eprintln!("rng normals: worst difference {worst_ulp} ULP");
+    assert!(worst_ulp <= 32, "normals differ by {worst_ulp} ULP");
+}
+
+fn systems() -> Vec<(&'static str, System)> {
+    let rods = |n: usize, m: f64, l: f64, damping: f64| vec![Link { mass: m, length: l, damping }; n];
+    vec![
+        ("linear", System::Linear(LinearSystem::preset())),
+        ("chain1", System::Chain(Chain::new(rods(1, 0.2, 0.5, 0.0), 9.81))),
+        ("chain2", System::Chain(Chain::new(rods(2, 1.0, 1.0, 0.1), 9.81))),
+        ("chain4", System::Chain(Chain::new(rods(4, 1.0, 1.0, 0.0), 9.81))),
+        (
+            "chain8",
+            System::Chain(Chain::new(
+                (0..8).map(|i| Link { mass: 0.5 + 0.1 * i as f64, length: 0.3 + 0.05 * i as f64, damping: 0.05 }).collect(),
+                9.81,
+            )),
+        ),
+    ]
+}
+
+/// Per-time terms of a small ProMP of `system` (from the embedded default's demos).
+fn terms_of(kind: SystemKind) -> (Config, TimeTerms<f64>) {
+    let mut c = Config::embedded();
+    c.system.kind = kind;
+    c.time.duration = 0.5;
+    let system = c.build_system();
+    let demos = generate_demos(&c, &system);
+    let promp = fit_promp(&c, &demos).unwrap();
+    let t = TimeTerms::new(&promp, demos.times.len(), c.time.dt).unwrap();
+    (c, t)
+}
+
+#[test]
+fn rk4_step_matches_cpu_f32() {
+    let Some(ctx) = gpu_or_skip("rk4_step_matches_cpu_f32") else { return };
+    let (_, terms) = terms_of(SystemKind::Linear);
+    let control = ControlSettings { law: LawKind::Continuous, pd: None, clip: None };
+    let mut lcg = Lcg(7);
+    for (name, system) in systems() {
+        let (n, d) = (system.state_dim(), system.dof());
+        // dt of the terms (0.01 s) in 10 substeps, the defaults.
+        let s = kernels::KernelSetup { system: &system, terms: &terms, control: &control, rng: Rng::new(1), substeps: 10 };
+        let items: Vec<(Vec<f32>, Vec<f32>)> = (0..200)
+            .map(|_| {
+                let y = (0..n).map(|i| (if i % 2 == 0 { 1.5 } else { 3.0 } * lcg.next()) as f32).collect();
+                let u = (0..d).map(|_| (5.0 * lcg.next()) as f32).collect();
+                (y, u)
+            })
+            .collect();
+        let gpu = kernels::rk4_steps(&ctx, &s, &items).unwrap();
+        let mut worst = 0.0f64;
+        for (i, (y0, u)) in items.iter().enumerate() {
+            let mut y = y0.clone();
+            rk4(&system, &mut y, u, terms.dt, 10);
+            let mut y64: Vec<f64> = y0.iter().map(|&v| v as f64).collect();
+            let u64: Vec<f64> = u.iter().map(|&v| v as f64).collect();
+            rk4(&system, &mut y64, &u64, terms.dt, 10);
+            let scale = y.iter().fold(1.0f32, |m, v| m.max(v.abs())) as f64;
+            for j in 0..n {
+                let (g, c) = (gpu[i][j] as f64, y[j] as f64);
+                assert!(g.is_finite(), "{name} item {i}[{j}]: unwritten or non-finite GPU value");
+                // The f32 rounding error of the CPU mirror itself measures the conditioning.
+                let tol = 1e-5 * scale + 4.0 * (c - y64[j]).abs();
+                assert!((g - c).abs() <= tol, "{name} item {i}[{j}]: GPU {g} vs CPU f32 {c} (f64 {})", y64[j]);
+                worst = worst.max((g - c).abs() / scale);
+            }
+        }
+        eprintln!("rk4 {name}: worst GPU vs CPU f32 difference {worst:e} relative");
+    }
+}
+
+#[test]
+fn controller_matches_cpu_f32() {
+    let Some(ctx) = gpu_or_skip("controller_matches_cpu_f32") else { return };
+    let mut lcg = Lcg(3);
+    for kind in [SystemKind::Linear, SystemKind::DoublePendulum, SystemKind::QuadPendulum] {
+        let (c, terms) = terms_of(kind);
+        let system = c.build_system();
+        let (n, d) = (system.state_dim(), system.dof());
+        let t32: TimeTerms<f32> = terms.cast();
+        let model = AnalyticModel::new(system.clone());
+        for law_kind in [LawKind::Continuous, LawKind::Discrete] {
+            let control = ControlSettings {
+                law: law_kind,
+                pd: Some(Gains { q: 20.0, qd: 3.0 }),
+                clip: Some(vec![40.0; d]),
+            };
+            let rng = Rng::new(11);
+            let s = kernels::KernelSetup { system: &system, terms: &terms, control: &control, rng, substeps: 10 };
+            let items: Vec<kernels::ControlItem> = (0..256)
+                .map(|i| {
+                    let k = (i * 7 % (terms.steps - 1)) as u32;
+                    let mu = t32.mean(k as usize);
+                    let y: Vec<f32> = (0..n).map(|j| mu[j] + (0.2 * lcg.next()) as f32).collect();
+                    let mu_c: Vec<f32> = (0..n).map(|j| mu[j] + (0.1 * lcg.next()) as f32).collect();
+                    let u_c_prev = (0..d).map(|_| (10.0 * lcg.next()) as f32).collect();
+                    kernels::ControlItem { k, rollout: i as u32 * 13, y, mu_c, u_c_prev }
+                })
+                .collect();
+            let gpu = kernels::control(&ctx, &s, &items).unwrap();
+            let max_step: Vec<f32> = control.clip.as_ref().unwrap().iter().map(|l| (l * terms.dt) as f32).collect();
+            for (i, it) in items.iter().enumerate() {
+                // The CPU f32 path, in the order of the CPU engine's Worker::rollout.
+                let step = t32.step(it.k as usize);
+                let mut local = LocalModel::<f32>::new(d);
+                let mut u_mb = vec![0f32; d];
+                match law_kind {
+                    LawKind::Continuous => {
+                        model.local_model(&it.y, &mut local);
+                        law::model_based_signal(&step, &local, &it.y, &mut u_mb);
+                    }
+                    LawKind::Discrete => {
+                        let (mut goal, mut query) = (vec![0f32; n], vec![0f32; n]);
+                        law::discrete_target(&step, &it.y, &mut goal, &mut query);
+                        model.local_model(&query, &mut local);
+                        law::discrete_signal(&local, &it.y, &goal, terms.dt as f32, &mut u_mb);
+                    }
+                }
+                let mut u_c = u_mb.clone();
+                if it.k > 0 {
+                    clip::rate_clip(&it.u_c_prev, &u_mb, &max_step, &mut u_c);
+                }
+                let mut u_pd = vec![0f32; d];
+                pd::pd_signal(control.pd.unwrap(), &it.mu_c, &it.y, &mut u_pd);
+                let mut xi = vec![0f32; n];
+                rng.normals(Stream::ControlNoise, it.rollout, it.k, &mut xi);
+                let mut eps = vec![0f32; d];
+                law::motor_noise(&step, &local, &xi, &mut eps);
+                let u: Vec<f32> = (0..d).map(|j| u_c[j] + u_pd[j] + eps[j]).collect();
+                let what = format!("{kind:?} {law_kind:?} item {i}");
+                assert_close(&format!("{what} u_mb"), &gpu[i].u_mb, &u_mb, 1e-5);
+                assert_close(&format!("{what} u_c"), &gpu[i].u_c, &u_c, 1e-5);
+                assert_close(&format!("{what} u_pd"), &gpu[i].u_pd, &u_pd, 1e-5);
+                assert_close(&format!("{what} u"), &gpu[i].u, &u, 1e-5);
+            }
+        }
+    }
+}

@@ -6,6 +6,23 @@
 const MAX_LINKS: u32 = 8u;
 const MAX_STATE: u32 = 16u;
 
+// 2π split for Cody–Waite reduction: TWO_PI_HI has 8 significant bits, so k · TWO_PI_HI is
+// exact for |k| < 2^16.
+const TWO_PI_HI: f32 = 6.28125;
+const TWO_PI_LO: f32 = 0.0019353071795864769;
+const PI_F: f32 = 3.14159265358979;
+
+// x reduced to about (−π, π] for sin/cos: GPU sin/cos are only accurate there (lavapipe's
+// lose ~1e-5 at |x| ≈ 10, and WGSL only promises 2⁻¹¹ absolute on [−π, π]). Arguments
+// already inside pass unchanged, so the common case stays bit-identical to the CPU.
+fn reduce_angle(x: f32) -> f32 {
+    if abs(x) <= PI_F {
+        return x;
+    }
+    let k = round(x * 0.15915494309189535);
+    return (x - k * TWO_PI_HI) - k * TWO_PI_LO;
+}
+
 struct ChainTerms {
     // M(q), row-major 8 × 8 (leading D × D used).
     mass: array<f32, 64>,
@@ -26,8 +43,9 @@ fn chain_terms(y: array<f32, 16>) -> ChainTerms {
     var sn: array<f32, 8>;
     var cs: array<f32, 8>;
     for (var i = 0u; i < D; i++) {
-        sn[i] = sin(theta[i]);
-        cs[i] = cos(theta[i]);
+        let a = reduce_angle(theta[i]);
+        sn[i] = sin(a);
+        cs[i] = cos(a);
     }
     var t: ChainTerms;
     let g = setup.gravity;

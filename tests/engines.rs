@@ -5,10 +5,11 @@
 //! (`STATE_TOL`, absolute, in rad and rad/s; f32 rounding is amplified where the ProMP's
 //! feedback expands the distribution) and by the distribution metrics (within 0.02).
 
+use promp_rollout::Error;
 use promp_rollout::config::{Config, ModelKind, SystemKind};
 use promp_rollout::control::TimeTerms;
-use promp_rollout::engine::{CpuEngine, Engine, EngineError};
-use promp_rollout::eval::{batch_eval_with, Evaluation, Silent};
+use promp_rollout::engine::{CpuEngine, Engine, EngineError, GpuEngine};
+use promp_rollout::eval::{Evaluation, Silent, batch_eval_with};
 
 type Make = fn(&TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError>;
 
@@ -60,7 +61,16 @@ fn assert_metrics_close(a: &Evaluation, b: &Evaluation) {
 pub fn rollouts_match_reference(make: Make, system: SystemKind, model: ModelKind, pd_clip: bool, state_tol: f64) {
     let c = config(system, model, pd_clip);
     let reference = batch_eval_with(&c, &reference, &Silent).unwrap();
-    let candidate = batch_eval_with(&c, &make, &Silent).unwrap();
+    let candidate = match batch_eval_with(&c, &make, &Silent) {
+        // GPU engines without an adapter skip, unless CI demands one (PROMP_REQUIRE_GPU=1).
+        Err(Error::Engine(EngineError::NoAdapter { reason }))
+            if std::env::var("PROMP_REQUIRE_GPU").as_deref() != Ok("1") =>
+        {
+            eprintln!("skipping {system:?}: no GPU adapter: {reason}");
+            return;
+        }
+        r => r.unwrap(),
+    };
     assert_eq!(candidate.times.len(), 300);
     let diff = max_state_difference(&reference, &candidate);
     eprintln!("{system:?} {model:?} pd/clip {pd_clip}: max state difference {diff:e}");
@@ -92,3 +102,5 @@ macro_rules! engine_tests {
 
 engine_tests!(cpu_f64, |t| Ok(Box::new(CpuEngine::<f64>::new(t))));
 engine_tests!(cpu_f32, |t| Ok(Box::new(CpuEngine::<f32>::new(t))));
+// The wgpu engine (f32); needs an adapter (tests/gpu_kernels.rs states the requirements).
+engine_tests!(gpu, |t| Ok(Box::new(GpuEngine::new(t)?)));

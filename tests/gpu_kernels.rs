@@ -13,10 +13,11 @@
 //! of max(1, |z|) (`log`, `sin`, `cos` are the GPU's; lavapipe's `log` gives up to 15 ULP
 //! where −2 ln u is small, WGSL itself only promises 2⁻¹¹ absolute for sin/cos). RK4 steps and
 //! controller outputs within 1e-5 relative to max(1, |value|) of the vector; RK4 steps within
-//! 1e-5 of max(1, |y|) plus 4× the CPU f32 mirror's own error against f64 (the chain's
-//! sin/cos differ by an ULP, amplified by the mass-matrix solve over 10 substeps: random
-//! states of the 8-link chain are ill-conditioned enough that the f32 mirror itself is off by
-//! ~1e-5).
+//! 1e-5 of max(1, |y|) plus 4× the CPU f32 mirror's own worst error against f64 over the
+//! items, and the GPU's worst error against f64 within 4× the mirror's (the chain's sin/cos
+//! differ by an ULP, amplified by the mass-matrix solve over 10 substeps: random states of
+//! the 8-link chain are ill-conditioned enough that the f32 mirror itself is off by ~1e-4;
+//! on 1, 2, 4 links and the linear system GPU and mirror agree to < 4e-7 relative).
 
 use promp_rollout::config::{Config, Gains, LawKind, SystemKind};
 use promp_rollout::control::{ControlSettings, TimeTerms, clip, law, pd};
@@ -109,7 +110,9 @@ fn systems() -> Vec<(&'static str, System)> {
         (
             "chain8",
             System::Chain(Chain::new(
-                (0..8).map(|i| Link { mass: 0.5 + 0.1 * i as f64, length: 0.3 + 0.05 * i as f64, damping: 0.05 }).collect(),
+                (0..8)
+                    .map(|i| Link { mass: 0.5 + 0.1 * i as f64, length: 0.3 + 0.05 * i as f64, damping: 0.05 })
+                    .collect(),
                 9.81,
             )),
         ),
@@ -137,7 +140,8 @@ fn rk4_step_matches_cpu_f32() {
     for (name, system) in systems() {
         let (n, d) = (system.state_dim(), system.dof());
         // dt of the terms (0.01 s) in 10 substeps, the defaults.
-        let s = kernels::KernelSetup { system: &system, terms: &terms, control: &control, rng: Rng::new(1), substeps: 10 };
+        let s =
+            kernels::KernelSetup { system: &system, terms: &terms, control: &control, rng: Rng::new(1), substeps: 10 };
         let items: Vec<(Vec<f32>, Vec<f32>)> = (0..200)
             .map(|_| {
                 let y = (0..n).map(|i| (if i % 2 == 0 { 1.5 } else { 3.0 } * lcg.next()) as f32).collect();
@@ -146,24 +150,38 @@ fn rk4_step_matches_cpu_f32() {
             })
             .collect();
         let gpu = kernels::rk4_steps(&ctx, &s, &items).unwrap();
+        let cpu: Vec<(Vec<f32>, Vec<f64>)> = items
+            .iter()
+            .map(|(y0, u)| {
+                let mut y = y0.clone();
+                rk4(&system, &mut y, u, terms.dt, 10);
+                let mut y64: Vec<f64> = y0.iter().map(|&v| v as f64).collect();
+                let u64: Vec<f64> = u.iter().map(|&v| v as f64).collect();
+                rk4(&system, &mut y64, &u64, terms.dt, 10);
+                (y, y64)
+            })
+            .collect();
+        // The CPU f32 mirror's own worst error against f64 measures the conditioning.
+        let (mut f32_err, mut gpu_err) = (0.0f64, 0.0f64);
+        for (i, (y, y64)) in cpu.iter().enumerate() {
+            for j in 0..n {
+                f32_err = f32_err.max((y[j] as f64 - y64[j]).abs());
+                gpu_err = gpu_err.max((gpu[i][j] as f64 - y64[j]).abs());
+            }
+        }
         let mut worst = 0.0f64;
-        for (i, (y0, u)) in items.iter().enumerate() {
-            let mut y = y0.clone();
-            rk4(&system, &mut y, u, terms.dt, 10);
-            let mut y64: Vec<f64> = y0.iter().map(|&v| v as f64).collect();
-            let u64: Vec<f64> = u.iter().map(|&v| v as f64).collect();
-            rk4(&system, &mut y64, &u64, terms.dt, 10);
+        for (i, (y, y64)) in cpu.iter().enumerate() {
             let scale = y.iter().fold(1.0f32, |m, v| m.max(v.abs())) as f64;
             for j in 0..n {
                 let (g, c) = (gpu[i][j] as f64, y[j] as f64);
                 assert!(g.is_finite(), "{name} item {i}[{j}]: unwritten or non-finite GPU value");
-                // The f32 rounding error of the CPU mirror itself measures the conditioning.
-                let tol = 1e-5 * scale + 4.0 * (c - y64[j]).abs();
+                let tol = 1e-5 * scale + 4.0 * f32_err;
                 assert!((g - c).abs() <= tol, "{name} item {i}[{j}]: GPU {g} vs CPU f32 {c} (f64 {})", y64[j]);
                 worst = worst.max((g - c).abs() / scale);
             }
         }
-        eprintln!("rk4 {name}: worst GPU vs CPU f32 difference {worst:e} relative");
+        eprintln!("rk4 {name}: GPU vs CPU f32 {worst:e} relative; vs f64: GPU {gpu_err:e}, CPU f32 {f32_err:e}");
+        assert!(gpu_err <= 4.0 * f32_err + 1e-6, "{name}: GPU error {gpu_err:e} vs CPU f32 error {f32_err:e}");
     }
 }
 
@@ -178,11 +196,8 @@ fn controller_matches_cpu_f32() {
         let t32: TimeTerms<f32> = terms.cast();
         let model = AnalyticModel::new(system.clone());
         for law_kind in [LawKind::Continuous, LawKind::Discrete] {
-            let control = ControlSettings {
-                law: law_kind,
-                pd: Some(Gains { q: 20.0, qd: 3.0 }),
-                clip: Some(vec![40.0; d]),
-            };
+            let control =
+                ControlSettings { law: law_kind, pd: Some(Gains { q: 20.0, qd: 3.0 }), clip: Some(vec![40.0; d]) };
             let rng = Rng::new(11);
             let s = kernels::KernelSetup { system: &system, terms: &terms, control: &control, rng, substeps: 10 };
             let items: Vec<kernels::ControlItem> = (0..256)

@@ -166,7 +166,11 @@ fn variant(entry: &'static str, system: &System) -> Variant {
 
 /// One control step of RK4 (`s.substeps` substeps of `s.terms.dt / substeps`) from each
 /// `(y, u)`; returns the new states.
-pub fn rk4_steps(ctx: &GpuContext, s: &KernelSetup, items: &[(Vec<f32>, Vec<f32>)]) -> Result<Vec<Vec<f32>>, EngineError> {
+pub fn rk4_steps(
+    ctx: &GpuContext,
+    s: &KernelSetup,
+    items: &[(Vec<f32>, Vec<f32>)],
+) -> Result<Vec<Vec<f32>>, EngineError> {
     let (setup, terms, _) = setup_words(s);
     let n = s.system.state_dim();
     let model: Vec<f32> = items.iter().flat_map(|(y, u)| y.iter().chain(u).copied()).collect();

@@ -118,9 +118,9 @@ fn scratch_stride(n: usize, d: usize, host_model: bool) -> usize {
 /// short, which would otherwise go unnoticed).
 fn check_complete(status: &[u32], steps: usize) -> Result<(), EngineError> {
     match status.chunks_exact(2).position(|s| s[1] as usize != steps) {
-        Some(slot) => Err(EngineError::Gpu {
-            reason: format!("slot {slot} processed {} of {steps} steps", status[2 * slot + 1]),
-        }),
+        Some(slot) => {
+            Err(EngineError::Gpu { reason: format!("slot {slot} processed {} of {steps} steps", status[2 * slot + 1]) })
+        }
         None => Ok(()),
     }
 }
@@ -380,31 +380,33 @@ impl GpuEngine {
                 dispatch(&mut enc, &[k + 1]);
                 copy_state(&mut enc);
                 ctx.queue.submit([enc.finish()]);
-                let got =
-                    buffers::read_staged(ctx, &[(&run.st_roll, roll_bytes), (&run.st_status, status_bytes)])?;
+                let got = buffers::read_staged(ctx, &[(&run.st_roll, roll_bytes), (&run.st_status, status_bytes)])?;
                 let (next_roll, next_status) = (buffers::as_f32(&got[0]), buffers::as_u32(&got[1]));
                 check_complete(&next_status, k + 1)?;
                 if controlled && (collect || setup.measure_prediction) {
                     let dt = t.dt;
-                    let work: Vec<(usize, Option<Sample>, StatSums)> = (0..count)
-                        .into_par_iter()
-                        .filter(|&s| cur_status[2 * s] == ALIVE && next_status[2 * s] > k as u32)
-                        .map(|s| {
-                            let yp: Vec<f64> = cur_roll[s * rs..s * rs + n].iter().map(|&v| v as f64).collect();
-                            let yn = &next_roll[s * rs..s * rs + n];
-                            let uf: Vec<f64> =
-                                next_roll[s * rs + 2 * n + d..s * rs + 2 * n + 2 * d].iter().map(|&v| v as f64).collect();
-                            let ydot: Vec<f64> = (0..n).map(|i| (yn[i] as f64 - yp[i]) / dt).collect();
-                            let mut st = StatSums::default();
-                            if setup.measure_prediction {
-                                let yq: Vec<f64> = locals[s].1[..n].iter().map(|&v| v as f64).collect();
-                                prediction_errors(setup, &locals[s].0, &yq, &uf, &ydot, &mut st);
-                            }
-                            let sample = (collect && ydot.iter().chain(&uf).all(|v| v.is_finite()))
-                                .then(|| Sample { y: yp, u: uf, ydot });
-                            (s, sample, st)
-                        })
-                        .collect();
+                    let work: Vec<(usize, Option<Sample>, StatSums)> =
+                        (0..count)
+                            .into_par_iter()
+                            .filter(|&s| cur_status[2 * s] == ALIVE && next_status[2 * s] > k as u32)
+                            .map(|s| {
+                                let yp: Vec<f64> = cur_roll[s * rs..s * rs + n].iter().map(|&v| v as f64).collect();
+                                let yn = &next_roll[s * rs..s * rs + n];
+                                let uf: Vec<f64> = next_roll[s * rs + 2 * n + d..s * rs + 2 * n + 2 * d]
+                                    .iter()
+                                    .map(|&v| v as f64)
+                                    .collect();
+                                let ydot: Vec<f64> = (0..n).map(|i| (yn[i] as f64 - yp[i]) / dt).collect();
+                                let mut st = StatSums::default();
+                                if setup.measure_prediction {
+                                    let yq: Vec<f64> = locals[s].1[..n].iter().map(|&v| v as f64).collect();
+                                    prediction_errors(setup, &locals[s].0, &yq, &uf, &ydot, &mut st);
+                                }
+                                let sample = (collect && ydot.iter().chain(&uf).all(|v| v.is_finite()))
+                                    .then(|| Sample { y: yp, u: uf, ydot });
+                                (s, sample, st)
+                            })
+                            .collect();
                     for (s, sample, st) in work {
                         pred[s].add(&st);
                         if let Some(x) = sample {

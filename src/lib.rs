@@ -15,7 +15,7 @@
 //! | [`promp`] | basis φ, φ̇, φ̈ [Basis]; ridge fit, μ_w, Σ_w [Fit]; μ_t, Σ_t |
 //! | [`model`] | `DynamicsModel` trait, analytic / global LR / kd-tree weighted LR [Learned models] |
 //! | [`control`] | per-time terms [Per-time terms]; per-sample law and noise [Per-sample law]; PD backup; rate clipping |
-//! | [`engine`] | batched rollouts: the CPU engine (generic over f32/f64) |
+//! | [`engine`] | batched rollouts: the CPU engine (generic over f32/f64), the wgpu GPU engine (f32, `shaders/*.wgsl`) |
 //! | [`rng`] | counter-based Philox RNG shared with the shaders |
 //! | [`metrics`] | `dist_error`, `diverged_fraction`, `pd_share`, `clipped`, prediction errors (DESIGN §5) |
 //! | [`eval`] | the `batch-eval` pipeline |

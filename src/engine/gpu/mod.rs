@@ -55,6 +55,7 @@ pub struct GpuEngine {
     terms: TimeTerms<f32>,
     done: usize,
     run: Option<RunState>,
+    force_host_model: bool,
 }
 
 impl GpuEngine {
@@ -64,7 +65,14 @@ impl GpuEngine {
     }
 
     pub fn with_context(ctx: Arc<GpuContext>, terms: &TimeTerms<f64>) -> Self {
-        Self { ctx, terms: terms.cast(), done: 0, run: None }
+        Self { ctx, terms: terms.cast(), done: 0, run: None, force_host_model: false }
+    }
+
+    /// Runs the per-step host-model path (states read back, the CPU model queried, B⁺ and h
+    /// uploaded) even for the analytic model: the path learned models take, for tests.
+    pub fn with_host_model(mut self, on: bool) -> Self {
+        self.force_host_model = on;
+        self
     }
 }
 
@@ -469,7 +477,7 @@ impl Engine for GpuEngine {
             return Err(EngineError::TooLarge { reason: format!("rollout index {end} exceeds u32") });
         }
         let (n, d, steps) = (self.terms.n, self.terms.n / 2, self.terms.steps);
-        let host_model = model.is_learned() || req.collect_samples || setup.measure_prediction;
+        let host_model = self.force_host_model || model.is_learned() || req.collect_samples || setup.measure_prediction;
         let want_rec = req.record_below.saturating_sub(first).min(req.count);
         let (cap, rec_cap) = self.plan(host_model, want_rec)?;
         let group_cap = cap.min(req.count.next_multiple_of(WG));
@@ -486,8 +494,9 @@ impl Engine for GpuEngine {
             };
             self.run = Some(self.make_run(setup, shape)?);
         }
-        // Invariant: set just above.
-        let Some(run) = self.run.as_ref() else { unreachable!("run state exists") };
+        let Some(run) = self.run.as_ref() else {
+            return Err(EngineError::Gpu { reason: "no run state".into() });
+        };
         let rc = run.shape.rec_cap;
 
         let mut sums = vec![0.0f64; steps * 2 * d];

@@ -1,0 +1,197 @@
+//! GPU engine beyond the shared equivalence suite (tests/engines.rs): the per-step host
+//! path (used by learned models, online sample collection and prediction errors), PD + clip,
+//! the discrete law, and backend selection on the command line.
+//!
+//! Needs an adapter like tests/gpu_kernels.rs (skips with a printed reason without one,
+//! fails instead with `PROMP_REQUIRE_GPU=1`); the no-adapter test needs none.
+//!
+//! Tolerances: states and controls against the CPU f64 reference within 4× the CPU f32
+//! mirror's own difference to it plus 1e-4 (f32 rounding amplified by the controlled
+//! dynamics; rate clipping amplifies it most), metrics within 0.02.
+
+use promp_rollout::config::{Config, LawKind, ModelKind, SystemKind};
+use promp_rollout::control::TimeTerms;
+use promp_rollout::engine::{CpuEngine, Engine, EngineError, GpuEngine, gpu};
+use promp_rollout::eval::{Evaluation, Silent, batch_eval_with};
+use std::process::Command;
+
+fn gpu_available(test: &str) -> bool {
+    match gpu::context() {
+        Ok(_) => true,
+        Err(e) => {
+            if std::env::var("PROMP_REQUIRE_GPU").as_deref() == Ok("1") {
+                panic!("{test}: PROMP_REQUIRE_GPU=1 but {e}");
+            }
+            eprintln!("skipping {test}: {e}");
+            false
+        }
+    }
+}
+
+fn cpu(t: &TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError> {
+    Ok(Box::new(CpuEngine::<f64>::new(t)))
+}
+
+/// The GPU engine; with `rollouts.online` set the test means the per-step host path, which
+/// the analytic model would not otherwise take (online learning needs a learned model).
+fn make(c: &Config) -> impl Fn(&TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError> {
+    let host = c.rollouts.online;
+    move |t| Ok(Box::new(GpuEngine::new(t)?.with_host_model(host)))
+}
+
+fn config(system: SystemKind) -> Config {
+    let mut c = Config::embedded();
+    c.system.kind = system;
+    c.model.kind = ModelKind::Analytic;
+    c.rollouts.online = false;
+    c.rollouts.n = 100;
+    c.time.duration = 2.99;
+    c.output.csv_rollouts = 100;
+    c
+}
+
+fn cpu_f32(t: &TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError> {
+    Ok(Box::new(CpuEngine::<f32>::new(t)))
+}
+
+/// Largest difference of states and controls (relative to max(1, |x|)) over the recorded
+/// rollouts that stayed finite in both.
+fn worst_difference(a: &Evaluation, b: &Evaluation) -> f64 {
+    assert_eq!(a.main.trajectories.len(), b.main.trajectories.len());
+    let mut worst = 0.0f64;
+    for (ta, tb) in a.main.trajectories.iter().zip(&b.main.trajectories) {
+        assert_eq!(ta.rollout, tb.rollout);
+        if ta.diverged || tb.diverged {
+            continue;
+        }
+        for (x, y) in ta.states.iter().zip(&tb.states).chain(ta.controls.iter().zip(&tb.controls)) {
+            worst = worst.max((x - y).abs() / x.abs().max(1.0));
+        }
+    }
+    worst
+}
+
+/// GPU against the CPU f64 reference: states and controls no further from it than 4× the
+/// CPU f32 mirror's own distance plus `floor` (the mirror measures how much the controlled
+/// dynamics amplify f32 rounding: clipping does so strongly), and metrics within 0.02.
+fn compare(c: &Config, floor: f64) -> (Evaluation, Evaluation) {
+    let a = batch_eval_with(c, &cpu, &Silent).unwrap();
+    let b = batch_eval_with(c, &make(c), &Silent).unwrap();
+    let m = batch_eval_with(c, &cpu_f32, &Silent).unwrap();
+    let (gpu_diff, f32_diff) = (worst_difference(&a, &b), worst_difference(&a, &m));
+    eprintln!("{:?}: max state/control difference to f64: GPU {gpu_diff:e}, CPU f32 {f32_diff:e}", c.system.kind);
+    assert!(gpu_diff <= 4.0 * f32_diff + floor, "GPU {gpu_diff:e} vs CPU f32 {f32_diff:e}");
+    let (ma, mb) = (&a.main.metrics, &b.main.metrics);
+    for (what, x, y) in [
+        ("dist_error", ma.dist_error, mb.dist_error),
+        ("pd_share", ma.pd_share, mb.pd_share),
+        ("clipped", ma.clipped, mb.clipped),
+        ("diverged_fraction", Some(ma.diverged_fraction), Some(mb.diverged_fraction)),
+    ] {
+        let (x, y) = (x.unwrap(), y.unwrap());
+        assert!((x - y).abs() <= 0.02, "{what}: {x} vs {y}");
+    }
+    assert_eq!(b.main.backend, "gpu-f32");
+    assert!(b.main.adapter.is_some());
+    (a, b)
+}
+
+#[test]
+fn pd_and_clip_match_reference() {
+    if !gpu_available("pd_and_clip_match_reference") {
+        return;
+    }
+    let mut c = config(SystemKind::DoublePendulum);
+    c.control.pd = true;
+    c.control.clip = true;
+    compare(&c, 1e-4);
+}
+
+#[test]
+fn discrete_law_matches_reference() {
+    if !gpu_available("discrete_law_matches_reference") {
+        return;
+    }
+    let mut c = config(SystemKind::Linear);
+    c.control.law = LawKind::Discrete;
+    compare(&c, 1e-4);
+}
+
+/// The per-step host path that learned models use (states read back, the CPU model queried
+/// in parallel, B⁺ and h uploaded per rollout), here with the analytic model on the host.
+#[test]
+fn host_model_path_matches_reference() {
+    if !gpu_available("host_model_path_matches_reference") {
+        return;
+    }
+    let mut c = config(SystemKind::QuadPendulum);
+    c.rollouts.online = true;
+    let mut plain = c.clone();
+    plain.rollouts.online = false;
+    let b = batch_eval_with(&plain, &make(&c), &Silent).unwrap();
+    let a = batch_eval_with(&plain, &cpu, &Silent).unwrap();
+    let m = batch_eval_with(&plain, &cpu_f32, &Silent).unwrap();
+    let (gpu_diff, f32_diff) = (worst_difference(&a, &b), worst_difference(&a, &m));
+    eprintln!("host path: max difference to f64: GPU {gpu_diff:e}, CPU f32 {f32_diff:e}");
+    assert!(gpu_diff <= 4.0 * f32_diff + 1e-4, "GPU {gpu_diff:e} vs CPU f32 {f32_diff:e}");
+    let (ma, mb) = (&a.main.metrics, &b.main.metrics);
+    assert!((ma.dist_error.unwrap() - mb.dist_error.unwrap()).abs() <= 0.02);
+    assert_eq!(ma.diverged, mb.diverged);
+}
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_promp-rollout"));
+    c.env("XDG_RUNTIME_DIR", std::env::temp_dir());
+    c
+}
+
+#[test]
+fn gpu_backend_without_adapter_is_a_typed_error() {
+    let out_dir = std::env::temp_dir().join(format!("promp-gpu-none-{}", std::process::id()));
+    // No Metal adapter exists on Linux: the adapter request fails.
+    let out = bin()
+        .env("WGPU_BACKEND", "metal")
+        .args(["batch-eval", "--system", "linear", "--rollouts", "10", "--backend", "gpu", "--out"])
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    if cfg!(target_os = "macos") {
+        return;
+    }
+    assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
+    assert!(stderr.contains("no GPU adapter"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(out.stdout.is_empty());
+    assert!(!out_dir.join("summary.json").exists());
+}
+
+#[test]
+fn summary_names_backend_and_adapter() {
+    if !gpu_available("summary_names_backend_and_adapter") {
+        return;
+    }
+    let out_dir = std::env::temp_dir().join(format!("promp-gpu-summary-{}", std::process::id()));
+    let run = |backend: &str| {
+        let out = bin()
+            .args(["batch-eval", "--system", "linear", "--rollouts", "64", "--json", "--backend", backend, "--out"])
+            .arg(&out_dir)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    let g = run("gpu");
+    assert_eq!(g["backend"], "gpu-f32");
+    assert!(g["adapter"].as_str().is_some_and(|a| !a.is_empty()), "{g}");
+    let c = run("cpu");
+    assert_eq!(c["backend"], "cpu-f64");
+    assert!(c["adapter"].is_null());
+    // `auto` takes the GPU only when it is hardware (lavapipe is a CPU adapter).
+    let a = run("auto");
+    let hardware = gpu::context().map(|ctx| ctx.is_hardware()).unwrap_or(false);
+    assert_eq!(a["backend"], if hardware { "gpu-f32" } else { "cpu-f64" });
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(json["backend"], a["backend"]);
+}

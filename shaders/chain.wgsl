@@ -23,13 +23,9 @@ fn reduce_angle(x: f32) -> f32 {
     return (x - k * TWO_PI_HI) - k * TWO_PI_LO;
 }
 
-struct ChainTerms {
-    // M(q), row-major 8 × 8 (leading D × D used).
-    mass: array<f32, 64>,
-    bias: array<f32, 8>,
-}
-
-fn chain_terms(y: array<f32, 16>) -> ChainTerms {
+// Fills `mass` with M(q) (row-major 8 × 8, leading D × D used) and `bias` with b(q, q̇).
+// Pointer arguments throughout: lavapipe copies by-value arrays element by element.
+fn chain_terms(y: ptr<function, array<f32, 16>>, mass: ptr<function, array<f32, 64>>, bias: ptr<function, array<f32, 8>>) {
     var theta: array<f32, 8>;
     var omega: array<f32, 8>;
     var th = 0.0;
@@ -47,7 +43,6 @@ fn chain_terms(y: array<f32, 16>) -> ChainTerms {
         sn[i] = sin(a);
         cs[i] = cos(a);
     }
-    var t: ChainTerms;
     let g = setup.gravity;
     for (var i = 0u; i < D; i++) {
         var coriolis = 0.0;
@@ -55,37 +50,35 @@ fn chain_terms(y: array<f32, 16>) -> ChainTerms {
             let sij = setup.chain_s[i * MAX_LINKS + j];
             let c_ij = cs[i] * cs[j] + sn[i] * sn[j];
             let s_ij = sn[i] * cs[j] - cs[i] * sn[j];
-            t.mass[i * MAX_LINKS + j] = sij * c_ij;
+            mass[i * MAX_LINKS + j] = sij * c_ij;
             coriolis = coriolis + sij * s_ij * omega[j] * omega[j];
         }
-        t.bias[i] = coriolis + g * setup.chain_a[i] * sn[i];
+        bias[i] = coriolis + g * setup.chain_a[i] * sn[i];
     }
     // M = Lᵀ Mθ L: suffix sums over columns, then over rows.
     for (var i = 0u; i < D; i++) {
         for (var j = i32(D) - 2; j >= 0; j--) {
             let c = u32(j);
-            t.mass[i * MAX_LINKS + c] = t.mass[i * MAX_LINKS + c] + t.mass[i * MAX_LINKS + c + 1u];
+            mass[i * MAX_LINKS + c] = mass[i * MAX_LINKS + c] + mass[i * MAX_LINKS + c + 1u];
         }
     }
     for (var i = i32(D) - 2; i >= 0; i--) {
         let r = u32(i);
         for (var j = 0u; j < D; j++) {
-            t.mass[r * MAX_LINKS + j] = t.mass[r * MAX_LINKS + j] + t.mass[(r + 1u) * MAX_LINKS + j];
+            mass[r * MAX_LINKS + j] = mass[r * MAX_LINKS + j] + mass[(r + 1u) * MAX_LINKS + j];
         }
     }
     for (var i = i32(D) - 2; i >= 0; i--) {
         let r = u32(i);
-        t.bias[r] = t.bias[r] + t.bias[r + 1u];
+        bias[r] = bias[r] + bias[r + 1u];
     }
     for (var i = 0u; i < D; i++) {
-        t.bias[i] = t.bias[i] + setup.damping[i] * y[2u * i + 1u];
+        bias[i] = bias[i] + setup.damping[i] * y[2u * i + 1u];
     }
-    return t;
 }
 
-// Lower Cholesky factor of the leading D × D block of `m` (row-major 8 × 8).
-fn cholesky(m: array<f32, 64>) -> array<f32, 64> {
-    var l: array<f32, 64>;
+// Lower Cholesky factor `l` of the leading D × D block of `m` (row-major 8 × 8).
+fn cholesky(m: ptr<function, array<f32, 64>>, l: ptr<function, array<f32, 64>>) {
     for (var j = 0u; j < D; j++) {
         var d = m[j * MAX_LINKS + j];
         for (var k = 0u; k < j; k++) {
@@ -101,12 +94,10 @@ fn cholesky(m: array<f32, 64>) -> array<f32, 64> {
             l[i * MAX_LINKS + j] = s / djj;
         }
     }
-    return l;
 }
 
-// M⁻¹ x from the factor `l`.
-fn cholesky_solve(l: array<f32, 64>, x_in: array<f32, 8>) -> array<f32, 8> {
-    var x = x_in;
+// x ← M⁻¹ x from the factor `l`.
+fn cholesky_solve(l: ptr<function, array<f32, 64>>, x: ptr<function, array<f32, 8>>) {
     for (var i = 0u; i < D; i++) {
         var s = x[i];
         for (var k = 0u; k < i; k++) {
@@ -122,21 +113,22 @@ fn cholesky_solve(l: array<f32, 64>, x_in: array<f32, 8>) -> array<f32, 8> {
         }
         x[r] = s / l[r * MAX_LINKS + r];
     }
-    return x;
 }
 
 // ẏ = f(y, u) with q̈ = M⁻¹ (u − b).
-fn chain_derivative(y: array<f32, 16>, u: array<f32, 8>) -> array<f32, 16> {
-    let t = chain_terms(y);
-    var rhs: array<f32, 8>;
+fn chain_derivative(y: ptr<function, array<f32, 16>>, u: ptr<function, array<f32, 8>>, ydot: ptr<function, array<f32, 16>>) {
+    var mass: array<f32, 64>;
+    var bias: array<f32, 8>;
+    chain_terms(y, &mass, &bias);
+    var acc: array<f32, 8>;
     for (var i = 0u; i < D; i++) {
-        rhs[i] = u[i] - t.bias[i];
+        acc[i] = u[i] - bias[i];
     }
-    let acc = cholesky_solve(cholesky(t.mass), rhs);
-    var ydot: array<f32, 16>;
+    var l: array<f32, 64>;
+    cholesky(&mass, &l);
+    cholesky_solve(&l, &acc);
     for (var i = 0u; i < D; i++) {
         ydot[2u * i] = y[2u * i + 1u];
         ydot[2u * i + 1u] = acc[i];
     }
-    return ydot;
 }

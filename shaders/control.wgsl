@@ -4,34 +4,40 @@
 // `TimeTerms::cast::<f32>()` layout (offsets in `setup`).
 
 // System selected at pipeline creation: 0 linear, 1 chain.
-fn system_derivative(y: array<f32, 16>, u: array<f32, 8>) -> array<f32, 16> {
+fn system_derivative(y: ptr<function, array<f32, 16>>, u: ptr<function, array<f32, 8>>, ydot: ptr<function, array<f32, 16>>) {
     if SYS == 0u {
-        return linear_derivative(y, u);
+        linear_derivative(y, u, ydot);
+    } else {
+        chain_derivative(y, u, ydot);
     }
-    return chain_derivative(y, u);
 }
 
 // Classical RK4 over one control step in `setup.substeps` substeps, u held.
-fn rk4(y_in: array<f32, 16>, u: array<f32, 8>) -> array<f32, 16> {
+fn rk4(y_in: array<f32, 16>, u_in: array<f32, 8>) -> array<f32, 16> {
     var y = y_in;
+    var u = u_in;
     let h = setup.h;
     let half = setup.half_h;
     let sixth = setup.sixth_h;
     var tmp: array<f32, 16>;
+    var k1: array<f32, 16>;
+    var k2: array<f32, 16>;
+    var k3: array<f32, 16>;
+    var k4: array<f32, 16>;
     for (var s = 0u; s < setup.substeps; s++) {
-        let k1 = system_derivative(y, u);
+        system_derivative(&y, &u, &k1);
         for (var i = 0u; i < N; i++) {
             tmp[i] = y[i] + half * k1[i];
         }
-        let k2 = system_derivative(tmp, u);
+        system_derivative(&tmp, &u, &k2);
         for (var i = 0u; i < N; i++) {
             tmp[i] = y[i] + half * k2[i];
         }
-        let k3 = system_derivative(tmp, u);
+        system_derivative(&tmp, &u, &k3);
         for (var i = 0u; i < N; i++) {
             tmp[i] = y[i] + h * k3[i];
         }
-        let k4 = system_derivative(tmp, u);
+        system_derivative(&tmp, &u, &k4);
         for (var i = 0u; i < N; i++) {
             y[i] = y[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
@@ -47,7 +53,8 @@ struct Local {
 
 // The analytic model: chain B⁺ = M(q) in the q̈ columns, h = f(y, 0); linear B⁺ = Bu⁻¹ in
 // the q̈ columns, h = Aq q + Ad q̇ + c.
-fn analytic_local(y: array<f32, 16>) -> Local {
+fn analytic_local(y_in: array<f32, 16>) -> Local {
+    var y = y_in;
     var lm: Local;
     if SYS == 0u {
         for (var i = 0u; i < D; i++) {
@@ -56,20 +63,26 @@ fn analytic_local(y: array<f32, 16>) -> Local {
             }
         }
         var zero: array<f32, 8>;
-        lm.h = linear_derivative(y, zero);
+        var h: array<f32, 16>;
+        linear_derivative(&y, &zero, &h);
+        lm.h = h;
         return lm;
     }
-    let t = chain_terms(y);
+    var mass: array<f32, 64>;
+    var bias: array<f32, 8>;
+    chain_terms(&y, &mass, &bias);
     for (var j = 0u; j < D; j++) {
         for (var i = 0u; i < D; i++) {
-            lm.bp[j * MAX_STATE + 2u * i + 1u] = t.mass[j * MAX_LINKS + i];
+            lm.bp[j * MAX_STATE + 2u * i + 1u] = mass[j * MAX_LINKS + i];
         }
     }
     var acc: array<f32, 8>;
     for (var i = 0u; i < D; i++) {
-        acc[i] = -t.bias[i];
+        acc[i] = -bias[i];
     }
-    acc = cholesky_solve(cholesky(t.mass), acc);
+    var l: array<f32, 64>;
+    cholesky(&mass, &l);
+    cholesky_solve(&l, &acc);
     for (var i = 0u; i < D; i++) {
         lm.h[2u * i] = y[2u * i + 1u];
         lm.h[2u * i + 1u] = acc[i];

@@ -1,8 +1,7 @@
 // The linear benchmark system q̈ = Aq q + Ad q̇ + Bu u + c (mirrors src/system/linear.rs);
 // matrices row-major D × D (stride 8) in the `setup` buffer (step.wgsl).
 
-fn linear_derivative(y: array<f32, 16>, u: array<f32, 8>) -> array<f32, 16> {
-    var ydot: array<f32, 16>;
+fn linear_derivative(y: ptr<function, array<f32, 16>>, u: ptr<function, array<f32, 8>>, ydot: ptr<function, array<f32, 16>>) {
     for (var i = 0u; i < D; i++) {
         var acc = setup.lin_c[i];
         for (var j = 0u; j < D; j++) {
@@ -12,5 +11,4 @@ fn linear_derivative(y: array<f32, 16>, u: array<f32, 8>) -> array<f32, 16> {
         ydot[2u * i] = y[2u * i + 1u];
         ydot[2u * i + 1u] = acc;
     }
-    return ydot;
 }

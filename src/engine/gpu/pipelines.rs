@@ -56,9 +56,18 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
+/// Runs `f` in a validation error scope; a panic inside wgpu/naga (a shader-translation bug)
+/// becomes an error too, so a bad shader never takes the process down.
 fn scoped<T>(ctx: &GpuContext, what: &str, f: impl FnOnce() -> T) -> Result<T, EngineError> {
     let scope = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
-    let out = f();
+    let out = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    let out = match out {
+        Ok(v) => v,
+        Err(_) => {
+            drop(pollster::block_on(scope.pop()));
+            return Err(EngineError::Gpu { reason: format!("{what}: the shader translator panicked") });
+        }
+    };
     match pollster::block_on(scope.pop()) {
         Some(e) => Err(EngineError::Gpu { reason: format!("{what}: {}", one_line(&e.to_string())) }),
         None => Ok(out),

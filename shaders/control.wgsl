@@ -53,9 +53,8 @@ struct Local {
 
 // The analytic model: chain B⁺ = M(q) in the q̈ columns, h = f(y, 0); linear B⁺ = Bu⁻¹ in
 // the q̈ columns, h = Aq q + Ad q̇ + c.
-fn analytic_local(y_in: array<f32, 16>) -> Local {
+fn analytic_local(y_in: array<f32, 16>, lm: ptr<function, Local>) {
     var y = y_in;
-    var lm: Local;
     if SYS == 0u {
         for (var i = 0u; i < D; i++) {
             for (var j = 0u; j < D; j++) {
@@ -66,7 +65,7 @@ fn analytic_local(y_in: array<f32, 16>) -> Local {
         var h: array<f32, 16>;
         linear_derivative(&y, &zero, &h);
         lm.h = h;
-        return lm;
+        return;
     }
     var mass: array<f32, 64>;
     var bias: array<f32, 8>;
@@ -87,16 +86,16 @@ fn analytic_local(y_in: array<f32, 16>) -> Local {
         lm.h[2u * i] = y[2u * i + 1u];
         lm.h[2u * i + 1u] = acc[i];
     }
-    return lm;
 }
 
 // The local model at `q`: computed in-shader (analytic) or uploaded by the host per slot
 // (learned models: B⁺ row-major D × N, then h, N + D·N floats per slot).
-fn local_at(q: array<f32, 16>, slot: u32) -> Local {
+// `lm` must be zero-initialised (only the model's entries are written).
+fn local_at(q: array<f32, 16>, slot: u32, lm: ptr<function, Local>) {
     if MODEL_SRC == 0u {
-        return analytic_local(q);
+        analytic_local(q, lm);
+        return;
     }
-    var lm: Local;
     let base = slot * (N * D + N);
     for (var j = 0u; j < D; j++) {
         for (var i = 0u; i < N; i++) {
@@ -106,11 +105,10 @@ fn local_at(q: array<f32, 16>, slot: u32) -> Local {
     for (var i = 0u; i < N; i++) {
         lm.h[i] = model[base + N * D + i];
     }
-    return lm;
 }
 
 // out = B⁺ v.
-fn apply_pinv(lm: Local, v: array<f32, 16>) -> array<f32, 8> {
+fn apply_pinv(lm: ptr<function, Local>, v: ptr<function, array<f32, 16>>) -> array<f32, 8> {
     var out: array<f32, 8>;
     for (var j = 0u; j < D; j++) {
         var acc = 0.0;
@@ -143,7 +141,7 @@ fn term_noise(k: u32, i: u32, j: u32) -> f32 {
 }
 
 // Continuous law u_MB = B⁺ (μ̇_k + G_k (y − μ_k) − h).
-fn model_based_signal(k: u32, lm: Local, y: array<f32, 16>) -> array<f32, 8> {
+fn model_based_signal(k: u32, lm: ptr<function, Local>, y: array<f32, 16>) -> array<f32, 8> {
     var dev: array<f32, 16>;
     for (var i = 0u; i < N; i++) {
         dev[i] = y[i] - term_mu(k, i);
@@ -156,7 +154,7 @@ fn model_based_signal(k: u32, lm: Local, y: array<f32, 16>) -> array<f32, 8> {
         }
         v[i] = acc;
     }
-    return apply_pinv(lm, v);
+    return apply_pinv(lm, &v);
 }
 
 struct DiscreteTarget {
@@ -183,16 +181,16 @@ fn discrete_target(k: u32, y: array<f32, 16>) -> DiscreteTarget {
 }
 
 // Discrete law, step 2: u = B⁺ ((y* − y)/dt − h).
-fn discrete_signal(lm: Local, y: array<f32, 16>, goal: array<f32, 16>) -> array<f32, 8> {
+fn discrete_signal(lm: ptr<function, Local>, y: array<f32, 16>, goal: array<f32, 16>) -> array<f32, 8> {
     var v: array<f32, 16>;
     for (var i = 0u; i < N; i++) {
         v[i] = (goal[i] - y[i]) / setup.dt - lm.h[i];
     }
-    return apply_pinv(lm, v);
+    return apply_pinv(lm, &v);
 }
 
 // Motor noise ε = B⁺ L_k ξ.
-fn motor_noise(k: u32, lm: Local, xi: array<f32, 16>) -> array<f32, 8> {
+fn motor_noise(k: u32, lm: ptr<function, Local>, xi: array<f32, 16>) -> array<f32, 8> {
     var v: array<f32, 16>;
     for (var i = 0u; i < N; i++) {
         var acc = 0.0;
@@ -201,7 +199,7 @@ fn motor_noise(k: u32, lm: Local, xi: array<f32, 16>) -> array<f32, 8> {
         }
         v[i] = acc;
     }
-    return apply_pinv(lm, v);
+    return apply_pinv(lm, &v);
 }
 
 // uᶜ = prev + clamp(u_MB − prev, ±max_step); within the limit u_MB passes unchanged, NaN too.
@@ -261,12 +259,12 @@ fn control(k: u32, r: u32, slot: u32, y: array<f32, 16>, mu_c: array<f32, 16>, u
     var out: ControlOut;
     var lm: Local;
     if setup.law == 0u {
-        lm = local_at(y, slot);
-        out.u_mb = model_based_signal(k, lm, y);
+        local_at(y, slot, &lm);
+        out.u_mb = model_based_signal(k, &lm, y);
     } else {
         let dt = discrete_target(k, y);
-        lm = local_at(dt.query, slot);
-        out.u_mb = discrete_signal(lm, y, dt.goal);
+        local_at(dt.query, slot, &lm);
+        out.u_mb = discrete_signal(&lm, y, dt.goal);
     }
     if k > 0u && setup.clip_on != 0u {
         out.u_c = rate_clip(u_c_prev, out.u_mb);
@@ -278,7 +276,7 @@ fn control(k: u32, r: u32, slot: u32, y: array<f32, 16>, mu_c: array<f32, 16>, u
     }
     let key = vec2<u32>(setup.seed_lo, setup.seed_hi);
     let xi = rng_normals(key, STREAM_CONTROL_NOISE, r, k, N);
-    let eps = motor_noise(k, lm, xi);
+    let eps = motor_noise(k, &lm, xi);
     for (var j = 0u; j < D; j++) {
         out.u[j] = out.u_c[j] + out.u_pd[j] + eps[j];
     }

@@ -195,3 +195,30 @@ fn summary_names_backend_and_adapter() {
         serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(json["backend"], a["backend"]);
 }
+
+/// Rollouts split into several dispatch groups (and diverged ones re-run in several chunks)
+/// give the same metrics as one group: groups are aligned to the 64-rollout workgroups, so
+/// only the re-run's grouping of the subtracted sums differs.
+#[test]
+fn dispatch_groups_do_not_change_results() {
+    if !gpu_available("dispatch_groups_do_not_change_results") {
+        return;
+    }
+    let mut c = config(SystemKind::QuadPendulum);
+    c.rollouts.n = 320;
+    c.time.duration = 3.0; // about 2 % of the rollouts diverge
+    c.output.csv_rollouts = 10;
+    let whole = batch_eval_with(&c, &make(&c), &Silent).unwrap();
+    let split = batch_eval_with(
+        &c,
+        &|t: &TimeTerms<f64>| Ok(Box::new(GpuEngine::new(t)?.with_max_group(64)) as Box<dyn Engine>),
+        &Silent,
+    )
+    .unwrap();
+    let (a, b) = (&whole.main.metrics, &split.main.metrics);
+    assert!(a.diverged > 0, "the test wants diverged rollouts to re-run");
+    assert_eq!(a.diverged, b.diverged);
+    assert!((a.dist_error.unwrap() - b.dist_error.unwrap()).abs() < 1e-9, "{:?} vs {:?}", a.dist_error, b.dist_error);
+    assert_eq!(a.pd_share, b.pd_share);
+    assert_eq!(whole.main.trajectories, split.main.trajectories);
+}

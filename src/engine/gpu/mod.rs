@@ -56,6 +56,7 @@ pub struct GpuEngine {
     done: usize,
     run: Option<RunState>,
     force_host_model: bool,
+    max_group: usize,
 }
 
 impl GpuEngine {
@@ -65,7 +66,14 @@ impl GpuEngine {
     }
 
     pub fn with_context(ctx: Arc<GpuContext>, terms: &TimeTerms<f64>) -> Self {
-        Self { ctx, terms: terms.cast(), done: 0, run: None, force_host_model: false }
+        Self { ctx, terms: terms.cast(), done: 0, run: None, force_host_model: false, max_group: MAX_GROUP }
+    }
+
+    /// Caps the rollouts per dispatch group (rounded down to a multiple of 64, at least 64)
+    /// below what the adapter's limits allow: exercises the chunking in tests.
+    pub fn with_max_group(mut self, rollouts: usize) -> Self {
+        self.max_group = rollouts.clamp(WG, MAX_GROUP);
+        self
     }
 
     /// Runs the per-step host-model path (states read back, the CPU model queried, B⁺ and h
@@ -169,7 +177,7 @@ impl GpuEngine {
         let mut cap = (bind / (4 * buffers::roll_stride(n, d) as u64)) as usize;
         cap = cap.min((bind / (4 * scratch_stride(n, d, host_model) as u64)) as usize);
         cap = cap.min((bind / per_wg) as usize * WG);
-        cap = cap.min(lim.max_compute_workgroups_per_dimension as usize * WG).min(MAX_GROUP);
+        cap = cap.min(lim.max_compute_workgroups_per_dimension as usize * WG).min(self.max_group);
         cap -= cap % WG;
         if cap == 0 {
             return Err(too(format!("not even {WG} rollouts fit the adapter's {bind}-byte bindings")));

@@ -4,17 +4,18 @@
 //!   states stay on the device. Per-time terms (`TimeTerms::cast::<f32>()` layout) are
 //!   uploaded once.
 //! - Analytic model: the model is evaluated in-shader and all steps of a group of rollouts are
-//!   encoded in one submission ([`buffers::STEPS_PER_DISPATCH`] steps per dispatch), with no
-//!   host round trip per step.
+//!   encoded in one submission (a `steps` and a `reduce` dispatch per step, see
+//!   [`buffers::STEPS_PER_DISPATCH`]), with no host round trip per step.
 //! - Learned models (and any run that collects samples or measures prediction errors): each
 //!   step reads the states back, queries the CPU model (`DynamicsModel<f32>::local_model`, in
 //!   parallel with rayon; for the discrete law at the host's `law::discrete_target` point),
 //!   uploads B⁺ and h per rollout and dispatches that one step.
 //!
-//! **Moments and divergence.** Each workgroup of 64 rollouts reduces, per step and joint, the
-//! sum and sum of squares of `q − μ` over its rollouts that have *not diverged yet* (fixed
-//! tree order, f32), and each rollout records the step at which it diverged. The host sums
-//! the workgroup partials in f64 in workgroup order. A rollout that diverges at step `k`
+//! **Moments and divergence.** Per step, every rollout writes `q − μ` (zero once diverged) to
+//! device scratch, and a `reduce` kernel sums, per group of 64 consecutive slots, step and
+//! joint, those values and their squares in slot order (f32): sums over the rollouts that
+//! have *not diverged yet*. Each rollout records the step at which it diverged. The host
+//! sums the 64-slot partials in f64 in group order. A rollout that diverges at step `k`
 //! contributed to steps `0..k`; DESIGN §5 excludes it from all steps, so the diverged
 //! rollouts are re-run (bit-identical: counter-based RNG, same kernel, same inputs) in a
 //! second pass whose partial sums are exactly their pre-divergence contributions, and these

@@ -2,16 +2,16 @@
 //! from benchmarks, never from timed unit tests).
 //!
 //! For each batch size the full controller run is timed, then the same rollouts with the
-//! controller replaced by open-loop torques (the integration alone), and the model queries
-//! alone on the states of recorded rollouts. The split is: integration = open-loop run;
-//! model query = measured time per query × queries of the run; controller = the rest (law,
-//! noise, PD, clipping, divergence checks, moments). One rollout-step is one control step of
-//! `dt` with its RK4 substeps.
+//! controller replaced by the open-loop torques it applied to rollout 0 (the integration
+//! alone). The model query and the controller (law, noise, PD, clipping) are timed alone on
+//! the states of recorded rollouts and scaled to the run. The three parts need not add up
+//! to the wall time: open-loop rollouts drift to larger angles, where `sin`/`cos` cost more.
+//! One rollout-step is one control step of `dt` with its RK4 substeps.
 
 use crate::Error;
 use crate::config::{Config, ModelKind, SystemKind};
 use crate::control::ControlSettings;
-use crate::engine::{BatchRequest, Engine};
+use crate::engine::{BatchRequest, Engine, EngineError};
 use crate::eval::{MakeEngine, Prepared};
 use crate::metrics::Moments;
 use crate::model::{DynamicsModel, LocalModel};
@@ -42,11 +42,12 @@ pub struct BenchRow {
     pub steps: usize,
     pub wall_seconds: f64,
     pub rollout_steps_per_second: f64,
-    /// Open-loop run of the same rollouts, s.
-    pub integration_seconds: f64,
+    /// Open-loop run of the same rollouts, s (`None` for engines without an open-loop mode).
+    pub integration_seconds: Option<f64>,
     /// Model queries (`B`, `B⁺`, `h`), s; `None` with the controller off.
     pub model_query_seconds: Option<f64>,
-    /// Law, noise, PD, clipping, bookkeeping: wall − integration − model query, s.
+    /// Law, motor noise (with its random numbers), PD and clipping, s: measured per step on
+    /// recorded states and scaled to the run, like the model query.
     pub controller_seconds: Option<f64>,
     /// Host↔device transfers, s (GPU engines only).
     pub transfer_seconds: Option<f64>,
@@ -87,6 +88,50 @@ fn timed_run(
     Ok((t0.elapsed().as_secs_f64(), out.trajectories))
 }
 
+/// Seconds per rollout-step of the controller alone (no model query), on recorded states.
+fn time_controller(prep: &Prepared, config: &Config, trajs: &[crate::engine::Trajectory]) -> f64 {
+    use crate::control::{clip, law, pd};
+    use crate::rng::Stream;
+    let (n, d) = (prep.terms.n, prep.terms.n / 2);
+    let steps = prep.terms.steps - 1;
+    let rng = crate::rng::Rng::new(config.seed);
+    let max_step: Vec<f64> =
+        prep.control.clip.as_ref().map(|l| l.iter().map(|x| x * config.time.dt).collect()).unwrap_or_default();
+    let count = std::sync::atomic::AtomicUsize::new(0);
+    let t0 = Instant::now();
+    trajs.par_iter().for_each(|t| {
+        let mut lm = LocalModel::<f64>::new(d);
+        let (mut u, mut u_prev, mut u_c, mut eps, mut u_pd, mut xi) =
+            ([0.0; 8], [0.0; 8], [0.0; 8], [0.0; 8], [0.0; 8], [0.0; 16]);
+        let mut mu_c = t.states[..n].to_vec();
+        for k in 0..steps {
+            let y = &t.states[k * n..(k + 1) * n];
+            if !y.iter().all(|v| v.is_finite()) {
+                break;
+            }
+            // A fixed local model (not timed here): only the controller's arithmetic counts.
+            if k == 0 {
+                DynamicsModel::<f64>::local_model(&prep.model, y, &mut lm);
+            }
+            let step = prep.terms.step(k);
+            law::model_based_signal(&step, &lm, y, &mut u[..d]);
+            if !max_step.is_empty() {
+                clip::rate_clip(&u_prev[..d], &u[..d], &max_step, &mut u_c[..d]);
+            }
+            if let Some(g) = &prep.control.pd {
+                pd::pd_signal(g, &mu_c, y, &mut u_pd[..d]);
+                pd::advance_reference(&step, &mut mu_c);
+            }
+            rng.normals(Stream::ControlNoise, t.rollout as u32, k as u32, &mut xi[..n]);
+            law::motor_noise(&step, &lm, &xi[..n], &mut eps[..d]);
+            u_prev = u;
+            std::hint::black_box((&u_c, &eps, &u_pd));
+            count.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
+    });
+    t0.elapsed().as_secs_f64() / count.into_inner().max(1) as f64
+}
+
 /// Runs the benchmark on engines made by `make`, labelled `backend`.
 pub fn run(opts: &BenchOptions, backend: &str, make: MakeEngine) -> Result<Vec<BenchRow>, Error> {
     let mut config = Config::embedded();
@@ -97,19 +142,23 @@ pub fn run(opts: &BenchOptions, backend: &str, make: MakeEngine) -> Result<Vec<B
     let prep = Prepared::new(&config)?;
     let steps = prep.terms.steps - 1;
     let d = prep.system.dof();
-    // Open-loop torques: the demonstrations' mean motor signal.
-    let n_demos = prep.demos.demos.len() as f64;
-    let torques: Vec<f64> = (0..steps)
-        .flat_map(|k| (0..d).map(move |j| (k, j)))
-        .map(|(k, j)| prep.demos.demos.iter().map(|demo| demo.controls[k][j]).sum::<f64>() / n_demos)
-        .collect();
+    // Open-loop torques: the signal the controller applied to rollout 0 (CPU reference), so
+    // the open-loop rollouts visit the same kind of states as the controlled ones.
+    let reference = crate::engine::CpuEngine::<f64>::new(&prep.terms);
+    let (_, recorded) = timed_run(&mut { reference }, &prep, &config, &prep.control, 1, 1)?;
+    let torques: Vec<f64> = recorded[0].controls.iter().map(|u| if u.is_finite() { *u } else { 0.0 }).collect();
     let open_loop = ControlSettings { open_loop: Some(torques), ..prep.control.clone() };
     let mut rows = Vec::new();
     for &n in &opts.rollouts {
-        let (integration, _) = timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &open_loop, n, 0)?;
-        let (wall, query, controller) = if opts.controller {
+        let (wall, query, integration, controller) = if opts.controller {
             let record = n.min(64);
             let (wall, trajs) = timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &prep.control, n, record)?;
+            // Engines without an open-loop mode (the GPU) report the full run only.
+            let integration = match timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &open_loop, n, 0) {
+                Ok((secs, _)) => Some(secs),
+                Err(Error::Engine(EngineError::Unsupported { .. })) => None,
+                Err(e) => return Err(e),
+            };
             let states: Vec<&[f64]> = trajs
                 .iter()
                 .flat_map(|t| t.states.chunks(2 * d).take(steps))
@@ -121,10 +170,11 @@ pub fn run(opts: &BenchOptions, backend: &str, make: MakeEngine) -> Result<Vec<B
                 |lm, y| DynamicsModel::<f64>::local_model(&prep.model, y, lm),
             );
             let per_query = t0.elapsed().as_secs_f64() / states.len().max(1) as f64;
-            let query = per_query * (n * steps) as f64;
-            (wall, Some(query), Some((wall - integration - query).max(0.0)))
+            let per_law = time_controller(&prep, &config, &trajs);
+            (wall, Some(per_query * (n * steps) as f64), integration, Some(per_law * (n * steps) as f64))
         } else {
-            (integration, None, None)
+            let (secs, _) = timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &open_loop, n, 0)?;
+            (secs, None, Some(secs), None)
         };
         rows.push(BenchRow {
             backend: backend.to_string(),
@@ -165,13 +215,13 @@ impl BenchReport {
         );
         for r in &self.rows {
             s.push_str(&format!(
-                "{:<10} {:>9} {:>7} {:>16.0} {:>9.3} {:>12.3} {:>11} {:>11} {:>9} {:>9}\n",
+                "{:<10} {:>9} {:>7} {:>16.0} {:>9.3} {:>12} {:>11} {:>11} {:>9} {:>9}\n",
                 r.backend,
                 r.rollouts,
                 r.steps,
                 r.rollout_steps_per_second,
                 r.wall_seconds,
-                r.integration_seconds,
+                o(r.integration_seconds),
                 o(r.model_query_seconds),
                 o(r.controller_seconds),
                 o(r.transfer_seconds),

@@ -4,6 +4,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use promp_rollout::Error;
 use promp_rollout::config::{Backend, Config, LawKind, ModelKind, SystemKind};
+use promp_rollout::control::TimeTerms;
 use promp_rollout::demo::Demonstrations;
 use promp_rollout::eval::{self, Progress};
 use promp_rollout::promp::{Basis, Promp};
@@ -62,6 +63,7 @@ enum LawArg {
 enum BackendArg {
     Auto,
     Cpu,
+    Gpu,
 }
 
 #[derive(Subcommand)]
@@ -80,6 +82,13 @@ enum Command {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+enum BenchBackend {
+    Cpu,
+    Gpu,
+    Both,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 enum OnOff {
     On,
     Off,
@@ -93,7 +102,7 @@ struct BenchArgs {
     #[arg(long, value_delimiter = ',', default_values_t = [200usize, 2000, 20000])]
     rollouts: Vec<usize>,
     #[arg(long, value_enum, default_value = "cpu")]
-    backend: BackendArg,
+    backend: BenchBackend,
     #[arg(long, value_enum, default_value = "analytic")]
     model: ModelArg,
     /// `off`: open-loop torques instead of the controller (the integration alone).
@@ -285,6 +294,7 @@ fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
         c.rollouts.backend = match b {
             BackendArg::Auto => Backend::Auto,
             BackendArg::Cpu => Backend::Cpu,
+            BackendArg::Gpu => Backend::Gpu,
         };
     }
     if let Some(s) = a.seed {
@@ -425,9 +435,15 @@ fn bench(a: BenchArgs) -> Result<(), Error> {
         controller: matches!(a.controller, OnOff::On),
         seed: a.seed,
     };
-    let rows = match a.backend {
-        BackendArg::Auto | BackendArg::Cpu => promp_rollout::bench::run(&opts, "cpu-f64", &eval::configured_engine)?,
-    };
+    let cpu = |t: &TimeTerms<f64>| eval::configured_engine(Backend::Cpu, t);
+    let gpu = |t: &TimeTerms<f64>| eval::configured_engine(Backend::Gpu, t);
+    let mut rows = Vec::new();
+    if matches!(a.backend, BenchBackend::Cpu | BenchBackend::Both) {
+        rows.extend(promp_rollout::bench::run(&opts, "cpu-f64", &cpu)?);
+    }
+    if matches!(a.backend, BenchBackend::Gpu | BenchBackend::Both) {
+        rows.extend(promp_rollout::bench::run(&opts, "gpu-f32", &gpu)?);
+    }
     let report = promp_rollout::bench::BenchReport { threads: rayon::current_num_threads(), rows };
     if a.json {
         println!(

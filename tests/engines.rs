@@ -31,14 +31,16 @@ fn config(system: SystemKind, model: ModelKind, pd_clip: bool) -> Config {
 }
 
 /// Largest per-step state difference over the recorded rollouts that stayed finite in both.
-fn max_state_difference(a: &Evaluation, b: &Evaluation) -> f64 {
+/// Only the first `horizon` steps are compared.
+fn max_state_difference(a: &Evaluation, b: &Evaluation, horizon: usize) -> f64 {
     let mut worst = 0.0f64;
+    let n = 2 * a.dof;
     for (ta, tb) in a.main.trajectories.iter().zip(&b.main.trajectories) {
         assert_eq!(ta.rollout, tb.rollout);
         if ta.diverged || tb.diverged {
             continue;
         }
-        for (x, y) in ta.states.iter().zip(&tb.states) {
+        for (x, y) in ta.states.iter().zip(&tb.states).take(horizon * n) {
             worst = worst.max((x - y).abs());
         }
     }
@@ -59,6 +61,18 @@ fn assert_metrics_close(a: &Evaluation, b: &Evaluation) {
 }
 
 pub fn rollouts_match_reference(make: Make, system: SystemKind, model: ModelKind, pd_clip: bool, state_tol: f64) {
+    rollouts_match_reference_until(make, system, model, pd_clip, state_tol, usize::MAX)
+}
+
+/// As [`rollouts_match_reference`], with the state comparison over the first `horizon` steps.
+pub fn rollouts_match_reference_until(
+    make: Make,
+    system: SystemKind,
+    model: ModelKind,
+    pd_clip: bool,
+    state_tol: f64,
+    horizon: usize,
+) {
     let c = config(system, model, pd_clip);
     let reference = batch_eval_with(&c, &reference, &Silent).unwrap();
     let candidate = match batch_eval_with(&c, &make, &Silent) {
@@ -72,7 +86,7 @@ pub fn rollouts_match_reference(make: Make, system: SystemKind, model: ModelKind
         r => r.unwrap(),
     };
     assert_eq!(candidate.times.len(), 300);
-    let diff = max_state_difference(&reference, &candidate);
+    let diff = max_state_difference(&reference, &candidate, horizon);
     eprintln!("{system:?} {model:?} pd/clip {pd_clip}: max state difference {diff:e}");
     assert!(diff <= state_tol, "{system:?}: state difference {diff} > {state_tol}");
     assert_metrics_close(&reference, &candidate);
@@ -95,6 +109,16 @@ macro_rules! engine_tests {
             #[test]
             fn quad_pendulum_analytic() {
                 rollouts_match_reference(MAKE, SystemKind::QuadPendulum, ModelKind::Analytic, false, 2e-3);
+            }
+            /// Learned model with the corrective actions: the kd-tree neighbourhood and the
+            /// rate clip are discontinuous in the state, so once f32 rounding switches a
+            /// neighbour or a clip branch (measured: after 50–100 steps) single rollouts part
+            /// ways. States are compared over the first 50 steps (measured ~3e-6 for both the
+            /// CPU f32 and the GPU engine); the distribution metrics over all 300 steps must
+            /// still agree within 0.02.
+            #[test]
+            fn double_pendulum_weighted_pd_clip() {
+                rollouts_match_reference_until(MAKE, SystemKind::DoublePendulum, ModelKind::Weighted, true, 1e-5, 50);
             }
         }
     };

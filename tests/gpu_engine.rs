@@ -206,7 +206,7 @@ fn dispatch_groups_do_not_change_results() {
     }
     let mut c = config(SystemKind::QuadPendulum);
     c.rollouts.n = 320;
-    c.time.duration = 3.0; // about 2 % of the rollouts diverge
+    c.time.duration = 3.0; // with PD + clip on the analytic model, a quarter of the rollouts diverge
     c.output.csv_rollouts = 10;
     let whole = batch_eval_with(&c, &make(&c), &Silent).unwrap();
     let split = batch_eval_with(
@@ -220,5 +220,13 @@ fn dispatch_groups_do_not_change_results() {
     assert_eq!(a.diverged, b.diverged);
     assert!((a.dist_error.unwrap() - b.dist_error.unwrap()).abs() < 1e-9, "{:?} vs {:?}", a.dist_error, b.dist_error);
     assert_eq!(a.pd_share, b.pd_share);
-    assert_eq!(whole.main.trajectories, split.main.trajectories);
+    // Bitwise: recorded trajectories of diverged rollouts hold NaN after the divergence.
+    let bits = |ev: &promp_rollout::eval::Evaluation| -> Vec<(usize, bool, Vec<u64>)> {
+        ev.main
+            .trajectories
+            .iter()
+            .map(|t| (t.rollout, t.diverged, t.states.iter().chain(&t.controls).map(|v| v.to_bits()).collect()))
+            .collect()
+    };
+    assert_eq!(bits(&whole), bits(&split));
 }

@@ -19,7 +19,7 @@
 //! the 8-link chain are ill-conditioned enough that the f32 mirror itself is off by ~1e-4;
 //! on 1, 2, 4 links and the linear system GPU and mirror agree to < 4e-7 relative).
 
-use promp_rollout::config::{Config, Gains, LawKind, SystemKind};
+use promp_rollout::config::{Config, JointGains, LawKind, SystemKind};
 use promp_rollout::control::{ControlSettings, TimeTerms, clip, law, pd};
 use promp_rollout::engine::gpu::{context, device::GpuContext, kernels};
 use promp_rollout::eval::{fit_promp, generate_demos};
@@ -135,7 +135,7 @@ fn terms_of(kind: SystemKind) -> (Config, TimeTerms<f64>) {
 fn rk4_step_matches_cpu_f32() {
     let Some(ctx) = gpu_or_skip("rk4_step_matches_cpu_f32") else { return };
     let (_, terms) = terms_of(SystemKind::Linear);
-    let control = ControlSettings { law: LawKind::Continuous, pd: None, clip: None };
+    let control = ControlSettings { law: LawKind::Continuous, pd: None, clip: None, open_loop: None };
     let mut lcg = Lcg(7);
     for (name, system) in systems() {
         let (n, d) = (system.state_dim(), system.dof());
@@ -196,8 +196,15 @@ fn controller_matches_cpu_f32() {
         let t32: TimeTerms<f32> = terms.cast();
         let model = AnalyticModel::new(system.clone());
         for law_kind in [LawKind::Continuous, LawKind::Discrete] {
-            let control =
-                ControlSettings { law: law_kind, pd: Some(Gains { q: 20.0, qd: 3.0 }), clip: Some(vec![40.0; d]) };
+            let control = ControlSettings {
+                law: law_kind,
+                pd: Some(JointGains {
+                    q: (0..d).map(|i| 20.0 + 5.0 * i as f64).collect(),
+                    qd: (0..d).map(|i| 3.0 - 0.5 * i as f64).collect(),
+                }),
+                clip: Some(vec![40.0; d]),
+                open_loop: None,
+            };
             let rng = Rng::new(11);
             let s = kernels::KernelSetup { system: &system, terms: &terms, control: &control, rng, substeps: 10 };
             let items: Vec<kernels::ControlItem> = (0..256)
@@ -234,17 +241,21 @@ fn controller_matches_cpu_f32() {
                     clip::rate_clip(&it.u_c_prev, &u_mb, &max_step, &mut u_c);
                 }
                 let mut u_pd = vec![0f32; d];
-                pd::pd_signal(control.pd.unwrap(), &it.mu_c, &it.y, &mut u_pd);
+                pd::pd_signal(control.pd.as_ref().unwrap(), &it.mu_c, &it.y, &mut u_pd);
                 let mut xi = vec![0f32; n];
                 rng.normals(Stream::ControlNoise, it.rollout, it.k, &mut xi);
                 let mut eps = vec![0f32; d];
                 law::motor_noise(&step, &local, &xi, &mut eps);
                 let u: Vec<f32> = (0..d).map(|j| u_c[j] + u_pd[j] + eps[j]).collect();
                 let what = format!("{kind:?} {law_kind:?} item {i}");
-                assert_close(&format!("{what} u_mb"), &gpu[i].u_mb, &u_mb, 1e-5);
-                assert_close(&format!("{what} u_c"), &gpu[i].u_c, &u_c, 1e-5);
+                // The discrete law forms (y* − y)/dt: one f32 rounding of |y| ≈ 1 is amplified
+                // by 1/dt = 100 and by |B⁺| (up to ~20 on the quad pendulum), so its stated
+                // bound is 20 × the continuous law's 1e-5.
+                let rel = if law_kind == LawKind::Discrete { 2e-4 } else { 1e-5 };
+                assert_close(&format!("{what} u_mb"), &gpu[i].u_mb, &u_mb, rel);
+                assert_close(&format!("{what} u_c"), &gpu[i].u_c, &u_c, rel);
                 assert_close(&format!("{what} u_pd"), &gpu[i].u_pd, &u_pd, 1e-5);
-                assert_close(&format!("{what} u"), &gpu[i].u, &u, 1e-5);
+                assert_close(&format!("{what} u"), &gpu[i].u, &u, rel);
             }
         }
     }

@@ -5,6 +5,20 @@
 //! stochastic controller over large batches of rollouts (Klink 2016, "Model Learning for
 //! Probabilistic Movement Primitives"; the contract is `DESIGN.md`).
 //!
+//! The library is usable without the CLI:
+//!
+//! ```
+//! use promp_rollout::config::{Config, ModelKind};
+//! use promp_rollout::eval::{batch_eval, Silent};
+//!
+//! let mut config = Config::embedded(); // configs/default.toml
+//! config.model.kind = ModelKind::Analytic;
+//! config.rollouts.n = 20;
+//! let ev = batch_eval(&config, &Silent).unwrap();
+//! println!("dist_error {:?}, diverged {}", ev.main.metrics.dist_error, ev.main.metrics.diverged_fraction);
+//! assert!(ev.main.metrics.dist_error.unwrap() > 0.0);
+//! ```
+//!
 //! Module map (DESIGN §2; equations of DESIGN §4 in brackets):
 //!
 //! | module | what it holds |

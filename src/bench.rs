@@ -49,7 +49,8 @@ pub struct BenchRow {
     /// Law, motor noise (with its random numbers), PD and clipping, s: measured per step on
     /// recorded states and scaled to the run, like the model query.
     pub controller_seconds: Option<f64>,
-    /// Host↔device transfers, s (GPU engines only).
+    /// Host↔device transfers of the full run, s (GPU engines only): host time in uploads and
+    /// in copies out of mapped staging buffers; device-side copies run inside the GPU's time.
     pub transfer_seconds: Option<f64>,
     /// Peak resident memory of the process so far, MiB (Linux `VmHWM`).
     pub peak_memory_mib: Option<f64>,
@@ -72,6 +73,9 @@ pub fn peak_memory_mib() -> Option<f64> {
     Some(kib / 1024.0)
 }
 
+/// Wall seconds of one batch, its trajectories and the engine's transfer seconds.
+type Timed = (f64, Vec<crate::engine::Trajectory>, Option<f64>);
+
 fn timed_run(
     engine: &mut dyn Engine,
     prep: &Prepared,
@@ -79,13 +83,13 @@ fn timed_run(
     control: &ControlSettings,
     n: usize,
     record: usize,
-) -> Result<(f64, Vec<crate::engine::Trajectory>), Error> {
+) -> Result<Timed, Error> {
     let setup = prep.setup(config, control, false);
     let mut moments = Moments::new(prep.terms.steps, prep.system.dof());
     let req = BatchRequest { first: 0, count: n, record_below: record, collect_samples: false };
     let t0 = Instant::now();
     let out = engine.run_batch(&setup, &prep.model, &req, &mut moments, &|_| {})?;
-    Ok((t0.elapsed().as_secs_f64(), out.trajectories))
+    Ok((t0.elapsed().as_secs_f64(), out.trajectories, engine.transfer_seconds()))
 }
 
 /// Seconds per rollout-step of the controller alone (no model query), on recorded states.
@@ -145,17 +149,18 @@ pub fn run(opts: &BenchOptions, backend: &str, make: MakeEngine) -> Result<Vec<B
     // Open-loop torques: the signal the controller applied to rollout 0 (CPU reference), so
     // the open-loop rollouts visit the same kind of states as the controlled ones.
     let reference = crate::engine::CpuEngine::<f64>::new(&prep.terms);
-    let (_, recorded) = timed_run(&mut { reference }, &prep, &config, &prep.control, 1, 1)?;
+    let (_, recorded, _) = timed_run(&mut { reference }, &prep, &config, &prep.control, 1, 1)?;
     let torques: Vec<f64> = recorded[0].controls.iter().map(|u| if u.is_finite() { *u } else { 0.0 }).collect();
     let open_loop = ControlSettings { open_loop: Some(torques), ..prep.control.clone() };
     let mut rows = Vec::new();
     for &n in &opts.rollouts {
-        let (wall, query, integration, controller) = if opts.controller {
+        let (wall, query, integration, controller, transfer) = if opts.controller {
             let record = n.min(64);
-            let (wall, trajs) = timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &prep.control, n, record)?;
+            let (wall, trajs, transfer) =
+                timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &prep.control, n, record)?;
             // Engines without an open-loop mode (the GPU) report the full run only.
             let integration = match timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &open_loop, n, 0) {
-                Ok((secs, _)) => Some(secs),
+                Ok((secs, _, _)) => Some(secs),
                 Err(Error::Engine(EngineError::Unsupported { .. })) => None,
                 Err(e) => return Err(e),
             };
@@ -171,10 +176,10 @@ pub fn run(opts: &BenchOptions, backend: &str, make: MakeEngine) -> Result<Vec<B
             );
             let per_query = t0.elapsed().as_secs_f64() / states.len().max(1) as f64;
             let per_law = time_controller(&prep, &config, &trajs);
-            (wall, Some(per_query * (n * steps) as f64), integration, Some(per_law * (n * steps) as f64))
+            (wall, Some(per_query * (n * steps) as f64), integration, Some(per_law * (n * steps) as f64), transfer)
         } else {
-            let (secs, _) = timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &open_loop, n, 0)?;
-            (secs, None, Some(secs), None)
+            let (secs, _, transfer) = timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &open_loop, n, 0)?;
+            (secs, None, Some(secs), None, transfer)
         };
         rows.push(BenchRow {
             backend: backend.to_string(),
@@ -188,7 +193,7 @@ pub fn run(opts: &BenchOptions, backend: &str, make: MakeEngine) -> Result<Vec<B
             integration_seconds: integration,
             model_query_seconds: query,
             controller_seconds: controller,
-            transfer_seconds: None,
+            transfer_seconds: transfer,
             peak_memory_mib: peak_memory_mib(),
             model_samples: prep.model.sample_count(),
         });

@@ -96,6 +96,11 @@ pub trait Engine {
 
     /// Runs rollouts `req.first .. req.first + req.count`, adding them to `moments`.
     /// `progress` is called with the number of rollouts just finished.
+    /// Host↔device transfer time so far, s (`None` for engines without a device).
+    fn transfer_seconds(&self) -> Option<f64> {
+        None
+    }
+
     fn run_batch(
         &mut self,
         setup: &RolloutSetup,

@@ -7,6 +7,7 @@ use super::super::EngineError;
 use super::device::GpuContext;
 use crate::control::{ControlSettings, TimeTerms};
 use crate::system::{MAX_LINKS, System};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc;
 
 /// Rollout slots per workgroup (`WG` in step.wgsl).
@@ -181,6 +182,16 @@ pub fn staging(ctx: &GpuContext, label: &str, bytes: u64) -> wgpu::Buffer {
 /// Maps the first `bytes` of each staging buffer (after the submission that filled them),
 /// copies them out and unmaps.
 pub fn read_staged(ctx: &GpuContext, bufs: &[(&wgpu::Buffer, u64)]) -> Result<Vec<Vec<u8>>, EngineError> {
+    read_staged_timed(ctx, bufs, &AtomicU64::new(0))
+}
+
+/// [`read_staged`], adding the host time spent copying out of the mapped buffers (after the
+/// GPU finished) to `copy_ns`.
+pub fn read_staged_timed(
+    ctx: &GpuContext,
+    bufs: &[(&wgpu::Buffer, u64)],
+    copy_ns: &AtomicU64,
+) -> Result<Vec<Vec<u8>>, EngineError> {
     let (tx, rx) = mpsc::channel();
     for (i, (b, bytes)) in bufs.iter().enumerate() {
         let tx = tx.clone();
@@ -193,6 +204,7 @@ pub fn read_staged(ctx: &GpuContext, bufs: &[(&wgpu::Buffer, u64)]) -> Result<Ve
     for (_, r) in rx.iter() {
         r.map_err(|e| EngineError::Gpu { reason: format!("map: {e}") })?;
     }
+    let started = std::time::Instant::now();
     let mut out = Vec::with_capacity(bufs.len());
     for (b, bytes) in bufs {
         let view = b.get_mapped_range(0..(*bytes).max(4)).map_err(|e| EngineError::Gpu { reason: format!("{e}") })?;
@@ -200,6 +212,7 @@ pub fn read_staged(ctx: &GpuContext, bufs: &[(&wgpu::Buffer, u64)]) -> Result<Ve
         drop(view);
         b.unmap();
     }
+    copy_ns.fetch_add(started.elapsed().as_nanos() as u64, Ordering::Relaxed);
     Ok(out)
 }
 

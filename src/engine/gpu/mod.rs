@@ -58,6 +58,9 @@ pub struct GpuEngine {
     run: Option<RunState>,
     force_host_model: bool,
     max_group: usize,
+    /// Host time in uploads and in copies out of mapped staging buffers, ns (device-side
+    /// copies run inside the submissions and are not separated).
+    transfer_ns: std::sync::atomic::AtomicU64,
 }
 
 impl GpuEngine {
@@ -67,7 +70,15 @@ impl GpuEngine {
     }
 
     pub fn with_context(ctx: Arc<GpuContext>, terms: &TimeTerms<f64>) -> Self {
-        Self { ctx, terms: terms.cast(), done: 0, run: None, force_host_model: false, max_group: MAX_GROUP }
+        Self {
+            ctx,
+            terms: terms.cast(),
+            done: 0,
+            run: None,
+            force_host_model: false,
+            max_group: MAX_GROUP,
+            transfer_ns: std::sync::atomic::AtomicU64::new(0),
+        }
     }
 
     /// Caps the rollouts per dispatch group (rounded down to a multiple of 64, at least 64)
@@ -354,7 +365,11 @@ impl GpuEngine {
             dispatch(&mut enc, &entries);
             copy_state(&mut enc);
             ctx.queue.submit([enc.finish()]);
-            let got = buffers::read_staged(ctx, &[(&run.st_roll, roll_bytes), (&run.st_status, status_bytes)])?;
+            let got = buffers::read_staged_timed(
+                ctx,
+                &[(&run.st_roll, roll_bytes), (&run.st_status, status_bytes)],
+                &self.transfer_ns,
+            )?;
             roll = buffers::as_f32(&got[0]);
             status = buffers::as_u32(&got[1]);
             check_complete(&status, steps)?;
@@ -363,7 +378,11 @@ impl GpuEngine {
             dispatch(&mut enc, &[0]);
             copy_state(&mut enc);
             ctx.queue.submit([enc.finish()]);
-            let got = buffers::read_staged(ctx, &[(&run.st_roll, roll_bytes), (&run.st_status, status_bytes)])?;
+            let got = buffers::read_staged_timed(
+                ctx,
+                &[(&run.st_roll, roll_bytes), (&run.st_status, status_bytes)],
+                &self.transfer_ns,
+            )?;
             let (mut cur_roll, mut cur_status) = (buffers::as_f32(&got[0]), buffers::as_u32(&got[1]));
             let ms = buffers::model_stride(n, d);
             let mut upload = vec![0f32; count * ms];
@@ -391,13 +410,19 @@ impl GpuEngine {
                         up[..n * d].copy_from_slice(&local.b_pinv[..n * d]);
                         up[n * d..].copy_from_slice(&local.h[..n]);
                     });
+                    let t0 = std::time::Instant::now();
                     ctx.queue.write_buffer(&run.model, 0, bytemuck::cast_slice(&upload));
+                    self.transfer_ns.fetch_add(t0.elapsed().as_nanos() as u64, std::sync::atomic::Ordering::Relaxed);
                 }
                 let mut enc = ctx.device.create_command_encoder(&Default::default());
                 dispatch(&mut enc, &[k + 1]);
                 copy_state(&mut enc);
                 ctx.queue.submit([enc.finish()]);
-                let got = buffers::read_staged(ctx, &[(&run.st_roll, roll_bytes), (&run.st_status, status_bytes)])?;
+                let got = buffers::read_staged_timed(
+                    ctx,
+                    &[(&run.st_roll, roll_bytes), (&run.st_status, status_bytes)],
+                    &self.transfer_ns,
+                )?;
                 let (next_roll, next_status) = (buffers::as_f32(&got[0]), buffers::as_u32(&got[1]));
                 check_complete(&next_status, k + 1)?;
                 if controlled && (collect || setup.measure_prediction) {
@@ -447,7 +472,7 @@ impl GpuEngine {
         if traj_bytes > 0 {
             want.push((&run.st_traj, traj_bytes));
         }
-        let got = buffers::read_staged(ctx, &want)?;
+        let got = buffers::read_staged_timed(ctx, &want, &self.transfer_ns)?;
         let parts = buffers::as_f32(&got[0]);
         let traj = got.get(1).map(|b| buffers::as_f32(b)).unwrap_or_default();
         let w = steps * 2 * d;
@@ -464,6 +489,10 @@ impl GpuEngine {
 impl Engine for GpuEngine {
     fn backend(&self) -> String {
         "gpu-f32".to_string()
+    }
+
+    fn transfer_seconds(&self) -> Option<f64> {
+        Some(self.transfer_ns.load(std::sync::atomic::Ordering::Relaxed) as f64 * 1e-9)
     }
 
     fn adapter(&self) -> Option<String> {

@@ -176,7 +176,12 @@ pub fn run(opts: &BenchOptions, backend: &str, make: MakeEngine) -> Result<Vec<B
             );
             let per_query = t0.elapsed().as_secs_f64() / states.len().max(1) as f64;
             let per_law = time_controller(&prep, &config, &trajs);
-            (wall, Some(per_query * (n * steps) as f64), integration, Some(per_law * (n * steps) as f64), transfer)
+            // On a device engine the controller (and the analytic model) run in-shader: the
+            // CPU-timed estimates would not describe them. Learned models are queried on the host.
+            let device = transfer.is_some();
+            let query = (!device || prep.model.is_learned()).then(|| per_query * (n * steps) as f64);
+            let controller = (!device).then(|| per_law * (n * steps) as f64);
+            (wall, query, integration, controller, transfer)
         } else {
             let (secs, _, transfer) = timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &open_loop, n, 0)?;
             (secs, None, Some(secs), None, transfer)

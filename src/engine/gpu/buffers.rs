@@ -159,6 +159,30 @@ impl SetupWords {
     }
 }
 
+/// The rollout bind group: binding 0 the per-dispatch params (dynamic offset), then the
+/// storage buffers in the order of `shaders/step.wgsl` (setup, terms, ids, roll, status,
+/// partials, model, traj). Shared by the engine and the kernel tests.
+pub fn bind_group(
+    ctx: &GpuContext,
+    layout: &wgpu::BindGroupLayout,
+    label: Option<&str>,
+    params: &wgpu::Buffer,
+    bufs: &[&wgpu::Buffer; 8],
+) -> wgpu::BindGroup {
+    let mut entries = vec![wgpu::BindGroupEntry {
+        binding: 0,
+        resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+            buffer: params,
+            offset: 0,
+            size: wgpu::BufferSize::new(PARAMS_BYTES),
+        }),
+    }];
+    for (i, b) in bufs.iter().enumerate() {
+        entries.push(wgpu::BindGroupEntry { binding: i as u32 + 1, resource: b.as_entire_binding() });
+    }
+    ctx.device.create_bind_group(&wgpu::BindGroupDescriptor { label, layout, entries: &entries })
+}
+
 /// A storage buffer of at least 4 bytes (zero-sized bindings are invalid).
 pub fn storage(ctx: &GpuContext, label: &str, bytes: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
     ctx.device.create_buffer(&wgpu::BufferDescriptor {

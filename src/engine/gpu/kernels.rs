@@ -57,20 +57,13 @@ fn dispatch(ctx: &GpuContext, io: &TestIo) -> Result<(Vec<f32>, Vec<u32>), Engin
     let partials = mk("partials", &[]);
     let model = mk("model", bytemuck::cast_slice(io.model));
     let traj = mk("traj", &[]);
-    let bufs = [&setup, &terms, &ids, &roll, &status, &partials, &model, &traj];
-    let mut entries = vec![wgpu::BindGroupEntry {
-        binding: 0,
-        resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-            buffer: &params,
-            offset: 0,
-            size: wgpu::BufferSize::new(buffers::PARAMS_BYTES),
-        }),
-    }];
-    for (i, b) in bufs.iter().enumerate() {
-        entries.push(wgpu::BindGroupEntry { binding: i as u32 + 1, resource: b.as_entire_binding() });
-    }
-    let bind =
-        ctx.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &layout.0, entries: &entries });
+    let bind = buffers::bind_group(
+        ctx,
+        &layout.0,
+        None,
+        &params,
+        &[&setup, &terms, &ids, &roll, &status, &partials, &model, &traj],
+    );
     let (fb, ub) = (4 * io.out_f32 as u64, 4 * io.out_u32 as u64);
     let st_f = buffers::staging(ctx, "st_f", fb);
     let st_u = buffers::staging(ctx, "st_u", ub);

@@ -254,23 +254,13 @@ impl GpuEngine {
         let partials = buffers::storage(ctx, "partials", part_bytes, none);
         let model = buffers::storage(ctx, "model", model_bytes, none);
         let traj = buffers::storage(ctx, "traj", traj_bytes, none);
-        let bufs = [&setup_buf, &terms_buf, &ids, &roll, &status, &partials, &model, &traj];
-        let mut entries = vec![wgpu::BindGroupEntry {
-            binding: 0,
-            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                buffer: &params,
-                offset: 0,
-                size: wgpu::BufferSize::new(buffers::PARAMS_BYTES),
-            }),
-        }];
-        for (i, b) in bufs.iter().enumerate() {
-            entries.push(wgpu::BindGroupEntry { binding: i as u32 + 1, resource: b.as_entire_binding() });
-        }
-        let bind = ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("rollout"),
-            layout: &layout.0,
-            entries: &entries,
-        });
+        let bind = buffers::bind_group(
+            ctx,
+            &layout.0,
+            Some("rollout"),
+            &params,
+            &[&setup_buf, &terms_buf, &ids, &roll, &status, &partials, &model, &traj],
+        );
         let run = RunState {
             shape,
             init,
@@ -352,38 +342,29 @@ impl GpuEngine {
                 }
             }
         };
-        let copy_state = |enc: &mut wgpu::CommandEncoder| {
+        // Dispatches `entries`, copies the rollout state and status to staging and reads them back.
+        let run_and_read = |entries: &[usize]| -> Result<(Vec<f32>, Vec<u32>), EngineError> {
+            let mut enc = ctx.device.create_command_encoder(&Default::default());
+            dispatch(&mut enc, entries);
             enc.copy_buffer_to_buffer(&run.roll, 0, &run.st_roll, 0, roll_bytes);
             enc.copy_buffer_to_buffer(&run.status, 0, &run.st_status, 0, status_bytes);
+            ctx.queue.submit([enc.finish()]);
+            let got = buffers::read_staged_timed(
+                ctx,
+                &[(&run.st_roll, roll_bytes), (&run.st_status, status_bytes)],
+                &self.transfer_ns,
+            )?;
+            Ok((buffers::as_f32(&got[0]), buffers::as_u32(&got[1])))
         };
         let mut samples = vec![Vec::new(); if collect { count } else { 0 }];
         let mut pred = vec![StatSums::default(); count];
         let (roll, status);
         if !host {
-            let mut enc = ctx.device.create_command_encoder(&Default::default());
             let entries: Vec<usize> = (0..=ranges.len()).collect();
-            dispatch(&mut enc, &entries);
-            copy_state(&mut enc);
-            ctx.queue.submit([enc.finish()]);
-            let got = buffers::read_staged_timed(
-                ctx,
-                &[(&run.st_roll, roll_bytes), (&run.st_status, status_bytes)],
-                &self.transfer_ns,
-            )?;
-            roll = buffers::as_f32(&got[0]);
-            status = buffers::as_u32(&got[1]);
+            (roll, status) = run_and_read(&entries)?;
             check_complete(&status, steps)?;
         } else {
-            let mut enc = ctx.device.create_command_encoder(&Default::default());
-            dispatch(&mut enc, &[0]);
-            copy_state(&mut enc);
-            ctx.queue.submit([enc.finish()]);
-            let got = buffers::read_staged_timed(
-                ctx,
-                &[(&run.st_roll, roll_bytes), (&run.st_status, status_bytes)],
-                &self.transfer_ns,
-            )?;
-            let (mut cur_roll, mut cur_status) = (buffers::as_f32(&got[0]), buffers::as_u32(&got[1]));
+            let (mut cur_roll, mut cur_status) = run_and_read(&[0])?;
             let ms = buffers::model_stride(n, d);
             let mut upload = vec![0f32; count * ms];
             let mut locals: Vec<(LocalModel<f32>, [f32; MAX_STATE])> =
@@ -414,16 +395,7 @@ impl GpuEngine {
                     ctx.queue.write_buffer(&run.model, 0, bytemuck::cast_slice(&upload));
                     self.transfer_ns.fetch_add(t0.elapsed().as_nanos() as u64, std::sync::atomic::Ordering::Relaxed);
                 }
-                let mut enc = ctx.device.create_command_encoder(&Default::default());
-                dispatch(&mut enc, &[k + 1]);
-                copy_state(&mut enc);
-                ctx.queue.submit([enc.finish()]);
-                let got = buffers::read_staged_timed(
-                    ctx,
-                    &[(&run.st_roll, roll_bytes), (&run.st_status, status_bytes)],
-                    &self.transfer_ns,
-                )?;
-                let (next_roll, next_status) = (buffers::as_f32(&got[0]), buffers::as_u32(&got[1]));
+                let (next_roll, next_status) = run_and_read(&[k + 1])?;
                 check_complete(&next_status, k + 1)?;
                 if controlled && (collect || setup.measure_prediction) {
                     let dt = t.dt;

@@ -1,7 +1,7 @@
-// The ProMP controller per rollout (mirrors src/control/{law,pd,clip}.rs, the analytic model of
-// src/model/analytic.rs, RK4 of src/system/integrate.rs and the step order of
-// src/engine/cpu.rs `Worker::rollout`). Per-time terms come from the `terms` buffer in the
-// `TimeTerms::cast::<f32>()` layout (offsets in `setup`).
+// The ProMP controller per rollout: `control()` mirrors `Controller` of
+// src/control/controller.rs one to one (law, pd and clip of src/control/), with the analytic
+// model of src/model/analytic.rs and RK4 of src/system/integrate.rs. Per-time terms come from
+// the `terms` buffer in the `TimeTerms::cast::<f32>()` layout (offsets in `setup`).
 
 // System selected at pipeline creation: 0 linear, 1 chain.
 fn system_derivative(y: ptr<function, array<f32, 16>>, u: ptr<function, array<f32, 8>>, ydot: ptr<function, array<f32, 16>>) {
@@ -157,27 +157,43 @@ fn model_based_signal(k: u32, lm: ptr<function, Local>, y: array<f32, 16>) -> ar
     return apply_pinv(lm, &v);
 }
 
-struct DiscreteTarget {
-    goal: array<f32, 16>,
-    query: array<f32, 16>,
-}
-
-// Discrete law, step 1: y* = μ_{k+1} + H_k (y − μ_k) and the query point (y + y*)/2.
-fn discrete_target(k: u32, y: array<f32, 16>) -> DiscreteTarget {
+// The ProMP's conditional mean of the next state, μ_{k+1} + H_k (x − μ_k) (mirrors
+// `StepTerms::conditional_mean`): the discrete law's target and the thesis' PD reference.
+fn conditional_mean(k: u32, x: array<f32, 16>) -> array<f32, 16> {
     var dev: array<f32, 16>;
     for (var i = 0u; i < N; i++) {
-        dev[i] = y[i] - term_mu(k, i);
+        dev[i] = x[i] - term_mu(k, i);
     }
-    var out: DiscreteTarget;
+    var out: array<f32, 16>;
     for (var i = 0u; i < N; i++) {
         var acc = term_mu(k + 1u, i);
         for (var j = 0u; j < N; j++) {
             acc = acc + term_cond(k, i, j) * dev[j];
         }
-        out.goal[i] = acc;
-        out.query[i] = 0.5 * (y[i] + acc);
+        out[i] = acc;
     }
     return out;
+}
+
+// Where the model is queried and the discrete law's target (mirrors `Aim`).
+struct Aim {
+    query: array<f32, 16>,
+    target: array<f32, 16>,
+}
+
+// Continuous law: the query is y. Discrete law: y* = μ_{k+1} + H_k (y − μ_k) and the
+// query is the mid-step point (y + y*)/2 (mirrors `Controller::aim`, `law::discrete_target`).
+fn aim(k: u32, y: array<f32, 16>) -> Aim {
+    var a: Aim;
+    if setup.law == 0u {
+        a.query = y;
+        return a;
+    }
+    a.target = conditional_mean(k, y);
+    for (var i = 0u; i < N; i++) {
+        a.query[i] = 0.5 * (y[i] + a.target[i]);
+    }
+    return a;
 }
 
 // Discrete law, step 2: u = B⁺ ((y* − y)/dt − h).
@@ -228,57 +244,49 @@ fn pd_signal(mu_c: array<f32, 16>, y: array<f32, 16>) -> array<f32, 8> {
     return out;
 }
 
-// μᶜ ← μ_{k+1} + H_k (μᶜ − μ_k).
-fn advance_reference(k: u32, mu_c: array<f32, 16>) -> array<f32, 16> {
-    var dev: array<f32, 16>;
-    for (var i = 0u; i < N; i++) {
-        dev[i] = mu_c[i] - term_mu(k, i);
-    }
-    var out: array<f32, 16>;
-    for (var i = 0u; i < N; i++) {
-        var acc = term_mu(k + 1u, i);
-        for (var j = 0u; j < N; j++) {
-            acc = acc + term_cond(k, i, j) * dev[j];
-        }
-        out[i] = acc;
-    }
-    return out;
+// The per-rollout state the controller carries (mirrors `ControlState`).
+struct ControlState {
+    // The thesis' PD reference μᶜ_k.
+    pd_reference: array<f32, 16>,
+    // uᶜ_{k−1}, the previous rate-clipped model-based signal.
+    prev_clipped: array<f32, 8>,
 }
 
 struct ControlOut {
     // Applied u = uᶜ_MB + u_PD + ε.
     u: array<f32, 8>,
     u_mb: array<f32, 8>,
-    u_c: array<f32, 8>,
+    u_clipped: array<f32, 8>,
     u_pd: array<f32, 8>,
 }
 
-// One controller evaluation of rollout `r` (held in `slot`) at step k, in the order of
-// `Worker::rollout`: law, clip, PD, noise, sum.
-fn control(k: u32, r: u32, slot: u32, y: array<f32, 16>, mu_c: array<f32, 16>, u_c_prev: array<f32, 8>) -> ControlOut {
+// One controller evaluation of rollout `r` (held in `slot`) at step k; advances `state`.
+// Mirrors `Controller::step`: aim, local model, law, clip, PD, noise, sum.
+fn control(k: u32, r: u32, slot: u32, y: array<f32, 16>, state: ptr<function, ControlState>) -> ControlOut {
     var out: ControlOut;
     var lm: Local;
+    let a = aim(k, y);
+    local_at(a.query, slot, &lm);
     if setup.law == 0u {
-        local_at(y, slot, &lm);
         out.u_mb = model_based_signal(k, &lm, y);
     } else {
-        let dt = discrete_target(k, y);
-        local_at(dt.query, slot, &lm);
-        out.u_mb = discrete_signal(&lm, y, dt.goal);
+        out.u_mb = discrete_signal(&lm, y, a.target);
     }
     if k > 0u && setup.clip_on != 0u {
-        out.u_c = rate_clip(u_c_prev, out.u_mb);
+        out.u_clipped = rate_clip((*state).prev_clipped, out.u_mb);
     } else {
-        out.u_c = out.u_mb;
+        out.u_clipped = out.u_mb;
     }
     if setup.pd_on != 0u {
-        out.u_pd = pd_signal(mu_c, y);
+        out.u_pd = pd_signal((*state).pd_reference, y);
+        (*state).pd_reference = conditional_mean(k, (*state).pd_reference);
     }
     let key = vec2<u32>(setup.seed_lo, setup.seed_hi);
     let xi = rng_normals(key, STREAM_CONTROL_NOISE, r, k, N);
     let eps = motor_noise(k, &lm, xi);
     for (var j = 0u; j < D; j++) {
-        out.u[j] = out.u_c[j] + out.u_pd[j] + eps[j];
+        out.u[j] = out.u_clipped[j] + out.u_pd[j] + eps[j];
     }
+    (*state).prev_clipped = out.u_clipped;
     return out;
 }

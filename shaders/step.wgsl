@@ -181,22 +181,21 @@ fn advance(slot: u32, k: u32) -> array<f32, 8> {
     if k + 1u >= steps {
         return dev;
     }
-    var mu_c: array<f32, 16>;
+    var state: ControlState;
     for (var i = 0u; i < N; i++) {
-        mu_c[i] = roll[base + N + i];
+        state.pd_reference[i] = roll[base + N + i];
     }
-    var u_c_prev: array<f32, 8>;
     for (var j = 0u; j < D; j++) {
-        u_c_prev[j] = roll[base + 2u * N + j];
+        state.prev_clipped[j] = roll[base + 2u * N + j];
     }
-    let c = control(k, ids[slot], slot, y, mu_c, u_c_prev);
+    let c = control(k, ids[slot], slot, y, &state);
     var n_pd = 0.0;
     var n_mb = 0.0;
     var n_clip = 0.0;
     for (var j = 0u; j < D; j++) {
         n_pd = n_pd + c.u_pd[j] * c.u_pd[j];
         n_mb = n_mb + c.u_mb[j] * c.u_mb[j];
-        let dc = c.u_c[j] - c.u_mb[j];
+        let dc = c.u_clipped[j] - c.u_mb[j];
         n_clip = n_clip + dc * dc;
     }
     n_pd = sqrt(n_pd);
@@ -213,14 +212,11 @@ fn advance(slot: u32, k: u32) -> array<f32, 8> {
     for (var i = 0u; i < N; i++) {
         roll[base + i] = y_next[i];
     }
-    if setup.pd_on != 0u {
-        let mc = advance_reference(k, mu_c);
-        for (var i = 0u; i < N; i++) {
-            roll[base + N + i] = mc[i];
-        }
+    for (var i = 0u; i < N; i++) {
+        roll[base + N + i] = state.pd_reference[i];
     }
     for (var j = 0u; j < D; j++) {
-        roll[base + 2u * N + j] = c.u_c[j];
+        roll[base + 2u * N + j] = state.prev_clipped[j];
         roll[base + 2u * N + D + j] = c.u[j];
     }
     if rec {

@@ -50,21 +50,20 @@ fn test_control(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let b = i * (2u * N + D);
     var y: array<f32, 16>;
-    var mu_c: array<f32, 16>;
-    var ucp: array<f32, 8>;
+    var state: ControlState;
     for (var j = 0u; j < N; j++) {
         y[j] = model[b + j];
-        mu_c[j] = model[b + N + j];
+        state.pd_reference[j] = model[b + N + j];
     }
     for (var j = 0u; j < D; j++) {
-        ucp[j] = model[b + 2u * N + j];
+        state.prev_clipped[j] = model[b + 2u * N + j];
     }
-    let c = control(ids[2u * i], ids[2u * i + 1u], i, y, mu_c, ucp);
+    let c = control(ids[2u * i], ids[2u * i + 1u], i, y, &state);
     let o = 4u * D * i;
     for (var j = 0u; j < D; j++) {
         roll[o + j] = c.u[j];
         roll[o + D + j] = c.u_mb[j];
-        roll[o + 2u * D + j] = c.u_c[j];
+        roll[o + 2u * D + j] = c.u_clipped[j];
         roll[o + 3u * D + j] = c.u_pd[j];
     }
 }

@@ -10,7 +10,7 @@
 
 use crate::Error;
 use crate::config::{Config, ModelKind, SystemKind};
-use crate::control::ControlSettings;
+use crate::control::{ControlSettings, Controller};
 use crate::engine::{BatchRequest, Engine, EngineError};
 use crate::eval::{MakeEngine, Prepared};
 use crate::metrics::Moments;
@@ -92,44 +92,28 @@ fn timed_run(
     Ok((t0.elapsed().as_secs_f64(), out.trajectories, engine.transfer_seconds()))
 }
 
-/// Seconds per rollout-step of the controller alone (no model query), on recorded states.
+/// Seconds per rollout-step of the controller alone (aim, law, clipping, PD, noise with its
+/// random numbers: [`Controller::aim`] and [`Controller::evaluate`]), on recorded states with
+/// a fixed local model (the model query is timed separately).
 fn time_controller(prep: &Prepared, config: &Config, trajs: &[crate::engine::Trajectory]) -> f64 {
-    use crate::control::{clip, law, pd};
-    use crate::rng::Stream;
     let (n, d) = (prep.terms.n, prep.terms.n / 2);
     let steps = prep.terms.steps - 1;
-    let rng = crate::rng::Rng::new(config.seed);
-    let max_step: Vec<f64> =
-        prep.control.clip.as_ref().map(|l| l.iter().map(|x| x * config.time.dt).collect()).unwrap_or_default();
+    let controller = Controller::new(&prep.terms, &prep.control, crate::rng::Rng::new(config.seed));
     let count = std::sync::atomic::AtomicUsize::new(0);
     let t0 = Instant::now();
     trajs.par_iter().for_each(|t| {
-        let mut lm = LocalModel::<f64>::new(d);
-        let (mut u, mut u_prev, mut u_c, mut eps, mut u_pd, mut xi) =
-            ([0.0; 8], [0.0; 8], [0.0; 8], [0.0; 8], [0.0; 8], [0.0; 16]);
-        let mut mu_c = t.states[..n].to_vec();
+        let mut local = LocalModel::<f64>::new(d);
+        let mut state = controller.start(&t.states[..n]);
         for k in 0..steps {
             let y = &t.states[k * n..(k + 1) * n];
             if !y.iter().all(|v| v.is_finite()) {
                 break;
             }
-            // A fixed local model (not timed here): only the controller's arithmetic counts.
             if k == 0 {
-                DynamicsModel::<f64>::local_model(&prep.model, y, &mut lm);
+                DynamicsModel::<f64>::local_model(&prep.model, y, &mut local);
             }
-            let step = prep.terms.step(k);
-            law::model_based_signal(&step, &lm, y, &mut u[..d]);
-            if !max_step.is_empty() {
-                clip::rate_clip(&u_prev[..d], &u[..d], &max_step, &mut u_c[..d]);
-            }
-            if let Some(g) = &prep.control.pd {
-                pd::pd_signal(g, &mu_c, y, &mut u_pd[..d]);
-                pd::advance_reference(&step, &mut mu_c);
-            }
-            rng.normals(Stream::ControlNoise, t.rollout as u32, k as u32, &mut xi[..n]);
-            law::motor_noise(&step, &lm, &xi[..n], &mut eps[..d]);
-            u_prev = u;
-            std::hint::black_box((&u_c, &eps, &u_pd));
+            let aim = controller.aim(k, y);
+            std::hint::black_box(controller.evaluate(k, t.rollout as u32, y, &aim, &local, &mut state));
             count.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         }
     });

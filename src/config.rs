@@ -1,10 +1,14 @@
-//! Run configuration (TOML), the embedded default and its validation.
+//! Run configuration: parse and validate, nothing else.
 //!
 //! A user file is merged key by key onto the embedded `configs/default.toml`, then
 //! deserialised with unknown keys rejected, so the default file is the single source of
-//! default values. System-dependent settings (via-points, gains) are optional and fall back
-//! to the system's preset ([`presets`]).
+//! default values. [`Config::validate`] checks every value and returns a [`ValidConfig`] with
+//! the system built and the system-dependent settings (via-points, gains) resolved: their
+//! presets live with the modules that own them ([`crate::system::Chain`]'s pendulum presets,
+//! [`crate::demo::preset_via_points`], [`crate::demo::tracking_gains`]).
 
+use crate::control::{JointGains, LawKind};
+use crate::demo;
 use crate::model::regression::RegressionConfig;
 use crate::system::{Chain, LinearSystem, Link, MAX_LINKS, System};
 use serde::{Deserialize, Serialize};
@@ -27,14 +31,20 @@ fn invalid(key: &'static str, reason: impl Into<String>) -> ConfigError {
     ConfigError::Invalid { key, reason: reason.into() }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+/// The simulated system (`system.kind`, `--system`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum SystemKind {
+    /// The 2-DoF linear system.
     Linear,
+    /// One rod, 0.2 kg, 0.5 m.
     Pendulum,
+    /// Two rods, 1 kg, 1 m each.
     DoublePendulum,
+    /// Four rods, 1 kg, 1 m each.
     QuadPendulum,
-    /// A user-described chain (`system.links`).
+    /// A user-described chain (`system.links`; config files only).
+    #[value(skip)]
     Chain,
 }
 
@@ -50,9 +60,11 @@ impl SystemKind {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+/// The dynamics model (`model.kind`, `--model`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum ModelKind {
+    /// The system's own dynamics.
     Analytic,
     /// Global linear regression.
     Linear,
@@ -70,18 +82,8 @@ impl ModelKind {
     }
 }
 
-/// The model-based control law.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum LawKind {
-    /// `u_MB = B⁺ (μ̇_k + G_k (y − μ_k) − h)`, the thesis' law (DESIGN §4).
-    Continuous,
-    /// `u_MB = B⁺ ((μ_{k+1} + H_k (y − μ_k) − y)/dt − h)`: aims at the conditional next-state
-    /// mean; exact for the held signal of a linear system (an extension, see `control::law`).
-    Discrete,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+/// The rollout engine (`rollouts.backend`, `--backend`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Backend {
     /// The CPU engine (f64).
@@ -138,25 +140,6 @@ pub struct Gains {
     pub q: PerJoint,
     /// Derivative gains, N·m·s/rad.
     pub qd: PerJoint,
-}
-
-/// PD gains resolved per joint (D entries each).
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct JointGains {
-    /// Proportional gains, N·m/rad.
-    pub q: Vec<f64>,
-    /// Derivative gains, N·m·s/rad.
-    pub qd: Vec<f64>,
-}
-
-impl JointGains {
-    pub fn uniform(dof: usize, q: f64, qd: f64) -> Self {
-        Self { q: vec![q; dof], qd: vec![qd; dof] }
-    }
-
-    fn scaled(&self, f: f64) -> Self {
-        Self { q: self.q.iter().map(|g| g * f).collect(), qd: self.qd.iter().map(|g| g * f).collect() }
-    }
 }
 
 impl Gains {
@@ -337,8 +320,9 @@ impl Config {
         }
     }
 
-    /// Checks every value a run depends on; the first violation is reported.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    /// Checks every value a run depends on (the first violation is reported) and resolves
+    /// the system-dependent settings.
+    pub fn validate(&self) -> Result<ValidConfig, ConfigError> {
         let positive = |key: &'static str, v: f64| {
             if v.is_finite() && v > 0.0 {
                 Ok(())
@@ -385,9 +369,9 @@ impl Config {
             return Err(invalid("demos.n", "need at least 1 demonstration"));
         }
         let d = self.dof();
-        let presets = presets(self.system.kind, d);
-        let via = self.demos.via_points.as_ref().unwrap_or(&presets.via_points);
-        let noise = self.demos.via_noise.as_ref().unwrap_or(&presets.via_noise);
+        let (preset_via, preset_noise) = demo::preset_via_points(d);
+        let via = self.demos.via_points.as_ref().unwrap_or(&preset_via);
+        let noise = self.demos.via_noise.as_ref().unwrap_or(&preset_noise);
         if via.len() < 2 {
             return Err(invalid("demos.via_points", "need at least 2 via-points"));
         }
@@ -451,94 +435,92 @@ impl Config {
         if self.output.dir.is_empty() {
             return Err(invalid("output.dir", "must not be empty"));
         }
-        Ok(())
-    }
-
-    /// The simulated system. Call after [`Config::validate`].
-    pub fn build_system(&self) -> System {
-        let g = self.system.gravity;
-        let rods = |n: usize, mass: f64, length: f64| vec![Link { mass, length, damping: 0.0 }; n];
-        let links = match (&self.system.links, self.system.kind) {
-            (_, SystemKind::Linear) => return System::Linear(LinearSystem::preset()),
-            (Some(links), _) => {
-                links.iter().map(|l| Link { mass: l.mass, length: l.length, damping: l.damping }).collect()
-            }
-            (None, SystemKind::Pendulum) => rods(1, 0.2, 0.5),
-            (None, SystemKind::DoublePendulum) => rods(2, 1.0, 1.0),
-            (None, SystemKind::QuadPendulum) | (None, SystemKind::Chain) => rods(4, 1.0, 1.0),
+        let system = self.build_system();
+        let demo_gains = match &self.demos.gains {
+            Some(g) => g.resolve(d),
+            None => demo::tracking_gains(&system, self.time.dt),
         };
-        System::Chain(Chain::new(links, g))
-    }
-
-    /// System-dependent settings with preset fallbacks applied. Call after [`Config::validate`].
-    pub fn resolved(&self) -> Resolved {
-        let d = self.dof();
-        let p = presets(self.system.kind, d);
-        let preset_gains = tracking_gains(&self.build_system(), self.time.dt);
-        let demo_gains = self.demos.gains.as_ref().map_or_else(|| preset_gains.clone(), |g| g.resolve(d));
-        Resolved {
-            via_points: self.demos.via_points.clone().unwrap_or(p.via_points),
-            via_noise: self.demos.via_noise.clone().unwrap_or(p.via_noise),
-            // The PD backup runs at a third of the tracking gains (the thesis uses "the same or
-            // lower values"): stiffer backups fight the controller's own motor noise.
-            pd_gains: self.control.pd_gains.as_ref().map_or_else(|| demo_gains.scaled(1.0 / 3.0), |g| g.resolve(d)),
+        // The PD backup runs at a third of the tracking gains (the thesis uses "the same or
+        // lower values"): stiffer backups fight the controller's own motor noise.
+        let pd_gains = match &self.control.pd_gains {
+            Some(g) => g.resolve(d),
+            None => demo_gains.scaled(1.0 / 3.0),
+        };
+        Ok(ValidConfig {
+            config: self.clone(),
+            system,
+            via_points: via.clone(),
+            via_noise: noise.clone(),
             demo_gains,
+            pd_gains,
+        })
+    }
+
+    /// The simulated system of values already checked by [`Config::validate`].
+    fn build_system(&self) -> System {
+        let g = self.system.gravity;
+        match (&self.system.links, self.system.kind) {
+            (_, SystemKind::Linear) => System::Linear(LinearSystem::preset()),
+            (Some(links), _) => System::Chain(Chain::new(
+                links.iter().map(|l| Link { mass: l.mass, length: l.length, damping: l.damping }).collect(),
+                g,
+            )),
+            (None, SystemKind::Pendulum) => System::Chain(Chain::pendulum(g)),
+            (None, SystemKind::DoublePendulum) => System::Chain(Chain::double_pendulum(g)),
+            // `Chain` without links is refused by `validate`.
+            (None, SystemKind::QuadPendulum | SystemKind::Chain) => System::Chain(Chain::quad_pendulum(g)),
         }
     }
 }
 
-/// The settings that depend on the system, after preset fallbacks.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Resolved {
-    pub via_points: Vec<Vec<f64>>,
-    pub via_noise: Vec<f64>,
-    pub demo_gains: JointGains,
-    pub pd_gains: JointGains,
+/// A configuration that passed [`Config::validate`], with the system built and every
+/// system-dependent setting resolved (presets applied). Derefs to the [`Config`] it checked.
+#[derive(Clone, Debug)]
+pub struct ValidConfig {
+    config: Config,
+    system: System,
+    via_points: Vec<Vec<f64>>,
+    via_noise: Vec<f64>,
+    demo_gains: JointGains,
+    pd_gains: JointGains,
 }
 
-/// Preset via-points and via-point noise for `dof` joints.
-///
-/// A stroke out and back: joint i follows `a_i · [0, 0.6, 1, 0.5, 0.2]` with
-/// `a_i = (−1)^i / (1 + 0.5 i)` rad, so joints move in opposite senses with decreasing
-/// amplitude. The noise is largest mid-movement (thesis §3.2: "varying variance").
-pub struct ViaPreset {
-    pub via_points: Vec<Vec<f64>>,
-    pub via_noise: Vec<f64>,
+impl std::ops::Deref for ValidConfig {
+    type Target = Config;
+    fn deref(&self) -> &Config {
+        &self.config
+    }
 }
 
-pub fn presets(_kind: SystemKind, dof: usize) -> ViaPreset {
-    let shape = [0.0, 0.6, 1.0, 0.5, 0.2];
-    let via_points = shape
-        .iter()
-        .map(|s| (0..dof).map(|i| s * if i % 2 == 0 { 1.0 } else { -1.0 } / (1.0 + 0.5 * i as f64)).collect())
-        .collect();
-    ViaPreset { via_points, via_noise: vec![0.05, 0.1, 0.15, 0.1, 0.05] }
-}
+impl ValidConfig {
+    /// The checked configuration.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
 
-/// Preset PD tracking gains of the demonstrations.
-///
-/// A PD loop whose signal is held over `dt` is unstable once `eig(M⁻¹ K_d)·dt` nears 2, and
-/// the chain's `M(q)⁻¹` has large eigenvalues at the tip (a single gain for all joints made
-/// the quad-pendulum's demonstrations chatter). So each joint gets gains scaled by its
-/// effective inertia `m_i = 1 / (M(0)⁻¹)_ii`: `K_p,i = ω² m_i`, `K_d,i = 2ω m_i` (critical
-/// damping per joint). With that scaling `eig(M⁻¹ K_d) ≤ 2ωD`, so `ω = min(20, 0.5 / (D·dt))`
-/// keeps the sampled loop at `eig·dt ≤ 1`. The linear system has `M⁻¹ = Bu` = O(1): fixed gains.
-pub fn tracking_gains(system: &System, dt: f64) -> JointGains {
-    match system {
-        System::Linear(lin) => JointGains::uniform(lin.dof, 50.0, 10.0),
-        System::Chain(chain) => {
-            let d = chain.dof();
-            let terms = chain.terms(&vec![0.0; 2 * d]);
-            let m = nalgebra::DMatrix::from_fn(d, d, |i, j| terms.mass[i][j]);
-            // Invariant: the chain's mass matrix is SPD, so it is invertible.
-            let minv = m.try_inverse().unwrap_or_else(|| nalgebra::DMatrix::identity(d, d));
-            let omega = (0.5 / (d as f64 * dt)).min(20.0);
-            let eff: Vec<f64> = (0..d).map(|i| 1.0 / minv[(i, i)]).collect();
-            JointGains {
-                q: eff.iter().map(|m| omega * omega * m).collect(),
-                qd: eff.iter().map(|m| 2.0 * omega * m).collect(),
-            }
-        }
+    /// The simulated system.
+    pub fn system(&self) -> &System {
+        &self.system
+    }
+
+    /// Via-points of the demonstrations' goal trajectory (P rows of D values, rad).
+    pub fn via_points(&self) -> &[Vec<f64>] {
+        &self.via_points
+    }
+
+    /// Standard deviation (rad) of the noise added to each via-point (P values).
+    pub fn via_noise(&self) -> &[f64] {
+        &self.via_noise
+    }
+
+    /// PD gains of the tracking controller that records the demonstrations.
+    pub fn demo_gains(&self) -> &JointGains {
+        &self.demo_gains
+    }
+
+    /// Gains of the PD backup (used when `control.pd` is on).
+    pub fn pd_gains(&self) -> &JointGains {
+        &self.pd_gains
     }
 }
 
@@ -552,9 +534,10 @@ mod tests {
 
     #[test]
     fn embedded_default_is_valid() {
-        let c = Config::embedded();
-        c.validate().unwrap();
+        let c = Config::embedded().validate().unwrap();
         assert_eq!(c.time.steps(), 301);
+        assert_eq!(c.system().dof(), 2);
+        assert_eq!(c.pd_gains(), &c.demo_gains().scaled(1.0 / 3.0));
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! via-points, tracked by a PD controller in the simulator; the recorded states and motor
 //! signals are the demonstrations. CSV in and out (DESIGN §6).
 
-use crate::config::JointGains;
+use crate::control::JointGains;
 use crate::model::Sample;
 use crate::rng::{Rng, Stream};
 use crate::system::{System, rk4};
@@ -52,6 +52,47 @@ pub struct DemoSpec<'a> {
     pub times: &'a [f64],
     pub dt: f64,
     pub substeps: usize,
+}
+
+/// Preset via-points and via-point noise for `dof` joints: (P rows of D values, P values).
+///
+/// A stroke out and back: joint i follows `a_i · [0, 0.6, 1, 0.5, 0.2]` with
+/// `a_i = (−1)^i / (1 + 0.5 i)` rad, so joints move in opposite senses with decreasing
+/// amplitude. The noise is largest mid-movement (thesis §3.2: "varying variance").
+pub fn preset_via_points(dof: usize) -> (Vec<Vec<f64>>, Vec<f64>) {
+    let shape = [0.0, 0.6, 1.0, 0.5, 0.2];
+    let via_points = shape
+        .iter()
+        .map(|s| (0..dof).map(|i| s * if i % 2 == 0 { 1.0 } else { -1.0 } / (1.0 + 0.5 * i as f64)).collect())
+        .collect();
+    (via_points, vec![0.05, 0.1, 0.15, 0.1, 0.05])
+}
+
+/// Preset PD tracking gains of the demonstrations.
+///
+/// A PD loop whose signal is held over `dt` is unstable once `eig(M⁻¹ K_d)·dt` nears 2, and
+/// the chain's `M(q)⁻¹` has large eigenvalues at the tip (a single gain for all joints made
+/// the quad-pendulum's demonstrations chatter). So each joint gets gains scaled by its
+/// effective inertia `m_i = 1 / (M(0)⁻¹)_ii`: `K_p,i = ω² m_i`, `K_d,i = 2ω m_i` (critical
+/// damping per joint). With that scaling `eig(M⁻¹ K_d) ≤ 2ωD`, so `ω = min(20, 0.5 / (D·dt))`
+/// keeps the sampled loop at `eig·dt ≤ 1`. The linear system has `M⁻¹ = Bu` = O(1): fixed gains.
+pub fn tracking_gains(system: &System, dt: f64) -> JointGains {
+    match system {
+        System::Linear(lin) => JointGains::uniform(lin.dof, 50.0, 10.0),
+        System::Chain(chain) => {
+            let d = chain.dof();
+            let terms = chain.terms(&vec![0.0; 2 * d]);
+            let m = nalgebra::DMatrix::from_fn(d, d, |i, j| terms.mass[i][j]);
+            // Invariant: the chain's mass matrix is SPD, so it is invertible.
+            let minv = m.try_inverse().unwrap_or_else(|| nalgebra::DMatrix::identity(d, d));
+            let omega = (0.5 / (d as f64 * dt)).min(20.0);
+            let eff: Vec<f64> = (0..d).map(|i| 1.0 / minv[(i, i)]).collect();
+            JointGains {
+                q: eff.iter().map(|m| omega * omega * m).collect(),
+                qd: eff.iter().map(|m| 2.0 * omega * m).collect(),
+            }
+        }
+    }
 }
 
 /// A cubic spline with zero end slopes (the movement starts and ends at rest).

@@ -3,11 +3,12 @@
 //! models the analytic baseline on the same seed and initial states.
 
 use crate::Error;
-use crate::config::{Backend, Config, ModelKind};
+use crate::config::{Backend, Config, ModelKind, ValidConfig};
 use crate::control::{ControlSettings, TimeTerms, clip};
 use crate::demo::{DemoSpec, Demonstrations};
+use crate::engine::transition::divergence_bounds;
 use crate::engine::{BatchRequest, CpuEngine, Engine, EngineError, GpuEngine, RolloutSetup, Trajectory};
-use crate::metrics::{Moments, RunMetrics, StatSums, run_metrics};
+use crate::metrics::{self, Moments, RunMetrics, StatSums, run_metrics};
 use crate::model::{AnalyticModel, GlobalModel, Model, WeightedModel};
 use crate::promp::{Basis, Promp};
 use crate::rng::Rng;
@@ -72,12 +73,10 @@ pub struct Evaluation {
 }
 
 impl Evaluation {
-    /// Whether the learned model reproduces the distribution (DESIGN §5):
-    /// `diverged_fraction ≤ 0.02` and `dist_error ≤ baseline + 0.15`.
+    /// Whether the learned model reproduces the distribution ([`metrics::reproduces`]
+    /// against the baseline); `None` without a baseline.
     pub fn reproduces(&self) -> Option<bool> {
-        let base = self.baseline.as_ref()?;
-        let (m, b) = (self.main.metrics.dist_error?, base.metrics.dist_error?);
-        Some(self.main.metrics.diverged_fraction <= 0.02 && m <= b + 0.15)
+        metrics::reproduces(&self.main.metrics, &self.baseline.as_ref()?.metrics)
     }
 
     /// Rollout-steps (one control step with its substeps) per second over all runs.
@@ -108,19 +107,18 @@ pub fn fit_promp(config: &Config, demos: &Demonstrations) -> Result<Promp, Error
     Ok(Promp::fit(&trajs, &demos.times, basis, config.promp.ridge, config.promp.obs_noise)?)
 }
 
-/// Generates the configured demonstrations.
-pub fn generate_demos(config: &Config, system: &System) -> Demonstrations {
-    let resolved = config.resolved();
+/// Generates the configured demonstrations on the configured system.
+pub fn generate_demos(config: &ValidConfig) -> Demonstrations {
     let times = config.time.times();
     let spec = DemoSpec {
-        via_points: &resolved.via_points,
-        via_noise: &resolved.via_noise,
-        gains: resolved.demo_gains,
+        via_points: config.via_points(),
+        via_noise: config.via_noise(),
+        gains: config.demo_gains().clone(),
         times: &times,
         dt: config.time.dt,
         substeps: config.time.substeps,
     };
-    Demonstrations::generate(system, &spec, config.demos.n, Rng::new(config.seed))
+    Demonstrations::generate(config.system(), &spec, config.demos.n, Rng::new(config.seed))
 }
 
 /// Builds the configured dynamics model from the demonstrations.
@@ -174,9 +172,9 @@ pub struct Prepared {
 impl Prepared {
     /// Validates `config` and builds every piece (DESIGN §1 up to the rollouts).
     pub fn new(config: &Config) -> Result<Self, Error> {
-        config.validate()?;
-        let system = config.build_system();
-        let demos = generate_demos(config, &system);
+        let config = &config.validate()?;
+        let system = config.system().clone();
+        let demos = generate_demos(config);
         let promp = fit_promp(config, &demos)?;
         let times = &demos.times;
         let terms = TimeTerms::new(&promp, times.len(), config.time.dt)?;
@@ -184,7 +182,7 @@ impl Prepared {
         let (state_mean, state_std) = promp.state_marginals(times);
         let learned_mean: Vec<Vec<f64>> = state_mean.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();
         let learned_std: Vec<Vec<f64>> = state_std.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();
-        let bounds = (0..dof).map(|i| 5.0 * learned_std.iter().map(|s| s[i]).fold(0.0, f64::max)).collect();
+        let bounds = divergence_bounds(&learned_std);
         let clip = if config.control.clip {
             let signals: Vec<Vec<Vec<f64>>> =
                 (0..demos.demos.len()).map(|j| (0..dof).map(|i| demos.controls(j, i)).collect()).collect();
@@ -195,7 +193,7 @@ impl Prepared {
         };
         let control = ControlSettings {
             law: config.control.law,
-            pd: config.control.pd.then(|| config.resolved().pd_gains),
+            pd: config.control.pd.then(|| config.pd_gains().clone()),
             clip,
             open_loop: None,
         };

@@ -3,7 +3,8 @@
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use promp_rollout::Error;
-use promp_rollout::config::{Backend, Config, LawKind, ModelKind, SystemKind};
+use promp_rollout::config::{Backend, Config, ModelKind, SystemKind};
+use promp_rollout::control::LawKind;
 use promp_rollout::control::TimeTerms;
 use promp_rollout::demo::Demonstrations;
 use promp_rollout::eval::{self, Progress};
@@ -25,45 +26,6 @@ struct Cli {
     threads: Option<usize>,
     #[command(subcommand)]
     command: Command,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum SystemArg {
-    Linear,
-    Pendulum,
-    DoublePendulum,
-    QuadPendulum,
-}
-
-impl From<SystemArg> for SystemKind {
-    fn from(s: SystemArg) -> Self {
-        match s {
-            SystemArg::Linear => SystemKind::Linear,
-            SystemArg::Pendulum => SystemKind::Pendulum,
-            SystemArg::DoublePendulum => SystemKind::DoublePendulum,
-            SystemArg::QuadPendulum => SystemKind::QuadPendulum,
-        }
-    }
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum ModelArg {
-    Analytic,
-    Linear,
-    Weighted,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum LawArg {
-    Continuous,
-    Discrete,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum BackendArg {
-    Auto,
-    Cpu,
-    Gpu,
 }
 
 #[derive(Subcommand)]
@@ -97,14 +59,14 @@ enum OnOff {
 #[derive(Args)]
 struct BenchArgs {
     #[arg(long, value_enum, default_value = "quad-pendulum")]
-    system: SystemArg,
+    system: SystemKind,
     /// Batch sizes, comma-separated.
     #[arg(long, value_delimiter = ',', default_values_t = [200usize, 2000, 20000])]
     rollouts: Vec<usize>,
     #[arg(long, value_enum, default_value = "cpu")]
     backend: BenchBackend,
     #[arg(long, value_enum, default_value = "analytic")]
-    model: ModelArg,
+    model: ModelKind,
     /// `off`: open-loop torques instead of the controller (the integration alone).
     #[arg(long, value_enum, default_value = "on")]
     controller: OnOff,
@@ -122,7 +84,7 @@ struct BatchEvalArgs {
     config: Option<PathBuf>,
     /// The system to execute the ProMP on (a preset; other chains via --config).
     #[arg(long, value_enum)]
-    system: Option<SystemArg>,
+    system: Option<SystemKind>,
     /// Number of demonstrations.
     #[arg(long)]
     demos: Option<usize>,
@@ -131,10 +93,10 @@ struct BatchEvalArgs {
     rollouts: Option<usize>,
     /// Dynamics model: analytic, global linear regression, or kd-tree weighted linear regression.
     #[arg(long, value_enum)]
-    model: Option<ModelArg>,
+    model: Option<ModelKind>,
     /// Model-based law: the thesis' continuous-time law, or the discrete-time midpoint law.
     #[arg(long, value_enum)]
-    law: Option<LawArg>,
+    law: Option<LawKind>,
     /// PD backup controller on (thesis §3.1.4).
     #[arg(long, overrides_with = "no_pd")]
     pd: bool,
@@ -155,7 +117,7 @@ struct BatchEvalArgs {
     online_batch: Option<usize>,
     /// Rollout engine.
     #[arg(long, value_enum)]
-    backend: Option<BackendArg>,
+    backend: Option<Backend>,
     /// Seed of every random draw (demonstrations, initial states, motor noise).
     #[arg(long)]
     seed: Option<u64>,
@@ -170,7 +132,7 @@ struct BatchEvalArgs {
 #[derive(Args)]
 struct SimulateArgs {
     #[arg(long, value_enum)]
-    system: SystemArg,
+    system: SystemKind,
     /// Initial state q1,dq1,…,qD,dqD (rad, rad/s).
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     state: Vec<f64>,
@@ -192,7 +154,7 @@ struct SimulateArgs {
 #[derive(Args)]
 struct DemosArgs {
     #[arg(long, value_enum)]
-    system: Option<SystemArg>,
+    system: Option<SystemKind>,
     #[arg(long)]
     n: usize,
     #[arg(long)]
@@ -254,7 +216,7 @@ impl Progress for Bar {
 fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
     let mut c = load(&a.config)?;
     if let Some(s) = a.system {
-        c.system.kind = s.into();
+        c.system.kind = s;
         c.system.links = None;
     }
     if let Some(n) = a.demos {
@@ -264,13 +226,10 @@ fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
         c.rollouts.n = n;
     }
     if let Some(m) = a.model {
-        c.model.kind = model_kind(m);
+        c.model.kind = m;
     }
     if let Some(l) = a.law {
-        c.control.law = match l {
-            LawArg::Continuous => LawKind::Continuous,
-            LawArg::Discrete => LawKind::Discrete,
-        };
+        c.control.law = l;
     }
     if a.pd {
         c.control.pd = true;
@@ -291,11 +250,7 @@ fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
         c.rollouts.online_batch = b;
     }
     if let Some(b) = a.backend {
-        c.rollouts.backend = match b {
-            BackendArg::Auto => Backend::Auto,
-            BackendArg::Cpu => Backend::Cpu,
-            BackendArg::Gpu => Backend::Gpu,
-        };
+        c.rollouts.backend = b;
     }
     if let Some(s) = a.seed {
         c.seed = s;
@@ -323,7 +278,7 @@ fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
 
 fn simulate(a: SimulateArgs) -> Result<(), Error> {
     let mut c = load(&a.config)?;
-    c.system.kind = a.system.into();
+    c.system.kind = a.system;
     c.system.links = None;
     if let Some(dt) = a.dt {
         c.time.dt = dt;
@@ -332,8 +287,8 @@ fn simulate(a: SimulateArgs) -> Result<(), Error> {
     if let Some(s) = a.substeps {
         c.time.substeps = s;
     }
-    c.validate()?;
-    let sys = c.build_system();
+    let valid = c.validate()?;
+    let sys = valid.system();
     let (n, d) = (sys.state_dim(), sys.dof());
     if a.state.len() != n {
         return Err(usage("--state", &format!("{} needs {n} values q1,dq1,…", c.system.kind.name())));
@@ -360,7 +315,7 @@ fn simulate(a: SimulateArgs) -> Result<(), Error> {
         }
         out.push('\n');
         if k < a.steps {
-            rk4(&sys, &mut y, &a.torque, c.time.dt, c.time.substeps);
+            rk4(sys, &mut y, &a.torque, c.time.dt, c.time.substeps);
         }
     }
     print!("{out}");
@@ -370,16 +325,14 @@ fn simulate(a: SimulateArgs) -> Result<(), Error> {
 fn demos(a: DemosArgs) -> Result<(), Error> {
     let mut c = load(&a.config)?;
     if let Some(s) = a.system {
-        c.system.kind = s.into();
+        c.system.kind = s;
         c.system.links = None;
     }
     c.demos.n = a.n;
     if let Some(s) = a.seed {
         c.seed = s;
     }
-    c.validate()?;
-    let sys = c.build_system();
-    let demos = eval::generate_demos(&c, &sys);
+    let demos = eval::generate_demos(&c.validate()?);
     write_atomic(&a.out, demos.to_csv().as_bytes())?;
     eprintln!("wrote {} demonstrations of {} to {}", a.n, c.system.kind.name(), a.out.display());
     Ok(())
@@ -429,8 +382,8 @@ fn bench(a: BenchArgs) -> Result<(), Error> {
         return Err(usage("--rollouts", "batch sizes must be at least 1"));
     }
     let opts = promp_rollout::bench::BenchOptions {
-        system: a.system.into(),
-        model: model_kind(a.model),
+        system: a.system,
+        model: a.model,
         rollouts: a.rollouts,
         controller: matches!(a.controller, OnOff::On),
         seed: a.seed,
@@ -461,14 +414,6 @@ fn bench(a: BenchArgs) -> Result<(), Error> {
         print!("{}", report.table());
     }
     Ok(())
-}
-
-fn model_kind(m: ModelArg) -> ModelKind {
-    match m {
-        ModelArg::Analytic => ModelKind::Analytic,
-        ModelArg::Linear => ModelKind::Linear,
-        ModelArg::Weighted => ModelKind::Weighted,
-    }
 }
 
 fn main() -> ExitCode {

@@ -191,6 +191,19 @@ pub struct RunMetrics {
     pub std: Vec<Vec<f64>>,
 }
 
+/// Largest `diverged_fraction` of a run that reproduces (DESIGN §5).
+pub const REPRODUCE_MAX_DIVERGED: f64 = 0.02;
+/// Largest excess of `dist_error` over the baseline's for a run that reproduces (DESIGN §5).
+pub const REPRODUCE_MARGIN: f64 = 0.15;
+
+/// Whether `run` reproduces the learned distribution as well as `baseline` (DESIGN §5):
+/// `diverged_fraction ≤ 0.02` and `dist_error ≤ baseline.dist_error + 0.15`; `None` when
+/// either has no `dist_error` (fewer than two kept rollouts).
+pub fn reproduces(run: &RunMetrics, baseline: &RunMetrics) -> Option<bool> {
+    let (m, b) = (run.dist_error?, baseline.dist_error?);
+    Some(run.diverged_fraction <= REPRODUCE_MAX_DIVERGED && m <= b + REPRODUCE_MARGIN)
+}
+
 /// Metrics from the run totals against the learned position marginals `N(μ_ki, σ_ki²)`
 /// (`mu`, `sigma`: T rows of D).
 pub fn run_metrics(acc: &ChunkAccum, mu: &[Vec<f64>], sigma: &[Vec<f64>]) -> RunMetrics {

@@ -5,28 +5,20 @@
 //! (`STATE_TOL`, absolute, in rad and rad/s; f32 rounding is amplified where the ProMP's
 //! feedback expands the distribution) and by the distribution metrics (within 0.02).
 
+mod common;
+
 use promp_rollout::Error;
 use promp_rollout::config::{Config, ModelKind, SystemKind};
 use promp_rollout::control::TimeTerms;
-use promp_rollout::engine::{CpuEngine, Engine, EngineError, GpuEngine};
+use promp_rollout::engine::{Engine, EngineError};
 use promp_rollout::eval::{Evaluation, Silent, batch_eval_with};
 
 type Make = fn(&TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError>;
 
-fn reference(terms: &TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError> {
-    Ok(Box::new(CpuEngine::<f64>::new(terms)))
-}
-
 fn config(system: SystemKind, model: ModelKind, pd_clip: bool) -> Config {
-    let mut c = Config::embedded();
-    c.system.kind = system;
-    c.model.kind = model;
+    let mut c = common::recorded(system, model, 100);
     c.control.pd = pd_clip;
     c.control.clip = pd_clip;
-    c.rollouts.online = false;
-    c.rollouts.n = 100;
-    c.time.duration = 2.99; // 300 steps
-    c.output.csv_rollouts = 100;
     c
 }
 
@@ -74,12 +66,10 @@ pub fn rollouts_match_reference_until(
     horizon: usize,
 ) {
     let c = config(system, model, pd_clip);
-    let reference = batch_eval_with(&c, &reference, &Silent).unwrap();
+    let reference = batch_eval_with(&c, &common::cpu_f64, &Silent).unwrap();
     let candidate = match batch_eval_with(&c, &make, &Silent) {
         // GPU engines without an adapter skip, unless CI demands one (PROMP_REQUIRE_GPU=1).
-        Err(Error::Engine(EngineError::NoAdapter { reason }))
-            if std::env::var("PROMP_REQUIRE_GPU").as_deref() != Ok("1") =>
-        {
+        Err(Error::Engine(EngineError::NoAdapter { reason })) if !common::gpu_required() => {
             eprintln!("skipping {system:?}: no GPU adapter: {reason}");
             return;
         }
@@ -124,7 +114,7 @@ macro_rules! engine_tests {
     };
 }
 
-engine_tests!(cpu_f64, |t| Ok(Box::new(CpuEngine::<f64>::new(t))));
-engine_tests!(cpu_f32, |t| Ok(Box::new(CpuEngine::<f32>::new(t))));
-// The wgpu engine (f32); needs an adapter (tests/gpu_kernels.rs states the requirements).
-engine_tests!(gpu, |t| Ok(Box::new(GpuEngine::new(t)?)));
+engine_tests!(cpu_f64, common::cpu_f64);
+engine_tests!(cpu_f32, common::cpu_f32);
+// The wgpu engine (f32); needs an adapter with wgpu's default limits and no optional feature.
+engine_tests!(gpu, common::gpu_engine);

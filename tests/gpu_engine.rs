@@ -2,35 +2,21 @@
 //! path (used by learned models, online sample collection and prediction errors), PD + clip,
 //! the discrete law, and backend selection on the command line.
 //!
-//! Needs an adapter like tests/gpu_kernels.rs (skips with a printed reason without one,
-//! fails instead with `PROMP_REQUIRE_GPU=1`); the no-adapter test needs none.
+//! Needs an adapter with wgpu's default limits and no optional feature (skips with a printed
+//! reason without one, fails instead with `PROMP_REQUIRE_GPU=1`); the no-adapter test needs
+//! none.
 //!
 //! Tolerances: states and controls against the CPU f64 reference within 4× the CPU f32
 //! mirror's own difference to it plus 1e-4 (f32 rounding amplified by the controlled
 //! dynamics; rate clipping amplifies it most), metrics within 0.02.
 
-use promp_rollout::config::{Config, LawKind, ModelKind, SystemKind};
-use promp_rollout::control::TimeTerms;
-use promp_rollout::engine::{CpuEngine, Engine, EngineError, GpuEngine, gpu};
+mod common;
+
+use common::{bin, cpu_f32, cpu_f64 as cpu, gpu_available};
+use promp_rollout::config::{Config, ModelKind, SystemKind};
+use promp_rollout::control::{LawKind, TimeTerms};
+use promp_rollout::engine::{Engine, EngineError, GpuEngine, gpu};
 use promp_rollout::eval::{Evaluation, Silent, batch_eval_with};
-use std::process::Command;
-
-fn gpu_available(test: &str) -> bool {
-    match gpu::context() {
-        Ok(_) => true,
-        Err(e) => {
-            if std::env::var("PROMP_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("{test}: PROMP_REQUIRE_GPU=1 but {e}");
-            }
-            eprintln!("skipping {test}: {e}");
-            false
-        }
-    }
-}
-
-fn cpu(t: &TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError> {
-    Ok(Box::new(CpuEngine::<f64>::new(t)))
-}
 
 /// The GPU engine; with `rollouts.online` set the test means the per-step host path, which
 /// the analytic model would not otherwise take (online learning needs a learned model).
@@ -39,19 +25,13 @@ fn make(c: &Config) -> impl Fn(&TimeTerms<f64>) -> Result<Box<dyn Engine>, Engin
     move |t| Ok(Box::new(GpuEngine::new(t)?.with_host_model(host)))
 }
 
+/// The analytic model on `system` with the default PD backup and clipping, 100 rollouts of
+/// 300 steps, all recorded.
 fn config(system: SystemKind) -> Config {
-    let mut c = Config::embedded();
-    c.system.kind = system;
-    c.model.kind = ModelKind::Analytic;
-    c.rollouts.online = false;
-    c.rollouts.n = 100;
-    c.time.duration = 2.99;
-    c.output.csv_rollouts = 100;
+    let mut c = common::recorded(system, ModelKind::Analytic, 100);
+    c.control.pd = true;
+    c.control.clip = true;
     c
-}
-
-fn cpu_f32(t: &TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError> {
-    Ok(Box::new(CpuEngine::<f32>::new(t)))
 }
 
 /// Largest difference of states and controls (relative to max(1, |x|)) over the recorded
@@ -137,12 +117,6 @@ fn host_model_path_matches_reference() {
     let (ma, mb) = (&a.main.metrics, &b.main.metrics);
     assert!((ma.dist_error.unwrap() - mb.dist_error.unwrap()).abs() <= 0.02);
     assert_eq!(ma.diverged, mb.diverged);
-}
-
-fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_promp-rollout"));
-    c.env("XDG_RUNTIME_DIR", std::env::temp_dir());
-    c
 }
 
 #[test]

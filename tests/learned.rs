@@ -1,7 +1,9 @@
 //! Learned dynamics end to end (issue: global and weighted LR, PD backup, clipping, online).
 
-use promp_rollout::config::{Config, JointGains, ModelKind, SystemKind};
-use promp_rollout::control::{ControlSettings, TimeTerms};
+mod common;
+
+use promp_rollout::config::{Config, ModelKind, SystemKind};
+use promp_rollout::control::{ControlSettings, JointGains, TimeTerms};
 use promp_rollout::engine::{BatchRequest, CpuEngine, Engine, RolloutSetup, Trajectory};
 use promp_rollout::eval::{Silent, batch_eval, build_model, fit_promp, generate_demos};
 use promp_rollout::metrics::Moments;
@@ -10,13 +12,7 @@ use promp_rollout::rng::Rng;
 use promp_rollout::system::System;
 
 fn base(system: SystemKind, model: ModelKind) -> Config {
-    let mut c = Config::embedded();
-    c.system.kind = system;
-    c.model.kind = model;
-    c.control.pd = false;
-    c.control.clip = false;
-    c.rollouts.n = 200;
-    c
+    common::plain(system, model, 200)
 }
 
 /// Relative Frobenius error of a block of θ = [A B c] against the truth.
@@ -34,11 +30,12 @@ fn global_lr_recovers_the_linear_system_from_five_demonstrations() {
     c.demos.n = 5;
     c.time.dt = 0.001;
     c.time.substeps = 2;
-    let system = c.build_system();
-    let demos = generate_demos(&c, &system);
+    let c = c.validate().unwrap();
+    let system = c.system();
+    let demos = generate_demos(&c);
     let model = GlobalModel::fit(2, &demos.samples(), &c.model.regression()).unwrap();
     let theta = model.theta(); // 4 × 7: columns [q1 dq1 q2 dq2 | u1 u2 | 1]
-    let System::Linear(lin) = &system else { unreachable!() };
+    let System::Linear(lin) = system else { unreachable!() };
     let (mut a_est, mut a_true, mut b_est, mut b_true, mut c_est, mut c_true) =
         (vec![], vec![], vec![], vec![], vec![], vec![]);
     for i in 0..2 {
@@ -73,13 +70,14 @@ fn global_lr_on_the_linear_system_reproduces() {
 
 /// Runs `n` rollouts with the given controller switches and returns their trajectories.
 fn trajectories(c: &Config, control: &ControlSettings, n: usize) -> Vec<Trajectory> {
-    let system = c.build_system();
-    let demos = generate_demos(c, &system);
-    let promp = fit_promp(c, &demos).unwrap();
+    let c = c.validate().unwrap();
+    let system = c.system();
+    let demos = generate_demos(&c);
+    let promp = fit_promp(&c, &demos).unwrap();
     let terms = TimeTerms::new(&promp, demos.steps(), c.time.dt).unwrap();
     let model = Model::Analytic(AnalyticModel::new(system.clone()));
     let setup = RolloutSetup {
-        system: &system,
+        system,
         terms: &terms,
         control,
         rng: Rng::new(c.seed),
@@ -175,8 +173,8 @@ fn learned_models_need_enough_samples() {
     let mut c = base(SystemKind::Pendulum, ModelKind::Weighted);
     c.demos.n = 1;
     c.model.neighbours = 400;
-    let system = c.build_system();
-    let demos = generate_demos(&c, &system);
-    let err = build_model(&c, &system, &demos).err().unwrap();
+    let c = c.validate().unwrap();
+    let demos = generate_demos(&c);
+    let err = build_model(&c, c.system(), &demos).err().unwrap();
     assert!(err.to_string().contains("K + 1 = 401"), "{err}");
 }

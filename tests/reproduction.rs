@@ -1,27 +1,10 @@
 //! Statistical properties of whole `batch-eval` runs (fixed seeds).
 
-use promp_rollout::config::{Config, ModelKind, SystemKind};
-use promp_rollout::eval::{Evaluation, Silent, batch_eval};
+mod common;
 
-fn config(system: SystemKind, model: ModelKind, rollouts: usize) -> Config {
-    let mut c = Config::embedded();
-    c.system.kind = system;
-    c.model.kind = model;
-    c.control.pd = false;
-    c.control.clip = false;
-    c.rollouts.online = false;
-    c.rollouts.n = rollouts;
-    c
-}
-
-/// The summary without the wall-clock fields.
-fn numbers(ev: &Evaluation) -> serde_json::Value {
-    let mut v = serde_json::to_value(ev.summary()).unwrap();
-    let o = v.as_object_mut().unwrap();
-    o.remove("wall_seconds");
-    o.remove("rollout_steps_per_second");
-    v
-}
+use common::{numbers, plain as config};
+use promp_rollout::config::{ModelKind, SystemKind};
+use promp_rollout::eval::{Silent, batch_eval};
 
 fn in_pool<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R {
     rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(f)
@@ -83,7 +66,7 @@ fn smaller_control_step_reproduces_better() {
 
 #[test]
 fn discrete_law_removes_most_of_the_baseline_error() {
-    use promp_rollout::config::LawKind;
+    use promp_rollout::control::LawKind;
     for system in [SystemKind::Pendulum, SystemKind::DoublePendulum] {
         let continuous = config(system, ModelKind::Analytic, 300);
         let mut discrete = continuous.clone();

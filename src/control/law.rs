@@ -8,9 +8,23 @@ use super::terms::StepTerms;
 use crate::model::LocalModel;
 use crate::scalar::Real;
 use crate::system::MAX_STATE;
+use serde::{Deserialize, Serialize};
+
+/// The model-based control law (`control.law`, `--law`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum LawKind {
+    /// `u_MB = B⁺ (μ̇_k + G_k (y − μ_k) − h)`, the thesis' continuous-time law.
+    Continuous,
+    /// `u_MB = B⁺ ((μ_{k+1} + H_k (y − μ_k) − y)/dt − h)`, queried at the mid-step point: aims
+    /// the held signal at the conditional next-state mean (an extension; see
+    /// [`discrete_signal`]).
+    Discrete,
+}
 
 /// Writes `u_MB` (D entries) for the state `y` (n = 2D entries).
 #[inline]
+#[allow(clippy::needless_range_loop)] // index loops mirror shaders/control.wgsl one to one
 pub fn model_based_signal<T: Real>(step: &StepTerms<T>, local: &LocalModel<T>, y: &[T], u_mb: &mut [T]) {
     let n = step.n;
     let mut dev = [T::zero(); MAX_STATE];
@@ -32,24 +46,14 @@ pub fn model_based_signal<T: Real>(step: &StepTerms<T>, local: &LocalModel<T>, y
 
 /// The discrete-time variant (an extension, not in the thesis; `control.law = "discrete"`),
 /// step 1: the ProMP's conditional mean of the next state, `y* = μ_{k+1} + H_k (y − μ_k)`,
-/// written to `target`, and the point `(y + y*)/2` where the model should be queried,
-/// written to `query`.
+/// written to `target`, and the mid-step point `(y + y*)/2`, written to `midpoint`.
 #[inline]
-pub fn discrete_target<T: Real>(step: &StepTerms<T>, y: &[T], target: &mut [T], query: &mut [T]) {
-    let n = step.n;
-    let mut dev = [T::zero(); MAX_STATE];
-    for i in 0..n {
-        dev[i] = y[i] - step.mu[i];
-    }
+#[allow(clippy::needless_range_loop)] // index loops mirror shaders/control.wgsl one to one
+pub fn discrete_target<T: Real>(step: &StepTerms<T>, y: &[T], target: &mut [T], midpoint: &mut [T]) {
+    step.conditional_mean(y, target);
     let half = T::of(0.5);
-    for i in 0..n {
-        let mut acc = step.mu_next[i];
-        let row = &step.cond[i * n..(i + 1) * n];
-        for j in 0..n {
-            acc += row[j] * dev[j];
-        }
-        target[i] = acc;
-        query[i] = half * (y[i] + acc);
+    for i in 0..step.n {
+        midpoint[i] = half * (y[i] + target[i]);
     }
 }
 
@@ -62,6 +66,7 @@ pub fn discrete_target<T: Real>(step: &StepTerms<T>, y: &[T], target: &mut [T], 
 /// accumulates into a mean bias of order dt. As `dt → 0` it tends to the continuous law,
 /// since `(μ_{k+1} − μ_k)/dt → μ̇_k` and `(H_k − I)/dt → G_k`.
 #[inline]
+#[allow(clippy::needless_range_loop)] // index loops mirror shaders/control.wgsl one to one
 pub fn discrete_signal<T: Real>(local: &LocalModel<T>, y: &[T], target: &[T], dt: T, u: &mut [T]) {
     let n = local.n;
     let mut v = [T::zero(); MAX_STATE];
@@ -74,6 +79,7 @@ pub fn discrete_signal<T: Real>(local: &LocalModel<T>, y: &[T], target: &[T], dt
 /// Motor noise `ε = B⁺ L_k ξ` (D entries) from `n` standard normals `ξ`:
 /// covariance `B⁺ Σ_s B⁺ᵀ / dt = Σ_u / dt`.
 #[inline]
+#[allow(clippy::needless_range_loop)] // index loops mirror shaders/control.wgsl one to one
 pub fn motor_noise<T: Real>(step: &StepTerms<T>, local: &LocalModel<T>, xi: &[T], eps: &mut [T]) {
     let n = step.n;
     let mut v = [T::zero(); MAX_STATE];
@@ -90,6 +96,7 @@ pub fn motor_noise<T: Real>(step: &StepTerms<T>, local: &LocalModel<T>, xi: &[T]
 
 /// `out = B⁺ v`.
 #[inline]
+#[allow(clippy::needless_range_loop)] // index loops mirror shaders/control.wgsl one to one
 fn apply_pinv<T: Real>(local: &LocalModel<T>, v: &[T], out: &mut [T]) {
     let (n, d) = (local.n, local.d);
     for (j, o) in out.iter_mut().enumerate().take(d) {

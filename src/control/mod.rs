@@ -1,23 +1,28 @@
 //! The ProMP controller (thesis §2.3.2, §3.1.4, §3.1.5; DESIGN §4).
 //!
 //! - [`terms`]: per-time terms, f64, computed once per step and shared by every rollout;
-//! - [`law`]: the per-sample model-based law `u_MB = B⁺ (μ̇_k + G_k (y − μ_k) − h)` and its noise;
+//! - [`controller`]: [`Controller`], one evaluation per rollout and step (the mirror of the
+//!   shader's `control()`), built from the pieces below;
+//! - [`law`]: the per-sample model-based law `u_MB = B⁺ (μ̇_k + G_k (y − μ_k) − h)`, the
+//!   discrete-time variant, and the motor noise;
 //! - [`pd`]: the PD backup on the conditioned mean reference;
 //! - [`clip`]: rate clipping of the model-based signal.
 
 pub mod clip;
+pub mod controller;
 pub mod law;
 pub mod pd;
 pub mod terms;
 
-pub use terms::TimeTerms;
+pub use controller::{Aim, ControlSignals, ControlState, Controller};
+pub use law::LawKind;
+pub use pd::JointGains;
+pub use terms::{StepTerms, TimeTerms};
 
-use crate::config::{JointGains, LawKind};
-
-/// Which corrective actions run beside the model-based law.
+/// Which law runs and which corrective actions run beside it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ControlSettings {
-    /// Which model-based law runs (DESIGN §4's continuous-time law by default).
+    /// Which model-based law runs.
     pub law: LawKind,
     /// PD backup gains, when the backup is on.
     pub pd: Option<JointGains>,

@@ -4,34 +4,44 @@
 //! `u_PD = G_pd e_k` with `G_pd` block-diagonal, gains `(g_q, g_q̇)` per joint.
 
 use super::terms::StepTerms;
-use crate::config::JointGains;
 use crate::scalar::Real;
 use crate::system::MAX_STATE;
+use serde::Serialize;
+
+/// PD gains per joint (D entries each): `u_i = q_i·e_qi + qd_i·e_q̇i`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct JointGains {
+    /// Proportional gains, N·m/rad.
+    pub q: Vec<f64>,
+    /// Derivative gains, N·m·s/rad.
+    pub qd: Vec<f64>,
+}
+
+impl JointGains {
+    /// The same gains `(q, qd)` for each of `dof` joints.
+    pub fn uniform(dof: usize, q: f64, qd: f64) -> Self {
+        Self { q: vec![q; dof], qd: vec![qd; dof] }
+    }
+
+    /// Every gain multiplied by `f`.
+    pub fn scaled(&self, f: f64) -> Self {
+        Self { q: self.q.iter().map(|g| g * f).collect(), qd: self.qd.iter().map(|g| g * f).collect() }
+    }
+}
 
 /// Advances the conditioned reference in place: `μᶜ ← μ_{k+1} + H_k (μᶜ − μ_k)`.
 #[inline]
 pub fn advance_reference<T: Real>(step: &StepTerms<T>, mu_c: &mut [T]) {
-    let n = step.n;
-    let mut dev = [T::zero(); MAX_STATE];
-    for i in 0..n {
-        dev[i] = mu_c[i] - step.mu[i];
-    }
-    for i in 0..n {
-        let row = &step.cond[i * n..(i + 1) * n];
-        let mut acc = step.mu_next[i];
-        for j in 0..n {
-            acc += row[j] * dev[j];
-        }
-        mu_c[i] = acc;
-    }
+    let mut next = [T::zero(); MAX_STATE];
+    step.conditional_mean(mu_c, &mut next[..step.n]);
+    mu_c[..step.n].copy_from_slice(&next[..step.n]);
 }
 
-/// `u_PD = G_pd (μᶜ − y)` (D entries).
+/// `u_PD = G_pd (μᶜ − y)` (D entries); `gain_q`, `gain_qd` per joint, already in `T`.
 #[inline]
-pub fn pd_signal<T: Real>(gains: &JointGains, mu_c: &[T], y: &[T], u_pd: &mut [T]) {
+pub fn pd_signal<T: Real>(gain_q: &[T], gain_qd: &[T], mu_c: &[T], y: &[T], u_pd: &mut [T]) {
     for (i, u) in u_pd.iter_mut().enumerate() {
-        let (gq, gqd) = (T::of(gains.q[i]), T::of(gains.qd[i]));
-        *u = gq * (mu_c[2 * i] - y[2 * i]) + gqd * (mu_c[2 * i + 1] - y[2 * i + 1]);
+        *u = gain_q[i] * (mu_c[2 * i] - y[2 * i]) + gain_qd[i] * (mu_c[2 * i + 1] - y[2 * i + 1]);
     }
 }
 
@@ -50,7 +60,7 @@ mod tests {
         advance_reference(&step, &mut mu_c);
         assert_eq!(mu_c, [1.1 + 1.0, 0.2 + 1.0]);
         let mut u = [0.0f64];
-        pd_signal(&JointGains::uniform(1, 10.0, 2.0), &mu_c, &[2.0, 1.0], &mut u);
+        pd_signal(&[10.0], &[2.0], &mu_c, &[2.0, 1.0], &mut u);
         assert!((u[0] - (10.0 * 0.1 + 2.0 * 0.2)).abs() < 1e-12);
     }
 }

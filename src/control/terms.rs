@@ -14,6 +14,7 @@
 
 use crate::promp::{Promp, PrompError};
 use crate::scalar::Real;
+use crate::system::MAX_STATE;
 use nalgebra::{DMatrix, DVector};
 
 /// Terms for all steps, flattened row-major so the engine (and later the GPU) reads them
@@ -51,6 +52,29 @@ pub struct StepTerms<'a, T> {
     pub gain: &'a [T],
     pub cond: &'a [T],
     pub noise: &'a [T],
+}
+
+impl<T: Real> StepTerms<'_, T> {
+    /// The ProMP's conditional mean of the next state given the state `x` at step k,
+    /// `μ_{k+1} + H_k (x − μ_k)`, written to `out` (n entries). The one place this is
+    /// computed: the discrete law's target and the thesis' PD reference both use it.
+    #[inline]
+    #[allow(clippy::needless_range_loop)] // index loops mirror shaders/control.wgsl one to one
+    pub fn conditional_mean(&self, x: &[T], out: &mut [T]) {
+        let n = self.n;
+        let mut dev = [T::zero(); MAX_STATE];
+        for i in 0..n {
+            dev[i] = x[i] - self.mu[i];
+        }
+        for i in 0..n {
+            let row = &self.cond[i * n..(i + 1) * n];
+            let mut acc = self.mu_next[i];
+            for j in 0..n {
+                acc += row[j] * dev[j];
+            }
+            out[i] = acc;
+        }
+    }
 }
 
 impl<T: Real> TimeTerms<T> {

@@ -7,13 +7,14 @@
 
 pub mod cpu;
 pub mod gpu;
+pub mod transition;
 
 pub use cpu::CpuEngine;
 pub use gpu::GpuEngine;
 
 use crate::control::{ControlSettings, TimeTerms};
 use crate::metrics::{Moments, StatSums};
-use crate::model::{Model, Sample};
+use crate::model::{Model, Samples};
 use crate::rng::Rng;
 use crate::system::System;
 
@@ -77,11 +78,19 @@ pub struct RolloutOutcome {
 }
 
 /// What a batch returns besides its contribution to the moments (all in rollout order).
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct BatchOutput {
     pub trajectories: Vec<Trajectory>,
-    pub samples: Vec<Sample>,
+    /// Every finite transition, when the request collects samples (online learning).
+    pub samples: Samples,
     pub outcomes: Vec<RolloutOutcome>,
+}
+
+impl BatchOutput {
+    /// An empty output for a system of `dof` degrees of freedom.
+    pub fn new(dof: usize) -> Self {
+        Self { trajectories: Vec::new(), samples: Samples::new(dof), outcomes: Vec::new() }
+    }
 }
 
 /// A rollout engine.
@@ -94,12 +103,13 @@ pub trait Engine {
         None
     }
 
-    /// Runs rollouts `req.first .. req.first + req.count`, adding them to `moments`.
-    /// `progress` is called with the number of rollouts just finished.
     /// Host↔device transfer time so far, s (`None` for engines without a device).
     fn transfer_seconds(&self) -> Option<f64> {
         None
     }
+
+    /// Runs rollouts `req.first .. req.first + req.count`, adding them to `moments`.
+    /// `progress` is called with the number of rollouts just finished.
 
     fn run_batch(
         &mut self,

@@ -131,7 +131,9 @@ impl Evaluation {
         if let Some(rep) = self.reproduces() {
             let _ = writeln!(
                 s,
-                "reproduces (diverged <= 0.02, dist_error <= baseline + 0.15): {}",
+                "reproduces (diverged <= {}, dist_error <= baseline + {}): {}",
+                crate::metrics::REPRODUCE_MAX_DIVERGED,
+                crate::metrics::REPRODUCE_MARGIN,
                 if rep { "yes" } else { "no" }
             );
         }

@@ -62,6 +62,26 @@ impl Chain {
         Self { links, gravity, s, a }
     }
 
+    /// `n` equal undamped uniform rods of `mass` (kg) and `length` (m).
+    fn rods(n: usize, mass: f64, length: f64, gravity: f64) -> Self {
+        Self::new(vec![Link { mass, length, damping: 0.0 }; n], gravity)
+    }
+
+    /// The `pendulum` preset: one rod of 0.2 kg, 0.5 m.
+    pub fn pendulum(gravity: f64) -> Self {
+        Self::rods(1, 0.2, 0.5, gravity)
+    }
+
+    /// The `double-pendulum` preset: two rods of 1 kg, 1 m.
+    pub fn double_pendulum(gravity: f64) -> Self {
+        Self::rods(2, 1.0, 1.0, gravity)
+    }
+
+    /// The `quad-pendulum` preset: four rods of 1 kg, 1 m.
+    pub fn quad_pendulum(gravity: f64) -> Self {
+        Self::rods(4, 1.0, 1.0, gravity)
+    }
+
     pub fn links(&self) -> &[Link] {
         &self.links
     }

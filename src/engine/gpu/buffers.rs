@@ -100,8 +100,8 @@ impl SetupWords {
             half.to_bits(),
             sixth.to_bits(),
             match s.control.law {
-                crate::config::LawKind::Continuous => 0,
-                crate::config::LawKind::Discrete => 1,
+                crate::control::LawKind::Continuous => 0,
+                crate::control::LawKind::Discrete => 1,
             },
             s.control.pd.is_some() as u32,
             s.control.clip.is_some() as u32,

@@ -8,7 +8,7 @@
 //!   [`buffers::STEPS_PER_DISPATCH`]), with no host round trip per step.
 //! - Learned models (and any run that collects samples or measures prediction errors): each
 //!   step reads the states back, queries the CPU model (`DynamicsModel<f32>::local_model`, in
-//!   parallel with rayon; for the discrete law at the host's `law::discrete_target` point),
+//!   parallel with rayon; at the point `Controller::aim` gives),
 //!   uploads B⁺ and h per rollout and dispatches that one step.
 //!
 //! **Moments and divergence.** Per step, every rollout writes `q − μ` (zero once diverged) to
@@ -32,12 +32,11 @@ pub mod device;
 pub mod kernels;
 pub mod pipelines;
 
-use super::cpu::prediction_errors;
+use super::transition::{self, Transition};
 use super::{BatchOutput, BatchRequest, Engine, EngineError, RolloutOutcome, RolloutSetup, Trajectory};
-use crate::config::LawKind;
-use crate::control::{TimeTerms, law};
+use crate::control::{Controller, TimeTerms};
 use crate::metrics::{ChunkAccum, Moments, StatSums};
-use crate::model::{AnalyticModel, DynamicsModel, LocalModel, Model, Sample};
+use crate::model::{AnalyticModel, DynamicsModel, LocalModel, Model, Samples};
 use crate::system::{MAX_STATE, System};
 use buffers::{ALIVE, STEPS_PER_DISPATCH, WG};
 use device::GpuContext;
@@ -132,7 +131,7 @@ struct GroupOut {
     /// Per step: Σ (q − μ) (D), then Σ (q − μ)² (D), f64 over workgroups in order.
     sums: Vec<f64>,
     traj: Vec<f32>,
-    samples: Vec<Vec<Sample>>,
+    samples: Vec<Samples>,
     pred: Vec<StatSums>,
 }
 
@@ -356,7 +355,8 @@ impl GpuEngine {
             )?;
             Ok((buffers::as_f32(&got[0]), buffers::as_u32(&got[1])))
         };
-        let mut samples = vec![Vec::new(); if collect { count } else { 0 }];
+        let mut samples = vec![Samples::new(d); if collect { count } else { 0 }];
+        let controller = Controller::new(t, setup.control, setup.rng);
         let mut pred = vec![StatSums::default(); count];
         let (roll, status);
         if !host {
@@ -380,13 +380,7 @@ impl GpuEngine {
                             return;
                         }
                         let (local, query) = lq;
-                        match setup.control.law {
-                            LawKind::Continuous => query[..n].copy_from_slice(y),
-                            LawKind::Discrete => {
-                                let mut target = [0f32; MAX_STATE];
-                                law::discrete_target(&step, y, &mut target[..n], &mut query[..n]);
-                            }
-                        }
+                        *query = controller.aim(k, y).query;
                         DynamicsModel::<f32>::local_model(model, &query[..n], local);
                         up[..n * d].copy_from_slice(&local.b_pinv[..n * d]);
                         up[n * d..].copy_from_slice(&local.h[..n]);
@@ -397,35 +391,27 @@ impl GpuEngine {
                 }
                 let (next_roll, next_status) = run_and_read(&[k + 1])?;
                 check_complete(&next_status, k + 1)?;
-                if controlled && (collect || setup.measure_prediction) {
-                    let dt = t.dt;
-                    let work: Vec<(usize, Option<Sample>, StatSums)> =
-                        (0..count)
-                            .into_par_iter()
-                            .filter(|&s| cur_status[2 * s] == ALIVE && next_status[2 * s] > k as u32)
-                            .map(|s| {
-                                let yp: Vec<f64> = cur_roll[s * rs..s * rs + n].iter().map(|&v| v as f64).collect();
-                                let yn = &next_roll[s * rs..s * rs + n];
-                                let uf: Vec<f64> = next_roll[s * rs + 2 * n + d..s * rs + 2 * n + 2 * d]
-                                    .iter()
-                                    .map(|&v| v as f64)
-                                    .collect();
-                                let ydot: Vec<f64> = (0..n).map(|i| (yn[i] as f64 - yp[i]) / dt).collect();
-                                let mut st = StatSums::default();
-                                if setup.measure_prediction {
-                                    let yq: Vec<f64> = locals[s].1[..n].iter().map(|&v| v as f64).collect();
-                                    prediction_errors(setup, &locals[s].0, &yq, &uf, &ydot, &mut st);
-                                }
-                                let sample = (collect && ydot.iter().chain(&uf).all(|v| v.is_finite()))
-                                    .then(|| Sample { y: yp, u: uf, ydot });
-                                (s, sample, st)
-                            })
-                            .collect();
+                if controlled && transition::wants_observation(setup, collect) {
+                    let work: Vec<(usize, Samples, StatSums)> = (0..count)
+                        .into_par_iter()
+                        .filter(|&s| cur_status[2 * s] == ALIVE && next_status[2 * s] > k as u32)
+                        .map(|s| {
+                            let (local, query) = &locals[s];
+                            let tr = Transition {
+                                y: &cur_roll[s * rs..s * rs + n],
+                                query: &query[..n],
+                                u: &next_roll[s * rs + 2 * n + d..s * rs + 2 * n + 2 * d],
+                                y_next: &next_roll[s * rs..s * rs + n],
+                            };
+                            let mut st = StatSums::default();
+                            let mut sample = Samples::with_capacity(d, usize::from(collect));
+                            transition::observe(setup, local, &tr, &mut st, collect.then_some(&mut sample));
+                            (s, sample, st)
+                        })
+                        .collect();
                     for (s, sample, st) in work {
                         pred[s].add(&st);
-                        if let Some(x) = sample {
-                            samples[s].push(x);
-                        }
+                        samples[s].append(&sample);
                     }
                 }
                 cur_roll = next_roll;
@@ -516,7 +502,7 @@ impl Engine for GpuEngine {
         let rc = run.shape.rec_cap;
 
         let mut sums = vec![0.0f64; steps * 2 * d];
-        let mut out = BatchOutput::default();
+        let mut out = BatchOutput::new(d);
         let mut diverged_ids = Vec::new();
         let mut start = first;
         while start < end {
@@ -551,8 +537,8 @@ impl Engine for GpuEngine {
                     });
                 }
             }
-            for s in g.samples {
-                out.samples.extend(s);
+            for s in &g.samples {
+                out.samples.append(s);
             }
             progress(size as u64);
             start += size;

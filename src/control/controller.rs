@@ -1,0 +1,170 @@
+//! The ProMP controller of one run, per rollout and step: the Rust mirror, one to one, of
+//! `control()` in `shaders/control.wgsl` (same operations in the same order, so the f32
+//! instantiation reproduces the shader).
+//!
+//! One evaluation at step k and state `y`:
+//! 1. aim: where the model is queried (`y`, or the discrete law's mid-step point) and, for
+//!    the discrete law, its target `y* = μ_{k+1} + H_k (y − μ_k)`;
+//! 2. the model-based signal `u_MB` ([`law`]);
+//! 3. rate clipping `uᶜ_MB` against the previous clipped signal ([`clip`]; not at k = 0);
+//! 4. the PD backup `u_PD` on the conditioned reference ([`pd`]);
+//! 5. motor noise `ε = B⁺ L_k ξ`, `ξ` from the `ControlNoise` stream of (rollout, k);
+//! 6. `u = uᶜ_MB + u_PD + ε`; the per-rollout state advances (reference, previous clipped signal).
+
+use super::{ControlSettings, LawKind, StepTerms, TimeTerms, clip, law, pd};
+use crate::model::{DynamicsModel, LocalModel};
+use crate::rng::{Rng, Stream};
+use crate::scalar::Real;
+use crate::system::{MAX_LINKS, MAX_STATE};
+
+/// The controller of one run in the scalar `T`: per-time terms, law, corrective actions
+/// and the noise generator. Cheap to share between threads (`&self` everywhere).
+pub struct Controller<'a, T: Real> {
+    terms: &'a TimeTerms<T>,
+    law: LawKind,
+    /// PD gains `(g_q, g_q̇)` per joint, when the backup is on.
+    pd: Option<([T; MAX_LINKS], [T; MAX_LINKS])>,
+    /// Rate limit times dt per joint (largest change of `uᶜ_MB` per step), when clipping is on.
+    max_step: Option<[T; MAX_LINKS]>,
+    rng: Rng,
+    dt: T,
+}
+
+/// The per-rollout state the controller carries from step to step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControlState<T> {
+    /// The thesis' PD reference `μᶜ_k` (n entries used).
+    pub pd_reference: [T; MAX_STATE],
+    /// `uᶜ_{k−1}`, the previous rate-clipped model-based signal (D entries used).
+    pub prev_clipped: [T; MAX_LINKS],
+}
+
+/// Where the model is queried at one step, and the discrete law's target.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Aim<T> {
+    /// The state the model is queried at (n entries used): `y` under the continuous law,
+    /// the mid-step point `(y + y*)/2` under the discrete law.
+    pub query: [T; MAX_STATE],
+    /// `y* = μ_{k+1} + H_k (y − μ_k)` (discrete law only; zeros otherwise).
+    pub target: [T; MAX_STATE],
+}
+
+/// The signals of one evaluation (D entries used each).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControlSignals<T> {
+    /// Applied signal `u = uᶜ_MB + u_PD + ε`.
+    pub u: [T; MAX_LINKS],
+    /// Model-based signal `u_MB`.
+    pub u_mb: [T; MAX_LINKS],
+    /// Rate-clipped model-based signal `uᶜ_MB` (equal to `u_MB` without clipping and at k = 0).
+    pub u_clipped: [T; MAX_LINKS],
+    /// PD backup signal `u_PD` (zero without the backup).
+    pub u_pd: [T; MAX_LINKS],
+}
+
+impl<'a, T: Real> Controller<'a, T> {
+    /// The controller of `settings` on the per-time terms `terms`, drawing noise from `rng`.
+    /// `settings.open_loop` is not the controller's business (the engine applies it instead).
+    pub fn new(terms: &'a TimeTerms<T>, settings: &ControlSettings, rng: Rng) -> Self {
+        let per_joint = |v: &[f64], scale: f64| {
+            let mut out = [T::zero(); MAX_LINKS];
+            for (o, x) in out.iter_mut().zip(v) {
+                // Rounded once to T, as the shader's setup upload does.
+                *o = T::of(x * scale);
+            }
+            out
+        };
+        Self {
+            terms,
+            law: settings.law,
+            pd: settings.pd.as_ref().map(|g| (per_joint(&g.q, 1.0), per_joint(&g.qd, 1.0))),
+            max_step: settings.clip.as_ref().map(|l| per_joint(l, terms.dt)),
+            rng,
+            dt: T::of(terms.dt),
+        }
+    }
+
+    /// Degrees of freedom D.
+    pub fn dof(&self) -> usize {
+        self.terms.n / 2
+    }
+
+    /// The state of a rollout that starts at `y0`: the PD reference starts there (`μᶜ_0 = y_0`).
+    pub fn start(&self, y0: &[T]) -> ControlState<T> {
+        let mut pd_reference = [T::zero(); MAX_STATE];
+        pd_reference[..self.terms.n].copy_from_slice(&y0[..self.terms.n]);
+        ControlState { pd_reference, prev_clipped: [T::zero(); MAX_LINKS] }
+    }
+
+    /// Where to query the model at step `k` and state `y` (and the discrete law's target).
+    #[inline]
+    pub fn aim(&self, k: usize, y: &[T]) -> Aim<T> {
+        let n = self.terms.n;
+        let mut aim = Aim { query: [T::zero(); MAX_STATE], target: [T::zero(); MAX_STATE] };
+        match self.law {
+            LawKind::Continuous => aim.query[..n].copy_from_slice(&y[..n]),
+            LawKind::Discrete => {
+                law::discrete_target(&self.terms.step(k), y, &mut aim.target[..n], &mut aim.query[..n]);
+            }
+        }
+        aim
+    }
+
+    /// One evaluation at step `k` (0 ≤ k < T − 1) of rollout `rollout` in state `y`, with the
+    /// local model `local` queried at `aim.query`; advances `state`.
+    #[inline]
+    pub fn evaluate(
+        &self,
+        k: usize,
+        rollout: u32,
+        y: &[T],
+        aim: &Aim<T>,
+        local: &LocalModel<T>,
+        state: &mut ControlState<T>,
+    ) -> ControlSignals<T> {
+        let (n, d) = (self.terms.n, self.dof());
+        let step: StepTerms<T> = self.terms.step(k);
+        let zero = [T::zero(); MAX_LINKS];
+        let mut s = ControlSignals { u: zero, u_mb: zero, u_clipped: zero, u_pd: zero };
+        match self.law {
+            LawKind::Continuous => law::model_based_signal(&step, local, &y[..n], &mut s.u_mb[..d]),
+            LawKind::Discrete => law::discrete_signal(local, &y[..n], &aim.target[..n], self.dt, &mut s.u_mb[..d]),
+        }
+        match &self.max_step {
+            Some(max_step) if k > 0 => {
+                clip::rate_clip(&state.prev_clipped[..d], &s.u_mb[..d], &max_step[..d], &mut s.u_clipped[..d]);
+            }
+            _ => s.u_clipped = s.u_mb,
+        }
+        if let Some((gq, gqd)) = &self.pd {
+            pd::pd_signal(&gq[..d], &gqd[..d], &state.pd_reference[..n], &y[..n], &mut s.u_pd[..d]);
+            pd::advance_reference(&step, &mut state.pd_reference[..n]);
+        }
+        let mut xi = [T::zero(); MAX_STATE];
+        self.rng.normals(Stream::ControlNoise, rollout, k as u32, &mut xi[..n]);
+        let mut eps = [T::zero(); MAX_LINKS];
+        law::motor_noise(&step, local, &xi[..n], &mut eps[..d]);
+        for j in 0..d {
+            s.u[j] = s.u_clipped[j] + s.u_pd[j] + eps[j];
+        }
+        state.prev_clipped = s.u_clipped;
+        s
+    }
+
+    /// [`Self::aim`], the model's local linearisation at the query point (into `local`), then
+    /// [`Self::evaluate`]. Returns the signals and the aim (its `query` is where `local` holds).
+    #[inline]
+    pub fn step<M: DynamicsModel<T> + ?Sized>(
+        &self,
+        k: usize,
+        rollout: u32,
+        y: &[T],
+        model: &M,
+        local: &mut LocalModel<T>,
+        state: &mut ControlState<T>,
+    ) -> (ControlSignals<T>, Aim<T>) {
+        let aim = self.aim(k, y);
+        model.local_model(&aim.query[..self.terms.n], local);
+        (self.evaluate(k, rollout, y, &aim, local, state), aim)
+    }
+}

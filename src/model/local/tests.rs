@@ -1,0 +1,340 @@
+//! Unit tests of the weighted model (split from `local.rs` to keep files short).
+
+use super::*;
+use crate::model::regression::Lcg;
+
+/// Random samples: `y` uniform in `[-1, 1]^{2D}`, `u` uniform in `[-2, 2]^D`, `ẏ` from a
+/// fixed random affine map plus a smooth nonlinearity (so local models differ) and noise.
+fn random_samples(dof: usize, count: usize, seed: u64) -> Vec<Sample> {
+    let n = 2 * dof;
+    let mut rng = Lcg(seed);
+    let theta: Vec<f64> = (0..n * input_dim(dof)).map(|_| rng.range(-1.0, 1.0)).collect();
+    (0..count)
+        .map(|_| {
+            let y: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
+            let u: Vec<f64> = (0..dof).map(|_| rng.range(-2.0, 2.0)).collect();
+            let mut x = vec![0.0; input_dim(dof)];
+            regression_input(&y, &u, &mut x);
+            let ydot = (0..n)
+                .map(|r| {
+                    let lin: f64 = (0..x.len()).map(|k| theta[r * x.len() + k] * x[k]).sum();
+                    lin + (3.0 * y[0]).sin() * u[0] + 0.05 * rng.normal()
+                })
+                .collect();
+            Sample { y, u, ydot }
+        })
+        .collect()
+}
+
+/// Brute force: all distances, sorted (ties by index), bandwidth the `(K+1)`-th distance,
+/// a tricube weight for every sample.
+fn brute_weights(samples: &[Sample], y: &[f64], k: usize) -> (Vec<(usize, f64)>, Vec<f64>) {
+    let mut d: Vec<(f64, usize)> = samples.iter().enumerate().map(|(i, s)| (distance(&s.y, y), i)).collect();
+    d.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let bandwidth = d[k].0;
+    let w_of = |dist: f64| {
+        let u = dist / bandwidth;
+        if u < 1.0 { (1.0 - u.powi(3)).powi(3) } else { 0.0 }
+    };
+    let all = samples.iter().map(|s| w_of(distance(&s.y, y))).collect();
+    (d[..=k].iter().map(|&(dist, i)| (i, w_of(dist))).collect(), all)
+}
+
+/// Brute force: the full weighted normal equations, solved row by row by LU.
+fn brute_theta(dof: usize, samples: &[Sample], w: &[f64], cfg: &RegressionConfig) -> DMatrix<f64> {
+    let (n, p) = (2 * dof, input_dim(dof));
+    let phi = DMatrix::from_fn(samples.len(), p, |i, j| {
+        let s = &samples[i];
+        if j < n {
+            s.y[j]
+        } else if j < n + dof {
+            s.u[j - n]
+        } else {
+            1.0
+        }
+    });
+    let wm = DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(w));
+    let gram = phi.transpose() * &wm * &phi;
+    let mut theta = DMatrix::zeros(n, p);
+    for r in 0..n {
+        let var = if r % 2 == 0 { cfg.qdot_prior_var } else { cfg.prior_var };
+        let mut mu = nalgebra::DVector::zeros(p);
+        if r % 2 == 0 {
+            mu[r + 1] = 1.0;
+        }
+        let target = nalgebra::DVector::from_fn(samples.len(), |i, _| samples[i].ydot[r]);
+        let a = &gram + DMatrix::identity(p, p) / var;
+        let rhs = phi.transpose() * &wm * target + mu / var;
+        theta.row_mut(r).tr_copy_from(&a.lu().solve(&rhs).unwrap());
+    }
+    theta
+}
+
+fn rel_diff(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
+    (a - b).norm() / b.norm().max(1e-300)
+}
+
+#[test]
+fn weighted_regression_matches_brute_force() {
+    for (dof, count, k, seed) in [(2, 600, 25, 1u64), (3, 500, 40, 2), (1, 300, 10, 3)] {
+        let samples = random_samples(dof, count, seed);
+        let cfg = RegressionConfig { neighbours: k, ..Default::default() };
+        let model = WeightedModel::fit(dof, &samples, &cfg).unwrap();
+        let mut rng = Lcg(seed + 100);
+        for _ in 0..5 {
+            let y: Vec<f64> = (0..2 * dof).map(|_| rng.range(-0.9, 0.9)).collect();
+            let (_, w) = brute_weights(&samples, &y, k);
+            let reference = brute_theta(dof, &samples, &w, &cfg);
+            let theta = model.theta_at(&y).unwrap();
+            let err = rel_diff(&theta, &reference);
+            assert!(err < 1e-9, "dof {dof}: relative difference {err}");
+            // And through the engine interface: B = θ's u columns, h = A y + c.
+            let mut lm = LocalModel::<f64>::new(dof);
+            model.local_model(&y, &mut lm);
+            let n = 2 * dof;
+            for i in 0..n {
+                for j in 0..dof {
+                    assert!((lm.b_at(i, j) - reference[(i, n + j)]).abs() < 1e-8 * reference.norm());
+                }
+                let h: f64 = (0..n).map(|c| reference[(i, c)] * y[c]).sum::<f64>() + reference[(i, n + dof)];
+                assert!((lm.h[i] - h).abs() < 1e-8 * reference.norm(), "h[{i}]");
+            }
+        }
+    }
+}
+
+#[test]
+fn neighbours_beyond_the_kth_get_zero_weight() {
+    let (dof, k) = (2, 30);
+    let samples = random_samples(dof, 800, 7);
+    let model = WeightedModel::fit(dof, &samples, &RegressionConfig { neighbours: k, ..Default::default() }).unwrap();
+    let mut rng = Lcg(8);
+    for _ in 0..20 {
+        let y: Vec<f64> = (0..4).map(|_| rng.range(-1.2, 1.2)).collect();
+        let got = model.neighbour_weights(&y);
+        let (expected, all) = brute_weights(&samples, &y, k);
+        assert_eq!(got.len(), k + 1);
+        for (g, e) in got.iter().zip(&expected) {
+            assert_eq!(g.0, e.0);
+            assert!((g.1 - e.1).abs() < 1e-12);
+        }
+        assert!(got[..k].iter().all(|g| g.1 > 0.0));
+        assert_eq!(got[k].1, 0.0);
+        // Exactly K samples carry weight in the brute-force reference as well.
+        assert_eq!(all.iter().filter(|&&w| w > 0.0).count(), k);
+    }
+}
+
+#[test]
+fn qdot_rows_stay_at_the_prior() {
+    // ẏ's q rows are the velocity plus strong noise and a 10 % scale error.
+    let dof = 2;
+    let mut samples = random_samples(dof, 1000, 11);
+    let mut rng = Lcg(12);
+    for s in &mut samples {
+        for i in 0..dof {
+            s.ydot[2 * i] = 1.1 * s.y[2 * i + 1] + 0.3 * rng.normal();
+        }
+    }
+    let max_dev = |cfg: &RegressionConfig| {
+        let model = WeightedModel::fit(dof, &samples, cfg).unwrap();
+        let mut dev = 0.0f64;
+        let mut rng = Lcg(13);
+        for _ in 0..10 {
+            let y: Vec<f64> = (0..4).map(|_| rng.range(-0.8, 0.8)).collect();
+            let theta = model.theta_at(&y).unwrap();
+            for i in 0..dof {
+                for c in 0..theta.ncols() {
+                    let prior = if c == 2 * i + 1 { 1.0 } else { 0.0 };
+                    dev = dev.max((theta[(2 * i, c)] - prior).abs());
+                }
+            }
+        }
+        dev
+    };
+    let tight = max_dev(&RegressionConfig::default());
+    let loose = max_dev(&RegressionConfig { qdot_prior_var: 1e3, ..Default::default() });
+    assert!(tight < 1e-3, "prior rows moved by {tight}");
+    assert!(loose > 1e-2, "without the prior the data would move them ({loose})");
+}
+
+#[test]
+fn absorb_changes_only_neighbourhoods_that_see_new_samples() {
+    let (dof, k) = (2, 20);
+    let old = random_samples(dof, 500, 21);
+    let cfg = RegressionConfig { neighbours: k, ..Default::default() };
+    let mut model = WeightedModel::fit(dof, &old, &cfg).unwrap();
+    let near = [0.9, 0.9, 0.9, 0.9];
+    let far = [-0.9, -0.9, -0.9, -0.9];
+    let (theta_near, theta_far) = (model.theta_at(&near).unwrap(), model.theta_at(&far).unwrap());
+    // New samples clustered at `near` with different dynamics.
+    let mut rng = Lcg(22);
+    let new: Vec<Sample> = (0..60)
+        .map(|_| {
+            let y: Vec<f64> = near.iter().map(|c| c + rng.range(-0.05, 0.05)).collect();
+            let u = vec![rng.range(-2.0, 2.0), rng.range(-2.0, 2.0)];
+            let ydot = vec![y[1], 5.0 * u[0] - 3.0, y[3], -4.0 * u[1] + 2.0];
+            Sample { y, u, ydot }
+        })
+        .collect();
+    model.absorb(&new).unwrap();
+    assert_eq!(model.sample_count(), old.len() + new.len());
+    assert!(model.neighbour_weights(&far).iter().all(|&(i, _)| i < old.len()));
+    assert_eq!(model.theta_at(&far).unwrap(), theta_far, "far neighbourhood unchanged");
+    let after = model.theta_at(&near).unwrap();
+    assert!(model.neighbour_weights(&near).iter().all(|&(i, _)| i >= old.len()));
+    assert!(rel_diff(&after, &theta_near) > 0.1, "near model must follow the new samples");
+    // It is the brute-force answer over all samples.
+    let all: Vec<Sample> = old.iter().chain(&new).cloned().collect();
+    let (_, w) = brute_weights(&all, &near, k);
+    assert!(rel_diff(&after, &brute_theta(dof, &all, &w, &cfg)) < 1e-9);
+    assert_every_sample_stored_once(&model, &all);
+}
+
+fn assert_every_sample_stored_once(model: &WeightedModel, all: &[Sample]) {
+    assert_eq!(model.sample_count(), all.len());
+    for (i, s) in all.iter().enumerate() {
+        let first = model.neighbour_weights(&s.y)[0];
+        assert!(model.theta_at(&s.y).is_some());
+        // Distinct states: the sample itself, at distance 0, weight 1.
+        assert_eq!(first, (i, 1.0), "sample {i}");
+    }
+    let mut seen = vec![0usize; all.len()];
+    for (i, d) in model.within(&all[0].y, 1e3) {
+        seen[i] += 1;
+        assert!(d <= 1e3);
+    }
+    assert!(seen.iter().all(|&c| c == 1), "each index exactly once");
+}
+
+/// Brute force with the module's tie rule: bandwidth = first distance above the K-th.
+fn brute_tie_rule(samples: &[Sample], y: &[f64], k: usize) -> Vec<(usize, f64)> {
+    let mut d: Vec<(f64, usize)> = samples.iter().enumerate().map(|(i, s)| (distance(&s.y, y), i)).collect();
+    d.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let pos = d.iter().position(|c| c.0 > d[k - 1].0).unwrap();
+    d[..=pos].iter().map(|&(dist, i)| (i, tricube(dist, d[pos].0))).collect()
+}
+
+#[test]
+fn repeated_states_and_constant_coordinates_are_handled() {
+    let (dof, k) = (2, 20);
+    let cfg = RegressionConfig { neighbours: k, ..Default::default() };
+    let mut samples = random_samples(dof, 400, 31);
+    // 150 rollouts from the same y0, and 300 states with an exactly constant coordinate
+    // (q̇2 = 0): both defeat kiddo's fixed buckets without the grouping and rotation.
+    let y0 = vec![0.25, 0.0, -0.5, 0.0];
+    let mut rng = Lcg(32);
+    for s in samples.iter_mut().take(150) {
+        s.y = y0.clone();
+    }
+    for s in samples.iter_mut().skip(150) {
+        s.y[3] = 0.0;
+    }
+    for s in samples.iter_mut() {
+        s.u = vec![rng.range(-2.0, 2.0), rng.range(-2.0, 2.0)];
+    }
+    let plain = WeightedModel::fit_unrotated(dof, &samples, &cfg).unwrap();
+    let model = WeightedModel::fit(dof, &samples, &cfg).unwrap();
+    assert!(!plain.overflow.is_empty(), "in the state axes kiddo refuses some states");
+    assert!(model.overflow.is_empty(), "rotated, every group is in the tree");
+    assert_eq!(model.group_head.len(), 251);
+    for m in [&plain, &model] {
+        assert_eq!(m.sample_count(), samples.len());
+        // At y0 every coincident sample (not just K+1 of them) has weight 1.
+        let at = m.neighbour_weights(&y0);
+        assert_eq!(at.iter().filter(|w| w.1 == 1.0).count(), 150);
+        assert_eq!(at, brute_tie_rule(&samples, &y0, k));
+        let mut rng = Lcg(33);
+        for _ in 0..10 {
+            let y: Vec<f64> = (0..4).map(|c| if c == 3 { 0.0 } else { rng.range(-1.0, 1.0) }).collect();
+            assert_eq!(m.neighbour_weights(&y), brute_tie_rule(&samples, &y, k));
+        }
+        let near = [0.26, 0.0, -0.5, 0.0];
+        assert_eq!(m.neighbour_weights(&near), brute_tie_rule(&samples, &near, k));
+        let mut seen = vec![0usize; samples.len()];
+        m.within(&y0, 1e3).into_iter().for_each(|(i, _)| seen[i] += 1);
+        assert!(seen.iter().all(|&c| c == 1));
+        let mut lm = LocalModel::<f32>::new(dof);
+        m.local_model(&[0.25f32, 0.0, -0.5, 0.0], &mut lm);
+        assert!(lm.b_pinv.iter().all(|v| v.is_finite()) && lm.b_pinv.iter().any(|&v| v != 0.0));
+    }
+}
+
+#[test]
+fn fit_errors_and_degenerate_queries() {
+    let samples = random_samples(2, 30, 41);
+    let cfg = RegressionConfig { neighbours: 30, ..Default::default() };
+    assert_eq!(WeightedModel::fit(2, &samples, &cfg).err(), Some(ModelError::TooFewSamples { needed: 31, have: 30 }));
+    let cfg = RegressionConfig { neighbours: 5, ..Default::default() };
+    let mut bad = samples.clone();
+    bad[4].ydot[0] = f64::NAN;
+    assert_eq!(WeightedModel::fit(2, &bad, &cfg).err(), Some(ModelError::NonFiniteSample { index: 4 }));
+    bad[4] = Sample { y: vec![0.0; 3], ..samples[4].clone() };
+    assert_eq!(
+        WeightedModel::fit(2, &bad, &cfg).err(),
+        Some(ModelError::DimensionMismatch { index: 4, got: 3, expected: 4 })
+    );
+    let mut model = WeightedModel::fit(2, &samples, &cfg).unwrap();
+    assert_eq!(model.absorb(&bad), Err(ModelError::DimensionMismatch { index: 4, got: 3, expected: 4 }));
+    assert_eq!(model.sample_count(), 30, "failed absorb adds nothing");
+    let mut lm = LocalModel::<f64>::new(2);
+    model.local_model(&[f64::INFINITY, 0.0, 0.0, 0.0], &mut lm);
+    assert!(lm.b.iter().chain(&lm.b_pinv).chain(&lm.h).all(|&v| v == 0.0));
+    assert!(model.neighbour_weights(&[f64::NAN, 0.0, 0.0, 0.0]).is_empty());
+    // All samples at one state: every weight 1 (infinite bandwidth), still a finite model.
+    let same: Vec<Sample> = samples.iter().map(|s| Sample { y: vec![0.1, 0.2, 0.3, 0.4], ..s.clone() }).collect();
+    let model = WeightedModel::fit(2, &same, &cfg).unwrap();
+    assert!(model.neighbour_weights(&[0.0; 4]).iter().all(|w| w.1 == 1.0));
+    model.local_model(&[0.0, 0.0, 0.0, 0.0], &mut lm);
+    assert!(lm.b_pinv.iter().chain(&lm.h).all(|v| v.is_finite()));
+}
+
+#[test]
+fn weighted_model_is_sync() {
+    fn assert_sync<S: Sync + Send>() {}
+    assert_sync::<WeightedModel>();
+    // Concurrent queries agree with sequential ones.
+    let samples = random_samples(2, 400, 51);
+    let model = WeightedModel::fit(2, &samples, &RegressionConfig { neighbours: 20, ..Default::default() }).unwrap();
+    let ys: Vec<[f64; 4]> = samples.iter().take(64).map(|s| [s.y[0] + 0.01, s.y[1], s.y[2], s.y[3]]).collect();
+    use rayon::prelude::*;
+    let par: Vec<[f64; 4]> = ys
+        .par_iter()
+        .map(|y| {
+            let mut lm = LocalModel::<f64>::new(2);
+            model.local_model(y, &mut lm);
+            [lm.h[0], lm.h[1], lm.b[2], lm.b_pinv[1]]
+        })
+        .collect();
+    for (y, p) in ys.iter().zip(&par) {
+        let mut lm = LocalModel::<f64>::new(2);
+        model.local_model(y, &mut lm);
+        assert_eq!([lm.h[0], lm.h[1], lm.b[2], lm.b_pinv[1]], *p);
+    }
+}
+
+/// Information only: `cargo test --release -- --ignored --nocapture timing`.
+#[test]
+#[ignore]
+fn timing_of_one_weighted_query() {
+    let samples = random_samples(2, 60_000, 61);
+    let t0 = std::time::Instant::now();
+    let model = WeightedModel::fit(2, &samples, &RegressionConfig::default()).unwrap();
+    println!("fit of 60 000 samples: {:?}", t0.elapsed());
+    let mut rng = Lcg(62);
+    let ys: Vec<[f64; 4]> = (0..5000).map(|_| [0; 4].map(|_| rng.range(-1.0, 1.0))).collect();
+    let mut lm = LocalModel::<f64>::new(2);
+    let mut acc = 0.0;
+    let t0 = std::time::Instant::now();
+    for y in &ys {
+        model.local_model(y, &mut lm);
+        acc += lm.h[1];
+    }
+    let per = t0.elapsed() / ys.len() as u32;
+    let t1 = std::time::Instant::now();
+    for y in &ys {
+        acc += model.neighbour_weights(y).len() as f64;
+    }
+    let search = t1.elapsed() / ys.len() as u32;
+    println!("one weighted query (K=100, N=60000, D=2): {per:?} (neighbour search alone {search:?}) [{acc}]");
+}

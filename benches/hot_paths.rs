@@ -6,7 +6,6 @@ use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_ma
 use promp_rollout::config::{Config, ModelKind, SystemKind};
 use promp_rollout::control::law;
 use promp_rollout::eval::{Prepared, Silent, batch_eval};
-use promp_rollout::model::regression::RegressionConfig;
 use promp_rollout::model::{DynamicsModel, LocalModel, Sample, WeightedModel};
 use promp_rollout::system::{Chain, Link, System, rk4};
 use rayon::prelude::*;
@@ -50,6 +49,8 @@ fn rk4_batch(c: &mut Criterion) {
 /// One weighted-regression query (K = 100) on 60 000 and 300 000 stored double-pendulum samples.
 fn weighted_query(c: &mut Criterion) {
     let mut g = c.benchmark_group("weighted_query_k100");
+    let reg = Config::embedded().model.regression();
+    assert_eq!(reg.neighbours, 100, "the benchmark's name says K = 100");
     for stored in [60_000usize, 300_000] {
         let samples: Vec<Sample> = (0..stored)
             .map(|i| {
@@ -58,7 +59,7 @@ fn weighted_query(c: &mut Criterion) {
                 Sample { ydot: vec![y[1], -y[0], y[3], -y[2]], u: vec![(3.1 * t).sin(), (2.3 * t).cos()], y }
             })
             .collect();
-        let model = WeightedModel::fit(2, &samples, &RegressionConfig::default()).expect("enough samples");
+        let model = WeightedModel::fit(2, &samples, &reg).expect("enough samples");
         let mut lm = LocalModel::<f64>::new(2);
         let q = [0.3, 0.9, -0.2, 0.5];
         g.bench_with_input(BenchmarkId::from_parameter(stored), &stored, |b, _| {

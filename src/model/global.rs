@@ -109,7 +109,7 @@ impl<T: Real> DynamicsModel<T> for GlobalModel {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::regression::Lcg;
+    use crate::model::regression::{Lcg, test_config};
     use crate::system::{LinearSystem, System, rk4};
 
     /// Piecewise-constant random controls on the preset linear system, `ẏ` by forward
@@ -157,7 +157,7 @@ mod tests {
 
     #[test]
     fn global_lr_recovers_linear_system() {
-        let cfg = RegressionConfig::default();
+        let cfg = test_config(100);
         let truth = true_theta();
         // The forward difference measures (e^{A dt} − I)/dt ≈ A + A² dt/2: an O(dt) bias of
         // ≈ 0.43·dt relative here (measured: 4.3e-3 for A at dt = 0.01, 8.6e-4 at 2e-3,
@@ -183,7 +183,7 @@ mod tests {
 
     #[test]
     fn absorb_equals_batch_fit() {
-        let cfg = RegressionConfig::default();
+        let cfg = test_config(100);
         let samples = simulate(0.01, 6, 100, 3);
         let batch = GlobalModel::fit(2, &samples, &cfg).unwrap();
         let mut online = GlobalModel::fit(2, &samples[..250], &cfg).unwrap();
@@ -203,7 +203,7 @@ mod tests {
 
     #[test]
     fn global_model_in_f32_and_degenerate_inputs() {
-        let cfg = RegressionConfig::default();
+        let cfg = test_config(100);
         let model = GlobalModel::fit(2, &simulate(0.01, 4, 100, 9), &cfg).unwrap();
         let y = [0.3f64, -0.2, 0.5, 0.1];
         let (mut lm64, mut lm32) = (LocalModel::<f64>::new(2), LocalModel::<f32>::new(2));

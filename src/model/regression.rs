@@ -20,8 +20,10 @@ use crate::scalar::Real;
 use crate::system::{MAX_LINKS, MAX_STATE};
 
 /// Hyper-parameters of the learned models (thesis §3.1.2–§3.1.3).
+///
+/// There is no `Default`: the one source of default values is `configs/default.toml`
+/// (`Config::embedded().model.regression()`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
 pub struct RegressionConfig {
     /// `K`: samples with positive weight in the weighted regression (more only where distances
     /// tie, see [`super::local`]); the bandwidth is the distance to the `(K+1)`-th nearest
@@ -34,12 +36,6 @@ pub struct RegressionConfig {
     /// Relative cut-off of the pseudo-inverse: singular values of `B` at or below
     /// `pinv_rcond · σ_max` are dropped.
     pub pinv_rcond: f64,
-}
-
-impl Default for RegressionConfig {
-    fn default() -> Self {
-        Self { neighbours: 100, qdot_prior_var: 1e-5, prior_var: 1e3, pinv_rcond: 1e-4 }
-    }
 }
 
 impl RegressionConfig {
@@ -310,6 +306,13 @@ pub fn state_to_f64<T: Real>(y: &[T]) -> [f64; MAX_STATE] {
     out
 }
 
+/// Hyper-parameters of the unit tests: `K` as given, `σ² = 1e-5` for the `q̇` rows and `1e3`
+/// for the others, `rcond = 1e-4`.
+#[cfg(test)]
+pub(crate) fn test_config(neighbours: usize) -> RegressionConfig {
+    RegressionConfig { neighbours, qdot_prior_var: 1e-5, prior_var: 1e3, pinv_rcond: 1e-4 }
+}
+
 /// Deterministic test data: Knuth's MMIX LCG, top 53 bits as a uniform in [0, 1).
 #[cfg(test)]
 pub(crate) struct Lcg(pub u64);
@@ -407,7 +410,7 @@ mod tests {
         // θ_r = (σ_r⁻² I + ΦᵀWΦ)⁻¹ (ΦᵀW y_r + σ_r⁻² μ_r), with a tight prior on the q̇ rows.
         let dof = 2;
         let (n, p) = (2 * dof, input_dim(dof));
-        let cfg = RegressionConfig { qdot_prior_var: 1e-2, ..Default::default() };
+        let cfg = RegressionConfig { qdot_prior_var: 1e-2, ..test_config(100) };
         let mut rng = Lcg(5);
         let m = 40;
         let phi = DMatrix::from_fn(m, p, |_, j| if j == p - 1 { 1.0 } else { rng.range(-2.0, 2.0) });
@@ -440,11 +443,11 @@ mod tests {
     fn invalid_prior_is_rejected() {
         let ne = NormalEquations::new(1);
         for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
-            let cfg = RegressionConfig { prior_var: bad, ..Default::default() };
+            let cfg = RegressionConfig { prior_var: bad, ..test_config(100) };
             assert_eq!(ne.solve(&cfg), Err(ModelError::NotPositiveDefinite));
         }
         // No data: θ is the prior mean.
-        let theta = ne.solve(&RegressionConfig::default()).unwrap();
+        let theta = ne.solve(&test_config(100)).unwrap();
         assert_eq!(
             theta.as_slice(),
             DMatrix::from_row_slice(2, 4, &[0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).as_slice()

@@ -1,7 +1,7 @@
 //! Unit tests of the weighted model (split from `local.rs` to keep files short).
 
 use super::*;
-use crate::model::regression::Lcg;
+use crate::model::regression::{Lcg, test_config};
 
 /// Random samples: `y` uniform in `[-1, 1]^{2D}`, `u` uniform in `[-2, 2]^D`, `ẏ` from a
 /// fixed random affine map plus a smooth nonlinearity (so local models differ) and noise.
@@ -78,7 +78,7 @@ fn rel_diff(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
 fn weighted_regression_matches_brute_force() {
     for (dof, count, k, seed) in [(2, 600, 25, 1u64), (3, 500, 40, 2), (1, 300, 10, 3)] {
         let samples = random_samples(dof, count, seed);
-        let cfg = RegressionConfig { neighbours: k, ..Default::default() };
+        let cfg = test_config(k);
         let model = WeightedModel::fit(dof, &samples, &cfg).unwrap();
         let mut rng = Lcg(seed + 100);
         for _ in 0..5 {
@@ -107,7 +107,7 @@ fn weighted_regression_matches_brute_force() {
 fn neighbours_beyond_the_kth_get_zero_weight() {
     let (dof, k) = (2, 30);
     let samples = random_samples(dof, 800, 7);
-    let model = WeightedModel::fit(dof, &samples, &RegressionConfig { neighbours: k, ..Default::default() }).unwrap();
+    let model = WeightedModel::fit(dof, &samples, &test_config(k)).unwrap();
     let mut rng = Lcg(8);
     for _ in 0..20 {
         let y: Vec<f64> = (0..4).map(|_| rng.range(-1.2, 1.2)).collect();
@@ -152,8 +152,8 @@ fn qdot_rows_stay_at_the_prior() {
         }
         dev
     };
-    let tight = max_dev(&RegressionConfig::default());
-    let loose = max_dev(&RegressionConfig { qdot_prior_var: 1e3, ..Default::default() });
+    let tight = max_dev(&test_config(100));
+    let loose = max_dev(&RegressionConfig { qdot_prior_var: 1e3, ..test_config(100) });
     assert!(tight < 1e-3, "prior rows moved by {tight}");
     assert!(loose > 1e-2, "without the prior the data would move them ({loose})");
 }
@@ -162,7 +162,7 @@ fn qdot_rows_stay_at_the_prior() {
 fn absorb_changes_only_neighbourhoods_that_see_new_samples() {
     let (dof, k) = (2, 20);
     let old = random_samples(dof, 500, 21);
-    let cfg = RegressionConfig { neighbours: k, ..Default::default() };
+    let cfg = test_config(k);
     let mut model = WeightedModel::fit(dof, &old, &cfg).unwrap();
     let near = [0.9, 0.9, 0.9, 0.9];
     let far = [-0.9, -0.9, -0.9, -0.9];
@@ -218,7 +218,7 @@ fn brute_tie_rule(samples: &[Sample], y: &[f64], k: usize) -> Vec<(usize, f64)> 
 #[test]
 fn repeated_states_and_constant_coordinates_are_handled() {
     let (dof, k) = (2, 20);
-    let cfg = RegressionConfig { neighbours: k, ..Default::default() };
+    let cfg = test_config(k);
     let mut samples = random_samples(dof, 400, 31);
     // 150 rollouts from the same y0, and 300 states with an exactly constant coordinate
     // (q̇2 = 0): both defeat kiddo's fixed buckets without the grouping and rotation.
@@ -263,9 +263,9 @@ fn repeated_states_and_constant_coordinates_are_handled() {
 #[test]
 fn fit_errors_and_degenerate_queries() {
     let samples = random_samples(2, 30, 41);
-    let cfg = RegressionConfig { neighbours: 30, ..Default::default() };
+    let cfg = test_config(30);
     assert_eq!(WeightedModel::fit(2, &samples, &cfg).err(), Some(ModelError::TooFewSamples { needed: 31, have: 30 }));
-    let cfg = RegressionConfig { neighbours: 5, ..Default::default() };
+    let cfg = test_config(5);
     let mut bad = samples.clone();
     bad[4].ydot[0] = f64::NAN;
     assert_eq!(WeightedModel::fit(2, &bad, &cfg).err(), Some(ModelError::NonFiniteSample { index: 4 }));
@@ -295,7 +295,7 @@ fn weighted_model_is_sync() {
     assert_sync::<WeightedModel>();
     // Concurrent queries agree with sequential ones.
     let samples = random_samples(2, 400, 51);
-    let model = WeightedModel::fit(2, &samples, &RegressionConfig { neighbours: 20, ..Default::default() }).unwrap();
+    let model = WeightedModel::fit(2, &samples, &test_config(20)).unwrap();
     let ys: Vec<[f64; 4]> = samples.iter().take(64).map(|s| [s.y[0] + 0.01, s.y[1], s.y[2], s.y[3]]).collect();
     use rayon::prelude::*;
     let par: Vec<[f64; 4]> = ys
@@ -319,7 +319,7 @@ fn weighted_model_is_sync() {
 fn timing_of_one_weighted_query() {
     let samples = random_samples(2, 60_000, 61);
     let t0 = std::time::Instant::now();
-    let model = WeightedModel::fit(2, &samples, &RegressionConfig::default()).unwrap();
+    let model = WeightedModel::fit(2, &samples, &test_config(100)).unwrap();
     println!("fit of 60 000 samples: {:?}", t0.elapsed());
     let mut rng = Lcg(62);
     let ys: Vec<[f64; 4]> = (0..5000).map(|_| [0; 4].map(|_| rng.range(-1.0, 1.0))).collect();

@@ -6,7 +6,7 @@ use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_ma
 use promp_rollout::config::{Config, ModelKind, SystemKind};
 use promp_rollout::control::law;
 use promp_rollout::eval::{Prepared, Silent, batch_eval};
-use promp_rollout::model::{DynamicsModel, LocalModel, Sample, WeightedModel};
+use promp_rollout::model::{DynamicsModel, LocalModel, Samples, WeightedModel};
 use promp_rollout::system::{Chain, Link, System, rk4};
 use rayon::prelude::*;
 use std::hint::black_box;
@@ -52,13 +52,12 @@ fn weighted_query(c: &mut Criterion) {
     let reg = Config::embedded().model.regression();
     assert_eq!(reg.neighbours, 100, "the benchmark's name says K = 100");
     for stored in [60_000usize, 300_000] {
-        let samples: Vec<Sample> = (0..stored)
-            .map(|i| {
-                let t = i as f64 * 1e-3;
-                let y = vec![t.sin(), t.cos(), (1.3 * t).sin() * 0.5, (0.7 * t).cos()];
-                Sample { ydot: vec![y[1], -y[0], y[3], -y[2]], u: vec![(3.1 * t).sin(), (2.3 * t).cos()], y }
-            })
-            .collect();
+        let mut samples = Samples::with_capacity(2, stored);
+        for i in 0..stored {
+            let t = i as f64 * 1e-3;
+            let y = [t.sin(), t.cos(), (1.3 * t).sin() * 0.5, (0.7 * t).cos()];
+            samples.push(&y, &[(3.1 * t).sin(), (2.3 * t).cos()], &[y[1], -y[0], y[3], -y[2]]);
+        }
         let model = WeightedModel::fit(2, &samples, &reg).expect("enough samples");
         let mut lm = LocalModel::<f64>::new(2);
         let q = [0.3, 0.9, -0.2, 0.5];

@@ -3,7 +3,7 @@
 //! signals are the demonstrations. CSV in and out (DESIGN §6).
 
 use crate::config::JointGains;
-use crate::model::Sample;
+use crate::model::Samples;
 use crate::rng::{Rng, Stream};
 use crate::system::{System, rk4};
 use std::fmt::Write as _;
@@ -160,17 +160,17 @@ impl Demonstrations {
     }
 
     /// Regression samples `(y_k, u_k) → (y_{k+1} − y_k)/dt` of all demonstrations.
-    pub fn samples(&self) -> Vec<Sample> {
+    pub fn samples(&self) -> Samples {
         let dt = self.dt();
-        let mut out = Vec::with_capacity(self.demos.len() * (self.steps() - 1));
+        let mut out = Samples::with_capacity(self.dof, self.demos.len() * (self.steps() - 1));
+        let mut ydot = vec![0.0; 2 * self.dof];
         for demo in &self.demos {
             for k in 0..self.steps() - 1 {
                 let (y0, y1) = (&demo.states[k], &demo.states[k + 1]);
-                out.push(Sample {
-                    y: y0.clone(),
-                    u: demo.controls[k].clone(),
-                    ydot: y0.iter().zip(y1).map(|(a, b)| (b - a) / dt).collect(),
-                });
+                for ((d, a), b) in ydot.iter_mut().zip(y0).zip(y1) {
+                    *d = (b - a) / dt;
+                }
+                out.push(y0, &demo.controls[k], &ydot);
             }
         }
         out
@@ -349,7 +349,14 @@ mod tests {
         let demos = Demonstrations::generate(&sys, &spec, 3, Rng::new(4));
         let back = Demonstrations::parse_csv(&demos.to_csv()).unwrap();
         assert_eq!(back, demos);
-        assert_eq!(back.samples().len(), 3 * 30);
+        let samples = back.samples();
+        assert_eq!((samples.dof(), samples.len()), (2, 3 * 30));
+        let s = samples.get(30 + 4);
+        let demo = &back.demos[1];
+        assert_eq!((s.y, s.u), (&demo.states[4][..], &demo.controls[4][..]));
+        for i in 0..4 {
+            assert_eq!(s.ydot[i], (demo.states[5][i] - demo.states[4][i]) / back.dt());
+        }
     }
 
     #[test]

@@ -5,7 +5,7 @@ use super::{BatchOutput, BatchRequest, Engine, EngineError, RolloutOutcome, Roll
 use crate::config::LawKind;
 use crate::control::{TimeTerms, clip, law, pd};
 use crate::metrics::{CHUNK, ChunkAccum, Moments, StatSums};
-use crate::model::{DynamicsModel, LocalModel, Model, Sample};
+use crate::model::{DynamicsModel, LocalModel, Model, Samples};
 use crate::rng::Stream;
 use crate::scalar::Real;
 use crate::system::{MAX_LINKS, MAX_STATE, rk4};
@@ -50,7 +50,7 @@ where
         &mut self,
         r: usize,
         mut traj: Option<&mut Trajectory>,
-        mut samples: Option<&mut Vec<Sample>>,
+        mut samples: Option<&mut Samples>,
     ) -> RolloutOutcome {
         let s = self.setup;
         let terms = self.terms;
@@ -167,7 +167,7 @@ where
                 }
                 if let Some(out) = samples.as_deref_mut() {
                     if ydot[..n].iter().chain(&uf[..d]).all(|v| v.is_finite()) {
-                        out.push(Sample { y: yp[..n].to_vec(), u: uf[..d].to_vec(), ydot: ydot[..n].to_vec() });
+                        out.push(&yp[..n], &uf[..d], &ydot[..n]);
                     }
                 }
             }
@@ -252,7 +252,7 @@ where
                 let lo = first.max(c * CHUNK);
                 let hi = end.min((c + 1) * CHUNK);
                 let mut worker = Worker { setup, terms, model, deviations: vec![0.0; steps * d] };
-                let mut out = BatchOutput::default();
+                let mut out = BatchOutput { samples: Samples::new(d), ..Default::default() };
                 for r in lo..hi {
                     let mut traj = (r < req.record_below).then(|| Trajectory {
                         rollout: r,
@@ -275,7 +275,7 @@ where
         let mut merged = BatchOutput::default();
         for p in parts {
             merged.trajectories.extend(p.trajectories);
-            merged.samples.extend(p.samples);
+            merged.samples.append(&p.samples);
             merged.outcomes.extend(p.outcomes);
         }
         Ok(merged)

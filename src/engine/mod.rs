@@ -13,7 +13,7 @@ pub use gpu::GpuEngine;
 
 use crate::control::{ControlSettings, TimeTerms};
 use crate::metrics::{Moments, StatSums};
-use crate::model::{Model, Sample};
+use crate::model::{Model, Samples};
 use crate::rng::Rng;
 use crate::system::System;
 
@@ -80,7 +80,7 @@ pub struct RolloutOutcome {
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct BatchOutput {
     pub trajectories: Vec<Trajectory>,
-    pub samples: Vec<Sample>,
+    pub samples: Samples,
     pub outcomes: Vec<RolloutOutcome>,
 }
 

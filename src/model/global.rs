@@ -11,7 +11,7 @@ use super::regression::{
     NormalEquations, RegressionConfig, check_dof, check_samples, convert_local_model, fill_input_and_drift, input_dim,
     regression_input, robust_pinv, state_is_finite, state_to_f64,
 };
-use super::{DynamicsModel, LocalModel, ModelError, Sample};
+use super::{DynamicsModel, LocalModel, ModelError, Samples};
 use crate::scalar::Real;
 use crate::system::MAX_STATE;
 
@@ -29,13 +29,14 @@ pub struct GlobalModel {
 }
 
 impl GlobalModel {
-    /// Fits `θ` to `samples` (each `y`, `ẏ` of length `2D`, `u` of length `D`).
+    /// Fits `θ` to `samples` (of `D = dof`).
     ///
     /// An empty `samples` is allowed: `θ` is then the prior mean (`q̇` rows `e_{q̇_i}`, the rest
     /// 0), so `B = 0`, `B⁺ = 0`. Errors: `dof` outside `1..=MAX_LINKS` (see
-    /// [`check_dof`]), `DimensionMismatch`/`NonFiniteSample` with the index in `samples`,
-    /// `NotPositiveDefinite` for a prior variance that is not finite and `> 0`.
-    pub fn fit(dof: usize, samples: &[Sample], cfg: &RegressionConfig) -> Result<Self, ModelError> {
+    /// [`check_dof`]), `DimensionMismatch` when `samples.dof() != dof`, `NonFiniteSample` with
+    /// the index in `samples`, `NotPositiveDefinite` for a prior variance that is not finite
+    /// and `> 0`.
+    pub fn fit(dof: usize, samples: &Samples, cfg: &RegressionConfig) -> Result<Self, ModelError> {
         check_dof(dof)?;
         cfg.validate()?;
         let stats = NormalEquations::new(dof);
@@ -48,16 +49,16 @@ impl GlobalModel {
 
     /// Adds samples and refits `θ`, `B⁺`. All-or-nothing: on error the model is unchanged
     /// (error indices refer to positions in `samples`).
-    pub fn absorb(&mut self, samples: &[Sample]) -> Result<(), ModelError> {
+    pub fn absorb(&mut self, samples: &Samples) -> Result<(), ModelError> {
         if samples.is_empty() {
             return Ok(());
         }
         check_samples(self.dof, samples)?;
         let mut stats = self.stats.clone();
         let mut x = vec![0.0; input_dim(self.dof)];
-        for s in samples {
-            regression_input(&s.y, &s.u, &mut x);
-            stats.add(&x, &s.ydot, 1.0);
+        for s in samples.iter() {
+            regression_input(s.y, s.u, &mut x);
+            stats.add(&x, s.ydot, 1.0);
         }
         self.theta = stats.solve(&self.cfg)?;
         self.stats = stats;
@@ -114,18 +115,18 @@ mod tests {
 
     /// Piecewise-constant random controls on the preset linear system, `ẏ` by forward
     /// differences over one control step `dt`.
-    fn simulate(dt: f64, trajectories: usize, steps: usize, seed: u64) -> Vec<Sample> {
+    fn simulate(dt: f64, trajectories: usize, steps: usize, seed: u64) -> Samples {
         let sys = System::Linear(LinearSystem::preset());
         let mut rng = Lcg(seed);
-        let mut samples = Vec::new();
+        let mut samples = Samples::new(2);
         for _ in 0..trajectories {
             let mut y: Vec<f64> = (0..4).map(|_| rng.range(-1.0, 1.0)).collect();
             for _ in 0..steps {
                 let u: Vec<f64> = (0..2).map(|_| rng.range(-3.0, 3.0)).collect();
                 let mut next = y.clone();
                 rk4(&sys, &mut next, &u, dt, 10);
-                let ydot = next.iter().zip(&y).map(|(a, b)| (a - b) / dt).collect();
-                samples.push(Sample { y: y.clone(), u, ydot });
+                let ydot: Vec<f64> = next.iter().zip(&y).map(|(a, b)| (a - b) / dt).collect();
+                samples.push(&y, &u, &ydot);
                 y = next;
             }
         }
@@ -186,17 +187,21 @@ mod tests {
         let cfg = test_config(100);
         let samples = simulate(0.01, 6, 100, 3);
         let batch = GlobalModel::fit(2, &samples, &cfg).unwrap();
-        let mut online = GlobalModel::fit(2, &samples[..250], &cfg).unwrap();
-        online.absorb(&samples[250..400]).unwrap();
-        online.absorb(&samples[400..]).unwrap();
+        let mut online = GlobalModel::fit(2, &samples.slice(0..250), &cfg).unwrap();
+        online.absorb(&samples.slice(250..400)).unwrap();
+        online.absorb(&samples.slice(400..samples.len())).unwrap();
         assert_eq!(online.sample_count(), samples.len());
         let diff = (batch.theta() - online.theta()).abs().max();
         assert!(diff < 1e-9 * batch.theta().abs().max(), "{diff}");
         // A failing absorb leaves the model as it was.
         let before = online.theta().clone();
-        let mut bad = samples[..3].to_vec();
-        bad[2].u[1] = f64::INFINITY;
+        let mut bad = samples.slice(0..3);
+        bad.get_mut(2).1[1] = f64::INFINITY;
         assert_eq!(online.absorb(&bad), Err(ModelError::NonFiniteSample { index: 2 }));
+        assert_eq!(online.absorb(&simulate(0.01, 1, 2, 4).slice(0..0)), Ok(()));
+        let mut other_dof = Samples::new(1);
+        other_dof.push(&[0.0; 2], &[0.0], &[0.0; 2]);
+        assert_eq!(online.absorb(&other_dof), Err(ModelError::DimensionMismatch { got: 1, expected: 2 }));
         assert_eq!(online.theta(), &before);
         assert_eq!(online.sample_count(), samples.len());
     }
@@ -218,10 +223,10 @@ mod tests {
         model.local_model(&[f64::NAN, 0.0, 0.0, 0.0], &mut lm64);
         assert!(lm64.b.iter().chain(&lm64.b_pinv).chain(&lm64.h).all(|&v| v == 0.0));
         // No samples: the prior mean, B = 0 so B⁺ = 0.
-        let empty = GlobalModel::fit(2, &[], &cfg).unwrap();
+        let empty = GlobalModel::fit(2, &Samples::new(2), &cfg).unwrap();
         empty.local_model(&y, &mut lm64);
         assert!(lm64.b_pinv.iter().all(|&v| v == 0.0));
         assert_eq!(lm64.h[..4], [y[1], 0.0, y[3], 0.0]);
-        assert!(GlobalModel::fit(0, &[], &cfg).is_err());
+        assert!(GlobalModel::fit(0, &Samples::new(0), &cfg).is_err());
     }
 }

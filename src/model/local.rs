@@ -35,7 +35,7 @@ use super::regression::{
     NormalEquations, RegressionConfig, check_dof, check_samples, convert_local_model, fill_local_model, input_dim,
     regression_input, state_is_finite, state_to_f64,
 };
-use super::{DynamicsModel, LocalModel, ModelError, Sample};
+use super::{DynamicsModel, LocalModel, ModelError, SampleRef, Samples};
 use crate::scalar::Real;
 use crate::system::{MAX_LINKS, MAX_STATE};
 use tree::{StateTree, tree_rotation};
@@ -75,9 +75,9 @@ impl WeightedModel {
     /// Stores `samples` in the tree. `cfg.neighbours = 0` is treated as 1.
     ///
     /// Errors: `dof` outside `1..=MAX_LINKS` (see [`check_dof`]); `NotPositiveDefinite` for
-    /// an invalid prior; `TooFewSamples { needed: K + 1, have }`; `DimensionMismatch` /
-    /// `NonFiniteSample` with the index in `samples`.
-    pub fn fit(dof: usize, samples: &[Sample], cfg: &RegressionConfig) -> Result<Self, ModelError> {
+    /// an invalid prior; `TooFewSamples { needed: K + 1, have }`; `DimensionMismatch` when
+    /// `samples.dof() != dof`; `NonFiniteSample` with the index in `samples`.
+    pub fn fit(dof: usize, samples: &Samples, cfg: &RegressionConfig) -> Result<Self, ModelError> {
         check_dof(dof)?;
         cfg.validate()?;
         let needed = cfg.neighbours.max(1) + 1;
@@ -96,11 +96,7 @@ impl WeightedModel {
             group_of_state: HashMap::new(),
             rotation: tree_rotation(n),
             // check_dof guarantees n ∈ {2, 4, …, 16}, all of which have a variant.
-            tree: StateTree::empty(n).ok_or(ModelError::DimensionMismatch {
-                index: 0,
-                got: dof,
-                expected: MAX_LINKS,
-            })?,
+            tree: StateTree::empty(n).ok_or(ModelError::UnsupportedDof { dof, max: MAX_LINKS })?,
             overflow: Vec::new(),
         };
         // Every group is new here; all are inserted by the bulk build below.
@@ -123,23 +119,24 @@ impl WeightedModel {
 
     /// Test hook: the same model with the tree in the state's own axes (no rotation).
     #[cfg(test)]
-    fn fit_unrotated(dof: usize, samples: &[Sample], cfg: &RegressionConfig) -> Result<Self, ModelError> {
-        let mut m = Self::fit(dof, &samples[..cfg.neighbours.max(1) + 1], cfg)?;
+    fn fit_unrotated(dof: usize, samples: &Samples, cfg: &RegressionConfig) -> Result<Self, ModelError> {
+        let first = cfg.neighbours.max(1) + 1;
+        let mut m = Self::fit(dof, &samples.slice(0..first), cfg)?;
         let n = 2 * dof;
         m.rotation = [0.0; MAX_STATE * MAX_STATE];
         (0..n).for_each(|i| m.rotation[i * n + i] = 1.0);
         m.tree = StateTree::empty(n).expect("supported dimension");
         m.overflow.clear();
         (0..m.group_head.len()).for_each(|g| m.insert_group(g));
-        m.absorb(&samples[cfg.neighbours.max(1) + 1..])?;
+        m.absorb(&samples.slice(first..samples.len()))?;
         Ok(m)
     }
 
     /// Inserts samples into the existing tree (no rebuild). All-or-nothing: on error nothing
     /// is added (error indices refer to positions in `samples`).
-    pub fn absorb(&mut self, samples: &[Sample]) -> Result<(), ModelError> {
+    pub fn absorb(&mut self, samples: &Samples) -> Result<(), ModelError> {
         check_samples(self.dof, samples)?;
-        for s in samples {
+        for s in samples.iter() {
             if let Some(g) = self.push_sample(s) {
                 self.insert_group(g);
             }
@@ -203,16 +200,16 @@ impl WeightedModel {
     }
 
     /// Appends a (checked) sample; returns its group id if it opened a new group.
-    fn push_sample(&mut self, s: &Sample) -> Option<usize> {
+    fn push_sample(&mut self, s: SampleRef<'_>) -> Option<usize> {
         let index = self.next_in_group.len();
         let p = input_dim(self.dof);
         let start = self.xs.len();
         self.xs.resize(start + p, 0.0);
-        regression_input(&s.y, &s.u, &mut self.xs[start..]);
-        self.ydots.extend_from_slice(&s.ydot);
-        let key = state_key(&s.y);
+        regression_input(s.y, s.u, &mut self.xs[start..]);
+        self.ydots.extend_from_slice(s.ydot);
+        let key = state_key(s.y);
         if let Some(&g) = self.group_of_state.get(&key)
-            && same_state(self.state(self.group_head[g]), &s.y)
+            && same_state(self.state(self.group_head[g]), s.y)
         {
             self.next_in_group.push(self.group_head[g]);
             self.group_head[g] = index;

@@ -8,10 +8,12 @@ pub mod analytic;
 pub mod global;
 pub mod local;
 pub mod regression;
+pub mod samples;
 
 pub use analytic::AnalyticModel;
 pub use global::GlobalModel;
 pub use local::WeightedModel;
+pub use samples::{SampleRef, Samples};
 
 use crate::scalar::Real;
 use crate::system::{MAX_LINKS, MAX_STATE};
@@ -72,18 +74,6 @@ impl<T: Real> LocalModel<T> {
     }
 }
 
-/// One observed transition, the unit a learner absorbs (thesis §3.1.1):
-/// input `x = [y; u; 1]` and target `ẏ = (y_{k+1} − y_k) / dt`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Sample {
-    /// State `y_k` (2D).
-    pub y: Vec<f64>,
-    /// Applied control `u_k` (D).
-    pub u: Vec<f64>,
-    /// Finite-difference state derivative `(y_{k+1} − y_k) / dt` (2D).
-    pub ydot: Vec<f64>,
-}
-
 /// Errors of model learning.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ModelError {
@@ -93,8 +83,10 @@ pub enum ModelError {
     TooFewSamples { needed: usize, have: usize },
     #[error("sample {index} is not finite")]
     NonFiniteSample { index: usize },
-    #[error("sample {index} has dimension {got}, expected {expected}")]
-    DimensionMismatch { index: usize, got: usize, expected: usize },
+    #[error("the samples have D = {got} degrees of freedom, the model {expected}")]
+    DimensionMismatch { got: usize, expected: usize },
+    #[error("D = {dof} degrees of freedom is outside the supported 1..={max}")]
+    UnsupportedDof { dof: usize, max: usize },
     #[error("the regression's normal equations are not positive definite (prior precision must be > 0)")]
     NotPositiveDefinite,
 }
@@ -115,7 +107,7 @@ pub enum Model {
 
 impl Model {
     /// Adds observed transitions (online learning). The analytic model ignores them.
-    pub fn absorb(&mut self, samples: &[Sample]) -> Result<(), ModelError> {
+    pub fn absorb(&mut self, samples: &Samples) -> Result<(), ModelError> {
         match self {
             Model::Analytic(_) => Ok(()),
             Model::Global(m) => m.absorb(samples),

@@ -15,7 +15,7 @@
 use nalgebra::{Cholesky, DMatrix, SVD};
 use serde::{Deserialize, Serialize};
 
-use super::{LocalModel, ModelError, Sample};
+use super::{LocalModel, ModelError, Samples};
 use crate::scalar::Real;
 use crate::system::{MAX_LINKS, MAX_STATE};
 
@@ -53,32 +53,28 @@ pub fn input_dim(dof: usize) -> usize {
     3 * dof + 1
 }
 
-/// `dof` must lie in `1..=MAX_LINKS` (the fixed capacity of [`LocalModel`]).
-///
-/// `ModelError` has no variant for this, so it is reported as
-/// `DimensionMismatch { index: 0, got: dof, expected: MAX_LINKS }`.
+/// `dof` must lie in `1..=MAX_LINKS` (the fixed capacity of [`LocalModel`]), else
+/// `UnsupportedDof`.
 pub fn check_dof(dof: usize) -> Result<(), ModelError> {
-    if (1..=MAX_LINKS).contains(&dof) {
-        Ok(())
-    } else {
-        Err(ModelError::DimensionMismatch { index: 0, got: dof, expected: MAX_LINKS })
-    }
+    if (1..=MAX_LINKS).contains(&dof) { Ok(()) } else { Err(ModelError::UnsupportedDof { dof, max: MAX_LINKS }) }
 }
 
 /// Checks every sample before any is used, so a failing `fit`/`absorb` changes nothing.
 ///
-/// `index` in the error is the position in `samples`. A sample counts as non-finite also when
-/// its squared norm overflows, because its outer product would poison `ΦᵀWΦ`.
-pub fn check_samples(dof: usize, samples: &[Sample]) -> Result<(), ModelError> {
-    let n = 2 * dof;
+/// A non-empty buffer must have `samples.dof() == dof` (else `DimensionMismatch`); an empty
+/// one is accepted whatever its `D`. `index` in `NonFiniteSample` is the position in
+/// `samples`. A sample counts as non-finite also when its squared norm overflows, because its
+/// outer product would poison `ΦᵀWΦ`.
+pub fn check_samples(dof: usize, samples: &Samples) -> Result<(), ModelError> {
+    if samples.is_empty() {
+        return Ok(());
+    }
+    if samples.dof() != dof {
+        return Err(ModelError::DimensionMismatch { got: samples.dof(), expected: dof });
+    }
     for (index, s) in samples.iter().enumerate() {
-        for (got, expected) in [(s.y.len(), n), (s.u.len(), dof), (s.ydot.len(), n)] {
-            if got != expected {
-                return Err(ModelError::DimensionMismatch { index, got, expected });
-            }
-        }
         let sq = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>();
-        if !(sq(&s.y) + sq(&s.u)).is_finite() || !sq(&s.ydot).is_finite() {
+        if !(sq(s.y) + sq(s.u)).is_finite() || !sq(s.ydot).is_finite() {
             return Err(ModelError::NonFiniteSample { index });
         }
     }
@@ -456,21 +452,23 @@ mod tests {
 
     #[test]
     fn sample_checks_report_the_offending_index() {
-        let good = Sample { y: vec![0.0, 1.0], u: vec![0.5], ydot: vec![1.0, 0.0] };
-        let mut short = good.clone();
-        short.u.clear();
-        let mut nan = good.clone();
-        nan.ydot[1] = f64::NAN;
-        let mut huge = good.clone();
-        huge.y[0] = 1e200;
-        assert_eq!(check_samples(1, &[good.clone(), good.clone()]), Ok(()));
-        assert_eq!(
-            check_samples(1, &[good.clone(), short]),
-            Err(ModelError::DimensionMismatch { index: 1, got: 0, expected: 1 })
-        );
-        assert_eq!(check_samples(1, &[nan, good.clone()]), Err(ModelError::NonFiniteSample { index: 0 }));
-        assert_eq!(check_samples(1, &[good, huge]), Err(ModelError::NonFiniteSample { index: 1 }));
-        assert!(check_dof(0).is_err() && check_dof(MAX_LINKS + 1).is_err() && check_dof(MAX_LINKS).is_ok());
+        let buffer = |rows: &[[f64; 5]]| {
+            let mut s = Samples::new(1);
+            rows.iter().for_each(|r| s.push(&r[..2], &r[2..3], &r[3..]));
+            s
+        };
+        let good = [0.0, 1.0, 0.5, 1.0, 0.0];
+        let mut nan = good;
+        nan[4] = f64::NAN;
+        let mut huge = good;
+        huge[0] = 1e200;
+        assert_eq!(check_samples(1, &buffer(&[good, good])), Ok(()));
+        assert_eq!(check_samples(2, &buffer(&[good])), Err(ModelError::DimensionMismatch { got: 1, expected: 2 }));
+        assert_eq!(check_samples(2, &Samples::new(1)), Ok(()), "an empty buffer has nothing to mismatch");
+        assert_eq!(check_samples(1, &buffer(&[nan, good])), Err(ModelError::NonFiniteSample { index: 0 }));
+        assert_eq!(check_samples(1, &buffer(&[good, huge])), Err(ModelError::NonFiniteSample { index: 1 }));
+        assert_eq!(check_dof(0), Err(ModelError::UnsupportedDof { dof: 0, max: MAX_LINKS }));
+        assert!(check_dof(MAX_LINKS + 1).is_err() && check_dof(MAX_LINKS).is_ok());
     }
 
     #[test]

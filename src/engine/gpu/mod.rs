@@ -37,7 +37,7 @@ use super::{BatchOutput, BatchRequest, Engine, EngineError, RolloutOutcome, Roll
 use crate::config::LawKind;
 use crate::control::{TimeTerms, law};
 use crate::metrics::{ChunkAccum, Moments, StatSums};
-use crate::model::{AnalyticModel, DynamicsModel, LocalModel, Model, Sample};
+use crate::model::{AnalyticModel, DynamicsModel, LocalModel, Model, Samples};
 use crate::system::{MAX_STATE, System};
 use buffers::{ALIVE, STEPS_PER_DISPATCH, WG};
 use device::GpuContext;
@@ -132,7 +132,7 @@ struct GroupOut {
     /// Per step: Σ (q − μ) (D), then Σ (q − μ)² (D), f64 over workgroups in order.
     sums: Vec<f64>,
     traj: Vec<f32>,
-    samples: Vec<Vec<Sample>>,
+    samples: Vec<Samples>,
     pred: Vec<StatSums>,
 }
 
@@ -356,7 +356,7 @@ impl GpuEngine {
             )?;
             Ok((buffers::as_f32(&got[0]), buffers::as_u32(&got[1])))
         };
-        let mut samples = vec![Vec::new(); if collect { count } else { 0 }];
+        let mut samples = vec![Samples::new(d); if collect { count } else { 0 }];
         let mut pred = vec![StatSums::default(); count];
         let (roll, status);
         if !host {
@@ -399,32 +399,34 @@ impl GpuEngine {
                 check_complete(&next_status, k + 1)?;
                 if controlled && (collect || setup.measure_prediction) {
                     let dt = t.dt;
-                    let work: Vec<(usize, Option<Sample>, StatSums)> =
-                        (0..count)
-                            .into_par_iter()
-                            .filter(|&s| cur_status[2 * s] == ALIVE && next_status[2 * s] > k as u32)
-                            .map(|s| {
-                                let yp: Vec<f64> = cur_roll[s * rs..s * rs + n].iter().map(|&v| v as f64).collect();
-                                let yn = &next_roll[s * rs..s * rs + n];
-                                let uf: Vec<f64> = next_roll[s * rs + 2 * n + d..s * rs + 2 * n + 2 * d]
-                                    .iter()
-                                    .map(|&v| v as f64)
-                                    .collect();
-                                let ydot: Vec<f64> = (0..n).map(|i| (yn[i] as f64 - yp[i]) / dt).collect();
-                                let mut st = StatSums::default();
-                                if setup.measure_prediction {
-                                    let yq: Vec<f64> = locals[s].1[..n].iter().map(|&v| v as f64).collect();
-                                    prediction_errors(setup, &locals[s].0, &yq, &uf, &ydot, &mut st);
-                                }
-                                let sample = (collect && ydot.iter().chain(&uf).all(|v| v.is_finite()))
-                                    .then(|| Sample { y: yp, u: uf, ydot });
-                                (s, sample, st)
-                            })
-                            .collect();
+                    let work: Vec<(usize, Option<Samples>, StatSums)> = (0..count)
+                        .into_par_iter()
+                        .filter(|&s| cur_status[2 * s] == ALIVE && next_status[2 * s] > k as u32)
+                        .map(|s| {
+                            let yp: Vec<f64> = cur_roll[s * rs..s * rs + n].iter().map(|&v| v as f64).collect();
+                            let yn = &next_roll[s * rs..s * rs + n];
+                            let uf: Vec<f64> = next_roll[s * rs + 2 * n + d..s * rs + 2 * n + 2 * d]
+                                .iter()
+                                .map(|&v| v as f64)
+                                .collect();
+                            let ydot: Vec<f64> = (0..n).map(|i| (yn[i] as f64 - yp[i]) / dt).collect();
+                            let mut st = StatSums::default();
+                            if setup.measure_prediction {
+                                let yq: Vec<f64> = locals[s].1[..n].iter().map(|&v| v as f64).collect();
+                                prediction_errors(setup, &locals[s].0, &yq, &uf, &ydot, &mut st);
+                            }
+                            let sample = (collect && ydot.iter().chain(&uf).all(|v| v.is_finite())).then(|| {
+                                let mut one = Samples::with_capacity(d, 1);
+                                one.push(&yp, &uf, &ydot);
+                                one
+                            });
+                            (s, sample, st)
+                        })
+                        .collect();
                     for (s, sample, st) in work {
                         pred[s].add(&st);
                         if let Some(x) = sample {
-                            samples[s].push(x);
+                            samples[s].append(&x);
                         }
                     }
                 }
@@ -552,7 +554,7 @@ impl Engine for GpuEngine {
                 }
             }
             for s in g.samples {
-                out.samples.extend(s);
+                out.samples.append(&s);
             }
             progress(size as u64);
             start += size;

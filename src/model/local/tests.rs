@@ -5,46 +5,46 @@ use crate::model::regression::{Lcg, test_config};
 
 /// Random samples: `y` uniform in `[-1, 1]^{2D}`, `u` uniform in `[-2, 2]^D`, `ẏ` from a
 /// fixed random affine map plus a smooth nonlinearity (so local models differ) and noise.
-fn random_samples(dof: usize, count: usize, seed: u64) -> Vec<Sample> {
+fn random_samples(dof: usize, count: usize, seed: u64) -> Samples {
     let n = 2 * dof;
     let mut rng = Lcg(seed);
     let theta: Vec<f64> = (0..n * input_dim(dof)).map(|_| rng.range(-1.0, 1.0)).collect();
-    (0..count)
-        .map(|_| {
-            let y: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
-            let u: Vec<f64> = (0..dof).map(|_| rng.range(-2.0, 2.0)).collect();
-            let mut x = vec![0.0; input_dim(dof)];
-            regression_input(&y, &u, &mut x);
-            let ydot = (0..n)
-                .map(|r| {
-                    let lin: f64 = (0..x.len()).map(|k| theta[r * x.len() + k] * x[k]).sum();
-                    lin + (3.0 * y[0]).sin() * u[0] + 0.05 * rng.normal()
-                })
-                .collect();
-            Sample { y, u, ydot }
-        })
-        .collect()
+    let mut samples = Samples::with_capacity(dof, count);
+    for _ in 0..count {
+        let y: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
+        let u: Vec<f64> = (0..dof).map(|_| rng.range(-2.0, 2.0)).collect();
+        let mut x = vec![0.0; input_dim(dof)];
+        regression_input(&y, &u, &mut x);
+        let ydot: Vec<f64> = (0..n)
+            .map(|r| {
+                let lin: f64 = (0..x.len()).map(|k| theta[r * x.len() + k] * x[k]).sum();
+                lin + (3.0 * y[0]).sin() * u[0] + 0.05 * rng.normal()
+            })
+            .collect();
+        samples.push(&y, &u, &ydot);
+    }
+    samples
 }
 
 /// Brute force: all distances, sorted (ties by index), bandwidth the `(K+1)`-th distance,
 /// a tricube weight for every sample.
-fn brute_weights(samples: &[Sample], y: &[f64], k: usize) -> (Vec<(usize, f64)>, Vec<f64>) {
-    let mut d: Vec<(f64, usize)> = samples.iter().enumerate().map(|(i, s)| (distance(&s.y, y), i)).collect();
+fn brute_weights(samples: &Samples, y: &[f64], k: usize) -> (Vec<(usize, f64)>, Vec<f64>) {
+    let mut d: Vec<(f64, usize)> = samples.iter().enumerate().map(|(i, s)| (distance(s.y, y), i)).collect();
     d.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let bandwidth = d[k].0;
     let w_of = |dist: f64| {
         let u = dist / bandwidth;
         if u < 1.0 { (1.0 - u.powi(3)).powi(3) } else { 0.0 }
     };
-    let all = samples.iter().map(|s| w_of(distance(&s.y, y))).collect();
+    let all = samples.iter().map(|s| w_of(distance(s.y, y))).collect();
     (d[..=k].iter().map(|&(dist, i)| (i, w_of(dist))).collect(), all)
 }
 
 /// Brute force: the full weighted normal equations, solved row by row by LU.
-fn brute_theta(dof: usize, samples: &[Sample], w: &[f64], cfg: &RegressionConfig) -> DMatrix<f64> {
+fn brute_theta(dof: usize, samples: &Samples, w: &[f64], cfg: &RegressionConfig) -> DMatrix<f64> {
     let (n, p) = (2 * dof, input_dim(dof));
     let phi = DMatrix::from_fn(samples.len(), p, |i, j| {
-        let s = &samples[i];
+        let s = samples.get(i);
         if j < n {
             s.y[j]
         } else if j < n + dof {
@@ -62,7 +62,7 @@ fn brute_theta(dof: usize, samples: &[Sample], w: &[f64], cfg: &RegressionConfig
         if r % 2 == 0 {
             mu[r + 1] = 1.0;
         }
-        let target = nalgebra::DVector::from_fn(samples.len(), |i, _| samples[i].ydot[r]);
+        let target = nalgebra::DVector::from_fn(samples.len(), |i, _| samples.get(i).ydot[r]);
         let a = &gram + DMatrix::identity(p, p) / var;
         let rhs = phi.transpose() * &wm * target + mu / var;
         theta.row_mut(r).tr_copy_from(&a.lu().solve(&rhs).unwrap());
@@ -131,9 +131,10 @@ fn qdot_rows_stay_at_the_prior() {
     let dof = 2;
     let mut samples = random_samples(dof, 1000, 11);
     let mut rng = Lcg(12);
-    for s in &mut samples {
+    for j in 0..samples.len() {
+        let (y, _, ydot) = samples.get_mut(j);
         for i in 0..dof {
-            s.ydot[2 * i] = 1.1 * s.y[2 * i + 1] + 0.3 * rng.normal();
+            ydot[2 * i] = 1.1 * y[2 * i + 1] + 0.3 * rng.normal();
         }
     }
     let max_dev = |cfg: &RegressionConfig| {
@@ -169,14 +170,12 @@ fn absorb_changes_only_neighbourhoods_that_see_new_samples() {
     let (theta_near, theta_far) = (model.theta_at(&near).unwrap(), model.theta_at(&far).unwrap());
     // New samples clustered at `near` with different dynamics.
     let mut rng = Lcg(22);
-    let new: Vec<Sample> = (0..60)
-        .map(|_| {
-            let y: Vec<f64> = near.iter().map(|c| c + rng.range(-0.05, 0.05)).collect();
-            let u = vec![rng.range(-2.0, 2.0), rng.range(-2.0, 2.0)];
-            let ydot = vec![y[1], 5.0 * u[0] - 3.0, y[3], -4.0 * u[1] + 2.0];
-            Sample { y, u, ydot }
-        })
-        .collect();
+    let mut new = Samples::new(dof);
+    for _ in 0..60 {
+        let y: Vec<f64> = near.iter().map(|c| c + rng.range(-0.05, 0.05)).collect();
+        let u = [rng.range(-2.0, 2.0), rng.range(-2.0, 2.0)];
+        new.push(&y, &u, &[y[1], 5.0 * u[0] - 3.0, y[3], -4.0 * u[1] + 2.0]);
+    }
     model.absorb(&new).unwrap();
     assert_eq!(model.sample_count(), old.len() + new.len());
     assert!(model.neighbour_weights(&far).iter().all(|&(i, _)| i < old.len()));
@@ -185,22 +184,23 @@ fn absorb_changes_only_neighbourhoods_that_see_new_samples() {
     assert!(model.neighbour_weights(&near).iter().all(|&(i, _)| i >= old.len()));
     assert!(rel_diff(&after, &theta_near) > 0.1, "near model must follow the new samples");
     // It is the brute-force answer over all samples.
-    let all: Vec<Sample> = old.iter().chain(&new).cloned().collect();
+    let mut all = old.clone();
+    all.append(&new);
     let (_, w) = brute_weights(&all, &near, k);
     assert!(rel_diff(&after, &brute_theta(dof, &all, &w, &cfg)) < 1e-9);
     assert_every_sample_stored_once(&model, &all);
 }
 
-fn assert_every_sample_stored_once(model: &WeightedModel, all: &[Sample]) {
+fn assert_every_sample_stored_once(model: &WeightedModel, all: &Samples) {
     assert_eq!(model.sample_count(), all.len());
     for (i, s) in all.iter().enumerate() {
-        let first = model.neighbour_weights(&s.y)[0];
-        assert!(model.theta_at(&s.y).is_some());
+        let first = model.neighbour_weights(s.y)[0];
+        assert!(model.theta_at(s.y).is_some());
         // Distinct states: the sample itself, at distance 0, weight 1.
         assert_eq!(first, (i, 1.0), "sample {i}");
     }
     let mut seen = vec![0usize; all.len()];
-    for (i, d) in model.within(&all[0].y, 1e3) {
+    for (i, d) in model.within(all.get(0).y, 1e3) {
         seen[i] += 1;
         assert!(d <= 1e3);
     }
@@ -208,8 +208,8 @@ fn assert_every_sample_stored_once(model: &WeightedModel, all: &[Sample]) {
 }
 
 /// Brute force with the module's tie rule: bandwidth = first distance above the K-th.
-fn brute_tie_rule(samples: &[Sample], y: &[f64], k: usize) -> Vec<(usize, f64)> {
-    let mut d: Vec<(f64, usize)> = samples.iter().enumerate().map(|(i, s)| (distance(&s.y, y), i)).collect();
+fn brute_tie_rule(samples: &Samples, y: &[f64], k: usize) -> Vec<(usize, f64)> {
+    let mut d: Vec<(f64, usize)> = samples.iter().enumerate().map(|(i, s)| (distance(s.y, y), i)).collect();
     d.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let pos = d.iter().position(|c| c.0 > d[k - 1].0).unwrap();
     d[..=pos].iter().map(|&(dist, i)| (i, tricube(dist, d[pos].0))).collect()
@@ -224,14 +224,14 @@ fn repeated_states_and_constant_coordinates_are_handled() {
     // (q̇2 = 0): both defeat kiddo's fixed buckets without the grouping and rotation.
     let y0 = vec![0.25, 0.0, -0.5, 0.0];
     let mut rng = Lcg(32);
-    for s in samples.iter_mut().take(150) {
-        s.y = y0.clone();
-    }
-    for s in samples.iter_mut().skip(150) {
-        s.y[3] = 0.0;
-    }
-    for s in samples.iter_mut() {
-        s.u = vec![rng.range(-2.0, 2.0), rng.range(-2.0, 2.0)];
+    for j in 0..samples.len() {
+        let (y, u, _) = samples.get_mut(j);
+        if j < 150 {
+            y.copy_from_slice(&y0);
+        } else {
+            y[3] = 0.0;
+        }
+        u.copy_from_slice(&[rng.range(-2.0, 2.0), rng.range(-2.0, 2.0)]);
     }
     let plain = WeightedModel::fit_unrotated(dof, &samples, &cfg).unwrap();
     let model = WeightedModel::fit(dof, &samples, &cfg).unwrap();
@@ -267,22 +267,24 @@ fn fit_errors_and_degenerate_queries() {
     assert_eq!(WeightedModel::fit(2, &samples, &cfg).err(), Some(ModelError::TooFewSamples { needed: 31, have: 30 }));
     let cfg = test_config(5);
     let mut bad = samples.clone();
-    bad[4].ydot[0] = f64::NAN;
+    bad.get_mut(4).2[0] = f64::NAN;
     assert_eq!(WeightedModel::fit(2, &bad, &cfg).err(), Some(ModelError::NonFiniteSample { index: 4 }));
-    bad[4] = Sample { y: vec![0.0; 3], ..samples[4].clone() };
-    assert_eq!(
-        WeightedModel::fit(2, &bad, &cfg).err(),
-        Some(ModelError::DimensionMismatch { index: 4, got: 3, expected: 4 })
-    );
+    let mismatch = Some(ModelError::DimensionMismatch { got: 3, expected: 2 });
+    let other_dof = random_samples(3, 30, 42);
+    assert_eq!(WeightedModel::fit(2, &other_dof, &cfg).err(), mismatch);
     let mut model = WeightedModel::fit(2, &samples, &cfg).unwrap();
-    assert_eq!(model.absorb(&bad), Err(ModelError::DimensionMismatch { index: 4, got: 3, expected: 4 }));
+    assert_eq!(model.absorb(&other_dof).err(), mismatch);
+    assert_eq!(model.absorb(&bad).err(), Some(ModelError::NonFiniteSample { index: 4 }));
     assert_eq!(model.sample_count(), 30, "failed absorb adds nothing");
+    assert_eq!(model.absorb(&Samples::default()), Ok(()));
+    assert_eq!(model.sample_count(), 30);
     let mut lm = LocalModel::<f64>::new(2);
     model.local_model(&[f64::INFINITY, 0.0, 0.0, 0.0], &mut lm);
     assert!(lm.b.iter().chain(&lm.b_pinv).chain(&lm.h).all(|&v| v == 0.0));
     assert!(model.neighbour_weights(&[f64::NAN, 0.0, 0.0, 0.0]).is_empty());
     // All samples at one state: every weight 1 (infinite bandwidth), still a finite model.
-    let same: Vec<Sample> = samples.iter().map(|s| Sample { y: vec![0.1, 0.2, 0.3, 0.4], ..s.clone() }).collect();
+    let mut same = samples.clone();
+    (0..same.len()).for_each(|j| same.get_mut(j).0.copy_from_slice(&[0.1, 0.2, 0.3, 0.4]));
     let model = WeightedModel::fit(2, &same, &cfg).unwrap();
     assert!(model.neighbour_weights(&[0.0; 4]).iter().all(|w| w.1 == 1.0));
     model.local_model(&[0.0, 0.0, 0.0, 0.0], &mut lm);

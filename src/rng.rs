@@ -6,6 +6,14 @@
 //!
 //! Layout: key = `(seed_lo, seed_hi)`, counter = `(lane / 4, step, rollout, stream)`. One
 //! Philox block gives four `u32`, turned into four standard normals by two Box–Muller pairs.
+//!
+//! Everything the GPU must reproduce (initial states, motor noise, demonstrations) uses the
+//! keyed streams of [`Rng::normals`]. [`PhiloxRng`] is the same generator behind `rand`'s
+//! [`RngCore`]/[`SeedableRng`] traits, walking the counter space of the host-only
+//! [`Stream::Host`]: for draws that never happen on the GPU, and for library users who want
+//! `rand`'s distributions.
+
+use rand::{RngCore, SeedableRng};
 
 use crate::scalar::Real;
 
@@ -24,6 +32,8 @@ pub enum Stream {
     ControlNoise = 1,
     /// Via-point noise of demonstrations; `rollout` is the demonstration index.
     Demo = 2,
+    /// Host-only draws of [`PhiloxRng`]; no shader uses this stream.
+    Host = 3,
 }
 
 #[inline(always)]
@@ -92,6 +102,82 @@ impl Rng {
     }
 }
 
+/// A sequential generator for `rand`: Philox4x32-10 keyed like [`Rng::new`] (`seed`), run
+/// over the counters `(block, step, rollout, Stream::Host)` of the host-only stream, with
+/// `(block, step, rollout)` read as one 96-bit little-endian block index `0, 1, 2, …`.
+///
+/// Each block gives four `u32`, returned in order by [`RngCore::next_u32`]; `next_u64` is two
+/// consecutive words, low first; `fill_bytes` writes consecutive words little-endian (a
+/// partial last word is consumed whole). So the first block is
+/// `Rng::new(seed).block(Stream::Host, 0, 0, 0)`.
+///
+/// Not for anything the GPU must reproduce: those draws use the keyed streams of
+/// [`Rng::normals`], which do not depend on the order of the draws.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PhiloxRng {
+    key: [u32; 2],
+    /// Index of the next block to compute: `(block, step, rollout)`.
+    counter: [u32; 3],
+    /// The current block's words; `buf[pos..]` are still unused.
+    buf: [u32; 4],
+    pos: usize,
+}
+
+impl PhiloxRng {
+    /// The generator of `seed` (the same key as `Rng::new(seed)`), at block 0.
+    pub fn new(seed: u64) -> Self {
+        Self { key: Rng::new(seed).key(), counter: [0; 3], buf: [0; 4], pos: 4 }
+    }
+
+    fn refill(&mut self) {
+        let [c0, c1, c2] = self.counter;
+        self.buf = philox4x32_10([c0, c1, c2, Stream::Host as u32], self.key);
+        self.pos = 0;
+        let (c0, carry) = c0.overflowing_add(1);
+        let (c1, carry) = c1.overflowing_add(carry as u32);
+        self.counter = [c0, c1, c2.wrapping_add(carry as u32)];
+    }
+}
+
+impl RngCore for PhiloxRng {
+    fn next_u32(&mut self) -> u32 {
+        if self.pos == 4 {
+            self.refill();
+        }
+        let x = self.buf[self.pos];
+        self.pos += 1;
+        x
+    }
+
+    fn next_u64(&mut self) -> u64 {
+        let lo = self.next_u32() as u64;
+        let hi = self.next_u32() as u64;
+        (hi << 32) | lo
+    }
+
+    fn fill_bytes(&mut self, dst: &mut [u8]) {
+        for chunk in dst.chunks_mut(4) {
+            let word = self.next_u32().to_le_bytes();
+            chunk.copy_from_slice(&word[..chunk.len()]);
+        }
+    }
+}
+
+impl SeedableRng for PhiloxRng {
+    /// The `u64` seed, little-endian.
+    type Seed = [u8; 8];
+
+    fn from_seed(seed: Self::Seed) -> Self {
+        Self::new(u64::from_le_bytes(seed))
+    }
+
+    /// `PhiloxRng::new(state)`: the seed is the key itself (not hashed first as `rand`'s
+    /// default does), so `seed_from_u64(s)` matches `Rng::new(s)`.
+    fn seed_from_u64(state: u64) -> Self {
+        Self::new(state)
+    }
+}
+
 /// Four standard normals from one Philox block.
 #[inline]
 pub fn box_muller4<T: Real>(u: [u32; 4]) -> [T; 4] {
@@ -138,6 +224,67 @@ mod tests {
         assert!((s1 / nf).abs() < 0.01, "mean {}", s1 / nf);
         assert!((s2 / nf - 1.0).abs() < 0.01, "var {}", s2 / nf);
         assert!((s4 / nf - 3.0).abs() < 0.06, "kurtosis {}", s4 / nf);
+    }
+
+    #[test]
+    fn philox_rng_walks_the_host_stream() {
+        let seed = 0x0123_4567_89ab_cdef;
+        let keyed = Rng::new(seed);
+        let mut a = PhiloxRng::seed_from_u64(seed);
+        assert_eq!(a, PhiloxRng::from_seed(seed.to_le_bytes()));
+        assert_eq!(a, PhiloxRng::new(seed));
+        let words: Vec<u32> = (0..12).map(|_| a.next_u32()).collect();
+        for b in 0..3 {
+            assert_eq!(words[4 * b..4 * b + 4], keyed.block(Stream::Host, 0, 0, b as u32));
+        }
+        // Deterministic, and the seed matters.
+        let mut again = PhiloxRng::seed_from_u64(seed);
+        assert_eq!((0..12).map(|_| again.next_u32()).collect::<Vec<_>>(), words);
+        assert_ne!(PhiloxRng::seed_from_u64(seed + 1).next_u32(), words[0]);
+        // next_u64: two words, low first.
+        let mut b = PhiloxRng::new(seed);
+        assert_eq!(b.next_u64(), (words[1] as u64) << 32 | words[0] as u64);
+        // The block index carries from `block` into `step` and `rollout`.
+        let mut c = PhiloxRng::new(seed);
+        c.counter = [u32::MAX, u32::MAX, 0];
+        c.next_u32();
+        assert_eq!(c.buf, keyed.block(Stream::Host, 0, u32::MAX, u32::MAX));
+        assert_eq!(c.counter, [0, 0, 1]);
+        c.pos = 4;
+        c.next_u32();
+        assert_eq!(c.buf, keyed.block(Stream::Host, 1, 0, 0));
+    }
+
+    #[test]
+    fn philox_rng_fill_bytes_matches_next_u32() {
+        let mut words = PhiloxRng::new(3);
+        let mut bytes = PhiloxRng::new(3);
+        let mut buf = [0u8; 23];
+        bytes.fill_bytes(&mut buf);
+        let expected: Vec<u8> = (0..6).flat_map(|_| words.next_u32().to_le_bytes()).collect();
+        assert_eq!(buf[..], expected[..23]);
+        // The partial last word was consumed whole: both are at word 6 now.
+        assert_eq!(bytes.next_u32(), words.next_u32());
+    }
+
+    #[test]
+    fn philox_rng_drives_rand_distributions() {
+        use rand::Rng as _;
+        let mut rng = PhiloxRng::seed_from_u64(11);
+        let n = 20_000;
+        let (mut sum, mut counts) = (0.0, [0usize; 6]);
+        for _ in 0..n {
+            let x: f64 = rng.random();
+            assert!((0.0..1.0).contains(&x));
+            sum += x;
+            counts[rng.random_range(0..6)] += 1;
+        }
+        assert!((sum / n as f64 - 0.5).abs() < 0.01, "mean {}", sum / n as f64);
+        assert!(counts.iter().all(|&c| (c as f64 - n as f64 / 6.0).abs() < 0.05 * n as f64), "{counts:?}");
+        // random::<f64>() is built from next_u64: the same seed gives the same draws.
+        let (mut a, mut b) = (PhiloxRng::seed_from_u64(11), PhiloxRng::seed_from_u64(11));
+        assert_eq!(a.random::<f64>(), b.random::<f64>());
+        assert_eq!(a.random_range(-1.0..1.0), b.random_range(-1.0..1.0));
     }
 
     #[test]

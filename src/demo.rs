@@ -275,7 +275,7 @@ impl Demonstrations {
             return Err(fmt(2, "a demo needs at least 2 time steps".into()));
         }
         let dt = grid[1] - grid[0];
-        if !(dt > 0.0) || grid.windows(2).any(|w| ((w[1] - w[0]) - dt).abs() > 1e-9 * dt.max(1.0)) {
+        if dt.is_nan() || dt <= 0.0 || grid.windows(2).any(|w| ((w[1] - w[0]) - dt).abs() > 1e-9 * dt.max(1.0)) {
             return Err(fmt(2, "times must be uniformly spaced and increasing".into()));
         }
         for (j, (t, demo)) in times.iter().zip(demos.iter_mut()).enumerate() {

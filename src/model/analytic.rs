@@ -70,14 +70,14 @@ impl<T: Real> DynamicsModel<T> for AnalyticModel {
                     col[..d].fill(T::zero());
                     col[j] = T::one();
                     chol.solve_in_place(&mut col);
-                    for i in 0..d {
-                        out.b[(2 * i + 1) * d + j] = col[i];
+                    for (i, &c) in col[..d].iter().enumerate() {
+                        out.b[(2 * i + 1) * d + j] = c;
                         out.b_pinv[j * n + 2 * i + 1] = terms.mass[j][i];
                     }
                 }
                 let mut acc = [T::zero(); MAX_LINKS];
-                for i in 0..d {
-                    acc[i] = -terms.bias[i];
+                for (a, &b) in acc[..d].iter_mut().zip(&terms.bias[..d]) {
+                    *a = -b;
                 }
                 chol.solve_in_place(&mut acc);
                 for i in 0..d {

@@ -129,7 +129,8 @@ mod tests {
     #[test]
     fn rows_round_trip() {
         let mut s = Samples::with_capacity(1, 2);
-        assert!(s.is_empty() && s.len() == 0 && s.dof() == 1);
+        assert!(s.is_empty() && s.iter().len() == 0 && s.dof() == 1);
+        assert_eq!(s.len(), 0);
         s.push(&[1.0, 2.0], &[3.0], &[4.0, 5.0]);
         s.push(&[6.0, 7.0], &[8.0], &[9.0, 10.0]);
         assert_eq!(s.len(), 2);

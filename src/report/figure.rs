@@ -122,7 +122,8 @@ pub fn learning_curve_svg(curve: &[CurvePoint]) -> Result<String, ReportError> {
         let root = SVGBackend::with_string(&mut svg, (1200, 360)).into_drawing_area();
         root.fill(&WHITE).map_err(fig_err)?;
         let panels = root.split_evenly((1, 3));
-        let series: [(&str, fn(&CurvePoint) -> Option<f64>); 3] =
+        type Series = (&'static str, fn(&CurvePoint) -> Option<f64>);
+        let series: [Series; 3] =
             [("prediction error of ẏ", |p| p.pred_err_ydot), ("PD share", |p| p.pd_share), ("clipped", |p| p.clipped)];
         let x_max = curve.last().map_or(1, |p| p.rollouts_done) as f64;
         for (area, (name, get)) in panels.iter().zip(series) {

@@ -106,7 +106,8 @@ impl Evaluation {
         }
         s.push('\n');
         let f = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
-        let rows: [(&str, &dyn Fn(&RunMetrics) -> String); 8] = [
+        type Row<'a> = (&'static str, &'a dyn Fn(&RunMetrics) -> String);
+        let rows: [Row; 8] = [
             ("dist_error", &|m| f(m.dist_error)),
             ("dist_error_max", &|m| f(m.dist_error_max)),
             ("diverged_fraction", &|m| format!("{:.4}", m.diverged_fraction)),

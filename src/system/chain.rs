@@ -85,6 +85,8 @@ impl Chain {
     }
 
     /// Mass matrix and bias forces at the interleaved state `y = [q1, q̇1, …]`.
+    // Indexed loops: mirrors `chain_terms` in shaders/chain.wgsl operation by operation.
+    #[allow(clippy::needless_range_loop)]
     pub fn terms<T: Real>(&self, y: &[T]) -> ChainTerms<T> {
         let n = self.dof();
         let mut theta = [T::zero(); MAX_LINKS];
@@ -129,16 +131,16 @@ impl Chain {
         // M = Lᵀ Mθ L: suffix sums over columns, then over rows.
         for row in m_abs.iter_mut().take(n) {
             for j in (0..n - 1).rev() {
-                row[j] = row[j] + row[j + 1];
+                row[j] += row[j + 1];
             }
         }
         for i in (0..n - 1).rev() {
             for j in 0..n {
-                m_abs[i][j] = m_abs[i][j] + m_abs[i + 1][j];
+                m_abs[i][j] += m_abs[i + 1][j];
             }
         }
         for i in (0..n - 1).rev() {
-            b_abs[i] = b_abs[i] + b_abs[i + 1];
+            b_abs[i] += b_abs[i + 1];
         }
         for (i, link) in self.links.iter().enumerate() {
             b_abs[i] += T::of(link.damping) * y[2 * i + 1];
@@ -195,6 +197,9 @@ pub struct Cholesky<T> {
 }
 
 impl<T: Real> Cholesky<T> {
+    /// Factors the leading `n × n` block of `m`.
+    // Indexed loops: mirrors `cholesky` in shaders/chain.wgsl operation by operation.
+    #[allow(clippy::needless_range_loop)]
     pub fn new(m: &[[T; MAX_LINKS]; MAX_LINKS], n: usize) -> Self {
         let mut l = [[T::zero(); MAX_LINKS]; MAX_LINKS];
         for j in 0..n {

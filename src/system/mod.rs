@@ -20,6 +20,9 @@ pub const MAX_STATE: usize = 2 * MAX_LINKS;
 /// A simulated system. An enum rather than a trait object so that the per-sample path is
 /// generic over the scalar and statically dispatched.
 #[derive(Clone, Debug, PartialEq)]
+// One `System` per run, read on every derivative call: boxing the chain would only add an
+// indirection to the hot path.
+#[allow(clippy::large_enum_variant)]
 pub enum System {
     Linear(LinearSystem),
     Chain(Chain),
@@ -110,8 +113,8 @@ impl System {
         }
         self.derivative(y, &u[..d], &mut out.h[..n]);
         for i in 0..n {
-            for j in 0..d {
-                out.h[i] -= out.b[i * d + j] * u[j];
+            for (j, &uj) in u[..d].iter().enumerate() {
+                out.h[i] -= out.b[i * d + j] * uj;
             }
         }
         out

@@ -175,10 +175,10 @@ fn conditional_mean(k: u32, x: array<f32, 16>) -> array<f32, 16> {
     return out;
 }
 
-// Where the model is queried and the discrete law's target (mirrors `Aim`).
+// Where the model is queried and the discrete law's goal (mirrors `Aim`).
 struct Aim {
     query: array<f32, 16>,
-    target: array<f32, 16>,
+    goal: array<f32, 16>,
 }
 
 // Continuous law: the query is y. Discrete law: y* = μ_{k+1} + H_k (y − μ_k) and the
@@ -189,9 +189,9 @@ fn aim(k: u32, y: array<f32, 16>) -> Aim {
         a.query = y;
         return a;
     }
-    a.target = conditional_mean(k, y);
+    a.goal = conditional_mean(k, y);
     for (var i = 0u; i < N; i++) {
-        a.query[i] = 0.5 * (y[i] + a.target[i]);
+        a.query[i] = 0.5 * (y[i] + a.goal[i]);
     }
     return a;
 }
@@ -270,7 +270,7 @@ fn control(k: u32, r: u32, slot: u32, y: array<f32, 16>, state: ptr<function, Co
     if setup.law == 0u {
         out.u_mb = model_based_signal(k, &lm, y);
     } else {
-        out.u_mb = discrete_signal(&lm, y, a.target);
+        out.u_mb = discrete_signal(&lm, y, a.goal);
     }
     if k > 0u && setup.clip_on != 0u {
         out.u_clipped = rate_clip((*state).prev_clipped, out.u_mb);

@@ -3,7 +3,7 @@
 mod common;
 
 use common::{numbers, plain as config};
-use promp_rollout::config::{ModelKind, SystemKind};
+use promp_rollout::config::{Config, ModelKind, SystemKind};
 use promp_rollout::eval::{Silent, batch_eval};
 
 fn in_pool<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R {

@@ -4,7 +4,7 @@
 //!
 //! One evaluation at step k and state `y`:
 //! 1. aim: where the model is queried (`y`, or the discrete law's mid-step point) and, for
-//!    the discrete law, its target `y* = μ_{k+1} + H_k (y − μ_k)`;
+//!    the discrete law, its goal `y* = μ_{k+1} + H_k (y − μ_k)`;
 //! 2. the model-based signal `u_MB` ([`law`]);
 //! 3. rate clipping `uᶜ_MB` against the previous clipped signal ([`clip`]; not at k = 0);
 //! 4. the PD backup `u_PD` on the conditioned reference ([`pd`]);
@@ -39,14 +39,14 @@ pub struct ControlState<T> {
     pub prev_clipped: [T; MAX_LINKS],
 }
 
-/// Where the model is queried at one step, and the discrete law's target.
+/// Where the model is queried at one step, and the discrete law's goal.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Aim<T> {
     /// The state the model is queried at (n entries used): `y` under the continuous law,
     /// the mid-step point `(y + y*)/2` under the discrete law.
     pub query: [T; MAX_STATE],
     /// `y* = μ_{k+1} + H_k (y − μ_k)` (discrete law only; zeros otherwise).
-    pub target: [T; MAX_STATE],
+    pub goal: [T; MAX_STATE],
 }
 
 /// The signals of one evaluation (D entries used each).
@@ -96,15 +96,15 @@ impl<'a, T: Real> Controller<'a, T> {
         ControlState { pd_reference, prev_clipped: [T::zero(); MAX_LINKS] }
     }
 
-    /// Where to query the model at step `k` and state `y` (and the discrete law's target).
+    /// Where to query the model at step `k` and state `y` (and the discrete law's goal).
     #[inline]
     pub fn aim(&self, k: usize, y: &[T]) -> Aim<T> {
         let n = self.terms.n;
-        let mut aim = Aim { query: [T::zero(); MAX_STATE], target: [T::zero(); MAX_STATE] };
+        let mut aim = Aim { query: [T::zero(); MAX_STATE], goal: [T::zero(); MAX_STATE] };
         match self.law {
             LawKind::Continuous => aim.query[..n].copy_from_slice(&y[..n]),
             LawKind::Discrete => {
-                law::discrete_target(&self.terms.step(k), y, &mut aim.target[..n], &mut aim.query[..n]);
+                law::discrete_target(&self.terms.step(k), y, &mut aim.goal[..n], &mut aim.query[..n]);
             }
         }
         aim
@@ -128,7 +128,7 @@ impl<'a, T: Real> Controller<'a, T> {
         let mut s = ControlSignals { u: zero, u_mb: zero, u_clipped: zero, u_pd: zero };
         match self.law {
             LawKind::Continuous => law::model_based_signal(&step, local, &y[..n], &mut s.u_mb[..d]),
-            LawKind::Discrete => law::discrete_signal(local, &y[..n], &aim.target[..n], self.dt, &mut s.u_mb[..d]),
+            LawKind::Discrete => law::discrete_signal(local, &y[..n], &aim.goal[..n], self.dt, &mut s.u_mb[..d]),
         }
         match &self.max_step {
             Some(max_step) if k > 0 => {

@@ -355,7 +355,7 @@ impl GpuEngine {
             )?;
             Ok((buffers::as_f32(&got[0]), buffers::as_u32(&got[1])))
         };
-        let mut samples = vec![Samples::new(d); if collect { count } else { 0 }];
+        let mut samples = vec![Samples::new(d); count];
         let controller = Controller::new(t, setup.control, setup.rng);
         let mut pred = vec![StatSums::default(); count];
         let (roll, status);
@@ -372,7 +372,6 @@ impl GpuEngine {
             for k in 0..steps {
                 let controlled = k + 1 < steps;
                 if controlled {
-                    let step = t.step(k);
                     upload.par_chunks_mut(ms).zip(locals.par_iter_mut()).enumerate().for_each(|(s, (up, lq))| {
                         let y = &cur_roll[s * rs..s * rs + n];
                         if cur_status[2 * s] != ALIVE || !y.iter().all(|v| v.is_finite()) {

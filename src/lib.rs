@@ -19,22 +19,22 @@
 //! assert!(ev.main.metrics.dist_error.unwrap() > 0.0);
 //! ```
 //!
-//! Module map (DESIGN §2; equations of DESIGN §4 in brackets):
+//! Module map (DESIGN §2; the DESIGN §4 paragraph each module implements in quotes):
 //!
 //! | module | what it holds |
 //! |---|---|
-//! | [`config`] | `Config` (TOML), embedded default, `validate()` |
-//! | [`system`] | linear system, planar chain (M(q), bias), RK4, central-difference linearisation |
-//! | [`demo`] | via-point splines, PD tracking, demonstration CSV |
-//! | [`promp`] | basis φ, φ̇, φ̈ [Basis]; ridge fit, μ_w, Σ_w [Fit]; μ_t, Σ_t |
-//! | [`model`] | `DynamicsModel` trait, analytic / global LR / kd-tree weighted LR [Learned models] |
-//! | [`control`] | per-time terms [Per-time terms]; per-sample law and noise [Per-sample law]; PD backup; rate clipping |
-//! | [`engine`] | batched rollouts: the CPU engine (generic over f32/f64), the wgpu GPU engine (f32, `shaders/*.wgsl`) |
-//! | [`rng`] | counter-based Philox RNG shared with the shaders |
-//! | [`metrics`] | `dist_error`, `diverged_fraction`, `pd_share`, `clipped`, prediction errors (DESIGN §5) |
+//! | [`config`] | `Config` (TOML, embedded default); `validate()` → [`config::ValidConfig`] |
+//! | [`system`] | linear system, planar chain (M(q), bias, presets), RK4, central-difference linearisation |
+//! | [`demo`] | via-point splines, PD tracking (gains, via-point presets), demonstration CSV |
+//! | [`promp`] | basis φ, φ̇, φ̈ ("Basis"); ridge fit, μ_w, Σ_w ("Fit"); μ_t, Σ_t |
+//! | [`model`] | `DynamicsModel` trait, `Samples`, analytic / global LR / kd-tree weighted LR ("Learned models") |
+//! | [`control`] | per-time terms ("Per-time terms"); [`control::Controller`], the per-rollout step: law and noise ("Per-sample law", "Discrete law"), PD backup ("PD backup"), rate clipping ("Clipping") |
+//! | [`engine`] | batched rollouts: the CPU engine (generic over f32/f64), the wgpu GPU engine (f32, `shaders/*.wgsl`); [`engine::transition`]: divergence, shares, prediction errors and samples, once for both |
+//! | [`rng`] | counter-based Philox RNG shared with the shaders; `PhiloxRng` for rand's distributions |
+//! | [`metrics`] | `dist_error`, `diverged_fraction`, `pd_share`, `clipped`, prediction errors, `reproduces` (DESIGN §5) |
 //! | [`eval`] | the `batch-eval` pipeline |
 //! | [`report`] | table, `summary.json`, `rollouts.csv`, SVG figures |
-//! | [`bench`] | `promp-rollout bench`: throughput and its split |
+//! | [`bench`](mod@bench) | `promp-rollout bench`: throughput and its split |
 
 pub mod bench;
 pub mod config;

@@ -191,6 +191,33 @@ pub fn box_muller4<T: Real>(u: [u32; 4]) -> [T; 4] {
     [z0, z1, z2, z3]
 }
 
+/// The one deterministic generator of the unit tests: [`PhiloxRng`] through rand's API, with
+/// the few shapes of test data they need.
+#[cfg(test)]
+pub(crate) struct TestRng(PhiloxRng);
+
+#[cfg(test)]
+impl TestRng {
+    pub fn new(seed: u64) -> Self {
+        Self(PhiloxRng::new(seed))
+    }
+
+    /// Uniform in `[0, 1)`.
+    pub fn uniform(&mut self) -> f64 {
+        rand::Rng::random(&mut self.0)
+    }
+
+    /// Uniform in `[lo, hi)`.
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        rand::Rng::random_range(&mut self.0, lo..hi)
+    }
+
+    /// Approximately standard normal (sum of 12 uniforms − 6): enough for test noise.
+    pub fn normal(&mut self) -> f64 {
+        (0..12).map(|_| self.uniform()).sum::<f64>() - 6.0
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

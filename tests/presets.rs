@@ -57,7 +57,11 @@ fn cases() -> Vec<(String, Config)> {
             c.system.kind = system;
             c.model.kind = ModelKind::Analytic;
             c.control.law = law;
-            let name = format!("analytic-{}-{}", system.name(), if law == LawKind::Discrete { "discrete" } else { "continuous" });
+            let name = format!(
+                "analytic-{}-{}",
+                system.name(),
+                if law == LawKind::Discrete { "discrete" } else { "continuous" }
+            );
             out.push((name, c));
         }
     }

@@ -52,10 +52,9 @@ mod tests {
     fn clipped_signal_never_changes_faster_than_its_limit() {
         let max_step = [0.5, 2.0];
         let mut prev = [0.0, 0.0];
-        let mut lcg = 3u64;
+        let mut rng = crate::rng::TestRng::new(3);
         for _ in 0..1000 {
-            lcg = lcg.wrapping_mul(6364136223846793005).wrapping_add(1);
-            let r = ((lcg >> 11) as f64 / (1u64 << 53) as f64) * 20.0 - 10.0;
+            let r = rng.range(-10.0, 10.0);
             let u_mb = [r, -r * 0.3];
             let mut out = [0.0; 2];
             rate_clip(&prev, &u_mb, &max_step, &mut out);

@@ -113,6 +113,7 @@ impl<'a, T: Real> Controller<'a, T> {
     /// One evaluation at step `k` (0 ≤ k < T − 1) of rollout `rollout` in state `y`, with the
     /// local model `local` queried at `aim.query`; advances `state`.
     #[inline]
+    #[allow(clippy::needless_range_loop)] // index loops mirror shaders/control.wgsl one to one
     pub fn evaluate(
         &self,
         k: usize,

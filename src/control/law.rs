@@ -112,37 +112,31 @@ fn apply_pinv<T: Real>(local: &LocalModel<T>, v: &[T], out: &mut [T]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rng::TestRng;
     use nalgebra::{DMatrix, DVector};
 
-    struct Lcg(u64);
-    impl Lcg {
-        fn next(&mut self) -> f64 {
-            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        }
-        fn matrix(&mut self, r: usize, c: usize) -> DMatrix<f64> {
-            DMatrix::from_fn(r, c, |_, _| self.next())
-        }
+    fn matrix(rng: &mut TestRng, r: usize, c: usize) -> DMatrix<f64> {
+        DMatrix::from_fn(r, c, |_, _| rng.range(-1.0, 1.0))
     }
 
     /// `u_MB` of DESIGN §4 equals `K y + k` (eqs. 2.2, 2.3) and `K* y + k*` (§3.1.5).
     #[test]
     fn law_equals_thesis_feedback_forms() {
-        let mut rng = Lcg(42);
+        let mut rng = TestRng::new(42);
         for d in [1usize, 2, 4] {
             let n = 2 * d;
             for _ in 0..50 {
-                let a = rng.matrix(n, n) * 3.0;
-                let b = rng.matrix(n, d) + DMatrix::from_fn(n, d, |i, j| if i == 2 * j + 1 { 2.0 } else { 0.0 });
-                let c = DVector::from_fn(n, |_, _| rng.next());
-                let r = rng.matrix(n, n);
+                let a = matrix(&mut rng, n, n) * 3.0;
+                let b = matrix(&mut rng, n, d) + DMatrix::from_fn(n, d, |i, j| if i == 2 * j + 1 { 2.0 } else { 0.0 });
+                let c = DVector::from_fn(n, |_, _| rng.range(-1.0, 1.0));
+                let r = matrix(&mut rng, n, n);
                 let sigma = &r * r.transpose() + DMatrix::identity(n, n) * 0.5;
-                let q = rng.matrix(n, n);
+                let q = matrix(&mut rng, n, n);
                 let sigma_s = &q * q.transpose();
-                let p = rng.matrix(n, n);
-                let mu = DVector::from_fn(n, |_, _| rng.next());
-                let mu_dot = DVector::from_fn(n, |_, _| rng.next());
-                let y = DVector::from_fn(n, |_, _| rng.next() * 2.0);
+                let p = matrix(&mut rng, n, n);
+                let mu = DVector::from_fn(n, |_, _| rng.range(-1.0, 1.0));
+                let mu_dot = DVector::from_fn(n, |_, _| rng.range(-1.0, 1.0));
+                let y = DVector::from_fn(n, |_, _| rng.range(-1.0, 1.0) * 2.0);
                 let b_pinv = b.clone().pseudo_inverse(1e-14).unwrap();
                 let sinv = sigma.clone().try_inverse().unwrap();
                 let h = &a * &y + &c;

@@ -38,7 +38,12 @@ where
     Model: DynamicsModel<T>,
 {
     /// Runs rollout `r`; records into `traj` and `samples` when given.
-    fn rollout(&mut self, r: usize, mut traj: Option<&mut Trajectory>, mut samples: Option<&mut Samples>) -> RolloutOutcome {
+    fn rollout(
+        &mut self,
+        r: usize,
+        mut traj: Option<&mut Trajectory>,
+        mut samples: Option<&mut Samples>,
+    ) -> RolloutOutcome {
         let s = self.setup;
         let terms = self.terms;
         let (n, d) = (terms.n, terms.n / 2);
@@ -49,12 +54,12 @@ where
         let mut z = [T::zero(); MAX_STATE];
         s.rng.normals(Stream::InitialState, ru, 0, &mut z[..n]);
         let mut y = [T::zero(); MAX_STATE];
-        for i in 0..n {
+        for (i, yi) in y[..n].iter_mut().enumerate() {
             let mut acc = terms.mu[i];
-            for j in 0..=i {
-                acc += terms.init_chol[i * n + j] * z[j];
+            for (l, zj) in terms.init_chol[i * n..i * n + i + 1].iter().zip(&z) {
+                acc += *l * *zj;
             }
-            y[i] = acc;
+            *yi = acc;
         }
         let mut state = self.controller.start(&y);
         let mut local = LocalModel::<T>::new(d);
@@ -67,8 +72,8 @@ where
                 diverged = true;
             }
             if let Some(t) = traj.as_deref_mut() {
-                for i in 0..n {
-                    t.states[k * n + i] = y[i].to_f64();
+                for (dst, v) in t.states[k * n..(k + 1) * n].iter_mut().zip(&y) {
+                    *dst = v.to_f64();
                 }
             }
             // Open-loop runs (benchmarks) integrate every step whatever the state does.
@@ -77,8 +82,8 @@ where
             }
             if let Some(torques) = &s.control.open_loop {
                 let mut u = [T::zero(); MAX_LINKS];
-                for j in 0..d {
-                    u[j] = T::of(torques[k * d + j]);
+                for (uj, tq) in u.iter_mut().zip(&torques[k * d..(k + 1) * d]) {
+                    *uj = T::of(*tq);
                 }
                 rk4(s.system, &mut y[..n], &u[..d], terms.dt, s.substeps);
                 continue;
@@ -92,8 +97,8 @@ where
                 transition::observe(s, &local, &tr, &mut stats, samples.as_deref_mut());
             }
             if let Some(t) = traj.as_deref_mut() {
-                for j in 0..d {
-                    t.controls[k * d + j] = signals.u[j].to_f64();
+                for (dst, v) in t.controls[k * d..(k + 1) * d].iter_mut().zip(&signals.u) {
+                    *dst = v.to_f64();
                 }
             }
         }

@@ -110,7 +110,6 @@ pub trait Engine {
 
     /// Runs rollouts `req.first .. req.first + req.count`, adding them to `moments`.
     /// `progress` is called with the number of rollouts just finished.
-
     fn run_batch(
         &mut self,
         setup: &RolloutSetup,

@@ -25,8 +25,9 @@ pub fn diverged<T: Real>(y: &[T], mu_k: &[T], bounds: &[f64], deviations: &mut [
     let mut out = false;
     for (i, dev) in deviations.iter_mut().enumerate() {
         *dev = y[2 * i].to_f64() - mu_k[2 * i].to_f64();
-        // `!(a <= b)` so that a NaN deviation counts as diverged.
-        if !(dev.abs() <= bounds[i]) || !y[2 * i + 1].is_finite() {
+        // Written as "not inside" so that a NaN deviation counts as diverged.
+        let inside = dev.abs() <= bounds[i];
+        if !inside || !y[2 * i + 1].is_finite() {
             out = true;
         }
     }
@@ -83,13 +84,12 @@ pub fn observe<T: Real>(
     let (n, d) = (local.n, local.d);
     let dt = setup.terms.dt;
     let (mut y, mut u, mut ydot, mut query) = ([0.0; MAX_STATE], [0.0; MAX_LINKS], [0.0; MAX_STATE], [0.0; MAX_STATE]);
-    for i in 0..n {
-        y[i] = tr.y[i].to_f64();
-        query[i] = tr.query[i].to_f64();
-        ydot[i] = (tr.y_next[i].to_f64() - y[i]) / dt;
-    }
-    for j in 0..d {
-        u[j] = tr.u[j].to_f64();
+    let f64_of = |dst: &mut [f64], src: &[T]| dst.iter_mut().zip(src).for_each(|(a, b)| *a = b.to_f64());
+    f64_of(&mut y[..n], tr.y);
+    f64_of(&mut query[..n], tr.query);
+    f64_of(&mut u[..d], tr.u);
+    for ((yd, next), yk) in ydot[..n].iter_mut().zip(tr.y_next).zip(&y) {
+        *yd = (next.to_f64() - yk) / dt;
     }
     if setup.measure_prediction {
         prediction_errors(setup, local, &query[..n], &u[..d], &ydot[..n], stats);
@@ -111,22 +111,22 @@ fn prediction_errors<T: Real>(
     ydot_obs: &[f64],
     stats: &mut StatSums,
 ) {
-    let (n, d) = (local.n, local.d);
+    let d = local.d;
     let truth = s.system.input_linearisation(y, u);
     let (mut db, mut bstar, mut dh, mut hstar, mut dy, mut ny) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-    for i in 0..n {
+    for (i, &obs) in ydot_obs.iter().enumerate() {
         let h = local.h[i].to_f64();
         let mut pred = h;
-        for j in 0..d {
+        for (j, &uj) in u.iter().enumerate() {
             let (b, b_true) = (local.b_at(i, j).to_f64(), truth.b[i * d + j]);
-            pred += b * u[j];
+            pred += b * uj;
             db += (b - b_true).abs();
             bstar += b_true.abs();
         }
         dh += (h - truth.h[i]).powi(2);
         hstar += truth.h[i].powi(2);
-        dy += (pred - ydot_obs[i]).powi(2);
-        ny += ydot_obs[i].powi(2);
+        dy += (pred - obs).powi(2);
+        ny += obs.powi(2);
     }
     stats.pred_ydot += ratio(dy.sqrt(), ny.sqrt());
     stats.pred_b += ratio(db, bstar);

@@ -110,14 +110,15 @@ impl<T: Real> DynamicsModel<T> for GlobalModel {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::regression::{Lcg, test_config};
+    use crate::model::regression::test_config;
+    use crate::rng::TestRng;
     use crate::system::{LinearSystem, System, rk4};
 
     /// Piecewise-constant random controls on the preset linear system, `ẏ` by forward
     /// differences over one control step `dt`.
     fn simulate(dt: f64, trajectories: usize, steps: usize, seed: u64) -> Samples {
         let sys = System::Linear(LinearSystem::preset());
-        let mut rng = Lcg(seed);
+        let mut rng = TestRng::new(seed);
         let mut samples = Samples::new(2);
         for _ in 0..trajectories {
             let mut y: Vec<f64> = (0..4).map(|_| rng.range(-1.0, 1.0)).collect();

@@ -309,31 +309,10 @@ pub(crate) fn test_config(neighbours: usize) -> RegressionConfig {
     RegressionConfig { neighbours, qdot_prior_var: 1e-5, prior_var: 1e3, pinv_rcond: 1e-4 }
 }
 
-/// Deterministic test data: Knuth's MMIX LCG, top 53 bits as a uniform in [0, 1).
-#[cfg(test)]
-pub(crate) struct Lcg(pub u64);
-
-#[cfg(test)]
-impl Lcg {
-    pub fn uniform(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    /// Uniform in `[lo, hi)`.
-    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.uniform()
-    }
-
-    /// Approximately standard normal (sum of 12 uniforms − 6): enough for test noise.
-    pub fn normal(&mut self) -> f64 {
-        (0..12).map(|_| self.uniform()).sum::<f64>() - 6.0
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rng::TestRng;
 
     fn pinv_of(b: &[f64], n: usize, d: usize, rcond: f64) -> Vec<f64> {
         let mut out = vec![7.0; n * d];
@@ -344,7 +323,7 @@ mod tests {
     #[test]
     fn pinv_of_full_rank_b_is_a_left_inverse() {
         let (n, d) = (6, 3);
-        let mut rng = Lcg(11);
+        let mut rng = TestRng::new(11);
         let b: Vec<f64> = (0..n * d).map(|_| rng.range(-1.0, 1.0)).collect();
         let p = pinv_of(&b, n, d, 1e-4);
         for a in 0..d {
@@ -407,7 +386,7 @@ mod tests {
         let dof = 2;
         let (n, p) = (2 * dof, input_dim(dof));
         let cfg = RegressionConfig { qdot_prior_var: 1e-2, ..test_config(100) };
-        let mut rng = Lcg(5);
+        let mut rng = TestRng::new(5);
         let m = 40;
         let phi = DMatrix::from_fn(m, p, |_, j| if j == p - 1 { 1.0 } else { rng.range(-2.0, 2.0) });
         let targets = DMatrix::from_fn(m, n, |_, _| rng.range(-3.0, 3.0));

@@ -263,17 +263,12 @@ impl<T: Real> Cholesky<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rng::TestRng;
     use crate::system::System;
     use crate::system::integrate::rk4;
 
     fn quad() -> Chain {
         Chain::new(vec![Link { mass: 1.0, length: 1.0, damping: 0.0 }; 4], 9.81)
-    }
-
-    /// Small deterministic pseudo-random numbers in [-1, 1) for test inputs.
-    fn lcg(state: &mut u64) -> f64 {
-        *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((*state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
     }
 
     #[test]
@@ -282,9 +277,9 @@ mod tests {
             (0..6).map(|i| Link { mass: 0.5 + 0.3 * i as f64, length: 0.4 + 0.1 * i as f64, damping: 0.0 }).collect(),
             9.81,
         );
-        let mut rng = 11u64;
+        let mut rng = TestRng::new(11);
         for _ in 0..200 {
-            let y: Vec<f64> = (0..12).map(|_| 4.0 * lcg(&mut rng)).collect();
+            let y: Vec<f64> = (0..12).map(|_| 4.0 * rng.range(-1.0, 1.0)).collect();
             let t = chain.terms(&y);
             let m = nalgebra::DMatrix::from_fn(6, 6, |i, j| t.mass[i][j]);
             assert!((&m - m.transpose()).amax() < 1e-12 * m.amax());
@@ -297,10 +292,10 @@ mod tests {
     fn single_link_matches_closed_form() {
         let (m, l, g) = (0.2, 0.5, 9.81);
         let chain = Chain::new(vec![Link { mass: m, length: l, damping: 0.0 }], g);
-        let mut rng = 5u64;
+        let mut rng = TestRng::new(5);
         for _ in 0..50 {
-            let y = [3.0 * lcg(&mut rng), 5.0 * lcg(&mut rng)];
-            let u = [2.0 * lcg(&mut rng)];
+            let y = [3.0 * rng.range(-1.0, 1.0), 5.0 * rng.range(-1.0, 1.0)];
+            let u = [2.0 * rng.range(-1.0, 1.0)];
             let mut ydot = [0.0; 2];
             chain.derivative(&y, &u, &mut ydot);
             let expected = (u[0] - m * g * (l / 2.0) * y[0].sin()) / (m * l * l / 3.0);

@@ -1,13 +1,14 @@
 //! Unit tests of the weighted model (split from `local.rs` to keep files short).
 
 use super::*;
-use crate::model::regression::{Lcg, test_config};
+use crate::model::regression::test_config;
+use crate::rng::TestRng;
 
 /// Random samples: `y` uniform in `[-1, 1]^{2D}`, `u` uniform in `[-2, 2]^D`, `ẏ` from a
 /// fixed random affine map plus a smooth nonlinearity (so local models differ) and noise.
 fn random_samples(dof: usize, count: usize, seed: u64) -> Samples {
     let n = 2 * dof;
-    let mut rng = Lcg(seed);
+    let mut rng = TestRng::new(seed);
     let theta: Vec<f64> = (0..n * input_dim(dof)).map(|_| rng.range(-1.0, 1.0)).collect();
     let mut samples = Samples::with_capacity(dof, count);
     for _ in 0..count {
@@ -80,7 +81,7 @@ fn weighted_regression_matches_brute_force() {
         let samples = random_samples(dof, count, seed);
         let cfg = test_config(k);
         let model = WeightedModel::fit(dof, &samples, &cfg).unwrap();
-        let mut rng = Lcg(seed + 100);
+        let mut rng = TestRng::new(seed + 100);
         for _ in 0..5 {
             let y: Vec<f64> = (0..2 * dof).map(|_| rng.range(-0.9, 0.9)).collect();
             let (_, w) = brute_weights(&samples, &y, k);
@@ -108,7 +109,7 @@ fn neighbours_beyond_the_kth_get_zero_weight() {
     let (dof, k) = (2, 30);
     let samples = random_samples(dof, 800, 7);
     let model = WeightedModel::fit(dof, &samples, &test_config(k)).unwrap();
-    let mut rng = Lcg(8);
+    let mut rng = TestRng::new(8);
     for _ in 0..20 {
         let y: Vec<f64> = (0..4).map(|_| rng.range(-1.2, 1.2)).collect();
         let got = model.neighbour_weights(&y);
@@ -130,7 +131,7 @@ fn qdot_rows_stay_at_the_prior() {
     // ẏ's q rows are the velocity plus strong noise and a 10 % scale error.
     let dof = 2;
     let mut samples = random_samples(dof, 1000, 11);
-    let mut rng = Lcg(12);
+    let mut rng = TestRng::new(12);
     for j in 0..samples.len() {
         let (y, _, ydot) = samples.get_mut(j);
         for i in 0..dof {
@@ -140,7 +141,7 @@ fn qdot_rows_stay_at_the_prior() {
     let max_dev = |cfg: &RegressionConfig| {
         let model = WeightedModel::fit(dof, &samples, cfg).unwrap();
         let mut dev = 0.0f64;
-        let mut rng = Lcg(13);
+        let mut rng = TestRng::new(13);
         for _ in 0..10 {
             let y: Vec<f64> = (0..4).map(|_| rng.range(-0.8, 0.8)).collect();
             let theta = model.theta_at(&y).unwrap();
@@ -169,7 +170,7 @@ fn absorb_changes_only_neighbourhoods_that_see_new_samples() {
     let far = [-0.9, -0.9, -0.9, -0.9];
     let (theta_near, theta_far) = (model.theta_at(&near).unwrap(), model.theta_at(&far).unwrap());
     // New samples clustered at `near` with different dynamics.
-    let mut rng = Lcg(22);
+    let mut rng = TestRng::new(22);
     let mut new = Samples::new(dof);
     for _ in 0..60 {
         let y: Vec<f64> = near.iter().map(|c| c + rng.range(-0.05, 0.05)).collect();
@@ -223,7 +224,7 @@ fn repeated_states_and_constant_coordinates_are_handled() {
     // 150 rollouts from the same y0, and 300 states with an exactly constant coordinate
     // (q̇2 = 0): both defeat kiddo's fixed buckets without the grouping and rotation.
     let y0 = vec![0.25, 0.0, -0.5, 0.0];
-    let mut rng = Lcg(32);
+    let mut rng = TestRng::new(32);
     for j in 0..samples.len() {
         let (y, u, _) = samples.get_mut(j);
         if j < 150 {
@@ -244,7 +245,7 @@ fn repeated_states_and_constant_coordinates_are_handled() {
         let at = m.neighbour_weights(&y0);
         assert_eq!(at.iter().filter(|w| w.1 == 1.0).count(), 150);
         assert_eq!(at, brute_tie_rule(&samples, &y0, k));
-        let mut rng = Lcg(33);
+        let mut rng = TestRng::new(33);
         for _ in 0..10 {
             let y: Vec<f64> = (0..4).map(|c| if c == 3 { 0.0 } else { rng.range(-1.0, 1.0) }).collect();
             assert_eq!(m.neighbour_weights(&y), brute_tie_rule(&samples, &y, k));
@@ -323,7 +324,7 @@ fn timing_of_one_weighted_query() {
     let t0 = std::time::Instant::now();
     let model = WeightedModel::fit(2, &samples, &test_config(100)).unwrap();
     println!("fit of 60 000 samples: {:?}", t0.elapsed());
-    let mut rng = Lcg(62);
+    let mut rng = TestRng::new(62);
     let ys: Vec<[f64; 4]> = (0..5000).map(|_| [0; 4].map(|_| rng.range(-1.0, 1.0))).collect();
     let mut lm = LocalModel::<f64>::new(2);
     let mut acc = 0.0;

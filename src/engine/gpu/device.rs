@@ -8,7 +8,8 @@
 //! all engines (cheap to reuse, and it keeps the compiled pipelines in one cache).
 
 use super::super::EngineError;
-use super::pipelines::PipelineCache;
+use super::error::one_line;
+use super::pipelines::{Layout, PipelineCache, Variant};
 use std::sync::{Arc, Mutex};
 
 /// The device every GPU engine of the process shares.
@@ -19,7 +20,7 @@ pub struct GpuContext {
     pub limits: wgpu::Limits,
     /// Errors wgpu reported outside an error scope (instead of its default panic).
     pub(super) errors: Arc<Mutex<Vec<String>>>,
-    pub(super) pipelines: PipelineCache,
+    pipelines: PipelineCache,
 }
 
 impl GpuContext {
@@ -40,6 +41,16 @@ impl GpuContext {
             Some(reason) => Err(EngineError::Gpu { reason }),
             None => Ok(()),
         }
+    }
+
+    /// The shared bind group and pipeline layout (see [`PipelineCache::layout`]).
+    pub(super) fn layout(&self) -> Result<Layout, EngineError> {
+        self.pipelines.layout(&self.device)
+    }
+
+    /// The compute pipeline of `v`, compiled once per device.
+    pub(super) fn pipeline(&self, v: Variant) -> Result<Arc<wgpu::ComputePipeline>, EngineError> {
+        self.pipelines.pipeline(&self.device, v)
     }
 
     /// Waits for all submitted work.
@@ -84,8 +95,4 @@ fn open() -> Result<GpuContext, EngineError> {
         sink.lock().unwrap_or_else(|p| p.into_inner()).push(one_line(&e.to_string()));
     }));
     Ok(GpuContext { device, queue, info, limits, errors, pipelines: PipelineCache::default() })
-}
-
-pub(super) fn one_line(s: &str) -> String {
-    s.split_whitespace().collect::<Vec<_>>().join(" ")
 }

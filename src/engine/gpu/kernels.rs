@@ -8,7 +8,7 @@
 use super::super::EngineError;
 use super::buffers::{self, SetupInput, SetupWords};
 use super::device::GpuContext;
-use super::pipelines::{self, Variant};
+use super::pipelines::Variant;
 use crate::control::{ControlSettings, TimeTerms};
 use crate::model::AnalyticModel;
 use crate::rng::Rng;
@@ -29,8 +29,8 @@ struct TestIo<'a> {
 }
 
 fn dispatch(ctx: &GpuContext, io: &TestIo) -> Result<(Vec<f32>, Vec<u32>), EngineError> {
-    let pipe = pipelines::pipeline(ctx, io.variant)?;
-    let layout = pipelines::layout(ctx)?;
+    let pipe = ctx.pipeline(io.variant)?;
+    let layout = ctx.layout()?;
     let none = wgpu::BufferUsages::empty();
     let mk = |label: &str, bytes: &[u8]| {
         let b = buffers::storage(ctx, label, bytes.len() as u64, none);

@@ -29,6 +29,7 @@
 
 pub mod buffers;
 pub mod device;
+mod error;
 pub mod kernels;
 pub mod pipelines;
 
@@ -212,10 +213,10 @@ impl GpuEngine {
             system: system_code(setup.system),
             model_source: shape.host_model as u32,
         };
-        let init = pipelines::pipeline(ctx, variant("init"))?;
-        let steps_pipe = pipelines::pipeline(ctx, variant("steps"))?;
-        let reduce = pipelines::pipeline(ctx, variant("reduce"))?;
-        let layout = pipelines::layout(ctx)?;
+        let init = ctx.pipeline(variant("init"))?;
+        let steps_pipe = ctx.pipeline(variant("steps"))?;
+        let reduce = ctx.pipeline(variant("reduce"))?;
+        let layout = ctx.layout()?;
 
         let analytic = AnalyticModel::new(setup.system.clone());
         let (terms_f, offsets) = buffers::pack_terms(t);

@@ -8,7 +8,7 @@
 use super::super::EngineError;
 use super::buffers::{self, SetupInput, SetupWords};
 use super::device::GpuContext;
-use super::pipelines::Variant;
+use super::pipelines::{SystemCode, Variant};
 use crate::control::{ControlSettings, TimeTerms};
 use crate::model::AnalyticModel;
 use crate::rng::Rng;
@@ -101,7 +101,7 @@ pub fn rng_blocks(ctx: &GpuContext, items: &[[u32; 6]]) -> Result<(Vec<[u32; 4]>
     let ids: Vec<u32> = items.iter().flatten().copied().collect();
     let setup = vec![0u32; 384];
     let io = TestIo {
-        variant: Variant { entry: "test_rng", dof: 2, system: 0, model_source: 0 },
+        variant: Variant { entry: "test_rng", dof: 2, system: SystemCode::Linear, model_source: 0 },
         setup: &setup,
         terms: &[],
         ids: &ids,
@@ -146,15 +146,7 @@ fn setup_words(s: &KernelSetup) -> (Vec<u32>, Vec<f32>, TimeTerms<f32>) {
 }
 
 fn variant(entry: &'static str, system: &System) -> Variant {
-    Variant {
-        entry,
-        dof: system.dof() as u32,
-        system: match system {
-            System::Linear(_) => 0,
-            System::Chain(_) => 1,
-        },
-        model_source: 0,
-    }
+    Variant { entry, dof: system.dof() as u32, system: SystemCode::of(system), model_source: 0 }
 }
 
 /// One control step of RK4 (`s.substeps` substeps of `s.terms.dt / substeps`) from each

@@ -39,10 +39,10 @@ use crate::config::LawKind;
 use crate::control::{TimeTerms, law};
 use crate::metrics::{ChunkAccum, Moments, StatSums};
 use crate::model::{AnalyticModel, DynamicsModel, LocalModel, Model, Sample};
-use crate::system::{MAX_STATE, System};
+use crate::system::MAX_STATE;
 use buffers::{ALIVE, STEPS_PER_DISPATCH, WG};
 use device::GpuContext;
-use pipelines::Variant;
+use pipelines::{SystemCode, Variant};
 use rayon::prelude::*;
 use std::sync::Arc;
 
@@ -154,13 +154,6 @@ fn check_complete(status: &[u32], steps: usize) -> Result<(), EngineError> {
     }
 }
 
-fn system_code(s: &System) -> u32 {
-    match s {
-        System::Linear(_) => 0,
-        System::Chain(_) => 1,
-    }
-}
-
 impl GpuEngine {
     /// Group capacity and trajectory capacity from the adapter's limits.
     fn plan(&self, host_model: bool, want_rec: usize) -> Result<(usize, usize), EngineError> {
@@ -210,7 +203,7 @@ impl GpuEngine {
         let variant = |entry| Variant {
             entry,
             dof: d as u32,
-            system: system_code(setup.system),
+            system: SystemCode::of(setup.system),
             model_source: shape.host_model as u32,
         };
         let init = ctx.pipeline(variant("init"))?;

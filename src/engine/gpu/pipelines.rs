@@ -8,6 +8,7 @@
 
 use super::super::EngineError;
 use super::error::scoped;
+use crate::system::System;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
@@ -33,6 +34,23 @@ pub fn source(tests: bool) -> String {
 /// Number of bindings of the one bind group every entry point shares (see step.wgsl).
 pub const BINDINGS: u32 = 9;
 
+/// The system a pipeline is specialised for: the value of the shaders' `SYS` override.
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum SystemCode {
+    Linear = 0,
+    Chain = 1,
+}
+
+impl SystemCode {
+    pub fn of(system: &System) -> Self {
+        match system {
+            System::Linear(_) => Self::Linear,
+            System::Chain(_) => Self::Chain,
+        }
+    }
+}
+
 /// What a pipeline is specialised for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct Variant {
@@ -40,8 +58,7 @@ pub struct Variant {
     /// Degrees of freedom (1..=8): `setup.d`, runtime in the shader; kept in the key so
     /// that test and engine pipelines stay distinct per system.
     pub dof: u32,
-    /// 0 linear, 1 chain.
-    pub system: u32,
+    pub system: SystemCode,
     /// 0 analytic in-shader, 1 uploaded by the host.
     pub model_source: u32,
 }
@@ -125,7 +142,7 @@ impl PipelineCache {
         }
         let module = self.module(device, v.entry.starts_with("test_"))?;
         let layout = self.layout(device)?;
-        let constants = [("D", v.dof as f64), ("SYS", v.system as f64), ("MODEL_SRC", v.model_source as f64)];
+        let constants = [("D", v.dof as f64), ("SYS", v.system as u32 as f64), ("MODEL_SRC", v.model_source as f64)];
         let p = scoped(device, v.entry, || {
             device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(v.entry),

@@ -5,8 +5,8 @@
 
 use super::super::EngineError;
 use super::device::GpuContext;
-use crate::control::{ControlSettings, TimeTerms};
-use crate::system::{MAX_LINKS, System};
+use super::layout::{Params, TermOffsets};
+use crate::control::TimeTerms;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc;
 
@@ -32,131 +32,30 @@ pub fn traj_stride(steps: usize, n: usize, d: usize) -> usize {
     steps * n + (steps - 1) * d
 }
 
-/// Bytes of one entry of the per-dispatch `Params` uniform (step.wgsl).
-pub const PARAMS_BYTES: u64 = 32;
+/// Bytes of one entry of the per-dispatch [`Params`] uniform.
+pub const PARAMS_BYTES: u64 = std::mem::size_of::<Params>() as u64;
 
 /// Per-slot floats of an uploaded local model: B⁺ (d × n) and h (n).
 pub fn model_stride(n: usize, d: usize) -> usize {
     n * d + n
 }
 
-/// The `Setup` struct of step.wgsl as 32-bit words.
-pub struct SetupWords {
-    pub words: Vec<u32>,
-}
-
-/// Offsets (in floats) of the per-time terms in the packed `terms` buffer.
-pub fn pack_terms(t: &TimeTerms<f32>) -> (Vec<f32>, [u32; 5]) {
+/// Packs the per-time terms into one buffer: μ, μ̇, gains, conditionals, noise, initial
+/// Cholesky factor, with the offsets (in floats) of all but μ.
+pub fn pack_terms(t: &TimeTerms<f32>) -> (Vec<f32>, TermOffsets) {
     let mut v = Vec::with_capacity(t.mu.len() + t.mu_dot.len() + 3 * t.gain.len() + t.init_chol.len());
     v.extend_from_slice(&t.mu);
-    let off_mu_dot = v.len() as u32;
+    let mu_dot = v.len() as u32;
     v.extend_from_slice(&t.mu_dot);
-    let off_gain = v.len() as u32;
+    let gain = v.len() as u32;
     v.extend_from_slice(&t.gain);
-    let off_cond = v.len() as u32;
+    let cond = v.len() as u32;
     v.extend_from_slice(&t.cond);
-    let off_noise = v.len() as u32;
+    let noise = v.len() as u32;
     v.extend_from_slice(&t.noise);
-    let off_init = v.len() as u32;
+    let init = v.len() as u32;
     v.extend_from_slice(&t.init_chol);
-    (v, [off_mu_dot, off_gain, off_cond, off_noise, off_init])
-}
-
-/// Everything `Setup` needs besides the terms.
-pub struct SetupInput<'a> {
-    pub system: &'a System,
-    /// `Bu⁻¹` of a linear system (row-major D × D), from the analytic model.
-    pub bu_inv: &'a [f64],
-    pub terms: &'a TimeTerms<f32>,
-    pub control: &'a ControlSettings,
-    pub key: [u32; 2],
-    pub substeps: usize,
-    pub bounds: &'a [f64],
-}
-
-impl SetupWords {
-    pub fn new(s: &SetupInput, offsets: [u32; 5]) -> Self {
-        let t = s.terms;
-        let d = t.n / 2;
-        // System constants have the system's dimension (equal to the terms' in the engine;
-        // the kernel tests pair one set of terms with several systems).
-        let ds = s.system.dof();
-        let f = |x: f64| (x as f32).to_bits();
-        // RK4 constants exactly as src/system/integrate.rs forms them in f32.
-        let h = (t.dt / s.substeps as f64) as f32;
-        let (half, sixth) = (0.5f32 * h, h / 6.0f32);
-        let gravity = match s.system {
-            System::Chain(c) => c.gravity(),
-            System::Linear(_) => 0.0,
-        };
-        // Dimensions of the system (equal to the terms' in the engine).
-        let mut w = vec![
-            2 * s.system.dof() as u32,
-            s.system.dof() as u32,
-            t.steps as u32,
-            s.substeps as u32,
-            f(t.dt),
-            h.to_bits(),
-            half.to_bits(),
-            sixth.to_bits(),
-            match s.control.law {
-                crate::config::LawKind::Continuous => 0,
-                crate::config::LawKind::Discrete => 1,
-            },
-            s.control.pd.is_some() as u32,
-            s.control.clip.is_some() as u32,
-            s.key[0],
-            s.key[1],
-            0,
-            0,
-            f(gravity),
-        ];
-        w.extend_from_slice(&offsets);
-        w.extend_from_slice(&[0, 0, 0]);
-        let vec_n = |len: usize, vals: &dyn Fn(usize) -> f64| -> Vec<u32> {
-            (0..MAX_LINKS).map(|i| if i < len { f(vals(i)) } else { 0 }).collect()
-        };
-        let vec8 = |vals: &dyn Fn(usize) -> f64| vec_n(ds, vals);
-        let mat8 = |vals: &dyn Fn(usize, usize) -> f64| -> Vec<u32> {
-            (0..MAX_LINKS * MAX_LINKS)
-                .map(|e| {
-                    let (i, j) = (e / MAX_LINKS, e % MAX_LINKS);
-                    if i < ds && j < ds { f(vals(i, j)) } else { 0 }
-                })
-                .collect()
-        };
-        w.extend(vec_n(d.min(s.bounds.len()), &|i| s.bounds[i]));
-        let clip = s.control.clip.as_deref();
-        // max_step = limit·dt rounded once to f32, as the CPU engine does.
-        w.extend(vec_n(d.min(clip.map_or(0, |l| l.len())), &|i| clip.map_or(0.0, |l| l[i] * t.dt)));
-        match s.system {
-            System::Chain(c) => {
-                let (s_ij, a) = (c.inertia_coupling(), c.gravity_lever());
-                w.extend(vec8(&|i| c.links()[i].damping));
-                w.extend(vec8(&|i| a[i]));
-                w.extend(vec8(&|_| 0.0));
-                w.extend(mat8(&|i, j| s_ij[i][j]));
-                for _ in 0..4 {
-                    w.extend(mat8(&|_, _| 0.0));
-                }
-            }
-            System::Linear(lin) => {
-                w.extend(vec8(&|_| 0.0));
-                w.extend(vec8(&|_| 0.0));
-                w.extend(vec8(&|i| lin.c[i]));
-                w.extend(mat8(&|_, _| 0.0));
-                w.extend(mat8(&|i, j| lin.aq[i * ds + j]));
-                w.extend(mat8(&|i, j| lin.ad[i * ds + j]));
-                w.extend(mat8(&|i, j| lin.bu[i * ds + j]));
-                w.extend(mat8(&|i, j| s.bu_inv.get(i * ds + j).copied().unwrap_or(0.0)));
-            }
-        }
-        let pd = s.control.pd.as_ref();
-        w.extend(vec_n(d.min(pd.map_or(0, |g| g.q.len())), &|i| pd.map_or(0.0, |g| g.q[i])));
-        w.extend(vec_n(d.min(pd.map_or(0, |g| g.qd.len())), &|i| pd.map_or(0.0, |g| g.qd[i])));
-        debug_assert_eq!(w.len(), 24 + 7 * 8 + 5 * 64);
-        Self { words: w }
-    }
+    (v, TermOffsets { mu_dot, gain, cond, noise, init })
 }
 
 /// The rollout bind group: binding 0 the per-dispatch params (dynamic offset), then the

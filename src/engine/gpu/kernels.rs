@@ -6,20 +6,22 @@
 //! Needs no optional feature; limits: 8 storage buffers per stage (wgpu's default).
 
 use super::super::EngineError;
-use super::buffers::{self, SetupInput, SetupWords};
+use super::buffers;
 use super::device::GpuContext;
+use super::layout::{Params, Setup, SetupInput};
 use super::pipelines::{SystemCode, Variant};
 use crate::control::{ControlSettings, TimeTerms};
 use crate::model::AnalyticModel;
 use crate::rng::Rng;
 use crate::system::System;
+use bytemuck::Zeroable;
 
 /// Poison of u32 outputs.
 pub const POISON_U32: u32 = 0xDEAD_BEEF;
 
 struct TestIo<'a> {
     variant: Variant,
-    setup: &'a [u32],
+    setup: &'a Setup,
     terms: &'a [f32],
     ids: &'a [u32],
     model: &'a [f32],
@@ -45,9 +47,9 @@ fn dispatch(ctx: &GpuContext, io: &TestIo) -> Result<(Vec<f32>, Vec<u32>), Engin
         usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
         mapped_at_creation: false,
     });
-    let p = [0u32, 0, io.items as u32, 0, 0, 0, 0, 0];
-    ctx.queue.write_buffer(&params, 0, bytemuck::cast_slice(&p));
-    let setup = mk("setup", bytemuck::cast_slice(io.setup));
+    let p = Params { count: io.items as u32, ..Params::zeroed() };
+    ctx.queue.write_buffer(&params, 0, bytemuck::bytes_of(&p));
+    let setup = mk("setup", bytemuck::bytes_of(io.setup));
     let terms = mk("terms", bytemuck::cast_slice(io.terms));
     let ids = mk("ids", bytemuck::cast_slice(io.ids));
     let poison_f = vec![f32::NAN; io.out_f32];
@@ -99,7 +101,7 @@ fn dispatch(ctx: &GpuContext, io: &TestIo) -> Result<(Vec<f32>, Vec<u32>), Engin
 /// `(seed_lo, seed_hi, stream, rollout, step, block)`.
 pub fn rng_blocks(ctx: &GpuContext, items: &[[u32; 6]]) -> Result<(Vec<[u32; 4]>, Vec<[f32; 4]>), EngineError> {
     let ids: Vec<u32> = items.iter().flatten().copied().collect();
-    let setup = vec![0u32; 384];
+    let setup = Setup::zeroed();
     let io = TestIo {
         variant: Variant { entry: "test_rng", dof: 2, system: SystemCode::Linear, model_source: 0 },
         setup: &setup,
@@ -125,12 +127,12 @@ pub struct KernelSetup<'a> {
     pub substeps: usize,
 }
 
-fn setup_words(s: &KernelSetup) -> (Vec<u32>, Vec<f32>, TimeTerms<f32>) {
+fn setup_and_terms(s: &KernelSetup) -> (Setup, Vec<f32>) {
     let t32: TimeTerms<f32> = s.terms.cast();
     let (terms, offsets) = buffers::pack_terms(&t32);
     let analytic = AnalyticModel::new(s.system.clone());
     let bounds = vec![f64::INFINITY; s.system.dof()];
-    let w = SetupWords::new(
+    let setup = Setup::new(
         &SetupInput {
             system: s.system,
             bu_inv: analytic.bu_inverse(),
@@ -142,7 +144,7 @@ fn setup_words(s: &KernelSetup) -> (Vec<u32>, Vec<f32>, TimeTerms<f32>) {
         },
         offsets,
     );
-    (w.words, terms, t32)
+    (setup, terms)
 }
 
 fn variant(entry: &'static str, system: &System) -> Variant {
@@ -156,7 +158,7 @@ pub fn rk4_steps(
     s: &KernelSetup,
     items: &[(Vec<f32>, Vec<f32>)],
 ) -> Result<Vec<Vec<f32>>, EngineError> {
-    let (setup, terms, _) = setup_words(s);
+    let (setup, terms) = setup_and_terms(s);
     let n = s.system.state_dim();
     let model: Vec<f32> = items.iter().flat_map(|(y, u)| y.iter().chain(u).copied()).collect();
     let io = TestIo {
@@ -193,7 +195,7 @@ pub struct ControlResult {
 
 /// The analytic-model controller (law, clip, PD, noise) at each item.
 pub fn control(ctx: &GpuContext, s: &KernelSetup, items: &[ControlItem]) -> Result<Vec<ControlResult>, EngineError> {
-    let (setup, terms, _) = setup_words(s);
+    let (setup, terms) = setup_and_terms(s);
     let d = s.system.dof();
     let ids: Vec<u32> = items.iter().flat_map(|c| [c.k, c.rollout]).collect();
     let model: Vec<f32> =

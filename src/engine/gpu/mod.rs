@@ -31,6 +31,7 @@ pub mod buffers;
 pub mod device;
 mod error;
 pub mod kernels;
+pub mod layout;
 pub mod pipelines;
 
 use super::cpu::prediction_errors;
@@ -42,6 +43,7 @@ use crate::model::{AnalyticModel, DynamicsModel, LocalModel, Model, Sample};
 use crate::system::MAX_STATE;
 use buffers::{ALIVE, STEPS_PER_DISPATCH, WG};
 use device::GpuContext;
+use layout::{Params, Setup, SetupInput};
 use pipelines::{SystemCode, Variant};
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -213,8 +215,8 @@ impl GpuEngine {
 
         let analytic = AnalyticModel::new(setup.system.clone());
         let (terms_f, offsets) = buffers::pack_terms(t);
-        let words = buffers::SetupWords::new(
-            &buffers::SetupInput {
+        let constants = Setup::new(
+            &SetupInput {
                 system: setup.system,
                 bu_inv: analytic.bu_inverse(),
                 terms: t,
@@ -227,8 +229,8 @@ impl GpuEngine {
         );
         let none = wgpu::BufferUsages::empty();
         let cap = shape.cap as u64;
-        let setup_buf = buffers::storage(ctx, "setup", 4 * words.words.len() as u64, none);
-        ctx.queue.write_buffer(&setup_buf, 0, bytemuck::cast_slice(&words.words));
+        let setup_buf = buffers::storage(ctx, "setup", size_of::<Setup>() as u64, none);
+        ctx.queue.write_buffer(&setup_buf, 0, bytemuck::bytes_of(&constants));
         let terms_buf = buffers::storage(ctx, "terms", 4 * terms_f.len() as u64, none);
         ctx.queue.write_buffer(&terms_buf, 0, bytemuck::cast_slice(&terms_f));
         let params_stride = (ctx.limits.min_uniform_buffer_offset_alignment as u64).max(buffers::PARAMS_BYTES);
@@ -308,11 +310,18 @@ impl GpuEngine {
         let dev_off = if host { cap * buffers::model_stride(n, d) } else { 0 };
         let mut pbytes = vec![0u8; run.params_stride as usize * (ranges.len() + 1)];
         for (e, &(k0, k1)) in std::iter::once(&(0, 0)).chain(&ranges).enumerate() {
+            let p = Params {
+                k0: k0 as u32,
+                k1: k1 as u32,
+                count: count as u32,
+                nrec: nrec as u32,
+                dev_off: dev_off as u32,
+                cap: cap as u32,
+                pad0: 0,
+                pad1: 0,
+            };
             let o = e * run.params_stride as usize;
-            let words = [k0 as u32, k1 as u32, count as u32, nrec as u32, dev_off as u32, cap as u32, 0, 0];
-            for (w, v) in words.iter().enumerate() {
-                pbytes[o + 4 * w..o + 4 * w + 4].copy_from_slice(&v.to_le_bytes());
-            }
+            pbytes[o..o + size_of::<Params>()].copy_from_slice(bytemuck::bytes_of(&p));
         }
         ctx.queue.write_buffer(&run.params, 0, &pbytes);
         let roll_bytes = (4 * count * rs) as u64;

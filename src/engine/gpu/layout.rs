@@ -1,0 +1,310 @@
+//! The Rust mirrors of the uniform and storage structs of `shaders/step.wgsl`.
+//!
+//! Each struct is `#[repr(C)]` and [`bytemuck::Pod`], with the fields, names and types of its
+//! WGSL declaration in order (`u32`, `f32`, `array<f32, 8>` as `[f32; 8]`, `array<f32, 64>`
+//! as `[f32; 64]`), so it is uploaded with [`bytemuck::bytes_of`]. A unit test compares every
+//! member's name, type, offset and size and each struct's size with naga's layout of the
+//! composed shader.
+
+use crate::config::LawKind;
+use crate::control::{ControlSettings, TimeTerms};
+use crate::system::{MAX_LINKS, System};
+use bytemuck::{Pod, Zeroable};
+
+/// `Setup` of step.wgsl: the constants of a run (storage, read-only).
+///
+/// System constants have the system's dimension (equal to the terms' in the engine; the
+/// kernel tests pair one set of terms with several systems); unused entries are zero.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct Setup {
+    pub n: u32,
+    pub d: u32,
+    pub steps: u32,
+    pub substeps: u32,
+    pub dt: f32,
+    pub h: f32,
+    pub half_h: f32,
+    pub sixth_h: f32,
+    /// 0 continuous, 1 discrete.
+    pub law: u32,
+    pub pd_on: u32,
+    pub clip_on: u32,
+    pub seed_lo: u32,
+    pub seed_hi: u32,
+    pub pad_q: u32,
+    pub pad_qd: u32,
+    pub gravity: f32,
+    pub off_mu_dot: u32,
+    pub off_gain: u32,
+    pub off_cond: u32,
+    pub off_noise: u32,
+    pub off_init: u32,
+    pub pad0: u32,
+    pub pad1: u32,
+    pub pad2: u32,
+    pub bound: [f32; MAX_LINKS],
+    pub max_step: [f32; MAX_LINKS],
+    pub damping: [f32; MAX_LINKS],
+    pub chain_a: [f32; MAX_LINKS],
+    pub lin_c: [f32; MAX_LINKS],
+    pub chain_s: [f32; MAX_LINKS * MAX_LINKS],
+    pub lin_aq: [f32; MAX_LINKS * MAX_LINKS],
+    pub lin_ad: [f32; MAX_LINKS * MAX_LINKS],
+    pub lin_bu: [f32; MAX_LINKS * MAX_LINKS],
+    pub lin_bu_inv: [f32; MAX_LINKS * MAX_LINKS],
+    pub pd_gain_q: [f32; MAX_LINKS],
+    pub pd_gain_qd: [f32; MAX_LINKS],
+}
+
+/// `Params` of step.wgsl: one entry per dispatch of the uniform buffer (dynamic offset).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct Params {
+    /// First step of the dispatch.
+    pub k0: u32,
+    /// One past its last step.
+    pub k1: u32,
+    /// Active slots.
+    pub count: u32,
+    /// Slots recording trajectories.
+    pub nrec: u32,
+    /// Offset (floats) of the per-step deviations in the `model` scratch buffer.
+    pub dev_off: u32,
+    /// Slot capacity (the row stride of the deviations).
+    pub cap: u32,
+    pub pad0: u32,
+    pub pad1: u32,
+}
+
+/// Offsets (in floats) of the per-time terms in the packed `terms` buffer (μ starts at 0).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TermOffsets {
+    pub mu_dot: u32,
+    pub gain: u32,
+    pub cond: u32,
+    pub noise: u32,
+    pub init: u32,
+}
+
+/// Everything [`Setup`] needs besides the term offsets.
+pub struct SetupInput<'a> {
+    pub system: &'a System,
+    /// `Bu⁻¹` of a linear system (row-major D × D), from the analytic model.
+    pub bu_inv: &'a [f64],
+    pub terms: &'a TimeTerms<f32>,
+    pub control: &'a ControlSettings,
+    pub key: [u32; 2],
+    pub substeps: usize,
+    pub bounds: &'a [f64],
+}
+
+/// Writes `vals(i)` (rounded once to f32) to the first `len` entries of `dst`.
+fn fill_vec(dst: &mut [f32; MAX_LINKS], len: usize, vals: impl Fn(usize) -> f64) {
+    for (i, x) in dst.iter_mut().enumerate().take(len) {
+        *x = vals(i) as f32;
+    }
+}
+
+/// Writes `vals(i, j)` (rounded once to f32) to the leading `dim` × `dim` block of the
+/// row-major 8 × 8 `dst`.
+fn fill_mat(dst: &mut [f32; MAX_LINKS * MAX_LINKS], dim: usize, vals: impl Fn(usize, usize) -> f64) {
+    for (e, x) in dst.iter_mut().enumerate() {
+        let (i, j) = (e / MAX_LINKS, e % MAX_LINKS);
+        if i < dim && j < dim {
+            *x = vals(i, j) as f32;
+        }
+    }
+}
+
+impl Setup {
+    pub fn new(s: &SetupInput, off: TermOffsets) -> Self {
+        let t = s.terms;
+        let d = t.n / 2;
+        let ds = s.system.dof();
+        // RK4 constants exactly as src/system/integrate.rs forms them in f32.
+        let h = (t.dt / s.substeps as f64) as f32;
+        let (half_h, sixth_h) = (0.5f32 * h, h / 6.0f32);
+        let gravity = match s.system {
+            System::Chain(c) => c.gravity(),
+            System::Linear(_) => 0.0,
+        };
+        let mut out = Setup {
+            n: 2 * ds as u32,
+            d: ds as u32,
+            steps: t.steps as u32,
+            substeps: s.substeps as u32,
+            dt: t.dt as f32,
+            h,
+            half_h,
+            sixth_h,
+            law: match s.control.law {
+                LawKind::Continuous => 0,
+                LawKind::Discrete => 1,
+            },
+            pd_on: s.control.pd.is_some() as u32,
+            clip_on: s.control.clip.is_some() as u32,
+            seed_lo: s.key[0],
+            seed_hi: s.key[1],
+            gravity: gravity as f32,
+            off_mu_dot: off.mu_dot,
+            off_gain: off.gain,
+            off_cond: off.cond,
+            off_noise: off.noise,
+            off_init: off.init,
+            ..Zeroable::zeroed()
+        };
+        fill_vec(&mut out.bound, d.min(s.bounds.len()), |i| s.bounds[i]);
+        if let Some(limit) = s.control.clip.as_deref() {
+            // max_step = limit·dt rounded once to f32, as the CPU engine does.
+            fill_vec(&mut out.max_step, d.min(limit.len()), |i| limit[i] * t.dt);
+        }
+        match s.system {
+            System::Chain(c) => {
+                let (s_ij, a) = (c.inertia_coupling(), c.gravity_lever());
+                fill_vec(&mut out.damping, ds, |i| c.links()[i].damping);
+                fill_vec(&mut out.chain_a, ds, |i| a[i]);
+                fill_mat(&mut out.chain_s, ds, |i, j| s_ij[i][j]);
+            }
+            System::Linear(lin) => {
+                fill_vec(&mut out.lin_c, ds, |i| lin.c[i]);
+                fill_mat(&mut out.lin_aq, ds, |i, j| lin.aq[i * ds + j]);
+                fill_mat(&mut out.lin_ad, ds, |i, j| lin.ad[i * ds + j]);
+                fill_mat(&mut out.lin_bu, ds, |i, j| lin.bu[i * ds + j]);
+                fill_mat(&mut out.lin_bu_inv, ds, |i, j| s.bu_inv.get(i * ds + j).copied().unwrap_or(0.0));
+            }
+        }
+        if let Some(pd) = s.control.pd.as_ref() {
+            fill_vec(&mut out.pd_gain_q, d.min(pd.q.len()), |i| pd.q[i]);
+            fill_vec(&mut out.pd_gain_qd, d.min(pd.qd.len()), |i| pd.qd[i]);
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::pipelines::source;
+    use super::{Params, Setup};
+    use bytemuck::Zeroable;
+    use std::mem::{offset_of, size_of, size_of_val};
+
+    /// One member of a struct: name, type (spelled in Rust), offset and size in bytes.
+    #[derive(Debug, PartialEq, Eq)]
+    struct Member {
+        name: String,
+        ty: String,
+        offset: u32,
+        size: u32,
+    }
+
+    /// The members of a Rust struct, listed in order.
+    macro_rules! members {
+        ($t:ty { $($f:ident),* $(,)? }) => {{
+            let z = <$t>::zeroed();
+            vec![$(Member {
+                name: stringify!($f).to_string(),
+                ty: std::any::type_name_of_val(&z.$f).to_string(),
+                offset: offset_of!($t, $f) as u32,
+                size: size_of_val(&z.$f) as u32,
+            }),*]
+        }};
+    }
+
+    /// A WGSL type spelled as its Rust mirror (`u32`, `f32`, `[f32; 8]`), else its naga form.
+    fn rust_spelling(module: &naga::Module, ty: naga::Handle<naga::Type>) -> String {
+        use naga::{ArraySize, ScalarKind, TypeInner};
+        match &module.types[ty].inner {
+            TypeInner::Scalar(s) => match (s.kind, s.width) {
+                (ScalarKind::Uint, 4) => "u32".into(),
+                (ScalarKind::Sint, 4) => "i32".into(),
+                (ScalarKind::Float, 4) => "f32".into(),
+                _ => format!("{s:?}"),
+            },
+            TypeInner::Array { base, size: ArraySize::Constant(len), .. } => {
+                format!("[{}; {len}]", rust_spelling(module, *base))
+            }
+            other => format!("{other:?}"),
+        }
+    }
+
+    /// The members of the WGSL struct `name` and its size, as naga's [`naga::proc::Layouter`]
+    /// lays out the composed engine shader.
+    fn wgsl_struct(name: &str) -> (Vec<Member>, u32) {
+        let src = source(false);
+        let module = naga::front::wgsl::parse_str(&src).unwrap_or_else(|e| panic!("{}", e.emit_to_string(&src)));
+        let mut layouter = naga::proc::Layouter::default();
+        layouter.update(module.to_ctx()).expect("layout");
+        let (handle, ty) =
+            module.types.iter().find(|(_, t)| t.name.as_deref() == Some(name)).expect("struct in the shader");
+        let naga::TypeInner::Struct { members, .. } = &ty.inner else { panic!("{name} is not a struct") };
+        let list = members
+            .iter()
+            .map(|m| Member {
+                name: m.name.clone().unwrap_or_default(),
+                ty: rust_spelling(&module, m.ty),
+                offset: m.offset,
+                size: layouter[m.ty].size,
+            })
+            .collect();
+        (list, layouter[handle].size)
+    }
+
+    fn assert_mirrors(name: &str, rust: Vec<Member>, rust_size: usize) {
+        let (wgsl, wgsl_size) = wgsl_struct(name);
+        assert_eq!(rust.len(), wgsl.len(), "{name}: number of members");
+        for (r, w) in rust.iter().zip(&wgsl) {
+            assert_eq!(r, w, "{name}: Rust member vs WGSL member");
+        }
+        assert_eq!(rust_size as u32, wgsl_size, "{name}: size");
+    }
+
+    #[test]
+    fn setup_mirrors_the_shader() {
+        let rust = members!(Setup {
+            n,
+            d,
+            steps,
+            substeps,
+            dt,
+            h,
+            half_h,
+            sixth_h,
+            law,
+            pd_on,
+            clip_on,
+            seed_lo,
+            seed_hi,
+            pad_q,
+            pad_qd,
+            gravity,
+            off_mu_dot,
+            off_gain,
+            off_cond,
+            off_noise,
+            off_init,
+            pad0,
+            pad1,
+            pad2,
+            bound,
+            max_step,
+            damping,
+            chain_a,
+            lin_c,
+            chain_s,
+            lin_aq,
+            lin_ad,
+            lin_bu,
+            lin_bu_inv,
+            pd_gain_q,
+            pd_gain_qd,
+        });
+        assert_mirrors("Setup", rust, size_of::<Setup>());
+    }
+
+    #[test]
+    fn params_mirror_the_shader() {
+        let rust = members!(Params { k0, k1, count, nrec, dev_off, cap, pad0, pad1 });
+        assert_mirrors("Params", rust, size_of::<Params>());
+    }
+}

@@ -40,6 +40,12 @@ pub fn model_stride(n: usize, d: usize) -> usize {
     n * d + n
 }
 
+/// Per-slot floats of the scratch (`model`) buffer: the uploaded local model (host path),
+/// then the deviations of one dispatch's steps.
+pub fn scratch_stride(n: usize, d: usize, host_model: bool) -> usize {
+    if host_model { model_stride(n, d) + d } else { STEPS_PER_DISPATCH * d }
+}
+
 /// Packs the per-time terms into one buffer: μ, μ̇, gains, conditionals, noise, initial
 /// Cholesky factor, with the offsets (in floats) of all but μ.
 pub fn pack_terms(t: &TimeTerms<f32>) -> (Vec<f32>, TermOffsets) {
@@ -146,4 +152,64 @@ pub fn as_f32(bytes: &[u8]) -> Vec<f32> {
 
 pub fn as_u32(bytes: &[u8]) -> Vec<u32> {
     bytes.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+}
+
+/// The `roll` and `status` buffers of a group's slots, read back.
+pub struct SlotState {
+    pub roll: Vec<f32>,
+    pub status: Vec<u32>,
+    n: usize,
+    d: usize,
+}
+
+impl SlotState {
+    /// `roll` and `status` of slots with state dimension `n` (`d` joints).
+    pub fn new(roll: Vec<f32>, status: Vec<u32>, n: usize, d: usize) -> Self {
+        Self { roll, status, n, d }
+    }
+
+    fn base(&self, slot: usize) -> usize {
+        slot * roll_stride(self.n, self.d)
+    }
+
+    /// The state y of `slot`.
+    pub fn y(&self, slot: usize) -> &[f32] {
+        let b = self.base(slot);
+        &self.roll[b..b + self.n]
+    }
+
+    /// The torque u_k the slot applied in its last step.
+    pub fn u(&self, slot: usize) -> &[f32] {
+        let b = self.base(slot) + 2 * self.n + self.d;
+        &self.roll[b..b + self.d]
+    }
+
+    /// Σ pd_share and Σ clipped of `slot`.
+    pub fn shares(&self, slot: usize) -> (f32, f32) {
+        let b = self.base(slot) + 2 * self.n + 2 * self.d;
+        (self.roll[b], self.roll[b + 1])
+    }
+
+    /// The step at which `slot` diverged, [`ALIVE`] if it has not.
+    pub fn divergence(&self, slot: usize) -> u32 {
+        self.status[2 * slot]
+    }
+
+    pub fn alive(&self, slot: usize) -> bool {
+        self.divergence(slot) == ALIVE
+    }
+
+    /// Steps `slot` has processed (the completion counter).
+    pub fn processed(&self, slot: usize) -> u32 {
+        self.status[2 * slot + 1]
+    }
+
+    /// Slots read back.
+    pub fn len(&self) -> usize {
+        self.status.len() / 2
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.status.is_empty()
+    }
 }

@@ -1,9 +1,11 @@
-//! Single-kernel dispatches for the equivalence tests (`tests/gpu_kernels.rs`): the RNG, one
-//! RK4 control step and one controller evaluation, on the same composed shader as the engine.
-//! Outputs are poisoned (f32 NaN, u32 `0xDEADBEEF`) before each dispatch so an unwritten
-//! element fails the comparison.
+//! Single-kernel dispatches for the equivalence tests (unit tests only, in [`tests`]): the
+//! RNG, one RK4 control step and one controller evaluation, on the engine's composed shader
+//! followed by the kernel-test entry points of `shaders/test.wgsl`. Outputs are poisoned (f32
+//! NaN, u32 `0xDEADBEEF`) before each dispatch so an unwritten element fails the comparison.
 //!
 //! Needs no optional feature; limits: 8 storage buffers per stage (wgpu's default).
+
+mod tests;
 
 use super::super::EngineError;
 use super::buffers;

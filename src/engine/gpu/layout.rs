@@ -184,7 +184,7 @@ impl Setup {
 
 #[cfg(test)]
 mod tests {
-    use super::super::pipelines::source;
+    use super::super::pipelines::{Shader, source};
     use super::{Params, Setup};
     use bytemuck::Zeroable;
     use std::mem::{offset_of, size_of, size_of_val};
@@ -231,7 +231,7 @@ mod tests {
     /// The members of the WGSL struct `name` and its size, as naga's [`naga::proc::Layouter`]
     /// lays out the composed engine shader.
     fn wgsl_struct(name: &str) -> (Vec<Member>, u32) {
-        let src = source(false);
+        let src = source(Shader::Engine);
         let module = naga::front::wgsl::parse_str(&src).unwrap_or_else(|e| panic!("{}", e.emit_to_string(&src)));
         let mut layouter = naga::proc::Layouter::default();
         layouter.update(module.to_ctx()).expect("layout");

@@ -32,7 +32,8 @@ pub mod device;
 mod error;
 mod group;
 mod host;
-pub mod kernels;
+#[cfg(test)]
+mod kernels;
 pub mod layout;
 pub mod pipelines;
 mod plan;

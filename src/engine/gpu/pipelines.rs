@@ -1,8 +1,8 @@
 //! Shader composition and compute pipelines.
 //!
 //! The WGSL source is the concatenation of one file per concern (no copied code between
-//! them): `rng`, `chain`, `linear`, `control`, `step` (bindings and entry points), plus
-//! `test` for the kernel-test entry points. Pipelines are specialised by overridable
+//! them): `rng`, `chain`, `linear`, `control`, `step` (bindings and entry points); the unit
+//! tests add `test` (the kernel-test entry points). Pipelines are specialised by overridable
 //! constants (degrees of freedom, system, model source) and cached per device in a
 //! [`PipelineCache`], which the device's context owns.
 
@@ -19,16 +19,28 @@ const ENGINE_SOURCES: [&str; 5] = [
     include_str!("../../../shaders/control.wgsl"),
     include_str!("../../../shaders/step.wgsl"),
 ];
+#[cfg(test)]
 const TEST_SOURCE: &str = include_str!("../../../shaders/test.wgsl");
 
-/// The composed WGSL of the engine (and, with `tests`, of the kernel-test entry points).
-pub fn source(tests: bool) -> String {
-    let mut s = ENGINE_SOURCES.join("\n");
-    if tests {
-        s.push('\n');
-        s.push_str(TEST_SOURCE);
+/// Which shader files a module is composed of.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Shader {
+    /// The engine's files.
+    Engine,
+    /// The engine's files and the kernel-test entry points (`shaders/test.wgsl`), which the
+    /// shipped library does not contain.
+    #[cfg(test)]
+    KernelTests,
+}
+
+/// The composed WGSL of `shader`.
+pub fn source(shader: Shader) -> String {
+    let engine = ENGINE_SOURCES.join("\n");
+    match shader {
+        Shader::Engine => engine,
+        #[cfg(test)]
+        Shader::KernelTests => engine + "\n" + TEST_SOURCE,
     }
-    s
 }
 
 /// Number of bindings of the one bind group every entry point shares (see step.wgsl).
@@ -63,6 +75,17 @@ pub struct Variant {
     pub model_source: u32,
 }
 
+impl Variant {
+    /// The shader of the entry point: the kernel tests' entry points are named `test_*`.
+    fn shader(&self) -> Shader {
+        #[cfg(test)]
+        if self.entry.starts_with("test_") {
+            return Shader::KernelTests;
+        }
+        Shader::Engine
+    }
+}
+
 /// The shared bind group layout and its pipeline layout.
 pub type Layout = Arc<(wgpu::BindGroupLayout, wgpu::PipelineLayout)>;
 
@@ -70,7 +93,7 @@ pub type Layout = Arc<(wgpu::BindGroupLayout, wgpu::PipelineLayout)>;
 #[derive(Default)]
 pub struct PipelineCache {
     layout: Mutex<Option<Layout>>,
-    modules: Mutex<HashMap<bool, Arc<wgpu::ShaderModule>>>,
+    modules: Mutex<HashMap<Shader, Arc<wgpu::ShaderModule>>>,
     pipelines: Mutex<HashMap<Variant, Arc<wgpu::ComputePipeline>>>,
 }
 
@@ -118,12 +141,12 @@ impl PipelineCache {
         Ok(l)
     }
 
-    fn module(&self, device: &wgpu::Device, tests: bool) -> Result<Arc<wgpu::ShaderModule>, EngineError> {
+    fn module(&self, device: &wgpu::Device, shader: Shader) -> Result<Arc<wgpu::ShaderModule>, EngineError> {
         let mut modules = lock(&self.modules);
-        if let Some(m) = modules.get(&tests) {
+        if let Some(m) = modules.get(&shader) {
             return Ok(m.clone());
         }
-        let src = source(tests);
+        let src = source(shader);
         let m = scoped(device, "shader", || {
             device.create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some("promp-rollout"),
@@ -131,7 +154,7 @@ impl PipelineCache {
             })
         })?;
         let m = Arc::new(m);
-        modules.insert(tests, m.clone());
+        modules.insert(shader, m.clone());
         Ok(m)
     }
 
@@ -140,7 +163,7 @@ impl PipelineCache {
         if let Some(p) = lock(&self.pipelines).get(&v) {
             return Ok(p.clone());
         }
-        let module = self.module(device, v.entry.starts_with("test_"))?;
+        let module = self.module(device, v.shader())?;
         let layout = self.layout(device)?;
         let constants = [("D", v.dof as f64), ("SYS", v.system as u32 as f64), ("MODEL_SRC", v.model_source as f64)];
         let p = scoped(device, v.entry, || {

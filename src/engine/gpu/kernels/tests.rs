@@ -1,4 +1,5 @@
-//! Single-kernel equivalence of the WGSL shaders with the CPU f32 path (DESIGN §7).
+//! Single-kernel equivalence of the WGSL shaders with the CPU f32 path (DESIGN §7), as unit
+//! tests of the library (the kernel-test entry points are not part of the shipped shader).
 //!
 //! Each test dispatches one test entry point of `shaders/test.wgsl` (composed with the
 //! engine's shader files) on random inputs, with outputs poisoned (NaN / 0xDEADBEEF) before
@@ -19,17 +20,17 @@
 //! the 8-link chain are ill-conditioned enough that the f32 mirror itself is off by ~1e-4;
 //! on 1, 2, 4 links and the linear system GPU and mirror agree to < 4e-7 relative).
 
-use promp_rollout::config::{Config, JointGains, LawKind, SystemKind};
-use promp_rollout::control::{ControlSettings, TimeTerms, clip, law, pd};
-use promp_rollout::engine::gpu::{context, device::GpuContext, kernels};
-use promp_rollout::eval::{fit_promp, generate_demos};
-use promp_rollout::model::{AnalyticModel, DynamicsModel, LocalModel};
-use promp_rollout::rng::{Rng, Stream, box_muller4};
-use promp_rollout::system::{Chain, LinearSystem, Link, System, rk4};
+use crate::config::{Config, JointGains, LawKind, SystemKind};
+use crate::control::{ControlSettings, TimeTerms, clip, law, pd};
+use crate::engine::gpu::{context, device::GpuContext, kernels};
+use crate::eval::{fit_promp, generate_demos};
+use crate::model::{AnalyticModel, DynamicsModel, LocalModel};
+use crate::rng::{Rng, Stream, box_muller4};
+use crate::system::{Chain, LinearSystem, Link, System, rk4};
 use std::sync::Arc;
 
 /// The shared GPU context, or `None` (skip) without an adapter unless `PROMP_REQUIRE_GPU=1`.
-pub fn gpu_or_skip(test: &str) -> Option<Arc<GpuContext>> {
+fn gpu_or_skip(test: &str) -> Option<Arc<GpuContext>> {
     match context() {
         Ok(c) => Some(c),
         Err(e) => {
@@ -42,6 +43,7 @@ pub fn gpu_or_skip(test: &str) -> Option<Arc<GpuContext>> {
     }
 }
 
+/// A small deterministic generator of test inputs (64-bit LCG).
 struct Lcg(u64);
 impl Lcg {
     fn next_u32(&mut self) -> u32 {

@@ -138,6 +138,6 @@ fn transition(inputs: &HostInputs, q: &Queried, tr: &Transition) -> (Option<Samp
         prediction_errors(setup, &q.local, &yq, &uf, &ydot, &mut st);
     }
     let sample =
-        (inputs.collect && ydot.iter().chain(&uf).all(|v| v.is_finite())).then(|| Sample { y: yp, u: uf, ydot });
+        (inputs.collect && ydot.iter().chain(&uf).all(|v| v.is_finite())).then_some(Sample { y: yp, u: uf, ydot });
     (sample, st)
 }

@@ -99,9 +99,12 @@ fn dispatch(ctx: &GpuContext, io: &TestIo) -> Result<(Vec<f32>, Vec<u32>), Engin
     Ok((f, u))
 }
 
+/// Raw Philox blocks and their Box–Muller normals, one of each per item.
+pub type RngBlocks = (Vec<[u32; 4]>, Vec<[f32; 4]>);
+
 /// Raw Philox blocks and their Box–Muller normals for items
 /// `(seed_lo, seed_hi, stream, rollout, step, block)`.
-pub fn rng_blocks(ctx: &GpuContext, items: &[[u32; 6]]) -> Result<(Vec<[u32; 4]>, Vec<[f32; 4]>), EngineError> {
+pub fn rng_blocks(ctx: &GpuContext, items: &[[u32; 6]]) -> Result<RngBlocks, EngineError> {
     let ids: Vec<u32> = items.iter().flatten().copied().collect();
     let setup = Setup::zeroed();
     let io = TestIo {

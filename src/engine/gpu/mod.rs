@@ -26,6 +26,14 @@
 //!
 //! Rollouts are split into groups that fit the adapter's limits (checked up front; a run that
 //! cannot fit gets [`EngineError::TooLarge`], never a validation panic).
+//!
+//! **Files.** [`layout`]: the Rust mirrors of the shader's structs; [`buffers`]: strides,
+//! packing, buffer creation and read-back; [`device`]: adapter, device and the shared
+//! context; [`pipelines`]: shader composition, the system code, the pipeline cache; `plan`:
+//! capacity under the adapter's limits; `run`: the buffers and pipelines of a run; `group`:
+//! one group of slots (params, dispatches, read-back); `host`: the per-step host-model work;
+//! `error`: wgpu errors as [`EngineError`]s; `kernels` (unit tests only): single-kernel
+//! dispatches of the equivalence tests.
 
 pub mod buffers;
 pub mod device;

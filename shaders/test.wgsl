@@ -41,7 +41,8 @@ fn test_rk4(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
-// Item: ids (k, rollout), model floats y (N), μᶜ (N), uᶜ_{k−1} (D) → u, u_MB, uᶜ, u_PD (4D).
+// Item: ids (k, rollout), model floats y (N), μᶜ (N), uᶜ_{k−1} (D) → u, u_MB, uᶜ, u_PD (4D),
+// then the advanced state μᶜ (N), uᶜ (D).
 @compute @workgroup_size(64)
 fn test_control(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
@@ -59,11 +60,15 @@ fn test_control(@builtin(global_invocation_id) gid: vec3<u32>) {
         state.prev_clipped[j] = model[b + 2u * N + j];
     }
     let c = control(ids[2u * i], ids[2u * i + 1u], i, y, &state);
-    let o = 4u * D * i;
+    let o = (5u * D + N) * i;
     for (var j = 0u; j < D; j++) {
         roll[o + j] = c.u[j];
         roll[o + D + j] = c.u_mb[j];
         roll[o + 2u * D + j] = c.u_clipped[j];
         roll[o + 3u * D + j] = c.u_pd[j];
+        roll[o + 4u * D + N + j] = state.prev_clipped[j];
+    }
+    for (var j = 0u; j < N; j++) {
+        roll[o + 4u * D + j] = state.pd_reference[j];
     }
 }

@@ -378,7 +378,7 @@ fn fit(a: FitArgs) -> Result<(), Error> {
 }
 
 fn bench(a: BenchArgs) -> Result<(), Error> {
-    if a.rollouts.iter().any(|&n| n == 0) {
+    if a.rollouts.contains(&0) {
         return Err(usage("--rollouts", "batch sizes must be at least 1"));
     }
     let opts = promp_rollout::bench::BenchOptions {
@@ -418,11 +418,11 @@ fn bench(a: BenchArgs) -> Result<(), Error> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    if let Some(t) = cli.threads {
-        if t == 0 || rayon::ThreadPoolBuilder::new().num_threads(t).build_global().is_err() {
-            eprintln!("error: --threads must be at least 1");
-            return ExitCode::from(2);
-        }
+    if let Some(t) = cli.threads
+        && (t == 0 || rayon::ThreadPoolBuilder::new().num_threads(t).build_global().is_err())
+    {
+        eprintln!("error: --threads must be at least 1");
+        return ExitCode::from(2);
     }
     let result = match cli.command {
         Command::BatchEval(a) => batch_eval(a),

@@ -202,6 +202,11 @@ impl TestRng {
         Self(PhiloxRng::new(seed))
     }
 
+    /// A raw 32-bit word.
+    pub fn next_u32(&mut self) -> u32 {
+        self.0.next_u32()
+    }
+
     /// Uniform in `[0, 1)`.
     pub fn uniform(&mut self) -> f64 {
         rand::Rng::random(&mut self.0)

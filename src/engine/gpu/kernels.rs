@@ -1,25 +1,29 @@
-//! Single-kernel dispatches for the equivalence tests (`tests/gpu_kernels.rs`): the RNG, one
-//! RK4 control step and one controller evaluation, on the same composed shader as the engine.
-//! Outputs are poisoned (f32 NaN, u32 `0xDEADBEEF`) before each dispatch so an unwritten
-//! element fails the comparison.
+//! Single-kernel dispatches for the equivalence tests (unit tests only, in [`tests`]): the
+//! RNG, one RK4 control step and one controller evaluation, on the engine's composed shader
+//! followed by the kernel-test entry points of `shaders/test.wgsl`. Outputs are poisoned (f32
+//! NaN, u32 `0xDEADBEEF`) before each dispatch so an unwritten element fails the comparison.
 //!
 //! Needs no optional feature; limits: 8 storage buffers per stage (wgpu's default).
 
+mod tests;
+
 use super::super::EngineError;
-use super::buffers::{self, SetupInput, SetupWords};
+use super::buffers;
 use super::device::GpuContext;
-use super::pipelines::{self, Variant};
-use crate::control::{ControlSettings, TimeTerms};
+use super::layout::{Params, Setup, SetupInput};
+use super::pipelines::{SystemCode, Variant};
+use crate::control::{ControlSettings, ControlSignals, ControlState, TimeTerms};
 use crate::model::AnalyticModel;
 use crate::rng::Rng;
-use crate::system::System;
+use crate::system::{MAX_LINKS, MAX_STATE, System};
+use bytemuck::Zeroable;
 
 /// Poison of u32 outputs.
 pub const POISON_U32: u32 = 0xDEAD_BEEF;
 
 struct TestIo<'a> {
     variant: Variant,
-    setup: &'a [u32],
+    setup: &'a Setup,
     terms: &'a [f32],
     ids: &'a [u32],
     model: &'a [f32],
@@ -29,8 +33,8 @@ struct TestIo<'a> {
 }
 
 fn dispatch(ctx: &GpuContext, io: &TestIo) -> Result<(Vec<f32>, Vec<u32>), EngineError> {
-    let pipe = pipelines::pipeline(ctx, io.variant)?;
-    let layout = pipelines::layout(ctx)?;
+    let pipe = ctx.pipeline(io.variant)?;
+    let layout = ctx.layout()?;
     let none = wgpu::BufferUsages::empty();
     let mk = |label: &str, bytes: &[u8]| {
         let b = buffers::storage(ctx, label, bytes.len() as u64, none);
@@ -45,9 +49,9 @@ fn dispatch(ctx: &GpuContext, io: &TestIo) -> Result<(Vec<f32>, Vec<u32>), Engin
         usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
         mapped_at_creation: false,
     });
-    let p = [0u32, 0, io.items as u32, 0, 0, 0, 0, 0];
-    ctx.queue.write_buffer(&params, 0, bytemuck::cast_slice(&p));
-    let setup = mk("setup", bytemuck::cast_slice(io.setup));
+    let p = Params { count: io.items as u32, ..Params::zeroed() };
+    ctx.queue.write_buffer(&params, 0, bytemuck::bytes_of(&p));
+    let setup = mk("setup", bytemuck::bytes_of(io.setup));
     let terms = mk("terms", bytemuck::cast_slice(io.terms));
     let ids = mk("ids", bytemuck::cast_slice(io.ids));
     let poison_f = vec![f32::NAN; io.out_f32];
@@ -95,13 +99,16 @@ fn dispatch(ctx: &GpuContext, io: &TestIo) -> Result<(Vec<f32>, Vec<u32>), Engin
     Ok((f, u))
 }
 
+/// Raw Philox blocks and their Box–Muller normals, one of each per item.
+pub type RngBlocks = (Vec<[u32; 4]>, Vec<[f32; 4]>);
+
 /// Raw Philox blocks and their Box–Muller normals for items
 /// `(seed_lo, seed_hi, stream, rollout, step, block)`.
-pub fn rng_blocks(ctx: &GpuContext, items: &[[u32; 6]]) -> Result<(Vec<[u32; 4]>, Vec<[f32; 4]>), EngineError> {
+pub fn rng_blocks(ctx: &GpuContext, items: &[[u32; 6]]) -> Result<RngBlocks, EngineError> {
     let ids: Vec<u32> = items.iter().flatten().copied().collect();
-    let setup = vec![0u32; 384];
+    let setup = Setup::zeroed();
     let io = TestIo {
-        variant: Variant { entry: "test_rng", dof: 2, system: 0, model_source: 0 },
+        variant: Variant { entry: "test_rng", dof: 2, system: SystemCode::Linear, model_source: 0 },
         setup: &setup,
         terms: &[],
         ids: &ids,
@@ -125,12 +132,12 @@ pub struct KernelSetup<'a> {
     pub substeps: usize,
 }
 
-fn setup_words(s: &KernelSetup) -> (Vec<u32>, Vec<f32>, TimeTerms<f32>) {
+fn setup_and_terms(s: &KernelSetup) -> (Setup, Vec<f32>) {
     let t32: TimeTerms<f32> = s.terms.cast();
     let (terms, offsets) = buffers::pack_terms(&t32);
     let analytic = AnalyticModel::new(s.system.clone());
     let bounds = vec![f64::INFINITY; s.system.dof()];
-    let w = SetupWords::new(
+    let setup = Setup::new(
         &SetupInput {
             system: s.system,
             bu_inv: analytic.bu_inverse(),
@@ -142,19 +149,11 @@ fn setup_words(s: &KernelSetup) -> (Vec<u32>, Vec<f32>, TimeTerms<f32>) {
         },
         offsets,
     );
-    (w.words, terms, t32)
+    (setup, terms)
 }
 
 fn variant(entry: &'static str, system: &System) -> Variant {
-    Variant {
-        entry,
-        dof: system.dof() as u32,
-        system: match system {
-            System::Linear(_) => 0,
-            System::Chain(_) => 1,
-        },
-        model_source: 0,
-    }
+    Variant { entry, dof: system.dof() as u32, system: SystemCode::of(system), model_source: 0 }
 }
 
 /// One control step of RK4 (`s.substeps` substeps of `s.terms.dt / substeps`) from each
@@ -164,7 +163,7 @@ pub fn rk4_steps(
     s: &KernelSetup,
     items: &[(Vec<f32>, Vec<f32>)],
 ) -> Result<Vec<Vec<f32>>, EngineError> {
-    let (setup, terms, _) = setup_words(s);
+    let (setup, terms) = setup_and_terms(s);
     let n = s.system.state_dim();
     let model: Vec<f32> = items.iter().flat_map(|(y, u)| y.iter().chain(u).copied()).collect();
     let io = TestIo {
@@ -181,31 +180,32 @@ pub fn rk4_steps(
     Ok(f.chunks_exact(n).map(|c| c.to_vec()).collect())
 }
 
-/// One controller input: step, rollout, state, PD reference, previous clipped signal.
+/// One controller input: step, rollout, state and the controller's per-rollout state.
 pub struct ControlItem {
     pub k: u32,
     pub rollout: u32,
     pub y: Vec<f32>,
-    pub mu_c: Vec<f32>,
-    pub u_c_prev: Vec<f32>,
+    pub state: ControlState<f32>,
 }
 
-/// Controller outputs of one item (D each).
+/// Controller outputs of one item: the signals and the advanced per-rollout state.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ControlResult {
-    pub u: Vec<f32>,
-    pub u_mb: Vec<f32>,
-    pub u_c: Vec<f32>,
-    pub u_pd: Vec<f32>,
+    pub signals: ControlSignals<f32>,
+    pub state: ControlState<f32>,
 }
 
-/// The analytic-model controller (law, clip, PD, noise) at each item.
+/// The analytic-model controller (`control()` of control.wgsl) at each item.
 pub fn control(ctx: &GpuContext, s: &KernelSetup, items: &[ControlItem]) -> Result<Vec<ControlResult>, EngineError> {
-    let (setup, terms, _) = setup_words(s);
+    let (setup, terms) = setup_and_terms(s);
     let d = s.system.dof();
+    let n = 2 * d;
     let ids: Vec<u32> = items.iter().flat_map(|c| [c.k, c.rollout]).collect();
-    let model: Vec<f32> =
-        items.iter().flat_map(|c| c.y.iter().chain(&c.mu_c).chain(&c.u_c_prev).copied().collect::<Vec<_>>()).collect();
+    let model: Vec<f32> = items
+        .iter()
+        .flat_map(|c| c.y.iter().chain(&c.state.pd_reference[..n]).chain(&c.state.prev_clipped[..d]).copied())
+        .collect();
+    let per_item = 4 * d + n + d;
     let io = TestIo {
         variant: variant("test_control", s.system),
         setup: &setup,
@@ -213,16 +213,23 @@ pub fn control(ctx: &GpuContext, s: &KernelSetup, items: &[ControlItem]) -> Resu
         ids: &ids,
         model: &model,
         items: items.len(),
-        out_f32: 4 * d * items.len(),
+        out_f32: per_item * items.len(),
         out_u32: 0,
     };
     let (f, _) = dispatch(ctx, &io)?;
-    Ok(f.chunks_exact(4 * d)
-        .map(|c| ControlResult {
-            u: c[..d].to_vec(),
-            u_mb: c[d..2 * d].to_vec(),
-            u_c: c[2 * d..3 * d].to_vec(),
-            u_pd: c[3 * d..].to_vec(),
+    let fill = |dst: &mut [f32], src: &[f32]| dst[..src.len()].copy_from_slice(src);
+    Ok(f.chunks_exact(per_item)
+        .map(|c| {
+            let zero = [0f32; MAX_LINKS];
+            let mut signals = ControlSignals { u: zero, u_mb: zero, u_clipped: zero, u_pd: zero };
+            fill(&mut signals.u, &c[..d]);
+            fill(&mut signals.u_mb, &c[d..2 * d]);
+            fill(&mut signals.u_clipped, &c[2 * d..3 * d]);
+            fill(&mut signals.u_pd, &c[3 * d..4 * d]);
+            let mut state = ControlState { pd_reference: [0f32; MAX_STATE], prev_clipped: zero };
+            fill(&mut state.pd_reference, &c[4 * d..4 * d + n]);
+            fill(&mut state.prev_clipped, &c[4 * d + n..]);
+            ControlResult { signals, state }
         })
         .collect())
 }

@@ -1,4 +1,5 @@
-//! Single-kernel equivalence of the WGSL shaders with the CPU f32 path (DESIGN §7).
+//! Single-kernel equivalence of the WGSL shaders with the CPU f32 path (DESIGN §7), as unit
+//! tests of the library (the kernel-test entry points are not part of the shipped shader).
 //!
 //! Each test dispatches one test entry point of `shaders/test.wgsl` (composed with the
 //! engine's shader files) on random inputs, with outputs poisoned (NaN / 0xDEADBEEF) before
@@ -12,24 +13,27 @@
 //! Tolerances: the RNG's u32 stream is compared bit for bit; its normals within 32 f32 ULP
 //! of max(1, |z|) (`log`, `sin`, `cos` are the GPU's; lavapipe's `log` gives up to 15 ULP
 //! where −2 ln u is small, WGSL itself only promises 2⁻¹¹ absolute for sin/cos). RK4 steps and
-//! controller outputs within 1e-5 relative to max(1, |value|) of the vector; RK4 steps within
+//! controller outputs within 1e-5 relative to max(1, |value|) of the vector plus 4× the CPU
+//! f32 controller's own difference to the f64 controller at the same inputs (the chain's
+//! `B⁺ (… − h)` cancels `M(q) M(q)⁻¹ b(q)`, which random quad-pendulum states condition
+//! badly), the PD signal and reference within 1e-5 relative; RK4 steps within
 //! 1e-5 of max(1, |y|) plus 4× the CPU f32 mirror's own worst error against f64 over the
 //! items, and the GPU's worst error against f64 within 4× the mirror's (the chain's sin/cos
 //! differ by an ULP, amplified by the mass-matrix solve over 10 substeps: random states of
 //! the 8-link chain are ill-conditioned enough that the f32 mirror itself is off by ~1e-4;
 //! on 1, 2, 4 links and the linear system GPU and mirror agree to < 4e-7 relative).
 
-use promp_rollout::config::{Config, JointGains, LawKind, SystemKind};
-use promp_rollout::control::{ControlSettings, TimeTerms, clip, law, pd};
-use promp_rollout::engine::gpu::{context, device::GpuContext, kernels};
-use promp_rollout::eval::{fit_promp, generate_demos};
-use promp_rollout::model::{AnalyticModel, DynamicsModel, LocalModel};
-use promp_rollout::rng::{Rng, Stream, box_muller4};
-use promp_rollout::system::{Chain, LinearSystem, Link, System, rk4};
+use crate::config::{Config, SystemKind};
+use crate::control::{ControlSettings, Controller, JointGains, LawKind, TimeTerms};
+use crate::engine::gpu::{context, device::GpuContext, kernels};
+use crate::eval::{fit_promp, generate_demos};
+use crate::model::{AnalyticModel, LocalModel};
+use crate::rng::{Rng, Stream, TestRng, box_muller4};
+use crate::system::{Chain, LinearSystem, Link, System, rk4};
 use std::sync::Arc;
 
 /// The shared GPU context, or `None` (skip) without an adapter unless `PROMP_REQUIRE_GPU=1`.
-pub fn gpu_or_skip(test: &str) -> Option<Arc<GpuContext>> {
+fn gpu_or_skip(test: &str) -> Option<Arc<GpuContext>> {
     match context() {
         Ok(c) => Some(c),
         Err(e) => {
@@ -42,31 +46,24 @@ pub fn gpu_or_skip(test: &str) -> Option<Arc<GpuContext>> {
     }
 }
 
-struct Lcg(u64);
-impl Lcg {
-    fn next_u32(&mut self) -> u32 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        (self.0 >> 32) as u32
-    }
-    /// Uniform in [-1, 1).
-    fn next(&mut self) -> f64 {
-        self.next_u32() as f64 / 2f64.powi(31) - 1.0
-    }
+fn assert_close(what: &str, gpu: &[f32], cpu: &[f32], rel: f32) {
+    assert_close_plus(what, gpu, cpu, rel, 0.0);
 }
 
-fn assert_close(what: &str, gpu: &[f32], cpu: &[f32], rel: f32) {
+/// [`assert_close`] with an absolute `floor` added to the tolerance.
+fn assert_close_plus(what: &str, gpu: &[f32], cpu: &[f32], rel: f32, floor: f32) {
     assert_eq!(gpu.len(), cpu.len(), "{what}: length");
     let scale = cpu.iter().fold(1.0f32, |m, v| m.max(v.abs()));
     for (i, (g, c)) in gpu.iter().zip(cpu).enumerate() {
         assert!(g.is_finite(), "{what}[{i}]: unwritten or non-finite GPU value {g} (CPU {c})");
-        assert!((g - c).abs() <= rel * scale, "{what}[{i}]: GPU {g} vs CPU {c} (scale {scale})");
+        assert!((g - c).abs() <= rel * scale + floor, "{what}[{i}]: GPU {g} vs CPU {c} (scale {scale}, floor {floor})");
     }
 }
 
 #[test]
 fn rng_stream_is_bit_identical_to_cpu() {
     let Some(ctx) = gpu_or_skip("rng_stream_is_bit_identical_to_cpu") else { return };
-    let mut lcg = Lcg(99);
+    let mut lcg = TestRng::new(99);
     let mut items = Vec::new();
     for i in 0..4096u32 {
         let seed = if i % 3 == 0 { lcg.next_u32() as u64 | ((lcg.next_u32() as u64) << 32) } else { (i % 7) as u64 };
@@ -120,15 +117,15 @@ fn systems() -> Vec<(&'static str, System)> {
 }
 
 /// Per-time terms of a small ProMP of `system` (from the embedded default's demos).
-fn terms_of(kind: SystemKind) -> (Config, TimeTerms<f64>) {
+fn terms_of(kind: SystemKind) -> (System, TimeTerms<f64>) {
     let mut c = Config::embedded();
     c.system.kind = kind;
     c.time.duration = 0.5;
-    let system = c.build_system();
-    let demos = generate_demos(&c, &system);
+    let c = c.validate().unwrap();
+    let demos = generate_demos(&c);
     let promp = fit_promp(&c, &demos).unwrap();
     let t = TimeTerms::new(&promp, demos.times.len(), c.time.dt).unwrap();
-    (c, t)
+    (c.system().clone(), t)
 }
 
 #[test]
@@ -136,7 +133,7 @@ fn rk4_step_matches_cpu_f32() {
     let Some(ctx) = gpu_or_skip("rk4_step_matches_cpu_f32") else { return };
     let (_, terms) = terms_of(SystemKind::Linear);
     let control = ControlSettings { law: LawKind::Continuous, pd: None, clip: None, open_loop: None };
-    let mut lcg = Lcg(7);
+    let mut lcg = TestRng::new(7);
     for (name, system) in systems() {
         let (n, d) = (system.state_dim(), system.dof());
         // dt of the terms (0.01 s) in 10 substeps, the defaults.
@@ -144,8 +141,8 @@ fn rk4_step_matches_cpu_f32() {
             kernels::KernelSetup { system: &system, terms: &terms, control: &control, rng: Rng::new(1), substeps: 10 };
         let items: Vec<(Vec<f32>, Vec<f32>)> = (0..200)
             .map(|_| {
-                let y = (0..n).map(|i| (if i % 2 == 0 { 1.5 } else { 3.0 } * lcg.next()) as f32).collect();
-                let u = (0..d).map(|_| (5.0 * lcg.next()) as f32).collect();
+                let y = (0..n).map(|i| (if i % 2 == 0 { 1.5 } else { 3.0 } * lcg.range(-1.0, 1.0)) as f32).collect();
+                let u = (0..d).map(|_| (5.0 * lcg.range(-1.0, 1.0)) as f32).collect();
                 (y, u)
             })
             .collect();
@@ -188,10 +185,9 @@ fn rk4_step_matches_cpu_f32() {
 #[test]
 fn controller_matches_cpu_f32() {
     let Some(ctx) = gpu_or_skip("controller_matches_cpu_f32") else { return };
-    let mut lcg = Lcg(3);
+    let mut lcg = TestRng::new(3);
     for kind in [SystemKind::Linear, SystemKind::DoublePendulum, SystemKind::QuadPendulum] {
-        let (c, terms) = terms_of(kind);
-        let system = c.build_system();
+        let (system, terms) = terms_of(kind);
         let (n, d) = (system.state_dim(), system.dof());
         let t32: TimeTerms<f32> = terms.cast();
         let model = AnalyticModel::new(system.clone());
@@ -207,55 +203,66 @@ fn controller_matches_cpu_f32() {
             };
             let rng = Rng::new(11);
             let s = kernels::KernelSetup { system: &system, terms: &terms, control: &control, rng, substeps: 10 };
+            let controller = Controller::new(&t32, &control, rng);
+            let controller64 = Controller::new(&terms, &control, rng);
             let items: Vec<kernels::ControlItem> = (0..256)
                 .map(|i| {
                     let k = (i * 7 % (terms.steps - 1)) as u32;
                     let mu = t32.mean(k as usize);
-                    let y: Vec<f32> = (0..n).map(|j| mu[j] + (0.2 * lcg.next()) as f32).collect();
-                    let mu_c: Vec<f32> = (0..n).map(|j| mu[j] + (0.1 * lcg.next()) as f32).collect();
-                    let u_c_prev = (0..d).map(|_| (10.0 * lcg.next()) as f32).collect();
-                    kernels::ControlItem { k, rollout: i as u32 * 13, y, mu_c, u_c_prev }
+                    let y: Vec<f32> = (0..n).map(|j| mu[j] + (0.2 * lcg.range(-1.0, 1.0)) as f32).collect();
+                    let mut state = controller.start(&y);
+                    for (r, m) in state.pd_reference.iter_mut().zip(mu) {
+                        *r = m + (0.1 * lcg.range(-1.0, 1.0)) as f32;
+                    }
+                    for p in &mut state.prev_clipped[..d] {
+                        *p = (10.0 * lcg.range(-1.0, 1.0)) as f32;
+                    }
+                    kernels::ControlItem { k, rollout: i as u32 * 13, y, state }
                 })
                 .collect();
             let gpu = kernels::control(&ctx, &s, &items).unwrap();
-            let max_step: Vec<f32> = control.clip.as_ref().unwrap().iter().map(|l| (l * terms.dt) as f32).collect();
             for (i, it) in items.iter().enumerate() {
-                // The CPU f32 path, in the order of the CPU engine's Worker::rollout.
-                let step = t32.step(it.k as usize);
+                // The CPU f32 controller, the Rust mirror of the shader's `control()`.
                 let mut local = LocalModel::<f32>::new(d);
-                let mut u_mb = vec![0f32; d];
-                match law_kind {
-                    LawKind::Continuous => {
-                        model.local_model(&it.y, &mut local);
-                        law::model_based_signal(&step, &local, &it.y, &mut u_mb);
-                    }
-                    LawKind::Discrete => {
-                        let (mut goal, mut query) = (vec![0f32; n], vec![0f32; n]);
-                        law::discrete_target(&step, &it.y, &mut goal, &mut query);
-                        model.local_model(&query, &mut local);
-                        law::discrete_signal(&local, &it.y, &goal, terms.dt as f32, &mut u_mb);
-                    }
+                let mut state = it.state;
+                let (cpu, _) = controller.step(it.k as usize, it.rollout, &it.y, &model, &mut local, &mut state);
+                // The same inputs through the f64 controller: how far f32 rounding alone moves
+                // the signals here (the chain's B⁺ (… − h) cancels M(q) M(q)⁻¹ b(q), badly
+                // conditioned on the quad pendulum).
+                let y64: Vec<f64> = it.y.iter().map(|&v| v as f64).collect();
+                let mut state64 = controller64.start(&y64);
+                for (a, b) in state64.pd_reference.iter_mut().zip(&it.state.pd_reference) {
+                    *a = *b as f64;
                 }
-                let mut u_c = u_mb.clone();
-                if it.k > 0 {
-                    clip::rate_clip(&it.u_c_prev, &u_mb, &max_step, &mut u_c);
+                for (a, b) in state64.prev_clipped.iter_mut().zip(&it.state.prev_clipped) {
+                    *a = *b as f64;
                 }
-                let mut u_pd = vec![0f32; d];
-                pd::pd_signal(control.pd.as_ref().unwrap(), &it.mu_c, &it.y, &mut u_pd);
-                let mut xi = vec![0f32; n];
-                rng.normals(Stream::ControlNoise, it.rollout, it.k, &mut xi);
-                let mut eps = vec![0f32; d];
-                law::motor_noise(&step, &local, &xi, &mut eps);
-                let u: Vec<f32> = (0..d).map(|j| u_c[j] + u_pd[j] + eps[j]).collect();
+                let mut local64 = LocalModel::<f64>::new(d);
+                let (cpu64, _) = controller64.step(it.k as usize, it.rollout, &y64, &model, &mut local64, &mut state64);
+                let f32_error = (0..d)
+                    .flat_map(|j| {
+                        [(cpu.u[j], cpu64.u[j]), (cpu.u_mb[j], cpu64.u_mb[j]), (cpu.u_clipped[j], cpu64.u_clipped[j])]
+                    })
+                    .fold(0.0f64, |m, (a, b)| m.max((a as f64 - b).abs()));
+                let floor = 4.0 * f32_error as f32;
                 let what = format!("{kind:?} {law_kind:?} item {i}");
                 // The discrete law forms (y* − y)/dt: one f32 rounding of |y| ≈ 1 is amplified
                 // by 1/dt = 100 and by |B⁺| (up to ~20 on the quad pendulum), so its stated
                 // bound is 20 × the continuous law's 1e-5.
                 let rel = if law_kind == LawKind::Discrete { 2e-4 } else { 1e-5 };
-                assert_close(&format!("{what} u_mb"), &gpu[i].u_mb, &u_mb, rel);
-                assert_close(&format!("{what} u_c"), &gpu[i].u_c, &u_c, rel);
-                assert_close(&format!("{what} u_pd"), &gpu[i].u_pd, &u_pd, 1e-5);
-                assert_close(&format!("{what} u"), &gpu[i].u, &u, rel);
+                let (g, sg) = (&gpu[i].signals, &gpu[i].state);
+                assert_close_plus(&format!("{what} u_mb"), &g.u_mb[..d], &cpu.u_mb[..d], rel, floor);
+                assert_close_plus(&format!("{what} u_clipped"), &g.u_clipped[..d], &cpu.u_clipped[..d], rel, floor);
+                assert_close(&format!("{what} u_pd"), &g.u_pd[..d], &cpu.u_pd[..d], 1e-5);
+                assert_close_plus(&format!("{what} u"), &g.u[..d], &cpu.u[..d], rel, floor);
+                assert_close(&format!("{what} pd_reference"), &sg.pd_reference[..n], &state.pd_reference[..n], 1e-5);
+                assert_close_plus(
+                    &format!("{what} prev_clipped"),
+                    &sg.prev_clipped[..d],
+                    &state.prev_clipped[..d],
+                    rel,
+                    floor,
+                );
             }
         }
     }

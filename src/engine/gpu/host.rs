@@ -1,0 +1,105 @@
+//! The per-step host-model work of the GPU engine's host path (learned models, sample
+//! collection, prediction errors): before each controlled step the CPU model is queried for
+//! every live slot at the point [`Controller::aim`] gives (B⁺ and h to upload); after it,
+//! each slot's transition is booked by [`transition::observe`], as on the CPU engine.
+//! [`HostModel`] runs both over the slots in parallel (rayon).
+
+use super::super::RolloutSetup;
+use super::super::transition::{self, Transition};
+use super::buffers::{self, SlotState};
+use crate::control::Controller;
+use crate::metrics::StatSums;
+use crate::model::{DynamicsModel, LocalModel, Model, Samples};
+use crate::system::MAX_STATE;
+use rayon::prelude::*;
+
+/// What the host-model work reads of a run.
+#[derive(Clone, Copy)]
+pub(super) struct HostInputs<'a> {
+    pub setup: &'a RolloutSetup<'a>,
+    pub model: &'a Model,
+    /// The run's controller in f32 (the shader's): only its [`Controller::aim`] is used here.
+    pub controller: &'a Controller<'a, f32>,
+    /// Collect learning samples.
+    pub collect: bool,
+}
+
+/// A slot's local model and the point it was queried at, for the current step.
+#[derive(Clone)]
+struct Queried {
+    local: LocalModel<f32>,
+    at: [f32; MAX_STATE],
+}
+
+/// The host-model work of one group of slots, step by step.
+pub(super) struct HostModel<'a> {
+    inputs: HostInputs<'a>,
+    queried: Vec<Queried>,
+    /// Per slot: B⁺ (d × n) and h (n), the layout of the `model` buffer.
+    upload: Vec<f32>,
+    /// Learning samples per slot (empty unless collecting).
+    pub samples: Vec<Samples>,
+    /// Prediction errors per slot.
+    pub pred: Vec<StatSums>,
+}
+
+impl<'a> HostModel<'a> {
+    pub fn new(inputs: HostInputs<'a>, count: usize) -> Self {
+        let d = inputs.controller.dof();
+        let n = 2 * d;
+        Self {
+            inputs,
+            queried: vec![Queried { local: LocalModel::new(d), at: [0.0; MAX_STATE] }; count],
+            upload: vec![0f32; count * buffers::model_stride(n, d)],
+            samples: vec![Samples::new(d); count],
+            pred: vec![StatSums::default(); count],
+        }
+    }
+
+    /// Before controlled step `k` from the states `cur`: the local model of every live slot
+    /// at its query point; returns B⁺ and h of every slot (zeros for the others) to upload.
+    pub fn query(&mut self, k: usize, cur: &SlotState) -> &[f32] {
+        let HostInputs { model, controller, .. } = self.inputs;
+        let d = controller.dof();
+        let n = 2 * d;
+        let ms = buffers::model_stride(n, d);
+        self.upload.par_chunks_mut(ms).zip(self.queried.par_iter_mut()).enumerate().for_each(|(s, (up, q))| {
+            let y = cur.y(s);
+            if !cur.alive(s) || !y.iter().all(|v| v.is_finite()) {
+                up.fill(0.0);
+                return;
+            }
+            q.at = controller.aim(k, y).query;
+            DynamicsModel::<f32>::local_model(model, &q.at[..n], &mut q.local);
+            up[..n * d].copy_from_slice(&q.local.b_pinv[..n * d]);
+            up[n * d..].copy_from_slice(&q.local.h[..n]);
+        });
+        &self.upload
+    }
+
+    /// After controlled step `k` from `cur` to `next`: books the transition of every slot
+    /// that was alive before the step and did not diverge on its result.
+    pub fn record(&mut self, k: usize, cur: &SlotState, next: &SlotState) {
+        let HostInputs { setup, collect, .. } = self.inputs;
+        if !transition::wants_observation(setup, collect) {
+            return;
+        }
+        let queried = &self.queried;
+        let work: Vec<(usize, Samples, StatSums)> = (0..cur.len())
+            .into_par_iter()
+            .filter(|&s| cur.alive(s) && next.divergence(s) > k as u32)
+            .map(|s| {
+                let q = &queried[s];
+                let tr = Transition { y: cur.y(s), query: &q.at[..cur.y(s).len()], u: next.u(s), y_next: next.y(s) };
+                let (mut sample, mut st) =
+                    (Samples::with_capacity(q.local.d, usize::from(collect)), StatSums::default());
+                transition::observe(setup, &q.local, &tr, &mut st, collect.then_some(&mut sample));
+                (s, sample, st)
+            })
+            .collect();
+        for (s, sample, st) in work {
+            self.pred[s].add(&st);
+            self.samples[s].append(&sample);
+        }
+    }
+}

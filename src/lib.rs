@@ -29,7 +29,7 @@
 //! | [`promp`] | basis φ, φ̇, φ̈ ("Basis"); ridge fit, μ_w, Σ_w ("Fit"); μ_t, Σ_t |
 //! | [`model`] | `DynamicsModel` trait, `Samples`, analytic / global LR / kd-tree weighted LR ("Learned models") |
 //! | [`control`] | per-time terms ("Per-time terms"); [`control::Controller`], the per-rollout step: law and noise ("Per-sample law", "Discrete law"), PD backup ("PD backup"), rate clipping ("Clipping") |
-//! | [`engine`] | batched rollouts: the CPU engine (generic over f32/f64), the wgpu GPU engine (f32, `shaders/*.wgsl`); [`engine::transition`]: divergence, shares, prediction errors and samples, once for both |
+//! | [`engine`] | batched rollouts: the CPU engine (generic over f32/f64), the wgpu GPU engine (f32, `shaders/*.wgsl`); `engine/transition.rs`: divergence, shares, prediction errors and samples, once for both |
 //! | [`rng`] | counter-based Philox RNG shared with the shaders; `PhiloxRng` for rand's distributions |
 //! | [`metrics`] | `dist_error`, `diverged_fraction`, `pd_share`, `clipped`, prediction errors, `reproduces` (DESIGN §5) |
 //! | [`eval`] | the `batch-eval` pipeline |

@@ -7,7 +7,7 @@
 
 pub mod cpu;
 pub mod gpu;
-pub mod transition;
+pub(crate) mod transition;
 
 pub use cpu::CpuEngine;
 pub use gpu::GpuEngine;

@@ -110,6 +110,7 @@ pub fn staging(ctx: &GpuContext, label: &str, bytes: u64) -> wgpu::Buffer {
 
 /// Maps the first `bytes` of each staging buffer (after the submission that filled them),
 /// copies them out and unmaps.
+#[cfg(test)]
 pub fn read_staged(ctx: &GpuContext, bufs: &[(&wgpu::Buffer, u64)]) -> Result<Vec<Vec<u8>>, EngineError> {
     read_staged_timed(ctx, bufs, &AtomicU64::new(0))
 }
@@ -205,11 +206,8 @@ impl SlotState {
     }
 
     /// Slots read back.
+    #[allow(clippy::len_without_is_empty)] // a group always has slots
     pub fn len(&self) -> usize {
         self.status.len() / 2
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.status.is_empty()
     }
 }

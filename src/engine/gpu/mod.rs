@@ -5,10 +5,10 @@
 //!   uploaded once.
 //! - Analytic model: the model is evaluated in-shader and all steps of a group of rollouts are
 //!   encoded in one submission (a `steps` and a `reduce` dispatch per step, see
-//!   [`buffers::STEPS_PER_DISPATCH`]), with no host round trip per step.
+//!   `buffers::STEPS_PER_DISPATCH`), with no host round trip per step.
 //! - Learned models (and any run that collects samples or measures prediction errors): each
 //!   step reads the states back, queries the CPU model (`DynamicsModel<f32>::local_model`, in
-//!   parallel with rayon; for the discrete law at the host's `law::discrete_target` point),
+//!   parallel with rayon, at the point `Controller::aim` gives),
 //!   uploads B⁺ and h per rollout and dispatches that one step.
 //!
 //! **Moments and divergence.** Per step, every rollout writes `q − μ` (zero once diverged) to
@@ -27,23 +27,23 @@
 //! Rollouts are split into groups that fit the adapter's limits (checked up front; a run that
 //! cannot fit gets [`EngineError::TooLarge`], never a validation panic).
 //!
-//! **Files.** [`layout`]: the Rust mirrors of the shader's structs; [`buffers`]: strides,
-//! packing, buffer creation and read-back; [`device`]: adapter, device and the shared
-//! context; [`pipelines`]: shader composition, the system code, the pipeline cache; `plan`:
+//! **Files.** `layout`: the Rust mirrors of the shader's structs; `buffers`: strides,
+//! packing, buffer creation and read-back; `device`: adapter, device and the shared
+//! context; `pipelines`: shader composition, the system code, the pipeline cache; `plan`:
 //! capacity under the adapter's limits; `run`: the buffers and pipelines of a run; `group`:
 //! one group of slots (params, dispatches, read-back); `host`: the per-step host-model work;
 //! `error`: wgpu errors as [`EngineError`]s; `kernels` (unit tests only): single-kernel
 //! dispatches of the equivalence tests.
 
-pub mod buffers;
-pub mod device;
+mod buffers;
+mod device;
 mod error;
 mod group;
 mod host;
 #[cfg(test)]
 mod kernels;
-pub mod layout;
-pub mod pipelines;
+mod layout;
+mod pipelines;
 mod plan;
 mod run;
 
@@ -52,7 +52,6 @@ use crate::control::{Controller, TimeTerms};
 use crate::metrics::{ChunkAccum, Moments};
 use crate::model::Model;
 use buffers::WG;
-use device::GpuContext;
 use group::{GroupJob, GroupOut};
 use host::HostInputs;
 use plan::Capacity;
@@ -60,7 +59,7 @@ use run::{RunState, Shape};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-pub use device::context;
+pub use device::{GpuContext, context};
 
 /// Largest number of rollout slots of one dispatch group (bounds host staging memory).
 const MAX_GROUP: usize = 1 << 18;

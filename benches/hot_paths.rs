@@ -4,7 +4,8 @@
 
 use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
 use promp_rollout::config::{Config, ModelKind, SystemKind};
-use promp_rollout::control::law;
+use promp_rollout::control::{Controller, law};
+use promp_rollout::rng::Rng;
 use promp_rollout::eval::{Prepared, Silent, batch_eval};
 use promp_rollout::model::{DynamicsModel, LocalModel, Samples, WeightedModel};
 use promp_rollout::system::{Chain, Link, System, rk4};
@@ -80,6 +81,17 @@ fn controller_law(c: &mut Criterion) {
     let step = prep.terms.step(100);
     let mut u = [0.0; 4];
     c.bench_function("controller_law_quad", |b| b.iter(|| law::model_based_signal(&step, &lm, black_box(&y), &mut u)));
+    // One whole controller evaluation (law, PD, clipping, noise with its random numbers) with
+    // the default PD backup and clipping, at a fixed local model.
+    let controller = Controller::new(&prep.terms, &prep.control, Rng::new(cfg.seed));
+    let start = controller.start(&y);
+    c.bench_function("controller_evaluate_quad", |b| {
+        b.iter(|| {
+            let mut state = start;
+            let aim = controller.aim(100, black_box(&y));
+            controller.evaluate(100, 7, &y, &aim, &lm, &mut state)
+        })
+    });
 }
 
 /// The whole default `batch-eval` (double pendulum, weighted LR + PD + clip, 200 rollouts,

@@ -81,15 +81,14 @@ fn controller_law(c: &mut Criterion) {
     let step = prep.terms.step(100);
     let mut u = [0.0; 4];
     c.bench_function("controller_law_quad", |b| b.iter(|| law::model_based_signal(&step, &lm, black_box(&y), &mut u)));
-    // One whole controller evaluation (law, PD, clipping, noise with its random numbers) with
-    // the default PD backup and clipping, at a fixed local model.
-    let controller = Controller::new(&prep.terms, &prep.control, Rng::new(cfg.seed));
+    // One whole controller evaluation (analytic model query, law, PD, clipping, noise with its
+    // random numbers) with the default PD backup and clipping.
+    let controller = Controller::new(&prep.terms, &prep.control, Rng::new(cfg.seed), cfg.time.substeps);
     let start = controller.start(&y);
-    c.bench_function("controller_evaluate_quad", |b| {
+    c.bench_function("controller_step_quad", |b| {
         b.iter(|| {
             let mut state = start;
-            let aim = controller.aim(100, black_box(&y));
-            controller.evaluate(100, 7, &y, &aim, &lm, &mut state)
+            controller.step(100, 7, black_box(&y), &prep.model, &mut lm, &mut state)
         })
     });
 }

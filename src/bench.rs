@@ -14,7 +14,7 @@ use crate::control::{ControlSettings, Controller};
 use crate::engine::{BatchRequest, Engine, EngineError};
 use crate::eval::{MakeEngine, Prepared};
 use crate::metrics::Moments;
-use crate::model::{DynamicsModel, LocalModel};
+use crate::model::{DynamicsModel, LocalModel, Prediction};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::time::Instant;
@@ -92,16 +92,36 @@ fn timed_run(
     Ok((t0.elapsed().as_secs_f64(), out.trajectories, engine.transfer_seconds()))
 }
 
-/// Seconds per rollout-step of the controller alone (aim, law, clipping, PD, noise with its
-/// random numbers: [`Controller::aim`] and [`Controller::evaluate`]), on recorded states with
-/// a fixed local model (the model query is timed separately).
+/// A model that answers every query with one fixed local model: times the controller without
+/// the model query (which is timed separately).
+struct FixedModel<'a> {
+    local: &'a LocalModel<f64>,
+    prediction: Prediction,
+}
+
+impl DynamicsModel<f64> for FixedModel<'_> {
+    fn local_model(&self, _y: &[f64], out: &mut LocalModel<f64>) {
+        out.clone_from(self.local);
+    }
+
+    fn prediction(&self) -> Prediction {
+        self.prediction
+    }
+}
+
+/// Seconds per rollout-step of the controller alone (aim, law, clipping, PD with its
+/// reference, noise with its random numbers: [`Controller::step`]), on recorded states with
+/// a fixed local model.
 fn time_controller(prep: &Prepared, config: &Config, trajs: &[crate::engine::Trajectory]) -> f64 {
     let (n, d) = (prep.terms.n, prep.terms.n / 2);
     let steps = prep.terms.steps - 1;
-    let controller = Controller::new(&prep.terms, &prep.control, crate::rng::Rng::new(config.seed));
+    let rng = crate::rng::Rng::new(config.seed);
+    let controller = Controller::new(&prep.terms, &prep.control, rng, config.time.substeps);
+    let prediction = DynamicsModel::<f64>::prediction(&prep.model);
     let count = std::sync::atomic::AtomicUsize::new(0);
     let t0 = Instant::now();
     trajs.par_iter().for_each(|t| {
+        let mut fixed = LocalModel::<f64>::new(d);
         let mut local = LocalModel::<f64>::new(d);
         let mut state = controller.start(&t.states[..n]);
         for k in 0..steps {
@@ -110,10 +130,10 @@ fn time_controller(prep: &Prepared, config: &Config, trajs: &[crate::engine::Tra
                 break;
             }
             if k == 0 {
-                DynamicsModel::<f64>::local_model(&prep.model, y, &mut local);
+                DynamicsModel::<f64>::local_model(&prep.model, y, &mut fixed);
             }
-            let aim = controller.aim(k, y);
-            std::hint::black_box(controller.evaluate(k, t.rollout as u32, y, &aim, &local, &mut state));
+            let model = FixedModel { local: &fixed, prediction };
+            std::hint::black_box(controller.step(k, t.rollout as u32, y, &model, &mut local, &mut state));
             count.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         }
     });

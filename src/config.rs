@@ -7,7 +7,7 @@
 //! presets live with the modules that own them ([`crate::system::Chain`]'s pendulum presets,
 //! [`crate::demo::preset_via_points`], [`crate::demo::tracking_gains`]).
 
-use crate::control::{JointGains, LawKind};
+use crate::control::{JointGains, LawKind, PdReference};
 use crate::demo;
 use crate::model::regression::RegressionConfig;
 use crate::system::{Chain, LinearSystem, Link, MAX_LINKS, System};
@@ -227,8 +227,14 @@ impl ModelConfig {
 pub struct ControlConfig {
     pub law: LawKind,
     pub pd: bool,
+    pub pd_reference: PdReference,
     pub clip: bool,
     pub clip_quantile: f64,
+    /// Multiplier of the quantile rate limit.
+    pub clip_scale: f64,
+    /// PD backup gains as a multiple of the demonstrations' tracking gains (when `pd_gains`
+    /// is not given).
+    pub pd_gain_scale: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pd_gains: Option<Gains>,
 }
@@ -420,6 +426,10 @@ impl Config {
         if !(self.control.clip_quantile > 0.0 && self.control.clip_quantile <= 1.0) {
             return Err(invalid("control.clip_quantile", "must be in (0, 1]"));
         }
+        positive("control.clip_scale", self.control.clip_scale)?;
+        if !(self.control.pd_gain_scale.is_finite() && self.control.pd_gain_scale >= 0.0) {
+            return Err(invalid("control.pd_gain_scale", "must be >= 0"));
+        }
         if self.rollouts.n == 0 {
             return Err(invalid("rollouts.n", "need at least 1 rollout"));
         }
@@ -440,11 +450,9 @@ impl Config {
             Some(g) => g.resolve(d),
             None => demo::tracking_gains(&system, self.time.dt),
         };
-        // The PD backup runs at a third of the tracking gains (the thesis uses "the same or
-        // lower values"): stiffer backups fight the controller's own motor noise.
         let pd_gains = match &self.control.pd_gains {
             Some(g) => g.resolve(d),
-            None => demo_gains.scaled(1.0 / 3.0),
+            None => demo_gains.scaled(self.control.pd_gain_scale),
         };
         Ok(ValidConfig {
             config: self.clone(),
@@ -537,7 +545,7 @@ mod tests {
         let c = Config::embedded().validate().unwrap();
         assert_eq!(c.time.steps(), 301);
         assert_eq!(c.system().dof(), 2);
-        assert_eq!(c.pd_gains(), &c.demo_gains().scaled(1.0 / 3.0));
+        assert_eq!(c.pd_gains(), &c.demo_gains().scaled(1.0 / 3.0), "the default is a third, exactly");
     }
 
     #[test]

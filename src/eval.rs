@@ -4,7 +4,7 @@
 
 use crate::Error;
 use crate::config::{Backend, Config, ModelKind, ValidConfig};
-use crate::control::{ControlSettings, TimeTerms, clip};
+use crate::control::{ControlSettings, LawKind, TimeTerms, clip};
 use crate::demo::{DemoSpec, Demonstrations};
 use crate::engine::transition::divergence_bounds;
 use crate::engine::{BatchRequest, CpuEngine, Engine, EngineError, GpuEngine, RolloutSetup, Trajectory};
@@ -39,6 +39,7 @@ pub struct CurvePoint {
 }
 
 /// The result of executing one model.
+#[derive(Clone)]
 pub struct Run {
     /// "weighted", "linear", "analytic".
     pub model: String,
@@ -63,8 +64,16 @@ pub struct Evaluation {
     pub learned_std: Vec<Vec<f64>>,
     /// The configured model's run.
     pub main: Run,
-    /// The analytic baseline (learned models only).
+    /// The thesis' baseline (blue) for learned models: the analytic model under the run's law,
+    /// without PD or clipping, same seed and initial states; drawn in the figure and written
+    /// to `rollouts.csv`.
     pub baseline: Option<Run>,
+    /// For the analytic model with PD or clipping: the same without them (metrics only), the
+    /// thesis-era yardstick of such a run.
+    pub plain: Option<Run>,
+    /// The reference (DESIGN §5): the analytic model, discrete law, no PD, no clipping, same
+    /// seed and initial states (metrics only); `None` when the run is that configuration.
+    pub reference: Option<Run>,
     /// Rate limits per joint when clipping is on.
     pub clip_limits: Option<Vec<f64>>,
     pub clamped_steps: usize,
@@ -73,16 +82,32 @@ pub struct Evaluation {
 }
 
 impl Evaluation {
-    /// Whether the learned model reproduces the distribution ([`metrics::reproduces`]
-    /// against the baseline); `None` without a baseline.
-    pub fn reproduces(&self) -> Option<bool> {
-        metrics::reproduces(&self.main.metrics, &self.baseline.as_ref()?.metrics)
+    /// The thesis-era yardstick's metrics: the baseline's, the plain analytic run's, or the
+    /// run's own when it is the analytic model without corrective actions.
+    pub fn baseline_metrics(&self) -> &RunMetrics {
+        self.baseline.as_ref().or(self.plain.as_ref()).map_or(&self.main.metrics, |r| &r.metrics)
+    }
+
+    /// The reference's metrics (the run's own when it is the reference configuration).
+    pub fn reference_metrics(&self) -> &RunMetrics {
+        self.reference.as_ref().map_or(&self.main.metrics, |r| &r.metrics)
+    }
+
+    /// `reproduces` (DESIGN §5): against the reference, `dist_error ≤ reference + 0.10`.
+    pub fn reproduces(&self) -> metrics::Verdict {
+        metrics::verdict(&self.main.metrics, self.reference_metrics(), metrics::REPRODUCE_MARGIN, "reference")
+    }
+
+    /// `reproduces_thesis` (DESIGN §5): against the baseline, `dist_error ≤ baseline + 0.15`.
+    pub fn reproduces_thesis(&self) -> metrics::Verdict {
+        metrics::verdict(&self.main.metrics, self.baseline_metrics(), metrics::THESIS_MARGIN, "baseline")
     }
 
     /// Rollout-steps (one control step with its substeps) per second over all runs.
     pub fn rollout_steps_per_second(&self) -> f64 {
         let steps = (self.times.len() - 1) as f64;
-        let runs = std::iter::once(&self.main).chain(self.baseline.as_ref());
+        let runs = [Some(&self.main), self.baseline.as_ref(), self.plain.as_ref(), self.reference.as_ref()];
+        let runs = runs.into_iter().flatten();
         let (work, secs) =
             runs.fold((0.0, 0.0), |(w, s), r| (w + r.metrics.rollouts as f64 * steps, s + r.wall_seconds));
         if secs > 0.0 { work / secs } else { 0.0 }
@@ -187,13 +212,15 @@ impl Prepared {
             let signals: Vec<Vec<Vec<f64>>> =
                 (0..demos.demos.len()).map(|j| (0..dof).map(|i| demos.controls(j, i)).collect()).collect();
             let motor = Promp::fit(&signals, times, promp.basis.clone(), config.promp.ridge, 0.0)?;
-            Some(clip::rate_limits(&motor, times, config.control.clip_quantile))
+            let limits = clip::rate_limits(&motor, times, config.control.clip_quantile);
+            Some(limits.into_iter().map(|l| l * config.control.clip_scale).collect())
         } else {
             None
         };
         let control = ControlSettings {
             law: config.control.law,
             pd: config.control.pd.then(|| config.pd_gains().clone()),
+            pd_reference: config.control.pd_reference,
             clip,
             open_loop: None,
         };
@@ -227,7 +254,10 @@ pub fn batch_eval_with(config: &Config, make: MakeEngine, progress: &dyn Progres
     let mut model = std::mem::replace(&mut prep.model, Model::Analytic(AnalyticModel::new(prep.system.clone())));
     let learned = model.is_learned();
     let n = config.rollouts.n;
-    progress.start(if learned { 2 * n as u64 } else { n as u64 });
+    let corrected = prep.control.pd.is_some() || prep.control.clip.is_some();
+    let is_reference = !learned && !corrected && prep.control.law == LawKind::Discrete;
+    let runs = 1 + usize::from(learned || corrected) + usize::from(!is_reference);
+    progress.start((runs * n) as u64);
     let target = Target { mu: &prep.learned_mean, sigma: &prep.learned_std };
     let plan = RunPlan {
         name: config.model.kind.name(),
@@ -238,15 +268,22 @@ pub fn batch_eval_with(config: &Config, make: MakeEngine, progress: &dyn Progres
     };
     let main = execute(&prep.setup(config, &prep.control, learned), make, &mut model, &plan, &target, progress)?;
 
-    let baseline = if learned {
-        // The analytic model with the plain law: the thesis' blue reference.
-        let plain = ControlSettings { pd: None, clip: None, ..prep.control.clone() };
+    // The analytic model on the same seed and initial states, offline, without PD or clipping:
+    // under the run's own law (the thesis' baseline) and under the discrete law (the reference).
+    let analytic_plan = RunPlan { name: "analytic", batch: n.min(OFFLINE_BATCH), online: false, ..plan };
+    let analytic_run = |law: LawKind, record: usize| -> Result<Run, Error> {
+        let plain = ControlSettings { law, pd: None, clip: None, ..prep.control.clone() };
         let mut analytic = Model::Analytic(AnalyticModel::new(prep.system.clone()));
-        let base_plan = RunPlan { name: "analytic", batch: n.min(OFFLINE_BATCH), online: false, ..plan };
-        Some(execute(&prep.setup(config, &plain, false), make, &mut analytic, &base_plan, &target, progress)?)
+        let plan = RunPlan { record, ..analytic_plan };
+        execute(&prep.setup(config, &plain, false), make, &mut analytic, &plan, &target, progress)
+    };
+    let thesis_baseline = if learned || corrected {
+        Some(analytic_run(prep.control.law, if learned { plan.record } else { 0 })?)
     } else {
         None
     };
+    let (baseline, plain) = if learned { (thesis_baseline, None) } else { (None, thesis_baseline) };
+    let reference = if is_reference { None } else { Some(analytic_run(LawKind::Discrete, 0)?) };
     Ok(Evaluation {
         config: config.clone(),
         times: prep.demos.times.clone(),
@@ -258,6 +295,8 @@ pub fn batch_eval_with(config: &Config, make: MakeEngine, progress: &dyn Progres
         learned_std: prep.learned_std,
         main,
         baseline,
+        plain,
+        reference,
         wall_seconds: started.elapsed().as_secs_f64(),
     })
 }

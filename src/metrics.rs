@@ -193,15 +193,50 @@ pub struct RunMetrics {
 
 /// Largest `diverged_fraction` of a run that reproduces (DESIGN §5).
 pub const REPRODUCE_MAX_DIVERGED: f64 = 0.02;
-/// Largest excess of `dist_error` over the baseline's for a run that reproduces (DESIGN §5).
-pub const REPRODUCE_MARGIN: f64 = 0.15;
+/// Largest excess of `dist_error` over the reference's for a run that `reproduces` (DESIGN §5).
+pub const REPRODUCE_MARGIN: f64 = 0.10;
+/// Largest excess of `dist_error` over the baseline's for a run that `reproduces_thesis`
+/// (the thesis-era criterion, DESIGN §5).
+pub const THESIS_MARGIN: f64 = 0.15;
 
-/// Whether `run` reproduces the learned distribution as well as `baseline` (DESIGN §5):
-/// `diverged_fraction ≤ 0.02` and `dist_error ≤ baseline.dist_error + 0.15`; `None` when
-/// either has no `dist_error` (fewer than two kept rollouts).
-pub fn reproduces(run: &RunMetrics, baseline: &RunMetrics) -> Option<bool> {
-    let (m, b) = (run.dist_error?, baseline.dist_error?);
-    Some(run.diverged_fraction <= REPRODUCE_MAX_DIVERGED && m <= b + REPRODUCE_MARGIN)
+/// A reproduction verdict: always a boolean; `reason` says why when it is `false`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Verdict {
+    pub reproduces: bool,
+    pub reason: Option<String>,
+}
+
+impl Verdict {
+    fn no(reason: String) -> Self {
+        Self { reproduces: false, reason: Some(reason) }
+    }
+}
+
+/// Whether `run` reproduces the learned distribution as well as `yardstick` (named `name`):
+/// `diverged_fraction ≤ 0.02` and `dist_error ≤ yardstick.dist_error + margin`. `false` with
+/// a reason when the run kept fewer than two rollouts, or when the yardstick itself diverged
+/// (more than 0.02) or kept fewer than two.
+pub fn verdict(run: &RunMetrics, yardstick: &RunMetrics, margin: f64, name: &str) -> Verdict {
+    let kept = |m: &RunMetrics| m.rollouts - m.diverged;
+    if yardstick.diverged_fraction > REPRODUCE_MAX_DIVERGED {
+        return Verdict::no(format!(
+            "the {name} itself diverged in {:.1} % of the rollouts",
+            100.0 * yardstick.diverged_fraction
+        ));
+    }
+    let Some(y) = yardstick.dist_error else {
+        return Verdict::no(format!("the {name} kept {} rollouts: no dist_error", kept(yardstick)));
+    };
+    let Some(d) = run.dist_error else {
+        return Verdict::no(format!("{} of {} rollouts kept: no dist_error", kept(run), run.rollouts));
+    };
+    if run.diverged_fraction > REPRODUCE_MAX_DIVERGED {
+        return Verdict::no(format!("diverged_fraction {:.3} > {REPRODUCE_MAX_DIVERGED}", run.diverged_fraction));
+    }
+    if d > y + margin {
+        return Verdict::no(format!("dist_error {d:.3} > {name} {y:.3} + {margin}"));
+    }
+    Verdict { reproduces: true, reason: None }
 }
 
 /// Metrics from the run totals against the learned position marginals `N(μ_ki, σ_ki²)`

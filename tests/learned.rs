@@ -3,7 +3,7 @@
 mod common;
 
 use promp_rollout::config::{Config, ModelKind, SystemKind};
-use promp_rollout::control::{ControlSettings, JointGains, TimeTerms};
+use promp_rollout::control::{ControlSettings, JointGains, PdReference, TimeTerms};
 use promp_rollout::engine::{BatchRequest, CpuEngine, Engine, RolloutSetup, Trajectory};
 use promp_rollout::eval::{Silent, batch_eval, build_model, fit_promp, generate_demos};
 use promp_rollout::metrics::Moments;
@@ -64,7 +64,9 @@ fn global_lr_on_the_linear_system_reproduces() {
         "linear, global LR: dist_error {:?} (baseline {:?}), diverged {}",
         m.dist_error, b.dist_error, m.diverged_fraction
     );
-    assert_eq!(ev.reproduces(), Some(true));
+    // Both criteria: against the exact-model reference (discrete law) and the thesis'.
+    assert_eq!(ev.reproduces().reason, None);
+    assert!(ev.reproduces().reproduces && ev.reproduces_thesis().reproduces);
     assert!(m.pred_err_ydot.unwrap() < 0.05, "{:?}", m.pred_err_ydot);
 }
 
@@ -94,16 +96,24 @@ fn trajectories(c: &Config, control: &ControlSettings, n: usize) -> Vec<Trajecto
 #[test]
 fn neutral_pd_and_clip_leave_the_controller_exactly_unchanged() {
     let c = base(SystemKind::DoublePendulum, ModelKind::Analytic);
-    let plain = ControlSettings { law: c.control.law, pd: None, clip: None, open_loop: None };
+    let plain = ControlSettings {
+        law: c.control.law,
+        pd: None,
+        pd_reference: PdReference::Thesis,
+        clip: None,
+        open_loop: None,
+    };
     let neutral = ControlSettings {
         law: c.control.law,
         pd: Some(JointGains::uniform(2, 0.0, 0.0)),
+        pd_reference: PdReference::Thesis,
         clip: Some(vec![1e30; 2]),
         open_loop: None,
     };
     let active = ControlSettings {
         law: c.control.law,
         pd: Some(JointGains::uniform(2, 50.0, 5.0)),
+        pd_reference: PdReference::Thesis,
         clip: Some(vec![1.0; 2]),
         open_loop: None,
     };
@@ -137,7 +147,8 @@ fn corrective_actions_make_five_demonstrations_enough_on_the_double_pendulum() {
             m.pd_share,
             m.clipped
         );
-        assert_eq!(ev.reproduces(), Some(true), "seed {seed}");
+        // The thesis' claim, under the thesis' law and criterion.
+        assert_eq!(ev.reproduces_thesis().reason, None, "seed {seed}");
         assert!(ev.clip_limits.as_ref().unwrap().iter().all(|l| *l > 0.0));
         assert!(m.clipped.unwrap() > 0.0 && m.pd_share.unwrap() > 0.0);
     }

@@ -27,7 +27,15 @@ const RUN_KEYS: [&str; 10] = [
     "pred_err_B",
     "pred_err_h",
 ];
-const TOP_KEYS: [&str; 4] = ["reproduces", "clip_limits", "sigma_s_clamped_steps", "sigma_s_most_negative_eig"];
+const TOP_KEYS: [&str; 7] = [
+    "reproduces",
+    "reproduces_reason",
+    "reproduces_thesis",
+    "reproduces_thesis_reason",
+    "clip_limits",
+    "sigma_s_clamped_steps",
+    "sigma_s_most_negative_eig",
+];
 
 /// Every recorded case: its name and configuration.
 fn cases() -> Vec<(String, Config)> {
@@ -78,7 +86,8 @@ fn measured(c: &Config) -> Value {
     let s = serde_json::to_value(ev.summary()).unwrap();
     let mut out = Map::new();
     out.insert("main".into(), pick(&s, &RUN_KEYS));
-    out.insert("baseline".into(), if s["baseline"].is_null() { Value::Null } else { pick(&s["baseline"], &RUN_KEYS) });
+    out.insert("baseline".into(), pick(&s["baseline"], &RUN_KEYS));
+    out.insert("reference".into(), pick(&s["reference"], &RUN_KEYS));
     for k in TOP_KEYS {
         out.insert(k.into(), s[k].clone());
     }

@@ -3,16 +3,21 @@
 //! instantiation reproduces the shader).
 //!
 //! One evaluation at step k and state `y`:
-//! 1. aim: where the model is queried (`y`, or the discrete law's mid-step point) and, for
+//! 1. aim: where the model is queried (`y`, or under the discrete law the mid-step point for
+//!    a model of the instantaneous derivative, see [`Prediction`]) and, for
 //!    the discrete law, its goal `y* = μ_{k+1} + H_k (y − μ_k)`;
 //! 2. the model-based signal `u_MB` ([`law`]);
 //! 3. rate clipping `uᶜ_MB` against the previous clipped signal ([`clip`]; not at k = 0);
-//! 4. the PD backup `u_PD` on the conditioned reference ([`pd`]);
+//! 4. the PD backup `u_PD` towards its reference ([`pd`], [`PdReference`]);
 //! 5. motor noise `ε = B⁺ L_k ξ`, `ξ` from the `ControlNoise` stream of (rollout, k);
-//! 6. `u = uᶜ_MB + u_PD + ε`; the per-rollout state advances (reference, previous clipped signal).
+//! 6. `u = uᶜ_MB + u_PD + ε`; the per-rollout state advances (reference, previous clipped
+//!    signal; with the shadow reference, the shadow rollout by one model step).
+//!
+//! Steps 1–3 and 5–6 are what `control()` of the shader does; the shadow reference runs on
+//! the CPU engine only (the GPU engine refuses it with a typed error).
 
-use super::{ControlSettings, LawKind, StepTerms, TimeTerms, clip, law, pd};
-use crate::model::{DynamicsModel, LocalModel};
+use super::{ControlSettings, LawKind, PdReference, StepTerms, TimeTerms, clip, law, pd};
+use crate::model::{DynamicsModel, LocalModel, Prediction};
 use crate::rng::{Rng, Stream};
 use crate::scalar::Real;
 use crate::system::{MAX_LINKS, MAX_STATE};
@@ -24,6 +29,9 @@ pub struct Controller<'a, T: Real> {
     law: LawKind,
     /// PD gains `(g_q, g_q̇)` per joint, when the backup is on.
     pd: Option<([T; MAX_LINKS], [T; MAX_LINKS])>,
+    pd_reference: PdReference,
+    /// RK4 substeps of the analytic model's shadow step.
+    substeps: usize,
     /// Rate limit times dt per joint (largest change of `uᶜ_MB` per step), when clipping is on.
     max_step: Option<[T; MAX_LINKS]>,
     rng: Rng,
@@ -35,6 +43,8 @@ pub struct Controller<'a, T: Real> {
 pub struct ControlState<T> {
     /// The thesis' PD reference `μᶜ_k` (n entries used).
     pub pd_reference: [T; MAX_STATE],
+    /// The shadow rollout `r_k` of [`PdReference::Shadow`] (n entries used).
+    pub shadow: [T; MAX_STATE],
     /// `uᶜ_{k−1}`, the previous rate-clipped model-based signal (D entries used).
     pub prev_clipped: [T; MAX_LINKS],
 }
@@ -42,8 +52,8 @@ pub struct ControlState<T> {
 /// Where the model is queried at one step, and the discrete law's goal.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Aim<T> {
-    /// The state the model is queried at (n entries used): `y` under the continuous law,
-    /// the mid-step point `(y + y*)/2` under the discrete law.
+    /// The state the model is queried at (n entries used): `y`, or the mid-step point
+    /// `(y + y*)/2` under the discrete law for a [`Prediction::Instantaneous`] model.
     pub query: [T; MAX_STATE],
     /// `y* = μ_{k+1} + H_k (y − μ_k)` (discrete law only; zeros otherwise).
     pub goal: [T; MAX_STATE],
@@ -63,9 +73,10 @@ pub struct ControlSignals<T> {
 }
 
 impl<'a, T: Real> Controller<'a, T> {
-    /// The controller of `settings` on the per-time terms `terms`, drawing noise from `rng`.
-    /// `settings.open_loop` is not the controller's business (the engine applies it instead).
-    pub fn new(terms: &'a TimeTerms<T>, settings: &ControlSettings, rng: Rng) -> Self {
+    /// The controller of `settings` on the per-time terms `terms`, drawing noise from `rng`;
+    /// `substeps` RK4 substeps per step where the shadow rollout simulates (the analytic
+    /// model). `settings.open_loop` is not the controller's business (the engine applies it).
+    pub fn new(terms: &'a TimeTerms<T>, settings: &ControlSettings, rng: Rng, substeps: usize) -> Self {
         let per_joint = |v: &[f64], scale: f64| {
             let mut out = [T::zero(); MAX_LINKS];
             for (o, x) in out.iter_mut().zip(v) {
@@ -78,6 +89,8 @@ impl<'a, T: Real> Controller<'a, T> {
             terms,
             law: settings.law,
             pd: settings.pd.as_ref().map(|g| (per_joint(&g.q, 1.0), per_joint(&g.qd, 1.0))),
+            pd_reference: settings.pd_reference,
+            substeps,
             max_step: settings.clip.as_ref().map(|l| per_joint(l, terms.dt)),
             rng,
             dt: T::of(terms.dt),
@@ -89,72 +102,55 @@ impl<'a, T: Real> Controller<'a, T> {
         self.terms.n / 2
     }
 
-    /// The state of a rollout that starts at `y0`: the PD reference starts there (`μᶜ_0 = y_0`).
+    /// The state of a rollout that starts at `y0`: both PD references start there
+    /// (`μᶜ_0 = r_0 = y_0`).
     pub fn start(&self, y0: &[T]) -> ControlState<T> {
         let mut pd_reference = [T::zero(); MAX_STATE];
         pd_reference[..self.terms.n].copy_from_slice(&y0[..self.terms.n]);
-        ControlState { pd_reference, prev_clipped: [T::zero(); MAX_LINKS] }
+        ControlState { pd_reference, shadow: pd_reference, prev_clipped: [T::zero(); MAX_LINKS] }
     }
 
-    /// Where to query the model at step `k` and state `y` (and the discrete law's goal).
+    /// Whether this controller carries a shadow rollout (PD on, shadow reference).
+    pub fn has_shadow(&self) -> bool {
+        self.pd.is_some() && self.pd_reference == PdReference::Shadow
+    }
+
+    /// Where to query a model that makes `prediction`s at step `k` and state `y` (and the
+    /// discrete law's goal): `y` itself, except for the discrete law with a model of the
+    /// instantaneous derivative, which is queried at the mid-step point.
     #[inline]
-    pub fn aim(&self, k: usize, y: &[T]) -> Aim<T> {
+    pub fn aim(&self, k: usize, y: &[T], prediction: Prediction) -> Aim<T> {
         let n = self.terms.n;
         let mut aim = Aim { query: [T::zero(); MAX_STATE], goal: [T::zero(); MAX_STATE] };
         match self.law {
             LawKind::Continuous => aim.query[..n].copy_from_slice(&y[..n]),
             LawKind::Discrete => {
                 law::discrete_target(&self.terms.step(k), y, &mut aim.goal[..n], &mut aim.query[..n]);
+                if prediction == Prediction::StepAverage {
+                    aim.query[..n].copy_from_slice(&y[..n]);
+                }
             }
         }
         aim
     }
 
-    /// One evaluation at step `k` (0 ≤ k < T − 1) of rollout `rollout` in state `y`, with the
-    /// local model `local` queried at `aim.query`; advances `state`.
+    /// The model-based signal at `y` with the local model `local` queried at `aim.query`.
     #[inline]
-    #[allow(clippy::needless_range_loop)] // index loops mirror shaders/control.wgsl one to one
-    pub fn evaluate(
-        &self,
-        k: usize,
-        rollout: u32,
-        y: &[T],
-        aim: &Aim<T>,
-        local: &LocalModel<T>,
-        state: &mut ControlState<T>,
-    ) -> ControlSignals<T> {
+    fn model_based(&self, step: &StepTerms<T>, y: &[T], aim: &Aim<T>, local: &LocalModel<T>) -> [T; MAX_LINKS] {
         let (n, d) = (self.terms.n, self.dof());
-        let step: StepTerms<T> = self.terms.step(k);
-        let zero = [T::zero(); MAX_LINKS];
-        let mut s = ControlSignals { u: zero, u_mb: zero, u_clipped: zero, u_pd: zero };
+        let mut u_mb = [T::zero(); MAX_LINKS];
         match self.law {
-            LawKind::Continuous => law::model_based_signal(&step, local, &y[..n], &mut s.u_mb[..d]),
-            LawKind::Discrete => law::discrete_signal(local, &y[..n], &aim.goal[..n], self.dt, &mut s.u_mb[..d]),
+            LawKind::Continuous => law::model_based_signal(step, local, &y[..n], &mut u_mb[..d]),
+            LawKind::Discrete => law::discrete_signal(local, &y[..n], &aim.goal[..n], self.dt, &mut u_mb[..d]),
         }
-        match &self.max_step {
-            Some(max_step) if k > 0 => {
-                clip::rate_clip(&state.prev_clipped[..d], &s.u_mb[..d], &max_step[..d], &mut s.u_clipped[..d]);
-            }
-            _ => s.u_clipped = s.u_mb,
-        }
-        if let Some((gq, gqd)) = &self.pd {
-            pd::pd_signal(&gq[..d], &gqd[..d], &state.pd_reference[..n], &y[..n], &mut s.u_pd[..d]);
-            pd::advance_reference(&step, &mut state.pd_reference[..n]);
-        }
-        let mut xi = [T::zero(); MAX_STATE];
-        self.rng.normals(Stream::ControlNoise, rollout, k as u32, &mut xi[..n]);
-        let mut eps = [T::zero(); MAX_LINKS];
-        law::motor_noise(&step, local, &xi[..n], &mut eps[..d]);
-        for j in 0..d {
-            s.u[j] = s.u_clipped[j] + s.u_pd[j] + eps[j];
-        }
-        state.prev_clipped = s.u_clipped;
-        s
+        u_mb
     }
 
-    /// [`Self::aim`], the model's local linearisation at the query point (into `local`), then
-    /// [`Self::evaluate`]. Returns the signals and the aim (its `query` is where `local` holds).
+    /// One evaluation at step `k` (0 ≤ k < T − 1) of rollout `rollout` in state `y`: queries
+    /// `model` where [`Self::aim`] says (into `local`), computes the signals and advances
+    /// `state`. Returns the signals and the aim (its `query` is where `local` holds).
     #[inline]
+    #[allow(clippy::needless_range_loop)] // index loops mirror shaders/control.wgsl one to one
     pub fn step<M: DynamicsModel<T> + ?Sized>(
         &self,
         k: usize,
@@ -164,8 +160,64 @@ impl<'a, T: Real> Controller<'a, T> {
         local: &mut LocalModel<T>,
         state: &mut ControlState<T>,
     ) -> (ControlSignals<T>, Aim<T>) {
-        let aim = self.aim(k, y);
-        model.local_model(&aim.query[..self.terms.n], local);
-        (self.evaluate(k, rollout, y, &aim, local, state), aim)
+        let (n, d) = (self.terms.n, self.dof());
+        let prediction = model.prediction();
+        let aim = self.aim(k, y, prediction);
+        model.local_model(&aim.query[..n], local);
+        let step: StepTerms<T> = self.terms.step(k);
+        let zero = [T::zero(); MAX_LINKS];
+        let mut s =
+            ControlSignals { u: zero, u_mb: self.model_based(&step, y, &aim, local), u_clipped: zero, u_pd: zero };
+        match &self.max_step {
+            Some(max_step) if k > 0 => {
+                clip::rate_clip(&state.prev_clipped[..d], &s.u_mb[..d], &max_step[..d], &mut s.u_clipped[..d]);
+            }
+            _ => s.u_clipped = s.u_mb,
+        }
+        let mut xi = [T::zero(); MAX_STATE];
+        self.rng.normals(Stream::ControlNoise, rollout, k as u32, &mut xi[..n]);
+        if let Some((gq, gqd)) = &self.pd {
+            match self.pd_reference {
+                PdReference::Thesis => {
+                    pd::pd_signal(&gq[..d], &gqd[..d], &state.pd_reference[..n], &y[..n], &mut s.u_pd[..d]);
+                    pd::advance_reference(&step, &mut state.pd_reference[..n]);
+                }
+                PdReference::Shadow => {
+                    pd::pd_signal(&gq[..d], &gqd[..d], &state.shadow[..n], &y[..n], &mut s.u_pd[..d]);
+                    self.advance_shadow(k, &step, &xi, model, &mut state.shadow);
+                }
+            }
+        }
+        let mut eps = [T::zero(); MAX_LINKS];
+        law::motor_noise(&step, local, &xi[..n], &mut eps[..d]);
+        for j in 0..d {
+            s.u[j] = s.u_clipped[j] + s.u_pd[j] + eps[j];
+        }
+        state.prev_clipped = s.u_clipped;
+        (s, aim)
+    }
+
+    /// `r ← Φ̂(r, u_MB(r) + ε(r))`: the same controller at the shadow state, with the same
+    /// normals `xi`, no PD and no clipping, advanced by the model's own step.
+    #[inline]
+    fn advance_shadow<M: DynamicsModel<T> + ?Sized>(
+        &self,
+        k: usize,
+        step: &StepTerms<T>,
+        xi: &[T; MAX_STATE],
+        model: &M,
+        r: &mut [T; MAX_STATE],
+    ) {
+        let (n, d) = (self.terms.n, self.dof());
+        let aim = self.aim(k, r, model.prediction());
+        let mut local = LocalModel::<T>::new(d);
+        model.local_model(&aim.query[..n], &mut local);
+        let mut u = self.model_based(step, r, &aim, &local);
+        let mut eps = [T::zero(); MAX_LINKS];
+        law::motor_noise(step, &local, &xi[..n], &mut eps[..d]);
+        for (uj, ej) in u[..d].iter_mut().zip(&eps) {
+            *uj += *ej;
+        }
+        model.advance(&mut r[..n], &u[..d], &local, self.terms.dt, self.substeps);
     }
 }

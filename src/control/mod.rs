@@ -16,7 +16,7 @@ pub mod terms;
 
 pub use controller::{Aim, ControlSignals, ControlState, Controller};
 pub use law::LawKind;
-pub use pd::JointGains;
+pub use pd::{JointGains, PdReference};
 pub use terms::{StepTerms, TimeTerms};
 
 /// Which law runs and which corrective actions run beside it.
@@ -26,6 +26,8 @@ pub struct ControlSettings {
     pub law: LawKind,
     /// PD backup gains, when the backup is on.
     pub pd: Option<JointGains>,
+    /// What the PD backup pulls towards.
+    pub pd_reference: PdReference,
     /// Rate limit per joint (units of u per second), when clipping is on.
     pub clip: Option<Vec<f64>>,
     /// Open-loop torques `u_k` ((T − 1) × D, row-major) applied *instead of* the controller:

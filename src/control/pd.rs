@@ -1,12 +1,28 @@
 //! PD backup controller on the conditioned mean reference (thesis §3.1.4, DESIGN §4).
 //!
-//! Reference `μᶜ_0 = y_0`, `μᶜ_{k+1} = μ_{k+1} + H_k (μᶜ_k − μ_k)`; error `e_k = μᶜ_k − y_k`;
-//! `u_PD = G_pd e_k` with `G_pd` block-diagonal, gains `(g_q, g_q̇)` per joint.
+//! `u_PD = G_pd (ref_k − y_k)` with `G_pd` block-diagonal, gains `(g_q, g_q̇)` per joint, and
+//! the reference of [`PdReference`]: the thesis' conditioned mean path
+//! `μᶜ_0 = y_0`, `μᶜ_{k+1} = μ_{k+1} + H_k (μᶜ_k − μ_k)`, or a shadow rollout on the model
+//! (advanced by [`crate::control::Controller`]).
 
 use super::terms::StepTerms;
 use crate::scalar::Real;
 use crate::system::MAX_STATE;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+
+/// What the PD backup pulls the rollout towards (`control.pd_reference`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum PdReference {
+    /// The thesis' noise-free conditioned path `μᶜ_{k+1} = μ_{k+1} + H_k (μᶜ_k − μ_k)`,
+    /// `μᶜ_0 = y_0` (§3.1.4). It pulls against the controller's own motor noise too.
+    Thesis,
+    /// A shadow rollout `r` (`r_0 = y_0`) simulated with the model, the same controller
+    /// evaluated at `r` and the same motor noise, without PD and clipping:
+    /// `r_{k+1} = Φ̂(r_k, u_MB(r_k) + ε_k)`. Exact for an exact model (`r ≡ y`, so the PD
+    /// leaves the distribution alone); for a learned model `r − y` is the model's error.
+    Shadow,
+}
 
 /// PD gains per joint (D entries each): `u_i = q_i·e_qi + qd_i·e_q̇i`.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -37,7 +53,7 @@ pub fn advance_reference<T: Real>(step: &StepTerms<T>, mu_c: &mut [T]) {
     mu_c[..step.n].copy_from_slice(&next[..step.n]);
 }
 
-/// `u_PD = G_pd (μᶜ − y)` (D entries); `gain_q`, `gain_qd` per joint, already in `T`.
+/// `u_PD = G_pd (reference − y)` (D entries); `gain_q`, `gain_qd` per joint, already in `T`.
 #[inline]
 pub fn pd_signal<T: Real>(gain_q: &[T], gain_qd: &[T], mu_c: &[T], y: &[T], u_pd: &mut [T]) {
     for (i, u) in u_pd.iter_mut().enumerate() {

@@ -131,7 +131,7 @@ where
         }
         let terms = &self.terms;
         let (n, d, steps) = (terms.n, terms.n / 2, terms.steps);
-        let controller = Controller::new(terms, setup.control, setup.rng);
+        let controller = Controller::new(terms, setup.control, setup.rng, setup.substeps);
         let (c0, chunks) = moments.chunks_mut(first, end);
         let parts: Vec<BatchOutput> = chunks
             .par_iter_mut()

@@ -87,6 +87,16 @@ impl<T: Real> DynamicsModel<T> for AnalyticModel {
             }
         }
     }
+
+    /// The instantaneous derivative.
+    fn prediction(&self) -> super::Prediction {
+        super::Prediction::Instantaneous
+    }
+
+    /// The simulator's own RK4 step: the shadow rollout of an exact model is exact.
+    fn advance(&self, y: &mut [T], u: &[T], _local: &LocalModel<T>, dt: f64, substeps: usize) {
+        crate::system::rk4(&self.system, y, u, dt, substeps);
+    }
 }
 
 #[cfg(test)]

@@ -105,6 +105,11 @@ impl<T: Real> DynamicsModel<T> for GlobalModel {
         fill_input_and_drift(&self.theta, &y64[..n], &mut lm);
         convert_local_model(&lm, out);
     }
+
+    /// Learned from forward differences: the step-averaged derivative from the queried state.
+    fn prediction(&self) -> super::Prediction {
+        super::Prediction::StepAverage
+    }
 }
 
 #[cfg(test)]

@@ -352,6 +352,11 @@ impl<T: Real> DynamicsModel<T> for WeightedModel {
         fill_local_model(&theta, &y64[..n], self.cfg.pinv_rcond, &mut lm);
         convert_local_model(&lm, out);
     }
+
+    /// Learned from forward differences: the step-averaged derivative from the queried state.
+    fn prediction(&self) -> super::Prediction {
+        super::Prediction::StepAverage
+    }
 }
 
 #[cfg(test)]

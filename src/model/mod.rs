@@ -91,10 +91,56 @@ pub enum ModelError {
     NotPositiveDefinite,
 }
 
+/// What a model's `ẏ ≈ B u + h` stands for, which decides where the discrete law queries it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Prediction {
+    /// The instantaneous derivative at the queried state (the analytic model): the discrete
+    /// law queries it at the mid-step point `(y + y*)/2`.
+    Instantaneous,
+    /// The average derivative over the control step that starts at the queried state
+    /// (models learned from forward differences `(y_{k+1} − y_k)/dt`): queried at `y_k`;
+    /// querying it at the mid-step point would add a persistent mean bias.
+    StepAverage,
+}
+
 /// A dynamics model queried by the engine, per sample, in the engine's scalar `T`.
 pub trait DynamicsModel<T: Real>: Sync {
     /// Fills `out` with `B`, `B⁺`, `h` at the state `y` (length 2D).
     fn local_model(&self, y: &[T], out: &mut LocalModel<T>);
+
+    /// What the local model predicts (see [`Prediction`]).
+    fn prediction(&self) -> Prediction;
+
+    /// Advances `y` by one control step of `dt` under the held signal `u`, as the model
+    /// predicts it; `local` is the model's local linearisation for this step (queried where
+    /// [`crate::control::Controller::aim`] says). This is `Φ̂` of the shadow rollout of the
+    /// PD backup. The default, for models learned from forward differences, steps the
+    /// velocities by the predicted `q̈` and the positions by the trapezoid rule
+    /// ([`advance_by_local_model`]).
+    fn advance(&self, y: &mut [T], u: &[T], local: &LocalModel<T>, dt: f64, substeps: usize) {
+        let _ = substeps;
+        advance_by_local_model(y, u, local, dt);
+    }
+}
+
+/// One step `dt` of `ẏ = B u + h` (`local`): `q̇_{k+1} = q̇_k + dt·q̈`,
+/// `q_{k+1} = q_k + dt·(q̇_k + q̇_{k+1})/2`.
+///
+/// Positions by the trapezoid rule, not by the model's own position rows: a learned model's
+/// `q̇` rows are held to the current velocity by the §3.1.2 prior, which lags by `dt·q̈/2`
+/// per step, a lag the real system does not have.
+pub fn advance_by_local_model<T: Real>(y: &mut [T], u: &[T], local: &LocalModel<T>, dt: f64) {
+    let (d, dt, half) = (local.d, T::of(dt), T::of(0.5));
+    for i in 0..d {
+        let row = 2 * i + 1;
+        let mut qdd = local.h[row];
+        for (j, &uj) in u.iter().enumerate().take(d) {
+            qdd += local.b_at(row, j) * uj;
+        }
+        let (qd, qd_next) = (y[row], y[row] + dt * qdd);
+        y[2 * i] += dt * half * (qd + qd_next);
+        y[row] = qd_next;
+    }
 }
 
 /// Every model the evaluation can use; an enum so the engine dispatches statically and the
@@ -137,6 +183,21 @@ impl<T: Real> DynamicsModel<T> for Model {
             Model::Analytic(m) => m.local_model(y, out),
             Model::Global(m) => m.local_model(y, out),
             Model::Weighted(m) => m.local_model(y, out),
+        }
+    }
+
+    fn prediction(&self) -> Prediction {
+        match self {
+            Model::Analytic(_) => Prediction::Instantaneous,
+            Model::Global(_) | Model::Weighted(_) => Prediction::StepAverage,
+        }
+    }
+
+    fn advance(&self, y: &mut [T], u: &[T], local: &LocalModel<T>, dt: f64, substeps: usize) {
+        match self {
+            Model::Analytic(m) => m.advance(y, u, local, dt, substeps),
+            Model::Global(m) => m.advance(y, u, local, dt, substeps),
+            Model::Weighted(m) => m.advance(y, u, local, dt, substeps),
         }
     }
 }

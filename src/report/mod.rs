@@ -39,10 +39,20 @@ pub struct Summary<'a> {
     pub online: bool,
     #[serde(flatten)]
     pub metrics: &'a RunMetrics,
-    /// Analytic model, same seed and initial states, no PD or clipping (learned models only).
-    pub baseline: Option<&'a RunMetrics>,
-    /// DESIGN §5 criterion against the baseline (learned models only).
-    pub reproduces: Option<bool>,
+    /// The thesis' baseline: the analytic model under the run's law, same seed and initial
+    /// states, no PD or clipping (the run's own metrics when it is that configuration).
+    pub baseline: &'a RunMetrics,
+    /// The reference: the analytic model, discrete law, no PD or clipping, same seed and
+    /// initial states (the run's own metrics when it is that configuration).
+    pub reference: &'a RunMetrics,
+    /// DESIGN §5: `diverged_fraction ≤ 0.02` and `dist_error ≤ reference + 0.10`.
+    pub reproduces: bool,
+    /// Why `reproduces` is false (`null` when it is true).
+    pub reproduces_reason: Option<String>,
+    /// The thesis-era criterion: `diverged_fraction ≤ 0.02` and `dist_error ≤ baseline + 0.15`.
+    pub reproduces_thesis: bool,
+    /// Why `reproduces_thesis` is false (`null` when it is true).
+    pub reproduces_thesis_reason: Option<String>,
     pub clip_limits: Option<&'a [f64]>,
     /// Steps whose Σ_s had negative eigenvalues clamped to 0, and the most negative one.
     pub sigma_s_clamped_steps: usize,
@@ -54,6 +64,7 @@ pub struct Summary<'a> {
 
 impl Evaluation {
     pub fn summary(&self) -> Summary<'_> {
+        let (verdict, thesis) = (self.reproduces(), self.reproduces_thesis());
         Summary {
             system: self.config.system.kind.name(),
             model: &self.main.model,
@@ -66,8 +77,12 @@ impl Evaluation {
             clip: self.config.control.clip,
             online: self.config.rollouts.online,
             metrics: &self.main.metrics,
-            baseline: self.baseline.as_ref().map(|b| &b.metrics),
-            reproduces: self.reproduces(),
+            baseline: self.baseline_metrics(),
+            reference: self.reference_metrics(),
+            reproduces: verdict.reproduces,
+            reproduces_reason: verdict.reason,
+            reproduces_thesis: thesis.reproduces,
+            reproduces_thesis_reason: thesis.reason,
             clip_limits: self.clip_limits.as_deref(),
             sigma_s_clamped_steps: self.clamped_steps,
             sigma_s_most_negative_eig: self.most_negative_eig,
@@ -98,10 +113,15 @@ impl Evaluation {
             if c.rollouts.online { format!(" online(batch {})", c.rollouts.online_batch) } else { String::new() },
             self.main.backend,
         );
-        let runs: Vec<&Run> = std::iter::once(&self.main).chain(self.baseline.as_ref()).collect();
+        let labelled = [
+            Some((self.main.model.clone(), &self.main)),
+            self.baseline.as_ref().map(|r| (format!("{} (baseline)", r.model), r)),
+            self.plain.as_ref().map(|r| (format!("{} (baseline)", r.model), r)),
+            self.reference.as_ref().map(|r| (format!("{} (reference)", r.model), r)),
+        ];
+        let (labels, runs): (Vec<String>, Vec<&Run>) = labelled.into_iter().flatten().unzip();
         let _ = write!(s, "{:<20}", "metric");
-        for r in &runs {
-            let label = if std::ptr::eq(*r, &self.main) { r.model.clone() } else { format!("{} (baseline)", r.model) };
+        for label in &labels {
             let _ = write!(s, "{label:>22}");
         }
         s.push('\n');
@@ -129,15 +149,24 @@ impl Evaluation {
             let _ = write!(s, "{:>22}", format!("{:.3}", r.wall_seconds));
         }
         s.push('\n');
-        if let Some(rep) = self.reproduces() {
-            let _ = writeln!(
-                s,
-                "reproduces (diverged <= {}, dist_error <= baseline + {}): {}",
-                crate::metrics::REPRODUCE_MAX_DIVERGED,
-                crate::metrics::REPRODUCE_MARGIN,
-                if rep { "yes" } else { "no" }
-            );
-        }
+        let say = |v: &crate::metrics::Verdict| match &v.reason {
+            None => "yes".to_string(),
+            Some(why) => format!("no ({why})"),
+        };
+        let _ = writeln!(
+            s,
+            "reproduces (diverged <= {}, dist_error <= reference + {}): {}",
+            crate::metrics::REPRODUCE_MAX_DIVERGED,
+            crate::metrics::REPRODUCE_MARGIN,
+            say(&self.reproduces())
+        );
+        let _ = writeln!(
+            s,
+            "reproduces_thesis (diverged <= {}, dist_error <= baseline + {}): {}",
+            crate::metrics::REPRODUCE_MAX_DIVERGED,
+            crate::metrics::THESIS_MARGIN,
+            say(&self.reproduces_thesis())
+        );
         let _ = writeln!(s, "total {:.3} s, {:.0} rollout-steps/s", self.wall_seconds, self.rollout_steps_per_second());
         s
     }

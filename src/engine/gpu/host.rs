@@ -69,7 +69,7 @@ impl<'a> HostModel<'a> {
                 up.fill(0.0);
                 return;
             }
-            q.at = controller.aim(k, y).query;
+            q.at = controller.aim(k, y, DynamicsModel::<f32>::prediction(model)).query;
             DynamicsModel::<f32>::local_model(model, &q.at[..n], &mut q.local);
             up[..n * d].copy_from_slice(&q.local.b_pinv[..n * d]);
             up[n * d..].copy_from_slice(&q.local.h[..n]);

@@ -226,7 +226,8 @@ pub fn control(ctx: &GpuContext, s: &KernelSetup, items: &[ControlItem]) -> Resu
             fill(&mut signals.u_mb, &c[d..2 * d]);
             fill(&mut signals.u_clipped, &c[2 * d..3 * d]);
             fill(&mut signals.u_pd, &c[3 * d..4 * d]);
-            let mut state = ControlState { pd_reference: [0f32; MAX_STATE], prev_clipped: zero };
+            let mut state =
+                ControlState { pd_reference: [0f32; MAX_STATE], shadow: [0f32; MAX_STATE], prev_clipped: zero };
             fill(&mut state.pd_reference, &c[4 * d..4 * d + n]);
             fill(&mut state.prev_clipped, &c[4 * d + n..]);
             ControlResult { signals, state }

@@ -48,7 +48,7 @@ mod plan;
 mod run;
 
 use super::{BatchOutput, BatchRequest, Engine, EngineError, RolloutOutcome, RolloutSetup, Trajectory};
-use crate::control::{Controller, TimeTerms};
+use crate::control::{Controller, PdReference, TimeTerms};
 use crate::metrics::{ChunkAccum, Moments};
 use crate::model::Model;
 use buffers::WG;
@@ -199,6 +199,12 @@ impl Engine for GpuEngine {
                 what: "open-loop torques (bench --controller off)",
             });
         }
+        if setup.control.pd.is_some() && setup.control.pd_reference == PdReference::Shadow {
+            return Err(EngineError::Unsupported {
+                engine: "the GPU engine",
+                what: "the shadow PD reference (control.pd_reference = \"shadow\"; use --backend cpu)",
+            });
+        }
         if u32::try_from(end).is_err() {
             return Err(EngineError::TooLarge { reason: format!("rollout index {end} exceeds u32") });
         }
@@ -211,7 +217,7 @@ impl Engine for GpuEngine {
             return Err(EngineError::Gpu { reason: "no run state".into() });
         };
         let rc = run.shape.rec_cap;
-        let controller = Controller::new(&self.terms, setup.control, setup.rng);
+        let controller = Controller::new(&self.terms, setup.control, setup.rng, setup.substeps);
         let run_group = |ids: &[u32], nrec: usize, collect: bool| {
             group::run_group(&GroupJob {
                 ctx: &self.ctx,

@@ -24,7 +24,7 @@
 //! on 1, 2, 4 links and the linear system GPU and mirror agree to < 4e-7 relative).
 
 use crate::config::{Config, SystemKind};
-use crate::control::{ControlSettings, Controller, JointGains, LawKind, TimeTerms};
+use crate::control::{ControlSettings, Controller, JointGains, LawKind, PdReference, TimeTerms};
 use crate::engine::gpu::{context, device::GpuContext, kernels};
 use crate::eval::{fit_promp, generate_demos};
 use crate::model::{AnalyticModel, LocalModel};
@@ -132,7 +132,13 @@ fn terms_of(kind: SystemKind) -> (System, TimeTerms<f64>) {
 fn rk4_step_matches_cpu_f32() {
     let Some(ctx) = gpu_or_skip("rk4_step_matches_cpu_f32") else { return };
     let (_, terms) = terms_of(SystemKind::Linear);
-    let control = ControlSettings { law: LawKind::Continuous, pd: None, clip: None, open_loop: None };
+    let control = ControlSettings {
+        law: LawKind::Continuous,
+        pd: None,
+        pd_reference: PdReference::Thesis,
+        clip: None,
+        open_loop: None,
+    };
     let mut lcg = TestRng::new(7);
     for (name, system) in systems() {
         let (n, d) = (system.state_dim(), system.dof());
@@ -198,13 +204,14 @@ fn controller_matches_cpu_f32() {
                     q: (0..d).map(|i| 20.0 + 5.0 * i as f64).collect(),
                     qd: (0..d).map(|i| 3.0 - 0.5 * i as f64).collect(),
                 }),
+                pd_reference: PdReference::Thesis,
                 clip: Some(vec![40.0; d]),
                 open_loop: None,
             };
             let rng = Rng::new(11);
             let s = kernels::KernelSetup { system: &system, terms: &terms, control: &control, rng, substeps: 10 };
-            let controller = Controller::new(&t32, &control, rng);
-            let controller64 = Controller::new(&terms, &control, rng);
+            let controller = Controller::new(&t32, &control, rng, 10);
+            let controller64 = Controller::new(&terms, &control, rng, 10);
             let items: Vec<kernels::ControlItem> = (0..256)
                 .map(|i| {
                     let k = (i * 7 % (terms.steps - 1)) as u32;

@@ -1,0 +1,70 @@
+//! The fidelity yardstick and the corrective actions against it (fixed seeds): the shadow
+//! PD reference is exact for the exact model, learned models are queried where their
+//! prediction holds, and the verdicts are booleans with a reason.
+
+mod common;
+
+use promp_rollout::config::{Config, ModelKind, SystemKind};
+use promp_rollout::control::{LawKind, PdReference};
+use promp_rollout::eval::{Silent, batch_eval};
+
+fn shadow(system: SystemKind, law: LawKind) -> Config {
+    let mut c = common::plain(system, ModelKind::Analytic, 50);
+    c.control.law = law;
+    c.control.pd = true;
+    c.control.pd_reference = PdReference::Shadow;
+    c.output.csv_rollouts = 50;
+    c
+}
+
+/// With the exact model the shadow rollout is the rollout itself (`r ≡ y` to the last bit),
+/// so the PD backup never acts: every trajectory equals the run without the backup.
+#[test]
+fn shadow_reference_is_exact_for_the_exact_model() {
+    for system in [SystemKind::Linear, SystemKind::Pendulum, SystemKind::DoublePendulum, SystemKind::QuadPendulum] {
+        for law in [LawKind::Continuous, LawKind::Discrete] {
+            let with = batch_eval(&shadow(system, law), &Silent).unwrap();
+            let mut off = shadow(system, law);
+            off.control.pd = false;
+            let without = batch_eval(&off, &Silent).unwrap();
+            assert_eq!(with.main.trajectories, without.main.trajectories, "{system:?} {law:?}");
+            assert_eq!(with.main.metrics.pd_share, Some(0.0), "{system:?} {law:?}");
+            // The thesis' reference does act on the same runs (this comparison can fail).
+            let mut thesis = shadow(system, law);
+            thesis.control.pd_reference = PdReference::Thesis;
+            let t = batch_eval(&thesis, &Silent).unwrap();
+            assert!(t.main.metrics.pd_share.unwrap() > 0.0, "{system:?} {law:?}");
+        }
+    }
+}
+
+/// A model learned from forward differences predicts the step-averaged derivative from
+/// `y_k`: under the discrete law it is queried there, and the 50-demo pendulum then
+/// reproduces against the exact-model reference (measured 0.092 ± 0.034 over seeds 1–5,
+/// reference 0.087 ± 0.030; queried at the mid-step point it was 0.409 ± 0.059).
+#[test]
+fn learned_models_are_queried_at_the_current_state_under_the_discrete_law() {
+    let mut c = common::plain(SystemKind::Pendulum, ModelKind::Weighted, 200);
+    c.demos.n = 50;
+    c.control.law = LawKind::Discrete;
+    let ev = batch_eval(&c, &Silent).unwrap();
+    let (m, r) = (&ev.main.metrics, ev.reference_metrics());
+    eprintln!("pendulum 50 demos, weighted, discrete: dist_error {:?}, reference {:?}", m.dist_error, r.dist_error);
+    assert_eq!(ev.reproduces().reason, None);
+}
+
+/// Both verdicts are booleans, with a reason when false: also when too few rollouts are
+/// kept to measure anything.
+#[test]
+fn verdicts_are_never_null() {
+    let mut c = common::plain(SystemKind::DoublePendulum, ModelKind::Weighted, 1);
+    c.control.pd = true;
+    let ev = batch_eval(&c, &Silent).unwrap();
+    let s = serde_json::to_value(ev.summary()).unwrap();
+    for key in ["reproduces", "reproduces_thesis"] {
+        assert_eq!(s[key], false, "{key}: {s}");
+        let reason = s[format!("{key}_reason")].as_str().unwrap_or_default().to_string();
+        assert!(reason.contains("no dist_error"), "{key}: {reason}");
+    }
+    assert!(s["reference"].is_object() && s["baseline"].is_object());
+}

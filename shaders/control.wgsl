@@ -88,15 +88,21 @@ fn analytic_local(y_in: array<f32, 16>, lm: ptr<function, Local>) {
     }
 }
 
-// The local model at `q`: computed in-shader (analytic) or uploaded by the host per slot
-// (learned models: B⁺ row-major D × N, then h, N + D·N floats per slot).
-// `lm` must be zero-initialised (only the model's entries are written).
-fn local_at(q: array<f32, 16>, slot: u32, lm: ptr<function, Local>) {
-    if MODEL_SRC == 0u {
-        analytic_local(q, lm);
-        return;
+fn shadow_on() -> bool {
+    return setup.pd_on != 0u && setup.pd_reference == 1u;
+}
+
+// Floats per slot of the host's uploads (mirrors `buffers::model_stride`): B⁺ and h at y,
+// and with the shadow reference B⁺, h and B at the shadow state.
+fn model_slot_stride() -> u32 {
+    if shadow_on() {
+        return 3u * N * D + 2u * N;
     }
-    let base = slot * (N * D + N);
+    return N * D + N;
+}
+
+// B⁺ (row-major D × N) and h of an upload starting at `base`.
+fn uploaded_local(base: u32, lm: ptr<function, Local>) {
     for (var j = 0u; j < D; j++) {
         for (var i = 0u; i < N; i++) {
             lm.bp[j * MAX_STATE + i] = model[base + j * N + i];
@@ -105,6 +111,48 @@ fn local_at(q: array<f32, 16>, slot: u32, lm: ptr<function, Local>) {
     for (var i = 0u; i < N; i++) {
         lm.h[i] = model[base + N * D + i];
     }
+}
+
+// The local model at `q`: computed in-shader (analytic) or uploaded by the host per slot.
+// `lm` must be zero-initialised (only the model's entries are written).
+fn local_at(q: array<f32, 16>, slot: u32, lm: ptr<function, Local>) {
+    if MODEL_SRC == 0u {
+        analytic_local(q, lm);
+        return;
+    }
+    uploaded_local(slot * model_slot_stride(), lm);
+}
+
+// The local model at the shadow state's query point `q`, and for host models its B
+// (row-major N × D, `b`; only the learned shadow step needs it).
+fn shadow_local_at(q: array<f32, 16>, slot: u32, lm: ptr<function, Local>, b: ptr<function, array<f32, 128>>) {
+    if MODEL_SRC == 0u {
+        analytic_local(q, lm);
+        return;
+    }
+    let base = slot * model_slot_stride() + N * D + N;
+    uploaded_local(base, lm);
+    for (var i = 0u; i < N * D; i++) {
+        b[i] = model[base + N * D + N + i];
+    }
+}
+
+// One step dt of ẏ = B u + h (mirrors `model::advance_by_local_model`): q̇ by the predicted
+// q̈, positions by the trapezoid rule.
+fn advance_by_local(r_in: array<f32, 16>, u: array<f32, 8>, lm: ptr<function, Local>, b: ptr<function, array<f32, 128>>) -> array<f32, 16> {
+    var r = r_in;
+    for (var i = 0u; i < D; i++) {
+        let row = 2u * i + 1u;
+        var qdd = lm.h[row];
+        for (var j = 0u; j < D; j++) {
+            qdd = qdd + b[row * D + j] * u[j];
+        }
+        let qd = r[row];
+        let qd_next = r[row] + setup.dt * qdd;
+        r[2u * i] = r[2u * i] + setup.dt * 0.5 * (qd + qd_next);
+        r[row] = qd_next;
+    }
+    return r;
 }
 
 // out = B⁺ v.
@@ -248,6 +296,8 @@ fn pd_signal(mu_c: array<f32, 16>, y: array<f32, 16>) -> array<f32, 8> {
 struct ControlState {
     // The thesis' PD reference μᶜ_k.
     pd_reference: array<f32, 16>,
+    // The shadow rollout r_k of the shadow PD reference.
+    shadow: array<f32, 16>,
     // uᶜ_{k−1}, the previous rate-clipped model-based signal.
     prev_clipped: array<f32, 8>,
 }
@@ -258,6 +308,30 @@ struct ControlOut {
     u_mb: array<f32, 8>,
     u_clipped: array<f32, 8>,
     u_pd: array<f32, 8>,
+}
+
+// r ← Φ̂(r, u_MB(r) + ε(r)) with the same normals `xi`, no PD, no clipping (mirrors
+// `Controller::advance_shadow`): the simulator's RK4 for the analytic model, the learned
+// step for host models.
+fn advance_shadow(k: u32, slot: u32, r: array<f32, 16>, xi: array<f32, 16>) -> array<f32, 16> {
+    var lm: Local;
+    var b: array<f32, 128>;
+    let a = aim(k, r);
+    shadow_local_at(a.query, slot, &lm, &b);
+    var u: array<f32, 8>;
+    if setup.law == 0u {
+        u = model_based_signal(k, &lm, r);
+    } else {
+        u = discrete_signal(&lm, r, a.goal);
+    }
+    let eps = motor_noise(k, &lm, xi);
+    for (var j = 0u; j < D; j++) {
+        u[j] = u[j] + eps[j];
+    }
+    if MODEL_SRC == 0u {
+        return rk4(r, u);
+    }
+    return advance_by_local(r, u, &lm, &b);
 }
 
 // One controller evaluation of rollout `r` (held in `slot`) at step k; advances `state`.
@@ -277,12 +351,17 @@ fn control(k: u32, r: u32, slot: u32, y: array<f32, 16>, state: ptr<function, Co
     } else {
         out.u_clipped = out.u_mb;
     }
-    if setup.pd_on != 0u {
-        out.u_pd = pd_signal((*state).pd_reference, y);
-        (*state).pd_reference = conditional_mean(k, (*state).pd_reference);
-    }
     let key = vec2<u32>(setup.seed_lo, setup.seed_hi);
     let xi = rng_normals(key, STREAM_CONTROL_NOISE, r, k, N);
+    if setup.pd_on != 0u {
+        if setup.pd_reference == 0u {
+            out.u_pd = pd_signal((*state).pd_reference, y);
+            (*state).pd_reference = conditional_mean(k, (*state).pd_reference);
+        } else {
+            out.u_pd = pd_signal((*state).shadow, y);
+            (*state).shadow = advance_shadow(k, slot, (*state).shadow, xi);
+        }
+    }
     let eps = motor_noise(k, &lm, xi);
     for (var j = 0u; j < D; j++) {
         out.u[j] = out.u_clipped[j] + out.u_pd[j] + eps[j];

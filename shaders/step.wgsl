@@ -33,7 +33,8 @@ struct Setup {
     clip_on: u32,
     seed_lo: u32,
     seed_hi: u32,
-    pad_q: u32,
+    // 0: the thesis' PD reference, 1: the shadow rollout.
+    pd_reference: u32,
     pad_qd: u32,
     gravity: f32,
     off_mu_dot: u32,
@@ -77,7 +78,7 @@ struct Params {
 @group(0) @binding(2) var<storage, read> terms: array<f32>;
 // Rollout index of each slot.
 @group(0) @binding(3) var<storage, read> ids: array<u32>;
-// Per slot: y (N), μᶜ (N), uᶜ_{k−1} (D), u_k (D), Σ pd_share, Σ clipped.
+// Per slot: y (N), μᶜ (N), uᶜ_{k−1} (D), u_k (D), Σ pd_share, Σ clipped, shadow r (N).
 @group(0) @binding(4) var<storage, read_write> roll: array<f32>;
 // Per slot: step of divergence (ALIVE if none yet), steps processed (a completion check).
 @group(0) @binding(5) var<storage, read_write> status: array<u32>;
@@ -90,6 +91,11 @@ struct Params {
 @group(0) @binding(8) var<storage, read_write> traj: array<f32>;
 
 fn roll_stride() -> u32 {
+    return 3u * N + 2u * D + 2u;
+}
+
+// Offset of the shadow state r in a slot's `roll`.
+fn shadow_offset() -> u32 {
     return 2u * N + 2u * D + 2u;
 }
 
@@ -123,6 +129,9 @@ fn init(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     for (var j = 2u * N; j < roll_stride(); j++) {
         roll[base + j] = 0.0;
+    }
+    for (var i = 0u; i < N; i++) {
+        roll[base + shadow_offset() + i] = roll[base + i];
     }
     status[2u * slot] = ALIVE;
     status[2u * slot + 1u] = 0u;
@@ -184,6 +193,7 @@ fn advance(slot: u32, k: u32) -> array<f32, 8> {
     var state: ControlState;
     for (var i = 0u; i < N; i++) {
         state.pd_reference[i] = roll[base + N + i];
+        state.shadow[i] = roll[base + shadow_offset() + i];
     }
     for (var j = 0u; j < D; j++) {
         state.prev_clipped[j] = roll[base + 2u * N + j];
@@ -214,6 +224,7 @@ fn advance(slot: u32, k: u32) -> array<f32, 8> {
     }
     for (var i = 0u; i < N; i++) {
         roll[base + N + i] = state.pd_reference[i];
+        roll[base + shadow_offset() + i] = state.shadow[i];
     }
     for (var j = 0u; j < D; j++) {
         roll[base + 2u * N + j] = state.prev_clipped[j];

@@ -9,7 +9,7 @@ mod common;
 
 use promp_rollout::Error;
 use promp_rollout::config::{Config, ModelKind, SystemKind};
-use promp_rollout::control::TimeTerms;
+use promp_rollout::control::{LawKind, PdReference, TimeTerms};
 use promp_rollout::engine::{Engine, EngineError};
 use promp_rollout::eval::{Evaluation, Silent, batch_eval_with};
 
@@ -82,6 +82,45 @@ pub fn rollouts_match_reference_until(
     assert_metrics_close(&reference, &candidate);
 }
 
+fn shadow_config(system: SystemKind, model: ModelKind, clip: bool) -> Config {
+    let mut c = config(system, model, true);
+    c.control.law = LawKind::Discrete;
+    c.control.pd_reference = PdReference::Shadow;
+    c.control.pd_gain_scale = 1.0;
+    c.control.clip = clip;
+    c
+}
+
+/// Runs `c` on the engine of `make`, or `None` (skip) for a GPU engine without an adapter.
+fn run_on(make: Make, c: &Config) -> Option<Evaluation> {
+    match batch_eval_with(c, &make, &Silent) {
+        Err(Error::Engine(EngineError::NoAdapter { reason })) if !common::gpu_required() => {
+            eprintln!("skipping: no GPU adapter: {reason}");
+            None
+        }
+        r => Some(r.unwrap()),
+    }
+}
+
+fn shadow_rollouts_match_reference(make: Make, model: ModelKind, state_tol: f64, horizon: usize) {
+    let c = shadow_config(SystemKind::DoublePendulum, model, true);
+    let reference = batch_eval_with(&c, &common::cpu_f64, &Silent).unwrap();
+    let Some(candidate) = run_on(make, &c) else { return };
+    let diff = max_state_difference(&reference, &candidate, horizon);
+    eprintln!("shadow {model:?}: max state difference {diff:e}");
+    assert!(diff <= state_tol, "state difference {diff} > {state_tol}");
+    assert_metrics_close(&reference, &candidate);
+}
+
+fn shadow_is_exact(make: Make, system: SystemKind) {
+    let with = shadow_config(system, ModelKind::Analytic, false);
+    let mut without = with.clone();
+    without.control.pd = false;
+    let (Some(a), Some(b)) = (run_on(make, &with), run_on(make, &without)) else { return };
+    assert_eq!(a.main.trajectories, b.main.trajectories, "{system:?}");
+    assert_eq!(a.main.metrics.pd_share, Some(0.0), "{system:?}");
+}
+
 macro_rules! engine_tests {
     ($name:ident, $make:expr) => {
         mod $name {
@@ -109,6 +148,19 @@ macro_rules! engine_tests {
             #[test]
             fn double_pendulum_weighted_pd_clip() {
                 rollouts_match_reference_until(MAKE, SystemKind::DoublePendulum, ModelKind::Weighted, true, 1e-5, 50);
+            }
+            /// The same with the shadow PD reference (one more model query per step, and on
+            /// the GPU a second uploaded local model and the learned shadow step in-shader).
+            #[test]
+            fn double_pendulum_weighted_shadow_clip() {
+                shadow_rollouts_match_reference(MAKE, ModelKind::Weighted, 1e-5, 50);
+            }
+            /// The shadow reference with the exact model: `r ≡ y` to the last bit on this
+            /// engine, so the PD backup never acts.
+            #[test]
+            fn shadow_reference_is_exact_for_the_analytic_model() {
+                shadow_is_exact(MAKE, SystemKind::Linear);
+                shadow_is_exact(MAKE, SystemKind::QuadPendulum);
             }
         }
     };

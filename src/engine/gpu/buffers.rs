@@ -22,9 +22,9 @@ pub const STEPS_PER_DISPATCH: usize = 1;
 /// `status` of a slot that has not diverged.
 pub const ALIVE: u32 = u32::MAX;
 
-/// Per-slot floats of `roll`: y, μᶜ, uᶜ_{k−1}, u_k, Σ pd_share, Σ clipped.
+/// Per-slot floats of `roll`: y, μᶜ, uᶜ_{k−1}, u_k, Σ pd_share, Σ clipped, shadow r.
 pub fn roll_stride(n: usize, d: usize) -> usize {
-    2 * n + 2 * d + 2
+    3 * n + 2 * d + 2
 }
 
 /// Per-slot floats of `traj`: states T × n, controls (T − 1) × d.
@@ -35,15 +35,16 @@ pub fn traj_stride(steps: usize, n: usize, d: usize) -> usize {
 /// Bytes of one entry of the per-dispatch [`Params`] uniform.
 pub const PARAMS_BYTES: u64 = std::mem::size_of::<Params>() as u64;
 
-/// Per-slot floats of an uploaded local model: B⁺ (d × n) and h (n).
-pub fn model_stride(n: usize, d: usize) -> usize {
-    n * d + n
+/// Per-slot floats of the uploaded local models: B⁺ (d × n) and h (n) at y; with the
+/// `shadow` PD reference also B⁺ (d × n), h (n) and B (n × d) at the shadow state.
+pub fn model_stride(n: usize, d: usize, shadow: bool) -> usize {
+    if shadow { 3 * n * d + 2 * n } else { n * d + n }
 }
 
-/// Per-slot floats of the scratch (`model`) buffer: the uploaded local model (host path),
+/// Per-slot floats of the scratch (`model`) buffer: the uploaded local models (host path),
 /// then the deviations of one dispatch's steps.
-pub fn scratch_stride(n: usize, d: usize, host_model: bool) -> usize {
-    if host_model { model_stride(n, d) + d } else { STEPS_PER_DISPATCH * d }
+pub fn scratch_stride(n: usize, d: usize, host_model: bool, shadow: bool) -> usize {
+    if host_model { model_stride(n, d, shadow) + d } else { STEPS_PER_DISPATCH * d }
 }
 
 /// Packs the per-time terms into one buffer: μ, μ̇, gains, conditionals, noise, initial
@@ -176,6 +177,12 @@ impl SlotState {
     /// The state y of `slot`.
     pub fn y(&self, slot: usize) -> &[f32] {
         let b = self.base(slot);
+        &self.roll[b..b + self.n]
+    }
+
+    /// The shadow state r of `slot` (the shadow PD reference).
+    pub fn shadow(&self, slot: usize) -> &[f32] {
+        let b = self.base(slot) + 2 * self.n + 2 * self.d + 2;
         &self.roll[b..b + self.n]
     }
 

@@ -137,7 +137,8 @@ impl<'a> Dispatcher<'a> {
     fn params(&self) -> Vec<Params> {
         let (n, d, _) = self.dims();
         let cap = self.job.run.shape.cap;
-        let dev_off = if self.job.run.shape.host_model { cap * buffers::model_stride(n, d) } else { 0 };
+        let shape = &self.job.run.shape;
+        let dev_off = if shape.host_model { cap * buffers::model_stride(n, d, shape.shadow) } else { 0 };
         std::iter::once(&(0, 0))
             .chain(&self.ranges)
             .map(|&(k0, k1)| Params {

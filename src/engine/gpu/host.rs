@@ -50,29 +50,42 @@ impl<'a> HostModel<'a> {
         Self {
             inputs,
             queried: vec![Queried { local: LocalModel::new(d), at: [0.0; MAX_STATE] }; count],
-            upload: vec![0f32; count * buffers::model_stride(n, d)],
+            upload: vec![0f32; count * buffers::model_stride(n, d, inputs.controller.has_shadow())],
             samples: vec![Samples::new(d); count],
             pred: vec![StatSums::default(); count],
         }
     }
 
     /// Before controlled step `k` from the states `cur`: the local model of every live slot
-    /// at its query point; returns B⁺ and h of every slot (zeros for the others) to upload.
+    /// at its query point (and at its shadow state's, with the shadow PD reference); returns
+    /// the uploads of every slot (zeros for the others) in the layout of
+    /// [`buffers::model_stride`].
     pub fn query(&mut self, k: usize, cur: &SlotState) -> &[f32] {
         let HostInputs { model, controller, .. } = self.inputs;
         let d = controller.dof();
         let n = 2 * d;
-        let ms = buffers::model_stride(n, d);
+        let shadow = controller.has_shadow();
+        let ms = buffers::model_stride(n, d, shadow);
+        let prediction = DynamicsModel::<f32>::prediction(model);
         self.upload.par_chunks_mut(ms).zip(self.queried.par_iter_mut()).enumerate().for_each(|(s, (up, q))| {
             let y = cur.y(s);
             if !cur.alive(s) || !y.iter().all(|v| v.is_finite()) {
                 up.fill(0.0);
                 return;
             }
-            q.at = controller.aim(k, y, DynamicsModel::<f32>::prediction(model)).query;
+            q.at = controller.aim(k, y, prediction).query;
             DynamicsModel::<f32>::local_model(model, &q.at[..n], &mut q.local);
             up[..n * d].copy_from_slice(&q.local.b_pinv[..n * d]);
-            up[n * d..].copy_from_slice(&q.local.h[..n]);
+            up[n * d..n * d + n].copy_from_slice(&q.local.h[..n]);
+            if shadow {
+                let at = controller.aim(k, cur.shadow(s), prediction).query;
+                let mut local = LocalModel::<f32>::new(d);
+                DynamicsModel::<f32>::local_model(model, &at[..n], &mut local);
+                let up = &mut up[n * d + n..];
+                up[..n * d].copy_from_slice(&local.b_pinv[..n * d]);
+                up[n * d..n * d + n].copy_from_slice(&local.h[..n]);
+                up[n * d + n..].copy_from_slice(&local.b[..n * d]);
+            }
         });
         &self.upload
     }

@@ -6,7 +6,7 @@
 //! member's name, type, offset and size and each struct's size with naga's layout of the
 //! composed shader.
 
-use crate::control::{ControlSettings, LawKind, TimeTerms};
+use crate::control::{ControlSettings, LawKind, PdReference, TimeTerms};
 use crate::system::{MAX_LINKS, System};
 use bytemuck::{Pod, Zeroable};
 
@@ -31,7 +31,8 @@ pub struct Setup {
     pub clip_on: u32,
     pub seed_lo: u32,
     pub seed_hi: u32,
-    pub pad_q: u32,
+    /// 0: the thesis' PD reference, 1: the shadow rollout.
+    pub pd_reference: u32,
     pub pad_qd: u32,
     pub gravity: f32,
     pub off_mu_dot: u32,
@@ -143,6 +144,10 @@ impl Setup {
             },
             pd_on: s.control.pd.is_some() as u32,
             clip_on: s.control.clip.is_some() as u32,
+            pd_reference: match s.control.pd_reference {
+                PdReference::Thesis => 0,
+                PdReference::Shadow => 1,
+            },
             seed_lo: s.key[0],
             seed_hi: s.key[1],
             gravity: gravity as f32,
@@ -274,7 +279,7 @@ mod tests {
             clip_on,
             seed_lo,
             seed_hi,
-            pad_q,
+            pd_reference,
             pad_qd,
             gravity,
             off_mu_dot,

@@ -115,10 +115,15 @@ impl GpuEngine {
     /// current one if big enough and made for the same path).
     fn prepare(&mut self, setup: &RolloutSetup, want: plan::Want, count: usize) -> Result<Capacity, EngineError> {
         let Capacity { cap, rec_cap } = plan::capacity(&self.ctx.limits, &self.terms, want)?;
-        let host_model = want.host_model;
+        let (host_model, shadow) = (want.host_model, want.shadow);
         let group_cap = cap.min(count.next_multiple_of(WG));
         let needs_new = match &self.run {
-            Some(r) => r.shape.host_model != host_model || r.shape.cap < group_cap || r.shape.rec_cap < rec_cap,
+            Some(r) => {
+                r.shape.host_model != host_model
+                    || r.shape.shadow != shadow
+                    || r.shape.cap < group_cap
+                    || r.shape.rec_cap < rec_cap
+            }
             None => true,
         };
         if needs_new {
@@ -127,6 +132,7 @@ impl GpuEngine {
                 cap: group_cap.max(prev.map_or(0, |p| p.cap)),
                 rec_cap: rec_cap.max(prev.map_or(0, |p| p.rec_cap)),
                 host_model,
+                shadow,
             };
             self.run = Some(RunState::new(&self.ctx, &self.terms, setup, shape)?);
         }
@@ -199,19 +205,14 @@ impl Engine for GpuEngine {
                 what: "open-loop torques (bench --controller off)",
             });
         }
-        if setup.control.pd.is_some() && setup.control.pd_reference == PdReference::Shadow {
-            return Err(EngineError::Unsupported {
-                engine: "the GPU engine",
-                what: "the shadow PD reference (control.pd_reference = \"shadow\"; use --backend cpu)",
-            });
-        }
         if u32::try_from(end).is_err() {
             return Err(EngineError::TooLarge { reason: format!("rollout index {end} exceeds u32") });
         }
         let (d, steps) = (self.terms.n / 2, self.terms.steps);
         let host_model = self.force_host_model || model.is_learned() || req.collect_samples || setup.measure_prediction;
         let want_rec = req.record_below.saturating_sub(first).min(req.count);
-        let want = plan::Want { host_model, rec: want_rec, max_group: self.max_group };
+        let shadow = setup.control.pd.is_some() && setup.control.pd_reference == PdReference::Shadow;
+        let want = plan::Want { host_model, shadow, rec: want_rec, max_group: self.max_group };
         let Capacity { cap, .. } = self.prepare(setup, want, req.count)?;
         let Some(run) = self.run.as_ref() else {
             return Err(EngineError::Gpu { reason: "no run state".into() });

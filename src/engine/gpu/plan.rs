@@ -12,6 +12,8 @@ use crate::control::TimeTerms;
 pub(super) struct Want {
     /// The per-step host-model path (a larger scratch buffer per slot).
     pub host_model: bool,
+    /// The shadow PD reference (a second uploaded local model per slot on the host path).
+    pub shadow: bool,
     /// Recorded trajectories.
     pub rec: usize,
     /// Most slots per group the engine allows.
@@ -49,7 +51,7 @@ pub(super) fn capacity(lim: &wgpu::Limits, t: &TimeTerms<f32>, want: Want) -> Re
         )));
     }
     let mut cap = (bind / (4 * buffers::roll_stride(n, d) as u64)) as usize;
-    cap = cap.min((bind / (4 * buffers::scratch_stride(n, d, want.host_model) as u64)) as usize);
+    cap = cap.min((bind / (4 * buffers::scratch_stride(n, d, want.host_model, want.shadow) as u64)) as usize);
     cap = cap.min((bind / per_wg) as usize * WG);
     cap = cap.min(lim.max_compute_workgroups_per_dimension as usize * WG).min(want.max_group);
     cap -= cap % WG;

@@ -19,6 +19,8 @@ pub(super) struct Shape {
     pub rec_cap: usize,
     /// The per-step host-model path.
     pub host_model: bool,
+    /// The shadow PD reference.
+    pub shadow: bool,
 }
 
 /// Buffers, pipelines and bind group of one run.
@@ -88,7 +90,7 @@ impl RunState {
         });
         let roll_bytes = 4 * cap * buffers::roll_stride(n, d) as u64;
         let part_bytes = 4 * (cap / WG as u64) * (steps * 2 * d) as u64;
-        let model_bytes = 4 * cap * buffers::scratch_stride(n, d, shape.host_model) as u64;
+        let model_bytes = 4 * cap * buffers::scratch_stride(n, d, shape.host_model, shape.shadow) as u64;
         let traj_bytes = 4 * shape.rec_cap as u64 * buffers::traj_stride(steps, n, d) as u64;
         let ids = buffers::storage(ctx, "ids", 4 * cap, none);
         let roll = buffers::storage(ctx, "roll", roll_bytes, none);

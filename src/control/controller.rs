@@ -12,9 +12,6 @@
 //! 5. motor noise `ε = B⁺ L_k ξ`, `ξ` from the `ControlNoise` stream of (rollout, k);
 //! 6. `u = uᶜ_MB + u_PD + ε`; the per-rollout state advances (reference, previous clipped
 //!    signal; with the shadow reference, the shadow rollout by one model step).
-//!
-//! Steps 1–3 and 5–6 are what `control()` of the shader does; the shadow reference runs on
-//! the CPU engine only (the GPU engine refuses it with a typed error).
 
 use super::{ControlSettings, LawKind, PdReference, StepTerms, TimeTerms, clip, law, pd};
 use crate::model::{DynamicsModel, LocalModel, Prediction};

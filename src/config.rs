@@ -545,7 +545,9 @@ mod tests {
         let c = Config::embedded().validate().unwrap();
         assert_eq!(c.time.steps(), 301);
         assert_eq!(c.system().dof(), 2);
-        assert_eq!(c.pd_gains(), &c.demo_gains().scaled(1.0 / 3.0), "the default is a third, exactly");
+        assert_eq!(c.pd_gains(), &c.demo_gains().scaled(c.control.pd_gain_scale));
+        // The thesis presets spell a third so that it parses to exactly 1/3.
+        assert_eq!("0.3333333333333333".parse::<f64>().unwrap(), 1.0 / 3.0);
     }
 
     #[test]

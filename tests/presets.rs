@@ -1,6 +1,6 @@
-//! Regression guard: every thesis preset (`configs/fig*.toml`), the default, and the
-//! discrete law with and without corrective actions give exactly the numbers recorded in
-//! `tests/data/preset_metrics.json` (seed 1, 200 rollouts, CPU f64).
+//! Regression guard: every thesis preset (`configs/fig*.toml`), the default, and the thesis'
+//! controller under the discrete law and with the analytic model give exactly the numbers
+//! recorded in `tests/data/preset_metrics.json` (seed 1, 200 rollouts, CPU f64).
 //!
 //! The recorded numbers were produced by the code before the controller was unified into
 //! `control::Controller` (one implementation for the CPU engine, `bench` and the GPU host
@@ -50,9 +50,10 @@ fn cases() -> Vec<(String, Config)> {
         .iter()
         .map(|p| (p.file_stem().unwrap().to_string_lossy().into_owned(), Config::from_file(p).unwrap()))
         .collect();
-    let default = Config::embedded();
-    out.push(("default".into(), default.clone()));
-    let mut discrete = default.clone();
+    out.push(("default".into(), Config::embedded()));
+    // The thesis' controller (fig4.5's), under the discrete law and with the analytic model.
+    let thesis = Config::from_file(&dir.join("fig4.5-double-pendulum-pd-clip.toml")).unwrap();
+    let mut discrete = thesis.clone();
     discrete.control.law = LawKind::Discrete;
     out.push(("default-discrete".into(), discrete.clone()));
     let mut online = discrete;
@@ -61,7 +62,7 @@ fn cases() -> Vec<(String, Config)> {
     out.push(("default-discrete-online".into(), online));
     for system in [SystemKind::Linear, SystemKind::Pendulum, SystemKind::DoublePendulum, SystemKind::QuadPendulum] {
         for law in [LawKind::Continuous, LawKind::Discrete] {
-            let mut c = Config::embedded();
+            let mut c = thesis.clone();
             c.system.kind = system;
             c.model.kind = ModelKind::Analytic;
             c.control.law = law;

@@ -4,7 +4,7 @@
 #![allow(dead_code)]
 
 use promp_rollout::config::{Config, ModelKind, SystemKind};
-use promp_rollout::control::TimeTerms;
+use promp_rollout::control::{LawKind, PdReference, TimeTerms};
 use promp_rollout::engine::{CpuEngine, Engine, EngineError, GpuEngine, gpu};
 use promp_rollout::eval::Evaluation;
 use std::path::PathBuf;
@@ -26,10 +26,21 @@ pub fn tmp(name: &str) -> PathBuf {
     dir
 }
 
-/// The embedded default on `system` with `model`: offline, no PD, no clipping, `rollouts`
-/// rollouts.
-pub fn plain(system: SystemKind, model: ModelKind, rollouts: usize) -> Config {
+/// The embedded default with the thesis' own controller (as in `configs/fig*.toml`):
+/// continuous-time law, PD towards the conditioned mean path at a third of the tracking
+/// gains, rate limit at the 0.95-quantile.
+pub fn thesis() -> Config {
     let mut c = Config::embedded();
+    c.control.law = LawKind::Continuous;
+    c.control.pd_reference = PdReference::Thesis;
+    c.control.pd_gain_scale = 1.0 / 3.0;
+    c.control.clip_scale = 1.0;
+    c
+}
+
+/// [`thesis`] on `system` with `model`: offline, no PD, no clipping, `rollouts` rollouts.
+pub fn plain(system: SystemKind, model: ModelKind, rollouts: usize) -> Config {
+    let mut c = thesis();
     c.system.kind = system;
     c.model.kind = model;
     c.control.pd = false;

@@ -5,9 +5,9 @@
 use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
 use promp_rollout::config::{Config, ModelKind, SystemKind};
 use promp_rollout::control::{Controller, law};
-use promp_rollout::rng::Rng;
 use promp_rollout::eval::{Prepared, Silent, batch_eval};
 use promp_rollout::model::{DynamicsModel, LocalModel, Samples, WeightedModel};
+use promp_rollout::rng::Rng;
 use promp_rollout::system::{Chain, Link, System, rk4};
 use rayon::prelude::*;
 use std::hint::black_box;

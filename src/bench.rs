@@ -9,7 +9,7 @@
 //! One rollout-step is one control step of `dt` with its RK4 substeps.
 
 use crate::Error;
-use crate::config::{Config, ModelKind, SystemKind};
+use crate::config::{Config, ModelKind};
 use crate::control::{ControlSettings, Controller};
 use crate::engine::{BatchRequest, Engine, EngineError};
 use crate::eval::{MakeEngine, Prepared};
@@ -22,7 +22,9 @@ use std::time::Instant;
 /// What to measure.
 #[derive(Clone, Debug)]
 pub struct BenchOptions {
-    pub system: SystemKind,
+    /// The run's base configuration (system, time grid, demonstrations); `model`, `seed`
+    /// and offline execution are set from the options.
+    pub config: Config,
     pub model: ModelKind,
     /// Batch sizes (rollouts per run).
     pub rollouts: Vec<usize>,
@@ -35,7 +37,7 @@ pub struct BenchOptions {
 #[derive(Clone, Debug, Serialize)]
 pub struct BenchRow {
     pub backend: String,
-    pub system: &'static str,
+    pub system: String,
     pub model: &'static str,
     pub controller: bool,
     pub rollouts: usize,
@@ -120,10 +122,15 @@ fn time_controller(prep: &Prepared, config: &Config, trajs: &[crate::engine::Tra
     t0.elapsed().as_secs_f64() / count.into_inner().max(1) as f64
 }
 
-/// Runs the benchmark on engines made by `make`, labelled `backend`.
-pub fn run(opts: &BenchOptions, backend: &str, make: MakeEngine) -> Result<Vec<BenchRow>, Error> {
-    let mut config = Config::embedded();
-    config.system.kind = opts.system;
+/// Runs the benchmark on engines made by `make`, labelled `backend`; `progress` is told
+/// each batch size before it runs.
+pub fn run(
+    opts: &BenchOptions,
+    backend: &str,
+    make: MakeEngine,
+    progress: &dyn Fn(&str),
+) -> Result<Vec<BenchRow>, Error> {
+    let mut config = opts.config.clone();
     config.model.kind = opts.model;
     config.seed = opts.seed;
     config.rollouts.online = false;
@@ -138,6 +145,7 @@ pub fn run(opts: &BenchOptions, backend: &str, make: MakeEngine) -> Result<Vec<B
     let open_loop = ControlSettings { open_loop: Some(torques), ..prep.control.clone() };
     let mut rows = Vec::new();
     for &n in &opts.rollouts {
+        progress(&format!("bench: {backend}, {n} rollouts x {steps} steps …"));
         let (wall, query, integration, controller, transfer) = if opts.controller {
             let record = n.min(64);
             let (wall, trajs, transfer) =
@@ -172,7 +180,7 @@ pub fn run(opts: &BenchOptions, backend: &str, make: MakeEngine) -> Result<Vec<B
         };
         rows.push(BenchRow {
             backend: backend.to_string(),
-            system: opts.system.name(),
+            system: config.system_label(),
             model: opts.model.name(),
             controller: opts.controller,
             rollouts: n,

@@ -9,6 +9,7 @@
 
 use crate::control::{JointGains, LawKind};
 use crate::demo;
+use crate::limits::{MAX_STEPS, MAX_SUBSTEPS};
 use crate::model::regression::RegressionConfig;
 use crate::system::{Chain, LinearSystem, Link, MAX_LINKS, System};
 use serde::{Deserialize, Serialize};
@@ -49,6 +50,7 @@ pub enum SystemKind {
 }
 
 impl SystemKind {
+    /// The preset's name (`chain` for a described chain: see [`Config::system_label`]).
     pub fn name(self) -> &'static str {
         match self {
             SystemKind::Linear => "linear",
@@ -170,8 +172,11 @@ pub struct TimeConfig {
 
 impl TimeConfig {
     /// Number of time steps `T = round(duration / dt) + 1` (DESIGN §3).
+    ///
+    /// Saturates instead of overflowing; [`Config::validate`] refuses more than
+    /// [`limits::MAX_STEPS`](crate::limits::MAX_STEPS).
     pub fn steps(&self) -> usize {
-        (self.duration / self.dt).round() as usize + 1
+        ((self.duration / self.dt).round() as usize).saturating_add(1)
     }
 
     /// `t_k = k·dt` for k = 0..T.
@@ -308,6 +313,17 @@ impl Config {
         })
     }
 
+    /// The system as output names it: the preset's name, or `chain of N links`.
+    pub fn system_label(&self) -> String {
+        match (&self.system.links, self.system.kind) {
+            (Some(links), kind) if kind != SystemKind::Linear => {
+                let n = links.len();
+                format!("chain of {n} link{}", if n == 1 { "" } else { "s" })
+            }
+            (_, kind) => kind.name().to_string(),
+        }
+    }
+
     /// The system's degrees of freedom implied by the configuration.
     pub fn dof(&self) -> usize {
         match (&self.system.links, self.system.kind) {
@@ -362,11 +378,22 @@ impl Config {
         if self.time.substeps == 0 {
             return Err(invalid("time.substeps", "must be at least 1"));
         }
-        if self.time.steps() > 1_000_000 {
-            return Err(invalid("time.dt", "more than 10⁶ steps per rollout"));
+        if self.time.substeps > MAX_SUBSTEPS {
+            return Err(invalid("time.substeps", format!("at most {MAX_SUBSTEPS}, got {}", self.time.substeps)));
+        }
+        // Checked before `steps()` is used: `duration / dt` may be far beyond any usize.
+        let ratio = self.time.duration / self.time.dt;
+        if ratio.is_nan() || ratio.round() >= MAX_STEPS as f64 {
+            return Err(invalid(
+                "time.dt",
+                format!("time.duration / time.dt = {ratio:.3e} steps per rollout, at most {MAX_STEPS}"),
+            ));
         }
         if self.demos.n == 0 {
             return Err(invalid("demos.n", "need at least 1 demonstration"));
+        }
+        if self.demos.n > u32::MAX as usize {
+            return Err(invalid("demos.n", "at most 2³² − 1 demonstrations"));
         }
         let d = self.dof();
         let (preset_via, preset_noise) = demo::preset_via_points(d);

@@ -19,6 +19,11 @@ pub enum DemoError {
     NonFinite { line: usize, column: String },
     #[error("demonstration CSV has no data rows")]
     Empty,
+    #[error(
+        "demonstration {demo} is not finite from step {step} on: the system diverges under its tracking \
+         controller (check system.gravity, system.links and time.dt)"
+    )]
+    Diverged { demo: usize, step: usize },
 }
 
 /// One recorded movement.
@@ -183,6 +188,22 @@ impl Demonstrations {
 
     pub fn steps(&self) -> usize {
         self.times.len()
+    }
+
+    /// The first demonstration and step whose state or motor signal is not finite, as an error.
+    pub fn check_finite(&self) -> Result<(), DemoError> {
+        for (j, demo) in self.demos.iter().enumerate() {
+            let bad_state = demo.states.iter().position(|y| !y.iter().all(|v| v.is_finite()));
+            let bad_control = demo.controls.iter().position(|u| !u.iter().all(|v| v.is_finite()));
+            let step = match (bad_state, bad_control) {
+                (Some(a), Some(b)) => Some(a.min(b)),
+                (a, b) => a.or(b),
+            };
+            if let Some(step) = step {
+                return Err(DemoError::Diverged { demo: j, step });
+            }
+        }
+        Ok(())
     }
 
     pub fn dt(&self) -> f64 {

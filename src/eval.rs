@@ -99,9 +99,10 @@ pub trait Progress: Sync {
 pub struct Silent;
 impl Progress for Silent {}
 
-/// Learns the ProMP of the demonstrations' positions on the configured basis.
+/// Learns the ProMP of the demonstrations' positions on the configured basis (centres
+/// uniform on the demonstrations' time span, [`Basis::spanning`]).
 pub fn fit_promp(config: &Config, demos: &Demonstrations) -> Result<Promp, Error> {
-    let basis = Basis::uniform(config.promp.basis, config.promp.width, demos.times[demos.times.len() - 1]);
+    let basis = Basis::spanning(config.promp.basis, config.promp.width, &demos.times);
     let trajs: Vec<Vec<Vec<f64>>> =
         (0..demos.demos.len()).map(|j| (0..demos.dof).map(|i| demos.positions(j, i)).collect()).collect();
     Ok(Promp::fit(&trajs, &demos.times, basis, config.promp.ridge, config.promp.obs_noise)?)
@@ -175,6 +176,7 @@ impl Prepared {
         let config = &config.validate()?;
         let system = config.system().clone();
         let demos = generate_demos(config);
+        demos.check_finite()?;
         let promp = fit_promp(config, &demos)?;
         let times = &demos.times;
         let terms = TimeTerms::new(&promp, times.len(), config.time.dt)?;

@@ -35,13 +35,17 @@
 //! | [`eval`] | the `batch-eval` pipeline |
 //! | [`report`] | table, `summary.json`, `rollouts.csv`, SVG figures |
 //! | [`bench`](mod@bench) | `promp-rollout bench`: throughput and its split |
+//! | [`limits`] | memory estimates and caps checked before a command starts |
+//! | [`cli`] | the `promp-rollout` commands (`main.rs` only parses and prints errors) |
 
 pub mod bench;
+pub mod cli;
 pub mod config;
 pub mod control;
 pub mod demo;
 pub mod engine;
 pub mod eval;
+pub mod limits;
 pub mod metrics;
 pub mod model;
 pub mod promp;
@@ -65,4 +69,8 @@ pub enum Error {
     Engine(#[from] engine::EngineError),
     #[error(transparent)]
     Report(#[from] report::ReportError),
+    #[error(transparent)]
+    Limit(#[from] limits::LimitError),
+    #[error(transparent)]
+    Simulate(#[from] system::SimulateError),
 }

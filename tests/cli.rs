@@ -197,3 +197,183 @@ fn singular_covariance_is_rejected() {
 fn missing_config_file_is_rejected() {
     assert_bad_input(&run(&["batch-eval", "--config", "/nonexistent/x.toml"]), "cannot read config");
 }
+
+fn write(dir: &Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.to_str().unwrap().to_string()
+}
+
+#[test]
+fn overflowing_step_counts_are_rejected() {
+    let dir = tmp("steps");
+    let out = dir.join("o");
+    for (name, time) in [("dt.toml", "dt = 1e-300"), ("dur.toml", "duration = 1e300")] {
+        let cfg = write(&dir, name, &format!("[time]\n{time}\n"));
+        assert_bad_input(&run(&["batch-eval", "--config", &cfg, "--out", out.to_str().unwrap()]), "time.dt");
+        let csv = dir.join("d.csv");
+        assert_bad_input(&run(&["demos", "--config", &cfg, "--n", "2", "--out", csv.to_str().unwrap()]), "time.dt");
+        assert!(!csv.exists());
+    }
+    no_outputs(&out);
+}
+
+#[test]
+fn non_finite_results_are_errors() {
+    let dir = tmp("nonfinite");
+    let sim = run(&["simulate", "--system", "pendulum", "--state", "0,0", "--torque", "1e308", "--steps", "3"]);
+    assert_bad_input(&sim, "not finite");
+    let cfg = write(&dir, "g.toml", "[system]\ngravity = 1e300\n");
+    let csv = dir.join("d.csv");
+    assert_bad_input(&run(&["demos", "--config", &cfg, "--n", "2", "--out", csv.to_str().unwrap()]), "not finite");
+    assert!(!csv.exists());
+    // Not blamed on promp.obs_noise, which is already > 0.
+    let out = dir.join("o");
+    let ev = run(&["batch-eval", "--config", &cfg, "--model", "analytic", "--out", out.to_str().unwrap()]);
+    assert_bad_input(&ev, "not finite");
+    assert!(!String::from_utf8_lossy(&ev.stderr).contains("obs_noise"));
+    no_outputs(&out);
+    let big =
+        write(&dir, "big.csv", "demo,t,q1,dq1,u1\n0,0,1e308,0,1\n0,0.01,-1e308,0,\n1,0,-1e308,0,1\n1,0.01,1e308,0,\n");
+    let json = dir.join("p.json");
+    assert_bad_input(&run(&["fit", "--demos", &big, "--out", json.to_str().unwrap()]), "not finite");
+    assert!(!json.exists());
+}
+
+fn fit_json(csv: &str, json: &Path) -> serde_json::Value {
+    let out = run(&["fit", "--demos", csv, "--basis", "10", "--out", json.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
+}
+
+#[test]
+fn fit_honours_the_time_offset() {
+    let dir = tmp("offset");
+    let csv = dir.join("d.csv");
+    let out = run(&["demos", "--system", "pendulum", "--n", "4", "--out", csv.to_str().unwrap()]);
+    assert!(out.status.success());
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut shifted = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let mut f: Vec<String> = line.split(',').map(String::from).collect();
+        if i > 0 {
+            f[1] = (f[1].parse::<f64>().unwrap() + 100.0).to_string();
+        }
+        shifted.push_str(&f.join(","));
+        shifted.push('\n');
+    }
+    let late = write(&dir, "late.csv", &shifted);
+    let a = fit_json(csv.to_str().unwrap(), &dir.join("a.json"));
+    let b = fit_json(&late, &dir.join("b.json"));
+    assert_eq!(b["centres"][0].as_f64().unwrap(), 100.0);
+    let (ma, mb) = (a["state_mean"].as_array().unwrap(), b["state_mean"].as_array().unwrap());
+    let worst =
+        ma.iter().zip(mb).map(|(x, y)| (x[0].as_f64().unwrap() - y[0].as_f64().unwrap()).abs()).fold(0.0, f64::max);
+    assert!(worst < 1e-6, "mean differs by {worst} rad");
+}
+
+#[test]
+fn requests_beyond_memory_or_use_are_refused() {
+    let dir = tmp("limits");
+    let csv = dir.join("d.csv");
+    let d = csv.to_str().unwrap();
+    assert_bad_input(&run(&["demos", "--system", "pendulum", "--n", "100000000", "--out", d]), "memory");
+    assert!(!csv.exists());
+    assert!(run(&["demos", "--system", "pendulum", "--n", "2", "--out", d]).status.success());
+    let json = dir.join("p.json");
+    assert_bad_input(&run(&["fit", "--demos", d, "--basis", "100000000", "--out", json.to_str().unwrap()]), "memory");
+    assert!(!json.exists());
+    assert_bad_input(&run(&["bench", "--rollouts", "100000000"]), "memory");
+    let sim = ["simulate", "--system", "pendulum", "--state", "0,0", "--torque", "0"];
+    assert_bad_input(&run(&[&sim[..], &["--steps", "100000000"]].concat()), "--steps");
+    assert_bad_input(&run(&[&sim[..], &["--steps", "3", "--substeps", "1000000000000"]].concat()), "--substeps");
+    let cfg = write(&dir, "s.toml", "[time]\nsubsteps = 1000000000000\n");
+    assert_bad_input(
+        &run(&["batch-eval", "--config", &cfg, "--out", dir.join("o").to_str().unwrap()]),
+        "time.substeps",
+    );
+    // More threads than cores do not help: clamped with a warning.
+    let out = run(&[&["--threads", "100000"][..], &sim[..], &["--steps", "3"]].concat());
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("warning: --threads 100000"));
+}
+
+#[test]
+fn output_location_is_checked_first_and_written_whole() {
+    let dir = tmp("outloc");
+    let file = write(&dir, "file", "x");
+    let fast = ["batch-eval", "--system", "linear", "--model", "analytic", "--rollouts", "10"];
+    assert_bad_input(&run(&[&fast[..], &["--out", &file]].concat()), "not a directory");
+    let out = dir.join("o");
+    std::fs::create_dir_all(out.join("rollouts.csv")).unwrap();
+    assert_bad_input(&run(&[&fast[..], &["--out", out.to_str().unwrap()]].concat()), "rollouts.csv");
+    assert!(!out.join("summary.json").exists());
+    let csv = dir.join("missing").join("d.csv");
+    assert_bad_input(&run(&["demos", "--n", "2", "--out", csv.to_str().unwrap()]), "does not exist");
+    assert_bad_input(&run(&["fit", "--demos", "/nonexistent.csv", "--out", dir.to_str().unwrap()]), "directory");
+    // An offline run removes the learning curve an earlier online run left.
+    let both = dir.join("both");
+    let o = both.to_str().unwrap();
+    let online = ["batch-eval", "--system", "linear", "--model", "linear", "--rollouts", "20"];
+    let r = run(&[&online[..], &["--online", "--online-batch", "10", "--out", o]].concat());
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(both.join("learning_curve.csv").exists());
+    assert!(run(&[&online[..], &["--out", o]].concat()).status.success());
+    assert!(!both.join("learning_curve.csv").exists() && !both.join("learning_curve.svg").exists());
+    assert!(both.join("summary.json").exists());
+}
+
+const CHAIN: &str = "[system]\nkind = \"chain\"\nlinks = [{ mass = 1.0, length = 1.0 }, { mass = 1.0, length = 0.5 }, \
+                     { mass = 0.5, length = 0.5 }]\n";
+
+#[test]
+fn simulate_checks_its_own_flags_and_honours_a_chain() {
+    let sim = ["simulate", "--system", "pendulum", "--state", "0.1,0", "--torque", "0"];
+    let out = run(&[&sim[..], &["--dt", "1e-6", "--steps", "2"]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(String::from_utf8(out.stdout).unwrap().lines().count(), 4);
+    assert_bad_input(&run(&[&sim[..], &["--dt", "inf", "--steps", "2"]].concat()), "--dt");
+    let dir = tmp("chain");
+    let cfg = write(&dir, "chain.toml", CHAIN);
+    let out = run(&["simulate", "--config", &cfg, "--state", "0.1,0,0,0,0,0", "--torque", "0,0,0", "--steps", "2"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8(out.stdout).unwrap().starts_with("t,q1,dq1,q2,dq2,q3,dq3\n"));
+    let bad = run(&["simulate", "--config", &cfg, "--state", "0,0", "--torque", "0", "--steps", "2"]);
+    assert_bad_input(&bad, "chain of 3 links");
+    let out = run(&["bench", "--config", &cfg, "--rollouts", "2"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("chain of 3 links"));
+    // Progress lines although stderr is a pipe.
+    assert!(String::from_utf8_lossy(&out.stderr).contains("bench: cpu-f64, 2 rollouts"));
+}
+
+#[test]
+fn help_required_flags_and_ignored_options() {
+    for (cmd, flags) in [
+        ("simulate", &["--steps", "--config"][..]),
+        ("demos", &["--n", "--seed", "--out", "--config"]),
+        ("fit", &["--out"]),
+    ] {
+        let help = String::from_utf8(run(&[cmd, "-h"]).stdout).unwrap();
+        for flag in flags {
+            let line = help.lines().find(|l| l.trim_start().starts_with(flag)).unwrap();
+            assert!(line.trim().len() > flag.len() + 12, "{cmd} {flag} has no help: {line:?}");
+        }
+    }
+    let help = String::from_utf8(run(&["simulate", "--help"]).stdout).unwrap();
+    assert!(help.contains("--state <STATE>") && !help.contains("[--state"), "{help}");
+    let out = run(&["simulate", "--system", "pendulum", "--steps", "2"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--state"));
+    assert_bad_input(&run(&["batch-eval", "--online-batch", "5"]), "--online-batch");
+    let dir = tmp("dash");
+    let out =
+        run(&["batch-eval", "--system", "linear", "--model", "analytic", "--rollouts", "10", "--no-pd", "--no-clip"]
+            .iter()
+            .copied()
+            .chain(["--out", dir.to_str().unwrap()])
+            .collect::<Vec<_>>());
+    let table = String::from_utf8(out.stdout).unwrap();
+    let row = table.lines().find(|l| l.starts_with("pd_share")).unwrap();
+    assert!(row.trim_end().ends_with('–'), "{row}");
+}

@@ -27,6 +27,15 @@ impl Basis {
         Self { centres, width }
     }
 
+    /// `m ≥ 2` centres uniform on `[t₀, t_end]`, the span of `times` (absolute times: a
+    /// grid that starts at `t₀ > 0` gets centres from `t₀` on). On a grid from 0 it equals
+    /// [`Basis::uniform`] bit for bit.
+    pub fn spanning(m: usize, width: f64, times: &[f64]) -> Self {
+        let (t0, t1) = (times[0], times[times.len() - 1]);
+        let centres = (0..m).map(|l| t0 + (t1 - t0) * l as f64 / (m - 1) as f64).collect();
+        Self { centres, width }
+    }
+
     pub fn len(&self) -> usize {
         self.centres.len()
     }

@@ -17,10 +17,15 @@ use serde::Serialize;
 pub enum PrompError {
     #[error("the ridge system ΦᵀΦ + λI is not positive definite (λ = {ridge}); use promp.ridge > 0")]
     SingularFit { ridge: f64 },
-    #[error("state covariance Σ_t is singular at step {step}; set promp.obs_noise > 0 or add demonstrations")]
+    #[error(
+        "state covariance Σ_t is singular at step {step}: the demonstrations vary too little \
+         there; raise promp.obs_noise or add demonstrations"
+    )]
     SingularCovariance { step: usize },
     #[error("need at least one demonstration")]
     NoDemonstrations,
+    #[error("the fitted ProMP's {what} is not finite: the demonstrations' values are too large")]
+    NonFinite { what: &'static str },
 }
 
 /// A ProMP over `dof` joints.
@@ -68,6 +73,17 @@ impl Promp {
             .collect();
         let (mu_w, sigma_w) = fit::gaussian_ml(&weights);
         Ok(Self { basis, dof, mu_w, sigma_w, obs_noise })
+    }
+
+    /// An error naming the first non-finite part of the fit (`μ_w`, `Σ_w`).
+    pub fn check_finite(&self) -> Result<(), PrompError> {
+        if !self.mu_w.iter().all(|v| v.is_finite()) {
+            return Err(PrompError::NonFinite { what: "mean weight vector μ_w" });
+        }
+        if !self.sigma_w.iter().all(|v| v.is_finite()) {
+            return Err(PrompError::NonFinite { what: "weight covariance Σ_w" });
+        }
+        Ok(())
     }
 
     /// `Ψ_t` and `Ψ̇_t` (2D × DM each).

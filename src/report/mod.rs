@@ -88,7 +88,7 @@ impl Evaluation {
         let _ = writeln!(
             s,
             "promp-rollout batch-eval: {} | {} demos | {} rollouts x {} steps | model {}{}{}{} | {}",
-            c.system.kind.name(),
+            c.system_label(),
             c.demos.n,
             c.rollouts.n,
             self.times.len(),
@@ -120,7 +120,15 @@ impl Evaluation {
         for (name, get) in rows.iter() {
             let _ = write!(s, "{name:<20}");
             for r in &runs {
-                let _ = write!(s, "{:>22}", get(&r.metrics));
+                // The baseline runs without PD and clipping; an action that is off has no share.
+                let main = std::ptr::eq(*r, &self.main);
+                let off = match *name {
+                    "pd_share" => !(main && c.control.pd),
+                    "clipped" => !(main && c.control.clip),
+                    _ => false,
+                };
+                let cell = if off { OFF.to_string() } else { get(&r.metrics) };
+                let _ = write!(s, "{cell:>22}");
             }
             s.push('\n');
         }
@@ -202,35 +210,122 @@ impl Evaluation {
     }
 
     /// Writes every output file into `dir` (created if needed); returns the paths written.
+    ///
+    /// All or nothing: every file is rendered and written under a `.tmp` name first; only
+    /// when all of them are written are they renamed into place. An offline run removes the
+    /// `learning_curve.*` files an earlier online run left in `dir`.
     pub fn write_outputs(&self, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| ReportError::Write { path: dir.display().to_string(), reason: e.to_string() })?;
-        // Render everything first so a failure leaves no new file behind.
+        let online = !self.main.curve.is_empty();
+        check_output_dir(dir)?;
         let mut files = vec![
             ("summary.json", self.summary_json()?),
             ("rollouts.csv", self.rollouts_csv()),
             ("distribution.svg", figure::distribution_svg(self)?),
         ];
-        if !self.main.curve.is_empty() {
+        if online {
             files.push(("learning_curve.csv", self.curve_csv()));
             files.push(("learning_curve.svg", figure::learning_curve_svg(&self.main.curve)?));
         }
-        let mut written = Vec::new();
-        for (name, text) in files {
+        let mut staged: Vec<(PathBuf, PathBuf)> = Vec::new();
+        for (name, text) in &files {
             let path = dir.join(name);
-            write_atomic(&path, text.as_bytes())?;
-            written.push(path);
+            let tmp = tmp_path(&path);
+            if let Err(e) = std::fs::write(&tmp, text.as_bytes()) {
+                let _ = std::fs::remove_file(&tmp);
+                staged.iter().for_each(|(t, _)| {
+                    let _ = std::fs::remove_file(t);
+                });
+                return Err(ReportError::Write { path: path.display().to_string(), reason: e.to_string() });
+            }
+            staged.push((tmp, path));
+        }
+        let mut written = Vec::new();
+        for (i, (tmp, path)) in staged.iter().enumerate() {
+            if let Err(e) = std::fs::rename(tmp, path) {
+                staged[i..].iter().for_each(|(t, _)| {
+                    let _ = std::fs::remove_file(t);
+                });
+                return Err(ReportError::Write { path: path.display().to_string(), reason: e.to_string() });
+            }
+            written.push(path.clone());
+        }
+        if !online {
+            for name in CURVE_FILES {
+                let stale = dir.join(name);
+                if stale.is_file() {
+                    std::fs::remove_file(&stale).map_err(|e| ReportError::Write {
+                        path: stale.display().to_string(),
+                        reason: format!("cannot remove the stale file of an earlier online run: {e}"),
+                    })?;
+                }
+            }
         }
         Ok(written)
     }
 }
 
+/// What the table prints for `pd_share` and `clipped` when the action is off.
+pub const OFF: &str = "–";
+
+/// The files of every `batch-eval` run.
+pub const OUTPUT_FILES: [&str; 3] = ["summary.json", "rollouts.csv", "distribution.svg"];
+/// The files of an online run.
+pub const CURVE_FILES: [&str; 2] = ["learning_curve.csv", "learning_curve.svg"];
+
+fn tmp_path(path: &Path) -> PathBuf {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    PathBuf::from(tmp)
+}
+
+fn write_error(path: &Path, reason: impl Into<String>) -> ReportError {
+    ReportError::Write { path: path.display().to_string(), reason: reason.into() }
+}
+
+/// Checks, before a run starts, that `batch-eval` can write its files into `dir`: creates
+/// `dir` if needed, refuses a `dir` that is a file or an output name (the learning-curve
+/// names included) that is not a plain file, and probes that `dir` is writable.
+pub fn check_output_dir(dir: &Path) -> Result<(), ReportError> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(write_error(dir, "exists and is not a directory"));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| write_error(dir, e.to_string()))?;
+    for name in OUTPUT_FILES.iter().chain(CURVE_FILES.iter()) {
+        let path = dir.join(name);
+        if path.exists() && !path.is_file() {
+            return Err(write_error(&path, "exists and is not a plain file"));
+        }
+    }
+    probe(&dir.join(".promp-rollout-probe"))
+}
+
+/// Checks, before a command starts, that it can write the file `path`: not a directory, in
+/// an existing directory that is writable.
+pub fn check_output_file(path: &Path) -> Result<(), ReportError> {
+    if path.is_dir() {
+        return Err(write_error(path, "is a directory"));
+    }
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    if !parent.is_dir() {
+        return Err(write_error(path, format!("directory {} does not exist", parent.display())));
+    }
+    probe(&tmp_path(path))
+}
+
+/// Creates and removes `path` (a name no output uses).
+fn probe(path: &Path) -> Result<(), ReportError> {
+    std::fs::write(path, b"").map_err(|e| write_error(path.parent().unwrap_or(path), e.to_string()))?;
+    let _ = std::fs::remove_file(path);
+    Ok(())
+}
+
 /// Writes `bytes` to `path.tmp` then renames it to `path`.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
     let err = |e: std::io::Error| ReportError::Write { path: path.display().to_string(), reason: e.to_string() };
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
+    let tmp = tmp_path(path);
     std::fs::write(&tmp, bytes).map_err(err)?;
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);

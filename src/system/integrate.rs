@@ -38,3 +38,36 @@ pub fn rk4<T: Real>(sys: &System, y: &mut [T], u: &[T], dt: f64, substeps: usize
         }
     }
 }
+
+/// A trajectory that left the finite range.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SimulateError {
+    #[error(
+        "the state is not finite from step {step} on (t = {t}): the torques or the initial state are too \
+         large for the integrator"
+    )]
+    NonFinite { step: usize, t: f64 },
+}
+
+/// States `y_0 … y_steps` under the constant torques `u` (RK4, `substeps` per step of `dt`);
+/// an error at the first state that is not finite.
+pub fn simulate(
+    sys: &System,
+    y0: &[f64],
+    u: &[f64],
+    dt: f64,
+    substeps: usize,
+    steps: usize,
+) -> Result<Vec<Vec<f64>>, SimulateError> {
+    let mut y = y0.to_vec();
+    let mut out = Vec::with_capacity(steps + 1);
+    out.push(y.clone());
+    for k in 1..=steps {
+        rk4(sys, &mut y, u, dt, substeps);
+        if !y.iter().all(|v| v.is_finite()) {
+            return Err(SimulateError::NonFinite { step: k, t: k as f64 * dt });
+        }
+        out.push(y.clone());
+    }
+    Ok(out)
+}

@@ -8,7 +8,7 @@ pub mod integrate;
 pub mod linear;
 
 pub use chain::{Chain, Link, MAX_LINKS};
-pub use integrate::rk4;
+pub use integrate::{SimulateError, rk4, simulate};
 pub use linear::LinearSystem;
 
 use crate::scalar::Real;

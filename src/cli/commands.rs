@@ -1,0 +1,289 @@
+//! The commands of `promp-rollout`: each merges its flags onto the config, checks inputs,
+//! resources and the output location before any work, runs the library and prints.
+
+use super::{BatchEvalArgs, BenchArgs, BenchBackend, DemosArgs, FitArgs, OnOff, SimulateArgs};
+use crate::Error;
+use crate::config::{Backend, Config, ConfigError, SystemKind, ValidConfig};
+use crate::control::TimeTerms;
+use crate::demo::Demonstrations;
+use crate::eval::{self, OFFLINE_BATCH, Progress};
+use crate::limits::{self, MAX_STEPS, MAX_SUBSTEPS, check_memory};
+use crate::promp::{Basis, Promp, PrompError};
+use crate::report::{ReportError, check_output_dir, check_output_file, write_atomic};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+
+fn load(path: &Option<PathBuf>) -> Result<Config, Error> {
+    Ok(match path {
+        Some(p) => Config::from_file(p)?,
+        None => Config::embedded(),
+    })
+}
+
+/// A bad command-line value, named by its flag.
+pub fn usage(key: &'static str, reason: &str) -> Error {
+    Error::Config(ConfigError::Invalid { key, reason: reason.to_string() })
+}
+
+fn json<T: serde::Serialize>(v: &T, pretty: bool) -> Result<String, Error> {
+    let text = if pretty { serde_json::to_string_pretty(v) } else { serde_json::to_string(v) };
+    Ok(text.map_err(|e| ReportError::Json(e.to_string()))?)
+}
+
+/// Progress bar on stderr; indicatif hides it when stderr is not a terminal.
+struct Bar(ProgressBar);
+
+impl Progress for Bar {
+    fn start(&self, total: u64) {
+        self.0.set_length(total);
+        self.0.set_style(
+            ProgressStyle::with_template("{spinner} rollouts {bar:40} {pos}/{len} [{elapsed_precise}, eta {eta}]")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+    }
+    fn inc(&self, n: u64) {
+        self.0.inc(n);
+    }
+}
+
+/// Memory estimate of a whole `batch-eval` run (demonstrations, fit, per-time terms,
+/// rollout batches and, online, every sample kept in the model).
+fn batch_eval_bytes(c: &ValidConfig) -> f64 {
+    let (t, d, nd) = (c.time.steps(), c.system().dof(), c.demos.n);
+    let n = c.rollouts.n;
+    let batch = if c.rollouts.online { c.rollouts.online_batch.min(n) } else { n.min(OFFLINE_BATCH) };
+    let record = c.output.csv_rollouts.max(c.output.figure_rollouts).min(n);
+    let online = if c.rollouts.online { n } else { 0 };
+    let terms = t as f64 * 8.0 * (8.0 * (2 * d * 2 * d) as f64 + 4.0 * (2 * d * d * c.promp.basis) as f64);
+    limits::demos_bytes(nd, t, d, false)
+        + 2.0 * limits::fit_bytes(c.promp.basis, t, d, nd)
+        + terms
+        + limits::rollout_bytes(batch, t, d, record, online + nd)
+}
+
+pub fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
+    let mut c = load(&a.config)?;
+    if let Some(s) = a.system {
+        c.system.kind = s;
+        c.system.links = None;
+    }
+    if let Some(n) = a.demos {
+        c.demos.n = n;
+    }
+    if let Some(n) = a.rollouts {
+        c.rollouts.n = n;
+    }
+    if let Some(m) = a.model {
+        c.model.kind = m;
+    }
+    if let Some(l) = a.law {
+        c.control.law = l;
+    }
+    if a.pd {
+        c.control.pd = true;
+    }
+    if a.no_pd {
+        c.control.pd = false;
+    }
+    if a.clip {
+        c.control.clip = true;
+    }
+    if a.no_clip {
+        c.control.clip = false;
+    }
+    if a.online {
+        c.rollouts.online = true;
+    }
+    if let Some(b) = a.online_batch {
+        if !c.rollouts.online {
+            return Err(usage("--online-batch", "only applies to online runs: add --online"));
+        }
+        c.rollouts.online_batch = b;
+    }
+    if let Some(b) = a.backend {
+        c.rollouts.backend = b;
+    }
+    if let Some(s) = a.seed {
+        c.seed = s;
+    }
+    if let Some(o) = &a.out {
+        c.output.dir = o.display().to_string();
+    }
+    let valid = c.validate()?;
+    check_memory("this batch-eval", batch_eval_bytes(&valid))?;
+    let dir = Path::new(&c.output.dir);
+    check_output_dir(dir)?;
+    let bar = Bar(ProgressBar::new(0));
+    let ev = eval::batch_eval(&c, &bar)?;
+    bar.0.finish_and_clear();
+    let written = ev.write_outputs(dir)?;
+    if a.json {
+        println!("{}", json(&ev.summary(), false)?);
+    } else {
+        print!("{}", ev.table());
+        let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
+        println!("wrote {}", names.join(", "));
+    }
+    Ok(())
+}
+
+/// The config with `--system` applied (a preset replaces a described chain); without
+/// `--system` the config's own system, which needs `--config`.
+fn with_system(mut c: Config, system: Option<SystemKind>, default: Option<SystemKind>) -> Config {
+    if let Some(s) = system.or(default) {
+        c.system.kind = s;
+        c.system.links = None;
+    }
+    c
+}
+
+pub fn simulate(a: SimulateArgs) -> Result<(), Error> {
+    let mut c = with_system(load(&a.config)?, a.system, None);
+    if let Some(dt) = a.dt {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(usage("--dt", &format!("must be a positive number, got {dt}")));
+        }
+        c.time.dt = dt;
+    }
+    if let Some(s) = a.substeps {
+        if s == 0 || s > MAX_SUBSTEPS {
+            return Err(usage("--substeps", &format!("must be 1 to {MAX_SUBSTEPS}, got {s}")));
+        }
+        c.time.substeps = s;
+    }
+    if a.steps == 0 || a.steps > MAX_STEPS {
+        return Err(usage("--steps", &format!("must be 1 to {MAX_STEPS}, got {}", a.steps)));
+    }
+    // The run spans exactly `steps` steps of dt: the config's duration does not apply.
+    c.time.duration = c.time.dt * a.steps as f64;
+    if !c.time.duration.is_finite() {
+        return Err(usage("--dt", "--dt × --steps must be finite"));
+    }
+    let valid = c.validate()?;
+    let sys = valid.system();
+    let (n, d) = (sys.state_dim(), sys.dof());
+    let name = c.system_label();
+    if a.state.len() != n {
+        return Err(usage("--state", &format!("{name} needs {n} values q1,dq1,…")));
+    }
+    if a.torque.len() != d {
+        return Err(usage("--torque", &format!("{name} needs {d} values")));
+    }
+    if a.state.iter().chain(&a.torque).any(|v| !v.is_finite()) {
+        return Err(usage("--state/--torque", "values must be finite"));
+    }
+    check_memory("simulate's output", limits::simulate_bytes(a.steps, n))?;
+    let states = crate::system::simulate(sys, &a.state, &a.torque, c.time.dt, c.time.substeps, a.steps)?;
+    let mut out = String::from("t");
+    for i in 1..=d {
+        out.push_str(&format!(",q{i},dq{i}"));
+    }
+    out.push('\n');
+    for (k, y) in states.iter().enumerate() {
+        out.push_str(&(k as f64 * c.time.dt).to_string());
+        for v in y {
+            out.push_str(&format!(",{v}"));
+        }
+        out.push('\n');
+    }
+    print!("{out}");
+    Ok(())
+}
+
+pub fn demos(a: DemosArgs) -> Result<(), Error> {
+    let mut c = with_system(load(&a.config)?, a.system, None);
+    c.demos.n = a.n;
+    if let Some(s) = a.seed {
+        c.seed = s;
+    }
+    let valid = c.validate()?;
+    check_memory(
+        format!("generating {} demonstrations", a.n),
+        limits::demos_bytes(a.n, c.time.steps(), valid.system().dof(), true),
+    )?;
+    check_output_file(&a.out)?;
+    let demos = eval::generate_demos(&valid);
+    demos.check_finite()?;
+    write_atomic(&a.out, demos.to_csv().as_bytes())?;
+    eprintln!("wrote {} demonstrations of {} to {}", a.n, c.system_label(), a.out.display());
+    Ok(())
+}
+
+pub fn fit(a: FitArgs) -> Result<(), Error> {
+    let mut c = Config::embedded();
+    if let Some(m) = a.basis {
+        c.promp.basis = m;
+    }
+    if let Some(h) = a.width {
+        c.promp.width = h;
+    }
+    if let Some(l) = a.ridge {
+        c.promp.ridge = l;
+    }
+    if let Some(s) = a.obs_noise {
+        c.promp.obs_noise = s;
+    }
+    c.validate()?;
+    check_output_file(&a.out)?;
+    let demos = Demonstrations::read_csv(&a.demos)?;
+    let (m, t, d) = (c.promp.basis, demos.times.len(), demos.dof);
+    check_memory(format!("a fit with {m} basis functions"), limits::fit_bytes(m, t, d, demos.demos.len()))?;
+    let trajs: Vec<Vec<Vec<f64>>> =
+        (0..demos.demos.len()).map(|j| (0..d).map(|i| demos.positions(j, i)).collect()).collect();
+    // Centres uniform on the CSV's own span [t₀, t_end], in its absolute times.
+    let basis = Basis::spanning(m, c.promp.width, &demos.times);
+    let promp = Promp::fit(&trajs, &demos.times, basis, c.promp.ridge, c.promp.obs_noise)?;
+    promp.check_finite()?;
+    let out = promp.to_json(&demos.times, c.promp.ridge);
+    if !out.state_mean.iter().chain(&out.state_std).flatten().all(|v| v.is_finite()) {
+        return Err(PrompError::NonFinite { what: "state mean or standard deviation" }.into());
+    }
+    write_atomic(&a.out, json(&out, true)?.as_bytes())?;
+    eprintln!("fitted a ProMP ({d} joints, {} demos, M = {m}) to {}", demos.demos.len(), a.out.display());
+    Ok(())
+}
+
+pub fn bench(a: BenchArgs) -> Result<(), Error> {
+    if a.rollouts.contains(&0) {
+        return Err(usage("--rollouts", "batch sizes must be at least 1"));
+    }
+    let default = a.config.is_none().then_some(SystemKind::QuadPendulum);
+    let config = with_system(load(&a.config)?, a.system, default);
+    let valid = config.validate()?;
+    let largest = a.rollouts.iter().copied().max().unwrap_or(1);
+    let bytes = limits::rollout_bytes(largest, config.time.steps(), valid.system().dof(), largest.min(64), 0);
+    check_memory(format!("a bench batch of {largest} rollouts"), bytes)?;
+    let opts = crate::bench::BenchOptions {
+        config,
+        model: a.model,
+        rollouts: a.rollouts,
+        controller: matches!(a.controller, OnOff::On),
+        seed: a.seed,
+    };
+    // A progress line on stderr per batch size, terminal or not (stdout stays the table or
+    // the one JSON object): a run of minutes never stays silent.
+    let progress = |line: &str| eprintln!("{line}");
+    let cpu = |t: &TimeTerms<f64>| eval::configured_engine(Backend::Cpu, t);
+    let gpu = |t: &TimeTerms<f64>| eval::configured_engine(Backend::Gpu, t);
+    let mut rows = Vec::new();
+    if matches!(a.backend, BenchBackend::Cpu | BenchBackend::Both) {
+        rows.extend(crate::bench::run(&opts, "cpu-f64", &cpu, &progress)?);
+    }
+    if matches!(a.backend, BenchBackend::Gpu | BenchBackend::Both) {
+        rows.extend(crate::bench::run(&opts, "gpu-f32", &gpu, &progress)?);
+    }
+    let report = crate::bench::BenchReport { threads: rayon::current_num_threads(), rows };
+    if a.json {
+        println!("{}", json(&report, false)?);
+    } else {
+        println!(
+            "promp-rollout bench: {} | model {} | controller {} | {} threads",
+            opts.config.system_label(),
+            opts.model.name(),
+            if opts.controller { "on" } else { "off" },
+            report.threads
+        );
+        print!("{}", report.table());
+    }
+    Ok(())
+}

@@ -1,0 +1,225 @@
+//! The `promp-rollout` command line (DESIGN §6): argument definitions here, the commands in
+//! [`commands`]. `main.rs` parses, calls [`run`] and prints an error on one line.
+
+pub mod commands;
+
+use crate::config::{Backend, ModelKind, SystemKind};
+use crate::control::LawKind;
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+/// The parsed command line.
+#[command(
+    name = "promp-rollout",
+    version,
+    about = "Execute Probabilistic Movement Primitives with learned dynamics, in batches"
+)]
+pub struct Cli {
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long, global = true)]
+    pub threads: Option<usize>,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Subcommand)]
+pub enum Command {
+    /// Learn a ProMP and a dynamics model from demonstrations, execute it in a batch of
+    /// rollouts and report how well the rollouts reproduce the learned distribution.
+    BatchEval(BatchEvalArgs),
+    /// Simulate a system under constant torques; prints CSV `t,q1,dq1,…`.
+    Simulate(SimulateArgs),
+    /// Generate demonstrations and write them as CSV.
+    Demos(DemosArgs),
+    /// Fit a ProMP to demonstrations from a CSV file and write it as JSON.
+    Fit(FitArgs),
+    /// Measure rollout throughput and where the time goes.
+    Bench(BenchArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum BenchBackend {
+    Cpu,
+    Gpu,
+    Both,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum OnOff {
+    On,
+    Off,
+}
+
+#[derive(Args)]
+pub struct BenchArgs {
+    /// TOML config merged onto the embedded default (a described chain included).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The system (default: quad-pendulum, or the system of --config).
+    #[arg(long, value_enum)]
+    pub system: Option<SystemKind>,
+    /// Batch sizes, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [200usize, 2000, 20000])]
+    pub rollouts: Vec<usize>,
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub backend: BenchBackend,
+    #[arg(long, value_enum, default_value = "analytic")]
+    pub model: ModelKind,
+    /// `off`: open-loop torques instead of the controller (the integration alone).
+    #[arg(long, value_enum, default_value = "on")]
+    pub controller: OnOff,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args)]
+pub struct BatchEvalArgs {
+    /// TOML config merged onto the embedded default (configs/default.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The system to execute the ProMP on (a preset; other chains via --config).
+    #[arg(long, value_enum)]
+    pub system: Option<SystemKind>,
+    /// Number of demonstrations.
+    #[arg(long)]
+    pub demos: Option<usize>,
+    /// Number of rollouts.
+    #[arg(long)]
+    pub rollouts: Option<usize>,
+    /// Dynamics model: analytic, global linear regression, or kd-tree weighted linear regression.
+    #[arg(long, value_enum)]
+    pub model: Option<ModelKind>,
+    /// Model-based law: the thesis' continuous-time law, or the discrete-time midpoint law.
+    #[arg(long, value_enum)]
+    pub law: Option<LawKind>,
+    /// PD backup controller on (thesis §3.1.4).
+    #[arg(long, overrides_with = "no_pd")]
+    pub pd: bool,
+    /// PD backup controller off.
+    #[arg(long)]
+    pub no_pd: bool,
+    /// Rate clipping of the model-based signal on (thesis §3.1.4).
+    #[arg(long, overrides_with = "no_clip")]
+    pub clip: bool,
+    /// Rate clipping off.
+    #[arg(long)]
+    pub no_clip: bool,
+    /// Add each batch's observations to the learned model before the next batch.
+    #[arg(long)]
+    pub online: bool,
+    /// Rollouts per online batch (only with --online or `rollouts.online = true`: an error
+    /// otherwise).
+    #[arg(long)]
+    pub online_batch: Option<usize>,
+    /// Rollout engine.
+    #[arg(long, value_enum)]
+    pub backend: Option<Backend>,
+    /// Seed of every random draw (demonstrations, initial states, motor noise).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Output directory (summary.json, rollouts.csv, distribution.svg).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print exactly one JSON object (the summary) on stdout instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args)]
+pub struct SimulateArgs {
+    /// The system (a preset); without it the system of --config (a described chain included).
+    #[arg(long, value_enum, required_unless_present = "config")]
+    pub system: Option<SystemKind>,
+    /// Initial state q1,dq1,…,qD,dqD (rad, rad/s).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, required = true)]
+    pub state: Vec<f64>,
+    /// Constant torques u1,…,uD (N·m).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, required = true)]
+    pub torque: Vec<f64>,
+    /// Number of steps of --dt (at most 10⁶); prints steps + 1 rows, t = 0 included.
+    #[arg(long)]
+    pub steps: usize,
+    /// Step in s (default: the config's dt).
+    #[arg(long)]
+    pub dt: Option<f64>,
+    /// RK4 substeps per step (default: the config's).
+    #[arg(long)]
+    pub substeps: Option<usize>,
+    /// TOML config merged onto the embedded default: the system (`[system]`, a chain with
+    /// `kind = "chain"` and `links` included), `time.dt` and `time.substeps`.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+#[derive(Args)]
+pub struct DemosArgs {
+    /// The system (a preset; default: the config's).
+    #[arg(long, value_enum)]
+    pub system: Option<SystemKind>,
+    /// Number of demonstrations.
+    #[arg(long)]
+    pub n: usize,
+    /// Seed of the via-point noise (default: the config's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Output CSV (`demo,t,q1,dq1,…,u1,…`), written only when complete.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// TOML config merged onto the embedded default (system, time grid, via-points, gains).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+#[derive(Args)]
+pub struct FitArgs {
+    /// Demonstration CSV (`demo,t,q1,dq1,…,u1,…`).
+    #[arg(long)]
+    pub demos: PathBuf,
+    /// Number of basis functions M.
+    #[arg(long)]
+    pub basis: Option<usize>,
+    /// Basis width h (s²).
+    #[arg(long)]
+    pub width: Option<f64>,
+    /// Ridge λ.
+    #[arg(long)]
+    pub ridge: Option<f64>,
+    /// Observation noise σ_y.
+    #[arg(long)]
+    pub obs_noise: Option<f64>,
+    /// Output JSON (basis, μ_w, Σ_w, per-step state mean and std), written only when complete.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Runs one parsed command.
+pub fn run(cli: Cli) -> Result<(), crate::Error> {
+    match cli.command {
+        Command::BatchEval(a) => commands::batch_eval(a),
+        Command::Simulate(a) => commands::simulate(a),
+        Command::Demos(a) => commands::demos(a),
+        Command::Fit(a) => commands::fit(a),
+        Command::Bench(a) => commands::bench(a),
+    }
+}
+
+/// The worker threads to use for `--threads requested`: at most the available parallelism
+/// (more does not help: results do not depend on it); the second value is a warning when
+/// the request was clamped. Zero is an error.
+pub fn threads(requested: usize) -> Result<(usize, Option<String>), crate::Error> {
+    if requested == 0 {
+        return Err(commands::usage("--threads", "must be at least 1"));
+    }
+    let available = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if requested > available {
+        let warning =
+            format!("warning: --threads {requested} is more than the {available} available cores; using {available}");
+        return Ok((available, Some(warning)));
+    }
+    Ok((requested, None))
+}

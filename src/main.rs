@@ -6,6 +6,8 @@ use promp_rollout::cli::{self, Cli};
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
+    // SAFETY: the first statement of `main`, before any other thread exists.
+    unsafe { promp_rollout::engine::gpu::quiet_display_probe() };
     let cli = Cli::parse();
     let result = match cli.threads.map(cli::threads) {
         Some(Ok((n, warning))) => {

@@ -377,3 +377,22 @@ fn help_required_flags_and_ignored_options() {
     let row = table.lines().find(|l| l.starts_with("pd_share")).unwrap();
     assert!(row.trim_end().ends_with('–'), "{row}");
 }
+
+#[test]
+fn gpu_runs_are_quiet_without_a_runtime_dir() {
+    let dir = tmp("quiet");
+    let out = bin()
+        .env_remove("XDG_RUNTIME_DIR")
+        .env_remove("NODEVICE_SELECT")
+        .args(["batch-eval", "--system", "linear", "--model", "analytic", "--rollouts", "8", "--backend", "gpu"])
+        .args(["--json", "--out", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    if !out.status.success() && stderr.contains("adapter") && !common::gpu_required() {
+        eprintln!("skipping gpu_runs_are_quiet_without_a_runtime_dir: {stderr}");
+        return;
+    }
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.trim().is_empty(), "stderr: {stderr}");
+}

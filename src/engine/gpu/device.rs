@@ -62,6 +62,32 @@ impl GpuContext {
     }
 }
 
+/// Keeps Mesa's Vulkan device-selection layer from printing
+/// `error: XDG_RUNTIME_DIR is invalid or not set in the environment.` (twice) on headless
+/// machines.
+///
+/// The lines come from the implicit layer `VK_LAYER_MESA_device_select`: wgpu enables
+/// `VK_KHR_wayland_surface` whenever the driver offers it, and the layer then calls
+/// `wl_display_connect` to find the GPU that drives the Wayland display, which libwayland
+/// refuses, loudly, without `XDG_RUNTIME_DIR`. Without `XDG_RUNTIME_DIR` there is no
+/// Wayland session to find, so the probe can only fail; this sets the layer's own documented
+/// switch `NODEVICE_SELECT=1` (its manifest's `disable_environment`) in exactly that case,
+/// and only when the user has set neither `NODEVICE_SELECT` nor `MESA_VK_DEVICE_SELECT`
+/// (a device choice is then theirs; `WGPU_ADAPTER_NAME` still picks the adapter). Setting
+/// `XDG_RUNTIME_DIR` instead would invent a session directory for everything else that
+/// reads it.
+///
+/// # Safety
+///
+/// Changes the process environment: call it before other threads start (`main` does, first).
+pub unsafe fn quiet_display_probe() {
+    let unset = |k: &str| std::env::var_os(k).is_none_or(|v| v.is_empty());
+    if unset("XDG_RUNTIME_DIR") && unset("NODEVICE_SELECT") && unset("MESA_VK_DEVICE_SELECT") {
+        // SAFETY: the caller guarantees no other thread reads or writes the environment.
+        unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
+    }
+}
+
 static CONTEXT: Mutex<Option<Arc<GpuContext>>> = Mutex::new(None);
 
 /// The process's GPU context, created on first use; a typed error when no adapter exists.

@@ -59,7 +59,7 @@ use run::{RunState, Shape};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-pub use device::{GpuContext, context};
+pub use device::{GpuContext, context, quiet_display_probe};
 
 /// Largest number of rollout slots of one dispatch group (bounds host staging memory).
 const MAX_GROUP: usize = 1 << 18;

@@ -189,6 +189,9 @@ impl TimeConfig {
 #[serde(deny_unknown_fields)]
 pub struct DemoConfig {
     pub n: usize,
+    /// A demonstration CSV to use instead of generated demonstrations.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub file: Option<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub via_points: Option<Vec<Vec<f64>>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -204,6 +207,9 @@ pub struct PrompConfig {
     pub width: f64,
     pub ridge: f64,
     pub obs_noise: f64,
+    /// A ProMP JSON written by `fit` to use instead of fitting one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub file: Option<String>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -273,25 +273,40 @@ impl Demonstrations {
         Self::parse_csv(&text)
     }
 
-    /// Parses the DESIGN §6 demonstration CSV. Every demo must share one uniform time grid.
+    /// Whether every demonstration has motor signals (a CSV may leave the `u` columns out).
+    pub fn has_controls(&self) -> bool {
+        self.demos.iter().all(|d| !d.controls.is_empty())
+    }
+
+    /// Parses the DESIGN §6 demonstration CSV. Every demo must share one uniform time grid
+    /// (any start time). The `dq` columns are optional: without them the velocities are
+    /// derived from the positions by finite differences (central inside, one-sided at the
+    /// ends, like `numpy.gradient`). The `u` columns are optional: without them the demos
+    /// have no motor signals ([`Demonstrations::has_controls`]).
     pub fn parse_csv(text: &str) -> Result<Self, DemoError> {
         let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
         let (_, header) = lines.next().ok_or(DemoError::Empty)?;
         let cols: Vec<&str> = header.split(',').map(str::trim).collect();
         let fmt = |line: usize, reason: String| DemoError::Format { line, reason };
-        let d = cols.iter().filter(|c| c.starts_with('u')).count();
+        let indexed = |c: &str, p: &str| c.strip_prefix(p).is_some_and(|r| r.parse::<usize>().is_ok());
+        let d = cols.iter().filter(|c| indexed(c, "q")).count();
+        let has_dq = cols.iter().any(|c| indexed(c, "dq"));
+        let has_u = cols.iter().any(|c| indexed(c, "u"));
         let mut expected = vec!["demo".to_string(), "t".to_string()];
         for i in 1..=d {
             expected.push(format!("q{i}"));
-            expected.push(format!("dq{i}"));
+            if has_dq {
+                expected.push(format!("dq{i}"));
+            }
         }
-        expected.extend((1..=d).map(|i| format!("u{i}")));
+        if has_u {
+            expected.extend((1..=d).map(|i| format!("u{i}")));
+        }
         if d == 0 || cols != expected {
-            return Err(fmt(
-                1,
-                format!("header must be {}", if d == 0 { "demo,t,q1,dq1,…,u1,…".into() } else { expected.join(",") }),
-            ));
+            let want = if d == 0 { "demo,t,q1,dq1,…,u1,… (dq and u optional)".into() } else { expected.join(",") };
+            return Err(fmt(1, format!("header must be {want}")));
         }
+        let width = if has_dq { 2 * d } else { d };
         let mut demos: Vec<Demo> = Vec::new();
         let mut times: Vec<Vec<f64>> = Vec::new();
         let mut ids: Vec<String> = Vec::new();
@@ -321,12 +336,14 @@ impl Demonstrations {
             }
             let demo = demos.last_mut().ok_or(DemoError::Empty)?;
             times.last_mut().ok_or(DemoError::Empty)?.push(num(1)?);
-            demo.states.push((0..2 * d).map(|c| num(2 + c)).collect::<Result<_, _>>()?);
-            let u_cols = 2 + 2 * d..2 + 3 * d;
-            if fields[u_cols.clone()].iter().all(|f| f.is_empty()) {
-                open_last = true;
-            } else {
-                demo.controls.push(u_cols.map(num).collect::<Result<_, _>>()?);
+            demo.states.push((0..width).map(|c| num(2 + c)).collect::<Result<_, _>>()?);
+            if has_u {
+                let u_cols = 2 + width..2 + width + d;
+                if fields[u_cols.clone()].iter().all(|f| f.is_empty()) {
+                    open_last = true;
+                } else {
+                    demo.controls.push(u_cols.map(num).collect::<Result<_, _>>()?);
+                }
             }
         }
         if demos.is_empty() {
@@ -344,14 +361,36 @@ impl Demonstrations {
             if t.len() != grid.len() || t.iter().zip(&grid).any(|(a, b)| (a - b).abs() > 1e-9 * dt) {
                 return Err(fmt(1, format!("demo {} does not share the time grid of demo {}", ids[j], ids[0])));
             }
-            // `u` on the last row "is empty or repeats": keep T − 1 controls.
-            demo.controls.truncate(grid.len() - 1);
-            if demo.controls.len() != grid.len() - 1 {
-                return Err(fmt(1, format!("demo {} lacks motor signals", ids[j])));
+            if !has_dq {
+                demo.states = with_velocities(&demo.states, dt);
+            }
+            if has_u {
+                // `u` on the last row "is empty or repeats": keep T − 1 controls.
+                demo.controls.truncate(grid.len() - 1);
+                if demo.controls.len() != grid.len() - 1 {
+                    return Err(fmt(1, format!("demo {} lacks motor signals", ids[j])));
+                }
             }
         }
         Ok(Self { dof: d, times: grid, demos })
     }
+}
+
+/// States `[q1, q̇1, …]` from positions `[q1, …]` (T ≥ 2 rows): `q̇` by central differences
+/// inside and one-sided differences at the two ends.
+fn with_velocities(positions: &[Vec<f64>], dt: f64) -> Vec<Vec<f64>> {
+    let t = positions.len();
+    (0..t)
+        .map(|k| {
+            let (a, b) = (k.saturating_sub(1), (k + 1).min(t - 1));
+            let span = (b - a) as f64 * dt;
+            positions[k]
+                .iter()
+                .enumerate()
+                .flat_map(|(i, &q)| [q, (positions[b][i] - positions[a][i]) / span])
+                .collect()
+        })
+        .collect()
 }
 
 /// PD tracking of the goal splines from rest at their start.
@@ -427,7 +466,14 @@ mod tests {
         assert!(Demonstrations::parse_csv(ok).is_ok());
         let nan = "demo,t,q1,dq1,u1\n0,0,0,NaN,1\n0,0.01,0,0,\n";
         assert_eq!(Demonstrations::parse_csv(nan), Err(DemoError::NonFinite { line: 2, column: "dq1".into() }));
-        let header = "demo,t,q1,u1\n0,0,0,1\n";
+        let header = "demo,t,q1,dq2,u1\n0,0,0,0,1\n";
         assert!(matches!(Demonstrations::parse_csv(header), Err(DemoError::Format { line: 1, .. })));
+    }
+
+    #[test]
+    fn positions_only_csv_derives_velocities() {
+        let d = Demonstrations::parse_csv("demo,t,q1\n0,5,0\n0,5.5,1\n0,6,4\n").unwrap();
+        assert_eq!(d.demos[0].states, vec![vec![0.0, 2.0], vec![1.0, 4.0], vec![4.0, 6.0]]);
+        assert!(!d.has_controls());
     }
 }

@@ -175,9 +175,15 @@ impl Prepared {
     pub fn new(config: &Config) -> Result<Self, Error> {
         let config = &config.validate()?;
         let system = config.system().clone();
-        let demos = generate_demos(config);
+        let demos = match &config.demos.file {
+            Some(path) => crate::userdata::demos_for_run(config, path)?,
+            None => generate_demos(config),
+        };
         demos.check_finite()?;
-        let promp = fit_promp(config, &demos)?;
+        let promp = match &config.promp.file {
+            Some(path) => crate::userdata::promp_for_run(config, path, &demos.times)?,
+            None => fit_promp(config, &demos)?,
+        };
         let times = &demos.times;
         let terms = TimeTerms::new(&promp, times.len(), config.time.dt)?;
         let dof = system.dof();

@@ -36,6 +36,7 @@
 //! | [`report`] | table, `summary.json`, `rollouts.csv`, SVG figures |
 //! | [`bench`](mod@bench) | `promp-rollout bench`: throughput and its split |
 //! | [`limits`] | memory estimates and caps checked before a command starts |
+//! | [`userdata`] | the user's own demonstrations (`--demos-file`) and ProMP (`--promp`) |
 //! | [`cli`] | the `promp-rollout` commands (`main.rs` only parses and prints errors) |
 
 pub mod bench;
@@ -53,6 +54,7 @@ pub mod report;
 pub mod rng;
 pub mod scalar;
 pub mod system;
+pub mod userdata;
 
 /// Every error the library reports; `main` prints it on one line and exits with code 2.
 #[derive(Debug, thiserror::Error)]
@@ -73,4 +75,6 @@ pub enum Error {
     Limit(#[from] limits::LimitError),
     #[error(transparent)]
     Simulate(#[from] system::SimulateError),
+    #[error(transparent)]
+    UserData(#[from] userdata::UserDataError),
 }

@@ -396,3 +396,57 @@ fn gpu_runs_are_quiet_without_a_runtime_dir() {
     assert!(out.status.success(), "{stderr}");
     assert!(stderr.trim().is_empty(), "stderr: {stderr}");
 }
+
+/// The summary's numbers (no config echo, no wall-clock fields).
+fn summary_numbers(out: &Output) -> serde_json::Value {
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let o = v.as_object_mut().unwrap();
+    for k in ["config", "wall_seconds", "rollout_steps_per_second"] {
+        o.remove(k);
+    }
+    v
+}
+
+#[test]
+fn users_own_demonstrations_and_promp() {
+    let dir = tmp("userdata");
+    let csv = dir.join("d.csv");
+    let c = csv.to_str().unwrap();
+    let made = run(&["demos", "--system", "double-pendulum", "--n", "5", "--seed", "1", "--out", c]);
+    assert!(made.status.success());
+    let base = ["batch-eval", "--system", "double-pendulum", "--rollouts", "16", "--seed", "1", "--json"];
+    let o = |n: &str| dir.join(n).to_str().unwrap().to_string();
+    let own = summary_numbers(&run(&[&base[..], &["--out", &o("a")]].concat()));
+    let file = summary_numbers(&run(&[&base[..], &["--demos-file", c, "--out", &o("b")]].concat()));
+    assert_eq!(own, file, "the project's own demos fed back must give the same numbers");
+    let json = o("p.json");
+    assert!(run(&["fit", "--demos", c, "--out", &json]).status.success());
+    let with_promp =
+        summary_numbers(&run(&[&base[..], &["--demos-file", c, "--promp", &json, "--out", &o("c")]].concat()));
+    assert_eq!(own, with_promp, "fit's ProMP of the same demos must give the same numbers");
+    // Positions only: fine for fit and the analytic model; learned models need u.
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let positions: String = text
+        .lines()
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            format!("{},{},{},{}\n", f[0], f[1], f[2], f[4])
+        })
+        .collect();
+    let q = write(&dir, "q.csv", &positions);
+    assert!(run(&["fit", "--demos", &q, "--out", &o("q.json")]).status.success());
+    let analytic =
+        run(&[&base[..], &["--demos-file", &q, "--model", "analytic", "--no-clip", "--out", &o("d")]].concat());
+    assert!(analytic.status.success(), "{}", String::from_utf8_lossy(&analytic.stderr));
+    assert_bad_input(&run(&[&base[..], &["--demos-file", &q, "--out", &o("e")]].concat()), "no u columns");
+    // A ProMP on another time grid is refused.
+    let short = write(&dir, "short.toml", "[time]\nduration = 1.0\n");
+    let s = o("s.csv");
+    assert!(
+        run(&["demos", "--config", &short, "--system", "double-pendulum", "--n", "3", "--out", &s]).status.success()
+    );
+    assert!(run(&["fit", "--demos", &s, "--out", &o("s.json")]).status.success());
+    assert_bad_input(&run(&[&base[..], &["--promp", &o("s.json"), "--out", &o("f")]].concat()), "time grid");
+    no_outputs(&dir.join("f"));
+}

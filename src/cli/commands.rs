@@ -109,6 +109,12 @@ pub fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
     if let Some(o) = &a.out {
         c.output.dir = o.display().to_string();
     }
+    if let Some(f) = &a.demos_file {
+        crate::userdata::apply_demos_file(&mut c, &f.display().to_string())?;
+    }
+    if let Some(f) = &a.promp {
+        crate::userdata::apply_promp_file(&mut c, &f.display().to_string())?;
+    }
     let valid = c.validate()?;
     check_memory("this batch-eval", batch_eval_bytes(&valid))?;
     let dir = Path::new(&c.output.dir);

@@ -86,8 +86,15 @@ pub struct BatchEvalArgs {
     #[arg(long, value_enum)]
     pub system: Option<SystemKind>,
     /// Number of demonstrations.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "demos_file")]
     pub demos: Option<usize>,
+    /// Demonstrations from a CSV (`demo,t,q1,dq1,…,u1,…`; dq optional, u needed by learned
+    /// models and clipping) instead of generated ones; its time grid sets dt and duration.
+    #[arg(long)]
+    pub demos_file: Option<PathBuf>,
+    /// A ProMP written by `fit` instead of fitting one; its time grid must be the run's.
+    #[arg(long)]
+    pub promp: Option<PathBuf>,
     /// Number of rollouts.
     #[arg(long)]
     pub rollouts: Option<usize>,

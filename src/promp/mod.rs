@@ -11,7 +11,7 @@ pub mod fit;
 pub use basis::Basis;
 
 use nalgebra::{DMatrix, DVector};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum PrompError {
@@ -149,7 +149,7 @@ impl Promp {
 /// JSON form of a fitted ProMP (`promp-rollout fit`): the basis configuration, `μ_w`, `Σ_w`
 /// and the per-step mean and standard deviation of every state coordinate
 /// (`[q1, dq1, …]` order).
-#[derive(Serialize)]
+#[derive(Serialize, Deserialize)]
 pub struct PrompJson {
     pub dof: usize,
     pub basis: usize,

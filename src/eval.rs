@@ -124,9 +124,10 @@ pub trait Progress: Sync {
 pub struct Silent;
 impl Progress for Silent {}
 
-/// Learns the ProMP of the demonstrations' positions on the configured basis.
+/// Learns the ProMP of the demonstrations' positions on the configured basis (centres
+/// uniform on the demonstrations' time span, [`Basis::spanning`]).
 pub fn fit_promp(config: &Config, demos: &Demonstrations) -> Result<Promp, Error> {
-    let basis = Basis::uniform(config.promp.basis, config.promp.width, demos.times[demos.times.len() - 1]);
+    let basis = Basis::spanning(config.promp.basis, config.promp.width, &demos.times);
     let trajs: Vec<Vec<Vec<f64>>> =
         (0..demos.demos.len()).map(|j| (0..demos.dof).map(|i| demos.positions(j, i)).collect()).collect();
     Ok(Promp::fit(&trajs, &demos.times, basis, config.promp.ridge, config.promp.obs_noise)?)
@@ -199,8 +200,15 @@ impl Prepared {
     pub fn new(config: &Config) -> Result<Self, Error> {
         let config = &config.validate()?;
         let system = config.system().clone();
-        let demos = generate_demos(config);
-        let promp = fit_promp(config, &demos)?;
+        let demos = match &config.demos.file {
+            Some(path) => crate::userdata::demos_for_run(config, path)?,
+            None => generate_demos(config),
+        };
+        demos.check_finite()?;
+        let promp = match &config.promp.file {
+            Some(path) => crate::userdata::promp_for_run(config, path, &demos.times)?,
+            None => fit_promp(config, &demos)?,
+        };
         let times = &demos.times;
         let terms = TimeTerms::new(&promp, times.len(), config.time.dt)?;
         let dof = system.dof();

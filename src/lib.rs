@@ -35,13 +35,18 @@
 //! | [`eval`] | the `batch-eval` pipeline |
 //! | [`report`] | table, `summary.json`, `rollouts.csv`, SVG figures |
 //! | [`bench`](mod@bench) | `promp-rollout bench`: throughput and its split |
+//! | [`limits`] | memory estimates and caps checked before a command starts |
+//! | [`userdata`] | the user's own demonstrations (`--demos-file`) and ProMP (`--promp`) |
+//! | [`cli`] | the `promp-rollout` commands (`main.rs` only parses and prints errors) |
 
 pub mod bench;
+pub mod cli;
 pub mod config;
 pub mod control;
 pub mod demo;
 pub mod engine;
 pub mod eval;
+pub mod limits;
 pub mod metrics;
 pub mod model;
 pub mod promp;
@@ -49,6 +54,7 @@ pub mod report;
 pub mod rng;
 pub mod scalar;
 pub mod system;
+pub mod userdata;
 
 /// Every error the library reports; `main` prints it on one line and exits with code 2.
 #[derive(Debug, thiserror::Error)]
@@ -65,4 +71,10 @@ pub enum Error {
     Engine(#[from] engine::EngineError),
     #[error(transparent)]
     Report(#[from] report::ReportError),
+    #[error(transparent)]
+    Limit(#[from] limits::LimitError),
+    #[error(transparent)]
+    Simulate(#[from] system::SimulateError),
+    #[error(transparent)]
+    UserData(#[from] userdata::UserDataError),
 }

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// The embedded default configuration (`configs/default.toml`).
-pub const DEFAULT_TOML: &str = include_str!("../configs/default.toml");
+pub const DEFAULT_TOML: &str = include_str!("../../configs/default.toml");
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ConfigError {
@@ -514,56 +514,8 @@ impl Config {
     }
 }
 
-/// A configuration that passed [`Config::validate`], with the system built and every
-/// system-dependent setting resolved (presets applied). Derefs to the [`Config`] it checked.
-#[derive(Clone, Debug)]
-pub struct ValidConfig {
-    config: Config,
-    system: System,
-    via_points: Vec<Vec<f64>>,
-    via_noise: Vec<f64>,
-    demo_gains: JointGains,
-    pd_gains: JointGains,
-}
-
-impl std::ops::Deref for ValidConfig {
-    type Target = Config;
-    fn deref(&self) -> &Config {
-        &self.config
-    }
-}
-
-impl ValidConfig {
-    /// The checked configuration.
-    pub fn config(&self) -> &Config {
-        &self.config
-    }
-
-    /// The simulated system.
-    pub fn system(&self) -> &System {
-        &self.system
-    }
-
-    /// Via-points of the demonstrations' goal trajectory (P rows of D values, rad).
-    pub fn via_points(&self) -> &[Vec<f64>] {
-        &self.via_points
-    }
-
-    /// Standard deviation (rad) of the noise added to each via-point (P values).
-    pub fn via_noise(&self) -> &[f64] {
-        &self.via_noise
-    }
-
-    /// PD gains of the tracking controller that records the demonstrations.
-    pub fn demo_gains(&self) -> &JointGains {
-        &self.demo_gains
-    }
-
-    /// Gains of the PD backup (used when `control.pd` is on).
-    pub fn pd_gains(&self) -> &JointGains {
-        &self.pd_gains
-    }
-}
+mod valid;
+pub use valid::ValidConfig;
 
 fn one_line(s: &str) -> String {
     s.split_whitespace().collect::<Vec<_>>().join(" ")

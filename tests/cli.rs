@@ -450,3 +450,46 @@ fn users_own_demonstrations_and_promp() {
     assert_bad_input(&run(&[&base[..], &["--promp", &o("s.json"), "--out", &o("f")]].concat()), "time grid");
     no_outputs(&dir.join("f"));
 }
+
+/// Verdicts are booleans with a reason, never null: with one rollout (no dist_error), when
+/// every learned rollout diverges (`neighbours = 1`), and against a baseline that itself
+/// diverged (a basis too narrow for the time grid).
+#[test]
+fn verdicts_are_booleans_with_a_reason() {
+    let dir = tmp("verdicts");
+    let verdict = |extra: &[&str], config: Option<&str>| {
+        let mut args = vec!["batch-eval", "--json", "--out", dir.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let path;
+        if let Some(text) = config {
+            path = write(&dir, "c.toml", text);
+            args.extend(["--config", &path]);
+        }
+        let out = run(&args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        for key in ["reproduces", "reproduces_thesis"] {
+            assert!(v[key].is_boolean(), "{key}: {v}");
+        }
+        v
+    };
+    let one = verdict(&["--rollouts", "1"], None);
+    assert_eq!(one["reproduces"], false);
+    assert!(one["reproduces_reason"].as_str().unwrap().contains("no dist_error"), "{one}");
+
+    // Measured: every rollout diverges.
+    let all = verdict(&["--rollouts", "20"], Some("[model]\nneighbours = 1\n[control]\npd = false\nclip = false\n"));
+    assert_eq!(all["diverged_fraction"], 1.0, "{all}");
+    assert_eq!(all["reproduces"], false);
+    assert!(all["reproduces_reason"].as_str().unwrap().contains("0 of 20 rollouts kept"), "{all}");
+
+    // Under the thesis' law this basis makes the analytic baseline diverge (measured 96 %).
+    let narrow = verdict(
+        &["--rollouts", "50", "--law", "continuous"],
+        Some("[promp]\nbasis = 200\nwidth = 0.001\nridge = 1e-12\n[control]\npd_reference = \"thesis\"\n"),
+    );
+    assert!(narrow["baseline"]["diverged_fraction"].as_f64().unwrap() > 0.5, "{narrow}");
+    assert_eq!(narrow["reproduces_thesis"], false);
+    let why = narrow["reproduces_thesis_reason"].as_str().unwrap();
+    assert!(why.contains("baseline itself diverged"), "{why}");
+}

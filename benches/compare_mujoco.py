@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Side-by-side with MuJoCo on the same quad pendulum (issue: throughput benchmarks).
 
-Builds the chain of DESIGN §3 in MuJoCo (4 uniform thin rods, 1 kg, 1 m, hinge joints,
+Builds the chain of docs/math.md §1 in MuJoCo (4 uniform thin rods, 1 kg, 1 m, hinge joints,
 q = 0 hanging down, no damping, no contacts, RK4 with 1 ms steps), checks that MuJoCo and
 `promp-rollout simulate` agree on a trajectory under the same torques, then times MuJoCo's
 multi-threaded `rollout` module against `promp-rollout bench --controller off` (the same

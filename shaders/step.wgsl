@@ -164,7 +164,7 @@ fn advance(slot: u32, k: u32) -> array<f32, 8> {
     for (var i = 0u; i < N; i++) {
         y[i] = roll[base + i];
     }
-    // Divergence test on y_k (DESIGN §5).
+    // Divergence test on y_k (docs/math.md §9).
     var diverged = false;
     for (var i = 0u; i < D; i++) {
         dev[i] = y[2u * i] - term_mu(k, 2u * i);

@@ -1,4 +1,4 @@
-//! `promp-rollout bench`: throughput of the rollout engines (DESIGN §7: speed claims come
+//! `promp-rollout bench`: throughput of the rollout engines (README, Performance: speed claims come
 //! from benchmarks, never from timed unit tests).
 //!
 //! For each batch size the full controller run is timed, then the same rollouts with the

@@ -1,6 +1,6 @@
 //! Demonstrations (thesis §3.2): goal trajectories as cubic splines through noisy
 //! via-points, tracked by a PD controller in the simulator; the recorded states and motor
-//! signals are the demonstrations. CSV in and out (DESIGN §6).
+//! signals are the demonstrations. CSV in and out (docs/math.md §1).
 
 use crate::control::JointGains;
 use crate::model::Samples;
@@ -278,7 +278,7 @@ impl Demonstrations {
         self.demos.iter().all(|d| !d.controls.is_empty())
     }
 
-    /// Parses the DESIGN §6 demonstration CSV. Every demo must share one uniform time grid
+    /// Parses the demonstration CSV (docs/math.md §1). Every demo must share one uniform time grid
     /// (any start time). The `dq` columns are optional: without them the velocities are
     /// derived from the positions by finite differences (central inside, one-sided at the
     /// ends, like `numpy.gradient`). The `u` columns are optional: without them the demos

@@ -1,4 +1,4 @@
-//! The `batch-eval` pipeline (DESIGN §1): config → system → demonstrations → ProMPs →
+//! The `batch-eval` pipeline: config → system → demonstrations → ProMPs →
 //! dynamics model → batched rollouts (online: absorb each batch) → metrics, and for learned
 //! models the analytic baseline on the same seed and initial states.
 
@@ -71,7 +71,7 @@ pub struct Evaluation {
     /// For the analytic model with PD or clipping: the same without them (metrics only), the
     /// thesis-era yardstick of such a run.
     pub plain: Option<Run>,
-    /// The reference (DESIGN §5): the analytic model, discrete law, no PD, no clipping, same
+    /// The reference (docs/math.md §9): the analytic model, discrete law, no PD, no clipping, same
     /// seed and initial states (metrics only); `None` when the run is that configuration.
     pub reference: Option<Run>,
     /// Rate limits per joint when clipping is on.
@@ -93,12 +93,12 @@ impl Evaluation {
         self.reference.as_ref().map_or(&self.main.metrics, |r| &r.metrics)
     }
 
-    /// `reproduces` (DESIGN §5): against the reference, `dist_error ≤ reference + 0.10`.
+    /// `reproduces` (docs/math.md §9): against the reference, `dist_error ≤ reference + 0.10`.
     pub fn reproduces(&self) -> metrics::Verdict {
         metrics::verdict(&self.main.metrics, self.reference_metrics(), metrics::REPRODUCE_MARGIN, "reference")
     }
 
-    /// `reproduces_thesis` (DESIGN §5): against the baseline, `dist_error ≤ baseline + 0.15`.
+    /// `reproduces_thesis` (docs/math.md §9): against the baseline, `dist_error ≤ baseline + 0.15`.
     pub fn reproduces_thesis(&self) -> metrics::Verdict {
         metrics::verdict(&self.main.metrics, self.baseline_metrics(), metrics::THESIS_MARGIN, "baseline")
     }
@@ -196,7 +196,7 @@ pub struct Prepared {
 }
 
 impl Prepared {
-    /// Validates `config` and builds every piece (DESIGN §1 up to the rollouts).
+    /// Validates `config` and builds every piece (the pipeline of the module docs up to the rollouts).
     pub fn new(config: &Config) -> Result<Self, Error> {
         let config = &config.validate()?;
         let system = config.system().clone();

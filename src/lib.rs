@@ -3,7 +3,7 @@
 //! Learns Probabilistic Movement Primitives (ProMPs) from demonstrations, learns the
 //! system's linearised dynamics from the same data, and executes the ProMP's model-based
 //! stochastic controller over large batches of rollouts (Klink 2016, "Model Learning for
-//! Probabilistic Movement Primitives"; the contract is `DESIGN.md`).
+//! Probabilistic Movement Primitives"; the math and conventions are in `docs/math.md`).
 //!
 //! The library is usable without the CLI:
 //!
@@ -19,19 +19,19 @@
 //! assert!(ev.main.metrics.dist_error.unwrap() > 0.0);
 //! ```
 //!
-//! Module map (DESIGN §2; the DESIGN §4 paragraph each module implements in quotes):
+//! Module map (the `docs/math.md` section each module implements in parentheses):
 //!
 //! | module | what it holds |
 //! |---|---|
 //! | [`config`] | `Config` (TOML, embedded default); `validate()` → [`config::ValidConfig`] |
-//! | [`system`] | linear system, planar chain (M(q), bias, presets), RK4, central-difference linearisation |
+//! | [`system`] | linear system, planar chain (M(q), bias, presets), RK4 (§1), central-difference linearisation (§9) |
 //! | [`demo`] | via-point splines, PD tracking (gains, via-point presets), demonstration CSV |
-//! | [`promp`] | basis φ, φ̇, φ̈ ("Basis"); ridge fit, μ_w, Σ_w ("Fit"); μ_t, Σ_t |
-//! | [`model`] | `DynamicsModel` trait, `Samples`, analytic / global LR / kd-tree weighted LR ("Learned models") |
-//! | [`control`] | per-time terms ("Per-time terms"); [`control::Controller`], the per-rollout step: law and noise ("Per-sample law", "Discrete law"), PD backup ("PD backup"), rate clipping ("Clipping") |
+//! | [`promp`] | basis φ, φ̇, φ̈; ridge fit, μ_w, Σ_w; μ_t, Σ_t (§2) |
+//! | [`model`] | `DynamicsModel` trait, `Samples`, analytic / global LR / kd-tree weighted LR (§6) |
+//! | [`control`] | per-time terms (§3); [`control::Controller`], the per-rollout step: law and noise (§4, §5), PD backup (§7), rate clipping (§8) |
 //! | [`engine`] | batched rollouts: the CPU engine (generic over f32/f64), the wgpu GPU engine (f32, `shaders/*.wgsl`); `engine/transition.rs`: divergence, shares, prediction errors and samples, once for both |
-//! | [`rng`] | counter-based Philox RNG shared with the shaders; `PhiloxRng` for rand's distributions |
-//! | [`metrics`] | `dist_error`, `diverged_fraction`, `pd_share`, `clipped`, prediction errors, `reproduces` (DESIGN §5) |
+//! | [`rng`] | counter-based Philox RNG shared with the shaders (§1); `PhiloxRng` for rand's distributions |
+//! | [`metrics`] | `dist_error`, `diverged_fraction`, `pd_share`, `clipped`, prediction errors, `reproduces` (§9) |
 //! | [`eval`] | the `batch-eval` pipeline |
 //! | [`report`] | table, `summary.json`, `rollouts.csv`, SVG figures |
 //! | [`bench`](mod@bench) | `promp-rollout bench`: throughput and its split |

@@ -9,7 +9,7 @@
 /// The memory budget where `/proc/meminfo` is not readable (8 GiB).
 pub const FALLBACK_MEMORY: u64 = 8 << 30;
 
-/// Control steps per rollout, demonstration or `simulate` run (DESIGN §3's `T`), at most.
+/// Control steps per rollout, demonstration or `simulate` run (`T` of docs/math.md §1), at most.
 pub const MAX_STEPS: usize = 1_000_000;
 
 /// RK4 substeps per control step, at most (`time.substeps`, `--substeps`).

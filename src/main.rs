@@ -1,5 +1,5 @@
-//! `promp-rollout` command line (DESIGN §6): parse, run the command ([`promp_rollout::cli`]),
-//! print an error on one line with exit code 2.
+//! `promp-rollout` command line (README, Command line): parse, run the command
+//! ([`promp_rollout::cli`]), print an error on one line with exit code 2.
 
 use clap::Parser;
 use promp_rollout::cli::{self, Cli};

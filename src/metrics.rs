@@ -1,4 +1,4 @@
-//! Metrics of DESIGN §5, accumulated so that results are bit-identical for any thread count
+//! Metrics of docs/math.md §9, accumulated so that results are bit-identical for any thread count
 //! and batch split.
 //!
 //! Rollouts are grouped in fixed chunks of [`CHUNK`] consecutive indices. Within a chunk,
@@ -168,7 +168,7 @@ impl Moments {
     }
 }
 
-/// Distribution metrics of one run (DESIGN §5) plus the reproduced moments for figures.
+/// Distribution metrics of one run (docs/math.md §9) plus the reproduced moments for figures.
 #[derive(Clone, Debug, Serialize)]
 pub struct RunMetrics {
     /// Mean over steps and joints of `√((m − μ)² + (s − σ)²) / σ̄_i`; `None` if < 2 rollouts kept.
@@ -191,12 +191,13 @@ pub struct RunMetrics {
     pub std: Vec<Vec<f64>>,
 }
 
-/// Largest `diverged_fraction` of a run that reproduces (DESIGN §5).
+/// Largest `diverged_fraction` of a run that reproduces (docs/math.md §9).
 pub const REPRODUCE_MAX_DIVERGED: f64 = 0.02;
-/// Largest excess of `dist_error` over the reference's for a run that `reproduces` (DESIGN §5).
+/// Largest excess of `dist_error` over the reference's for a run that `reproduces`
+/// (docs/math.md §9).
 pub const REPRODUCE_MARGIN: f64 = 0.10;
 /// Largest excess of `dist_error` over the baseline's for a run that `reproduces_thesis`
-/// (the thesis-era criterion, DESIGN §5).
+/// (the thesis-era criterion, docs/math.md §9).
 pub const THESIS_MARGIN: f64 = 0.15;
 
 /// A reproduction verdict: always a boolean; `reason` says why when it is `false`.

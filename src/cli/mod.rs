@@ -1,5 +1,5 @@
-//! The `promp-rollout` command line (DESIGN §6): argument definitions here, the commands in
-//! [`commands`]. `main.rs` parses, calls [`run`] and prints an error on one line.
+//! The `promp-rollout` command line (README, Command line): argument definitions here, the
+//! commands in [`commands`]. `main.rs` parses, calls [`run`] and prints an error on one line.
 
 pub mod commands;
 

@@ -171,7 +171,7 @@ pub struct TimeConfig {
 }
 
 impl TimeConfig {
-    /// Number of time steps `T = round(duration / dt) + 1` (DESIGN §3).
+    /// Number of time steps `T = round(duration / dt) + 1` (docs/math.md §1).
     ///
     /// Saturates instead of overflowing; [`Config::validate`] refuses more than
     /// [`limits::MAX_STEPS`](crate::limits::MAX_STEPS).

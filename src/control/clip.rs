@@ -1,4 +1,4 @@
-//! Rate clipping of the model-based signal (thesis §3.1.4, DESIGN §4).
+//! Rate clipping of the model-based signal (thesis §3.1.4, docs/math.md §8).
 //!
 //! Limits come from a second ProMP fitted, on the same basis, to the demonstrations' motor
 //! signals: per joint, the `quantile` over k of `|φ̇_kᵀ μ_w^u|`. The deterministic

@@ -1,5 +1,5 @@
-//! The per-sample model-based law (DESIGN §4, thesis §2.3.2 with §3.1.5), generic over
-//! the scalar so the f32 instantiation mirrors the GPU shader.
+//! The per-sample model-based law (docs/math.md §4, §5, thesis §2.3.2 with §3.1.5), generic
+//! over the scalar so the f32 instantiation mirrors the GPU shader.
 //!
 //! `u_MB = B⁺ (μ̇_k + G_k (y − μ_k) − h)` is algebraically `K y + k` of eqs. 2.2/2.3 and
 //! `K* y + k*` of §3.1.5 (tested below); it never needs `A`.
@@ -119,7 +119,7 @@ mod tests {
         DMatrix::from_fn(r, c, |_, _| rng.range(-1.0, 1.0))
     }
 
-    /// `u_MB` of DESIGN §4 equals `K y + k` (eqs. 2.2, 2.3) and `K* y + k*` (§3.1.5).
+    /// `u_MB` of docs/math.md §4 equals `K y + k` (eqs. 2.2, 2.3) and `K* y + k*` (§3.1.5).
     #[test]
     fn law_equals_thesis_feedback_forms() {
         let mut rng = TestRng::new(42);
@@ -150,7 +150,7 @@ mod tests {
                 let k_star_ff = &b_pinv * (&mu_dot - &b * &k_star * &mu - &h);
                 let altered = &k_star * &y + &k_star_ff;
 
-                // DESIGN §4 through the engine's code path.
+                // docs/math.md §4 through the engine's code path.
                 let g = (&p - &sigma_s * 0.5) * &sinv;
                 let flat = |m: &DMatrix<f64>| m.transpose().iter().cloned().collect::<Vec<f64>>();
                 let (gf, zeros) = (flat(&g), vec![0.0; n * n]);

@@ -1,4 +1,4 @@
-//! The ProMP controller (thesis §2.3.2, §3.1.4, §3.1.5; DESIGN §4).
+//! The ProMP controller (thesis §2.3.2, §3.1.4, §3.1.5; docs/math.md §3–§5, §7, §8).
 //!
 //! - [`terms`]: per-time terms, f64, computed once per step and shared by every rollout;
 //! - [`controller`]: [`Controller`], one evaluation per rollout and step (the mirror of the

@@ -1,4 +1,4 @@
-//! PD backup controller on the conditioned mean reference (thesis §3.1.4, DESIGN §4).
+//! PD backup controller on the conditioned mean reference (thesis §3.1.4, docs/math.md §7).
 //!
 //! `u_PD = G_pd (ref_k − y_k)` with `G_pd` block-diagonal, gains `(g_q, g_q̇)` per joint, and
 //! the reference of [`PdReference`]: the thesis' conditioned mean path

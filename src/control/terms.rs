@@ -1,4 +1,4 @@
-//! Per-time terms of the controller (DESIGN §4), f64, computed once per step `k` and shared
+//! Per-time terms of the controller (docs/math.md §3), f64, computed once per step `k` and shared
 //! by all rollouts:
 //!
 //! - `C_k = Ψ_k Σ_w Ψ_{k+1}ᵀ`,

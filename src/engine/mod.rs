@@ -41,7 +41,7 @@ pub struct RolloutSetup<'a> {
     /// RK4 substeps per control step.
     pub substeps: usize,
     /// Divergence bound per joint: a rollout diverges when `|q_ki − μ_ki|` exceeds it
-    /// (DESIGN §5: `5·max_k σ_ki`) or its state is not finite.
+    /// (docs/math.md §9: `5·max_k σ_ki`) or its state is not finite.
     pub bounds: &'a [f64],
     /// Compare the model with the true central-difference linearisation at every step
     /// (costly; only meaningful for learned models).

@@ -1,5 +1,5 @@
 //! What both engines record about each step of a rollout, written once: the divergence
-//! test (DESIGN §5), the corrective-action shares, and per observed transition
+//! test (docs/math.md §9), the corrective-action shares, and per observed transition
 //! `y_k --u_k--> y_{k+1}` the prediction errors and the regression sample handed to online
 //! learners. (The GPU engine runs the divergence test and the shares in-shader, mirroring
 //! [`diverged`] and [`add_control_shares`] in `shaders/step.wgsl`.)
@@ -11,14 +11,14 @@ use crate::model::{LocalModel, Samples};
 use crate::scalar::Real;
 use crate::system::{MAX_LINKS, MAX_STATE};
 
-/// Divergence bound per joint, `5·max_k σ_ki` (DESIGN §5), from the learned position
+/// Divergence bound per joint, `5·max_k σ_ki` (docs/math.md §9), from the learned position
 /// standard deviations (T rows of D).
 pub fn divergence_bounds(learned_std: &[Vec<f64>]) -> Vec<f64> {
     let dof = learned_std.first().map_or(0, Vec::len);
     (0..dof).map(|i| 5.0 * learned_std.iter().map(|s| s[i]).fold(0.0, f64::max)).collect()
 }
 
-/// The divergence test on `y_k` (DESIGN §5): writes `q_ki − μ_ki` to `deviations` (D) and
+/// The divergence test on `y_k` (docs/math.md §9): writes `q_ki − μ_ki` to `deviations` (D) and
 /// returns whether a position left its bound or a velocity is not finite.
 #[inline]
 pub fn diverged<T: Real>(y: &[T], mu_k: &[T], bounds: &[f64], deviations: &mut [f64]) -> bool {
@@ -44,7 +44,7 @@ fn ratio(num: f64, den: f64) -> f64 {
 }
 
 /// Adds one controlled step's `‖u_PD‖ / (‖u_PD‖ + ‖u_MB‖)` and `‖uᶜ_MB − u_MB‖ / ‖u_MB‖`
-/// (DESIGN §5) to `stats`.
+/// (docs/math.md §9) to `stats`.
 #[inline]
 pub fn add_control_shares<T: Real>(s: &ControlSignals<T>, d: usize, stats: &mut StatSums) {
     let (n_pd, n_mb) = (norm(&s.u_pd[..d]), norm(&s.u_mb[..d]));
@@ -101,8 +101,9 @@ pub fn observe<T: Real>(
     }
 }
 
-/// Adds the three DESIGN §5 prediction errors of step `(y, u) → ẏ_obs` to `stats`; `y` is
-/// where the model was queried, compared with the system's central-difference linearisation.
+/// Adds the three prediction errors (docs/math.md §9) of step `(y, u) → ẏ_obs` to `stats`;
+/// `y` is where the model was queried, compared with the system's central-difference
+/// linearisation.
 fn prediction_errors<T: Real>(
     s: &RolloutSetup,
     local: &LocalModel<T>,

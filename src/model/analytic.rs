@@ -1,4 +1,4 @@
-//! The analytic model: `B`, `B⁺`, `h` straight from the simulated system (DESIGN §4).
+//! The analytic model: `B`, `B⁺`, `h` straight from the simulated system (docs/math.md §6).
 //!
 //! Chain: `B = [0; M(q)⁻¹]` (interleaved rows), `B⁺ = M(q)` in the q̈ columns,
 //! `h = f(y, 0)`. Linear system: `B = [0; Bu]`, `B⁺ = Bu⁻¹` in the q̈ columns, `h = A y + c`.

@@ -1,4 +1,4 @@
-//! Dynamics models for the ProMP controller (DESIGN §4, thesis §3.1).
+//! Dynamics models for the ProMP controller (docs/math.md §6, thesis §3.1).
 //!
 //! A model answers, at a state `y`, the local linear model `ẏ ≈ B u + h` the controller needs:
 //! `B` (2D × D), its pseudo-inverse `B⁺` (D × 2D) and the drift `h = A y + c` (2D). The

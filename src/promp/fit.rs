@@ -1,5 +1,5 @@
 //! Ridge fit of one weight vector per demonstration and joint, and the Gaussian over
-//! weights (thesis §2.3.1, DESIGN §4 "Fit").
+//! weights (thesis §2.3.1, docs/math.md §2).
 
 use super::PrompError;
 use nalgebra::{DMatrix, DVector};

@@ -22,7 +22,7 @@ pub enum ReportError {
     Json(String),
 }
 
-/// `summary.json` and the `--json` object: the DESIGN §5 metrics of the configured model at
+/// `summary.json` and the `--json` object: the docs/math.md §9 metrics of the configured model at
 /// top level, the analytic baseline beside them, and an echo of the configuration.
 #[derive(Serialize)]
 pub struct Summary<'a> {
@@ -45,7 +45,7 @@ pub struct Summary<'a> {
     /// The reference: the analytic model, discrete law, no PD or clipping, same seed and
     /// initial states (the run's own metrics when it is that configuration).
     pub reference: &'a RunMetrics,
-    /// DESIGN §5: `diverged_fraction ≤ 0.02` and `dist_error ≤ reference + 0.10`.
+    /// docs/math.md §9: `diverged_fraction ≤ 0.02` and `dist_error ≤ reference + 0.10`.
     pub reproduces: bool,
     /// Why `reproduces` is false (`null` when it is true).
     pub reproduces_reason: Option<String>,

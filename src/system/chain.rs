@@ -1,4 +1,4 @@
-//! Planar serial chain of uniform thin rods (DESIGN §3).
+//! Planar serial chain of uniform thin rods (docs/math.md §1).
 //!
 //! Relative joint angles `q`, `q = 0` hangs straight down, every joint actuated, viscous
 //! damping per joint. The equations of motion `M(q) q̈ + b(q, q̇) = u` are assembled in

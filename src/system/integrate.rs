@@ -1,4 +1,4 @@
-//! Classical fourth-order Runge–Kutta with the control held over the step (DESIGN §3).
+//! Classical fourth-order Runge–Kutta with the control held over the step (docs/math.md §1).
 
 use super::{MAX_STATE, System};
 use crate::scalar::Real;

@@ -1,4 +1,4 @@
-//! The 2-DoF linear benchmark system of DESIGN §3: `q̈ = Aq q + Ad q̇ + Bu u + c`.
+//! The 2-DoF linear benchmark system of docs/math.md §1: `q̈ = Aq q + Ad q̇ + Bu u + c`.
 
 use crate::scalar::Real;
 
@@ -17,7 +17,7 @@ pub struct LinearSystem {
 }
 
 impl LinearSystem {
-    /// The DESIGN §3 preset.
+    /// The docs/math.md §1 preset.
     pub fn preset() -> Self {
         Self {
             dof: 2,

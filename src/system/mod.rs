@@ -1,4 +1,4 @@
-//! Dynamical systems the ProMP is executed on (DESIGN §3).
+//! Dynamical systems the ProMP is executed on (docs/math.md §1).
 //!
 //! State `y = [q1, q̇1, …, qD, q̇D]` (interleaved per joint), control `u ∈ R^D`,
 //! continuous dynamics `ẏ = f(y, u)`.
@@ -29,7 +29,7 @@ pub enum System {
 }
 
 /// A local linear model `ẏ ≈ A y + B u + c` around an operating point, written through
-/// `h = A y + c` at that point (DESIGN §4): only `B` and `h` drive the controller.
+/// `h = A y + c` at that point (docs/math.md §4): only `B` and `h` drive the controller.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Linearisation {
     /// `∂f/∂y`, 2D × 2D.
@@ -92,7 +92,7 @@ impl System {
     }
 
     /// `B* = ∂f/∂u` by central differences and `h* = f(y, u) − B* u`: the ground truth the
-    /// prediction errors compare with (DESIGN §5). Allocation-free (it runs every step of
+    /// prediction errors compare with (docs/math.md §9). Allocation-free (it runs every step of
     /// every rollout of a learned model).
     pub fn input_linearisation(&self, y: &[f64], u: &[f64]) -> InputLinearisation {
         let (n, d) = (self.state_dim(), self.dof());

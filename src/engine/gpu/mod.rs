@@ -16,7 +16,7 @@
 //! joint, those values and their squares in slot order (f32): sums over the rollouts that
 //! have *not diverged yet*. Each rollout records the step at which it diverged. The host
 //! sums the 64-slot partials in f64 in group order. A rollout that diverges at step `k`
-//! contributed to steps `0..k`; DESIGN §5 excludes it from all steps, so the diverged
+//! contributed to steps `0..k`; docs/math.md §9 excludes it from all steps, so the diverged
 //! rollouts are re-run (bit-identical: counter-based RNG, same kernel, same inputs) in a
 //! second pass whose partial sums are exactly their pre-divergence contributions, and these
 //! are subtracted. The only difference to a kept-only sum is the f32 grouping of the

@@ -1,5 +1,6 @@
-//! Single-kernel equivalence of the WGSL shaders with the CPU f32 path (DESIGN §7), as unit
-//! tests of the library (the kernel-test entry points are not part of the shipped shader).
+//! Single-kernel equivalence of the WGSL shaders with the CPU f32 path (README, Tests and
+//! tolerances), as unit tests of the library (the kernel-test entry points are not part of the
+//! shipped shader).
 //!
 //! Each test dispatches one test entry point of `shaders/test.wgsl` (composed with the
 //! engine's shader files) on random inputs, with outputs poisoned (NaN / 0xDEADBEEF) before

@@ -1,5 +1,5 @@
 //! The command line end to end: outputs, `--json`, and one clear line with exit code 2 for
-//! every bad input of DESIGN §6.
+//! every bad input (README, Command line).
 
 mod common;
 

@@ -33,7 +33,7 @@ fn linear_system_with_analytic_model_reproduces() {
         "linear analytic 1000 rollouts: dist_error {:?} max {:?} diverged {}",
         m.dist_error, m.dist_error_max, m.diverged_fraction
     );
-    // DESIGN §5 against a perfect baseline (dist_error 0): ≤ 0.15, and ≤ 2 % diverged.
+    // docs/math.md §9 against a perfect baseline (dist_error 0): ≤ 0.15, and ≤ 2 % diverged.
     assert!(m.diverged_fraction <= 0.02);
     assert!(m.dist_error.unwrap() <= 0.15, "dist_error {:?}", m.dist_error);
 }

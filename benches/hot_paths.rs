@@ -50,7 +50,8 @@ fn rk4_batch(c: &mut Criterion) {
 /// One weighted-regression query (K = 100) on 60 000 and 300 000 stored double-pendulum samples.
 fn weighted_query(c: &mut Criterion) {
     let mut g = c.benchmark_group("weighted_query_k100");
-    let reg = Config::embedded().model.regression();
+    let cfg = Config::embedded();
+    let reg = cfg.model.regression(cfg.time.dt);
     assert_eq!(reg.neighbours, 100, "the benchmark's name says K = 100");
     for stored in [60_000usize, 300_000] {
         let mut samples = Samples::with_capacity(2, stored);

@@ -149,7 +149,7 @@ pub fn generate_demos(config: &ValidConfig) -> Demonstrations {
 
 /// Builds the configured dynamics model from the demonstrations.
 pub fn build_model(config: &Config, system: &System, demos: &Demonstrations) -> Result<Model, Error> {
-    let reg = config.model.regression();
+    let reg = config.model.regression(config.time.dt);
     Ok(match config.model.kind {
         ModelKind::Analytic => Model::Analytic(AnalyticModel::new(system.clone())),
         ModelKind::Linear => Model::Global(GlobalModel::fit(system.dof(), &demos.samples(), &reg)?),

@@ -33,7 +33,7 @@ fn global_lr_recovers_the_linear_system_from_five_demonstrations() {
     let c = c.validate().unwrap();
     let system = c.system();
     let demos = generate_demos(&c);
-    let model = GlobalModel::fit(2, &demos.samples(), &c.model.regression()).unwrap();
+    let model = GlobalModel::fit(2, &demos.samples(), &c.model.regression(c.time.dt)).unwrap();
     let theta = model.theta(); // 4 × 7: columns [q1 dq1 q2 dq2 | u1 u2 | 1]
     let System::Linear(lin) = system else { unreachable!() };
     let (mut a_est, mut a_true, mut b_est, mut b_true, mut c_est, mut c_true) =

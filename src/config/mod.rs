@@ -220,15 +220,31 @@ pub struct ModelConfig {
     pub qdot_prior_var: f64,
     pub prior_var: f64,
     pub pinv_rcond: f64,
+    pub position_prior: PositionPrior,
+}
+
+/// The prior mean of a learned model's position rows (`model.position_prior`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PositionPrior {
+    /// `e_{q̇_i}`: `d/dt q_i = q̇_i` (thesis §3.1.2).
+    Velocity,
+    /// `e_{q̇_i} + dt/2 · θ_{q̈_i}`: consistent with the forward-difference label.
+    StepAverage,
 }
 
 impl ModelConfig {
-    pub fn regression(&self) -> RegressionConfig {
+    /// The regression hyper-parameters for samples recorded at step `dt`.
+    pub fn regression(&self, dt: f64) -> RegressionConfig {
         RegressionConfig {
             neighbours: self.neighbours,
             qdot_prior_var: self.qdot_prior_var,
             prior_var: self.prior_var,
             pinv_rcond: self.pinv_rcond,
+            position_prior_step: match self.position_prior {
+                PositionPrior::Velocity => 0.0,
+                PositionPrior::StepAverage => dt,
+            },
         }
     }
 }

@@ -36,6 +36,10 @@ pub struct RegressionConfig {
     /// Relative cut-off of the pseudo-inverse: singular values of `B` at or below
     /// `pinv_rcond · σ_max` are dropped.
     pub pinv_rcond: f64,
+    /// `0`: the thesis' prior mean `e_{q̇_i}` of a position row. `dt > 0`: the prior mean
+    /// consistent with the forward-difference label `(q_{k+1} − q_k)/dt ≈ q̇_k + dt/2 · q̈_k`,
+    /// `e_{q̇_i} + dt/2 · θ_{q̈_i}` with the MAP `q̈_i` row (solved first).
+    pub position_prior_step: f64,
 }
 
 impl RegressionConfig {
@@ -142,14 +146,21 @@ impl NormalEquations {
         cfg.validate()?;
         let (d, n, p) = (self.dof, 2 * self.dof, self.gram.nrows());
         let mut theta = DMatrix::zeros(n, p);
-        // Group 0: q̇ rows (2i), prior mean e_{q̇_i}; group 1: q̈ rows (2i + 1), mean 0.
-        for (group, var) in [(0usize, cfg.qdot_prior_var), (1, cfg.prior_var)] {
+        // Group 1: q̈ rows (2i + 1), mean 0; group 0: q̇ rows (2i), prior mean e_{q̇_i}
+        // (+ dt/2 · θ_{q̈_i} with the consistent prior, hence q̈ first).
+        let half_step = 0.5 * cfg.position_prior_step;
+        for (group, var) in [(1usize, cfg.prior_var), (0, cfg.qdot_prior_var)] {
             let lam = 1.0 / var;
             let mut rhs = DMatrix::zeros(p, d);
             for i in 0..d {
                 rhs.column_mut(i).copy_from(&self.moment.column(2 * i + group));
                 if group == 0 {
                     rhs[(2 * i + 1, i)] += lam;
+                    if half_step > 0.0 {
+                        for c in 0..p {
+                            rhs[(c, i)] += lam * half_step * theta[(2 * i + 1, c)];
+                        }
+                    }
                 }
             }
             let mut m = self.gram.clone();
@@ -306,7 +317,7 @@ pub fn state_to_f64<T: Real>(y: &[T]) -> [f64; MAX_STATE] {
 /// for the others, `rcond = 1e-4`.
 #[cfg(test)]
 pub(crate) fn test_config(neighbours: usize) -> RegressionConfig {
-    RegressionConfig { neighbours, qdot_prior_var: 1e-5, prior_var: 1e3, pinv_rcond: 1e-4 }
+    RegressionConfig { neighbours, qdot_prior_var: 1e-5, prior_var: 1e3, pinv_rcond: 1e-4, position_prior_step: 0.0 }
 }
 
 #[cfg(test)]
@@ -377,6 +388,28 @@ mod tests {
         assert!(pinv_of(&[0.0; 8], n, d, 1e-4).iter().all(|&v| v == 0.0));
         // rcond ≥ 1 drops every singular value.
         assert!(pinv_of(&[1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0], n, d, 1.0).iter().all(|&v| v == 0.0));
+    }
+
+    /// Forward-difference labels of a position row are `q̇ + dt/2 · q̈`: the step-average prior
+    /// centres the row there and recovers it, the velocity prior pins it near `q̇`.
+    #[test]
+    fn step_average_prior_recovers_the_forward_difference_position_row() {
+        let (dt, a, b) = (0.01, -2.0, 3.0); // q̈ = a q + b u, one joint
+        let mut rng = TestRng::new(9);
+        let mut ne = NormalEquations::new(1);
+        let mut x = [0.0; 4];
+        for _ in 0..200 {
+            let (q, qd, u) = (rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0));
+            let qdd = a * q + b * u;
+            regression_input(&[q, qd], &[u], &mut x);
+            ne.add(&x, &[qd + 0.5 * dt * qdd, qdd], 1.0);
+        }
+        let solve = |step: f64| ne.solve(&RegressionConfig { position_prior_step: step, ..test_config(100) }).unwrap();
+        let want = [0.5 * dt * a, 1.0, 0.5 * dt * b, 0.0];
+        let err = |theta: &DMatrix<f64>| (0..4).map(|c| (theta[(0, c)] - want[c]).abs()).fold(0.0, f64::max);
+        let (consistent, velocity) = (solve(dt), solve(0.0));
+        assert!(err(&consistent) < 1e-6, "{consistent}");
+        assert!(err(&velocity) > 10.0 * err(&consistent), "{velocity}");
     }
 
     #[test]

@@ -10,7 +10,7 @@
 
 use crate::Error;
 use crate::config::{Config, ModelKind};
-use crate::control::{ControlSettings, Controller};
+use crate::control::{ControlSettings, Controller, PdReference};
 use crate::engine::{BatchRequest, Engine, EngineError};
 use crate::eval::{MakeEngine, Prepared};
 use crate::metrics::Moments;
@@ -46,7 +46,8 @@ pub struct BenchRow {
     pub rollout_steps_per_second: f64,
     /// Open-loop run of the same rollouts, s (`None` for engines without an open-loop mode).
     pub integration_seconds: Option<f64>,
-    /// Model queries (`B`, `B⁺`, `h`), s; `None` with the controller off.
+    /// Model queries (`B`, `B⁺`, `h`; two per step with the shadow PD reference), s; `None`
+    /// with the controller off.
     pub model_query_seconds: Option<f64>,
     /// Law, motor noise (with its random numbers), PD and clipping, s: measured per step on
     /// recorded states and scaled to the run, like the model query.
@@ -191,7 +192,10 @@ pub fn run(
             // On a device engine the controller (and the analytic model) run in-shader: the
             // CPU-timed estimates would not describe them. Learned models are queried on the host.
             let device = transfer.is_some();
-            let query = (!device || prep.model.is_learned()).then(|| per_query * (n * steps) as f64);
+            // The shadow PD reference queries the model a second time per step, at the shadow.
+            let shadow = prep.control.pd.is_some() && prep.control.pd_reference == PdReference::Shadow;
+            let per_step = if shadow { 2.0 } else { 1.0 };
+            let query = (!device || prep.model.is_learned()).then(|| per_step * per_query * (n * steps) as f64);
             let controller = (!device).then(|| per_law * (n * steps) as f64);
             (wall, query, integration, controller, transfer)
         } else {

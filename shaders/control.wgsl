@@ -310,28 +310,37 @@ struct ControlOut {
     u_pd: array<f32, 8>,
 }
 
+// The shadow's next state and its model-based signal u_MB(r).
+struct ShadowStep {
+    r: array<f32, 16>,
+    u_mb: array<f32, 8>,
+}
+
 // r ← Φ̂(r, u_MB(r) + ε(r)) with the same normals `xi`, no PD, no clipping (mirrors
 // `Controller::advance_shadow`): the simulator's RK4 for the analytic model, the learned
 // step for host models.
-fn advance_shadow(k: u32, slot: u32, r: array<f32, 16>, xi: array<f32, 16>) -> array<f32, 16> {
+fn advance_shadow(k: u32, slot: u32, r: array<f32, 16>, xi: array<f32, 16>) -> ShadowStep {
     var lm: Local;
     var b: array<f32, 128>;
     let a = aim(k, r);
     shadow_local_at(a.query, slot, &lm, &b);
-    var u: array<f32, 8>;
+    var out: ShadowStep;
     if setup.law == 0u {
-        u = model_based_signal(k, &lm, r);
+        out.u_mb = model_based_signal(k, &lm, r);
     } else {
-        u = discrete_signal(&lm, r, a.goal);
+        out.u_mb = discrete_signal(&lm, r, a.goal);
     }
+    var u = out.u_mb;
     let eps = motor_noise(k, &lm, xi);
     for (var j = 0u; j < D; j++) {
         u[j] = u[j] + eps[j];
     }
     if MODEL_SRC == 0u {
-        return rk4(r, u);
+        out.r = rk4(r, u);
+    } else {
+        out.r = advance_by_local(r, u, &lm, &b);
     }
-    return advance_by_local(r, u, &lm, &b);
+    return out;
 }
 
 // One controller evaluation of rollout `r` (held in `slot`) at step k; advances `state`.
@@ -346,26 +355,45 @@ fn control(k: u32, r: u32, slot: u32, y: array<f32, 16>, state: ptr<function, Co
     } else {
         out.u_mb = discrete_signal(&lm, y, a.goal);
     }
-    if k > 0u && setup.clip_on != 0u {
-        out.u_clipped = rate_clip((*state).prev_clipped, out.u_mb);
-    } else {
-        out.u_clipped = out.u_mb;
-    }
     let key = vec2<u32>(setup.seed_lo, setup.seed_hi);
     let xi = rng_normals(key, STREAM_CONTROL_NOISE, r, k, N);
+    var base: array<f32, 8>;
     if setup.pd_on != 0u {
         if setup.pd_reference == 0u {
             out.u_pd = pd_signal((*state).pd_reference, y);
             (*state).pd_reference = conditional_mean(k, (*state).pd_reference);
         } else {
             out.u_pd = pd_signal((*state).shadow, y);
-            (*state).shadow = advance_shadow(k, slot, (*state).shadow, xi);
+            let sh = advance_shadow(k, slot, (*state).shadow, xi);
+            (*state).shadow = sh.r;
+            base = sh.u_mb;
         }
+    }
+    if setup.clip_shadow != 0u {
+        // Rate-limit the difference to the shadow's signal: zero for an exact model.
+        var diff: array<f32, 8>;
+        for (var j = 0u; j < D; j++) {
+            diff[j] = out.u_mb[j] - base[j];
+        }
+        var clipped = diff;
+        if k > 0u {
+            clipped = rate_clip((*state).prev_clipped, diff);
+        }
+        for (var j = 0u; j < D; j++) {
+            out.u_clipped[j] = base[j] + clipped[j];
+        }
+        (*state).prev_clipped = clipped;
+    } else {
+        if k > 0u && setup.clip_on != 0u {
+            out.u_clipped = rate_clip((*state).prev_clipped, out.u_mb);
+        } else {
+            out.u_clipped = out.u_mb;
+        }
+        (*state).prev_clipped = out.u_clipped;
     }
     let eps = motor_noise(k, &lm, xi);
     for (var j = 0u; j < D; j++) {
         out.u[j] = out.u_clipped[j] + out.u_pd[j] + eps[j];
     }
-    (*state).prev_clipped = out.u_clipped;
     return out;
 }

@@ -35,7 +35,8 @@ struct Setup {
     seed_hi: u32,
     // 0: the thesis' PD reference, 1: the shadow rollout.
     pd_reference: u32,
-    pad_qd: u32,
+    // 1: rate-limit the difference to the shadow's signal, 0: the signal itself.
+    clip_shadow: u32,
     gravity: f32,
     off_mu_dot: u32,
     off_gain: u32,

@@ -229,6 +229,7 @@ impl Prepared {
             law: config.control.law,
             pd: config.control.pd.then(|| config.pd_gains().clone()),
             pd_reference: config.control.pd_reference,
+            clip_mode: config.control.clip_mode,
             clip,
             open_loop: None,
         };

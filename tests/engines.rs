@@ -9,7 +9,7 @@ mod common;
 
 use promp_rollout::Error;
 use promp_rollout::config::{Config, ModelKind, SystemKind};
-use promp_rollout::control::{LawKind, PdReference, TimeTerms};
+use promp_rollout::control::{ClipMode, LawKind, PdReference, TimeTerms};
 use promp_rollout::engine::{Engine, EngineError};
 use promp_rollout::eval::{Evaluation, Silent, batch_eval_with};
 
@@ -88,6 +88,7 @@ fn shadow_config(system: SystemKind, model: ModelKind, clip: bool) -> Config {
     c.control.pd_reference = PdReference::Shadow;
     c.control.pd_gain_scale = 1.0;
     c.control.clip = clip;
+    c.control.clip_mode = ClipMode::Shadow;
     c
 }
 
@@ -112,10 +113,12 @@ fn shadow_rollouts_match_reference(make: Make, model: ModelKind, state_tol: f64,
     assert_metrics_close(&reference, &candidate);
 }
 
+/// With clipping of the difference to the shadow on: it never cuts an exact model either.
 fn shadow_is_exact(make: Make, system: SystemKind) {
-    let with = shadow_config(system, ModelKind::Analytic, false);
+    let with = shadow_config(system, ModelKind::Analytic, true);
     let mut without = with.clone();
     without.control.pd = false;
+    without.control.clip = false;
     let (Some(a), Some(b)) = (run_on(make, &with), run_on(make, &without)) else { return };
     assert_eq!(a.main.trajectories, b.main.trajectories, "{system:?}");
     assert_eq!(a.main.metrics.pd_share, Some(0.0), "{system:?}");

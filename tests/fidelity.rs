@@ -5,7 +5,7 @@
 mod common;
 
 use promp_rollout::config::{Config, ModelKind, SystemKind};
-use promp_rollout::control::{LawKind, PdReference};
+use promp_rollout::control::{ClipMode, LawKind, PdReference};
 use promp_rollout::eval::{Silent, batch_eval};
 
 fn shadow(system: SystemKind, law: LawKind) -> Config {
@@ -29,6 +29,13 @@ fn shadow_reference_is_exact_for_the_exact_model() {
             let without = batch_eval(&off, &Silent).unwrap();
             assert_eq!(with.main.trajectories, without.main.trajectories, "{system:?} {law:?}");
             assert_eq!(with.main.metrics.pd_share, Some(0.0), "{system:?} {law:?}");
+            // Clipping the difference to the shadow never cuts the exact model either.
+            let mut clipped = shadow(system, law);
+            clipped.control.clip = true;
+            clipped.control.clip_mode = ClipMode::Shadow;
+            let c = batch_eval(&clipped, &Silent).unwrap();
+            assert_eq!(c.main.trajectories, without.main.trajectories, "{system:?} {law:?} clipped");
+            assert_eq!(c.main.metrics.clipped, Some(0.0), "{system:?} {law:?}");
             // The thesis' reference does act on the same runs (this comparison can fail).
             let mut thesis = shadow(system, law);
             thesis.control.pd_reference = PdReference::Thesis;

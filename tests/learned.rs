@@ -3,7 +3,7 @@
 mod common;
 
 use promp_rollout::config::{Config, ModelKind, SystemKind};
-use promp_rollout::control::{ControlSettings, JointGains, PdReference, TimeTerms};
+use promp_rollout::control::{ClipMode, ControlSettings, JointGains, PdReference, TimeTerms};
 use promp_rollout::engine::{BatchRequest, CpuEngine, Engine, RolloutSetup, Trajectory};
 use promp_rollout::eval::{Silent, batch_eval, build_model, fit_promp, generate_demos};
 use promp_rollout::metrics::Moments;
@@ -100,6 +100,7 @@ fn neutral_pd_and_clip_leave_the_controller_exactly_unchanged() {
         law: c.control.law,
         pd: None,
         pd_reference: PdReference::Thesis,
+        clip_mode: ClipMode::Signal,
         clip: None,
         open_loop: None,
     };
@@ -107,6 +108,7 @@ fn neutral_pd_and_clip_leave_the_controller_exactly_unchanged() {
         law: c.control.law,
         pd: Some(JointGains::uniform(2, 0.0, 0.0)),
         pd_reference: PdReference::Thesis,
+        clip_mode: ClipMode::Signal,
         clip: Some(vec![1e30; 2]),
         open_loop: None,
     };
@@ -114,6 +116,7 @@ fn neutral_pd_and_clip_leave_the_controller_exactly_unchanged() {
         law: c.control.law,
         pd: Some(JointGains::uniform(2, 50.0, 5.0)),
         pd_reference: PdReference::Thesis,
+        clip_mode: ClipMode::Signal,
         clip: Some(vec![1.0; 2]),
         open_loop: None,
     };

@@ -7,7 +7,7 @@
 //! presets live with the modules that own them ([`crate::system::Chain`]'s pendulum presets,
 //! [`crate::demo::preset_via_points`], [`crate::demo::tracking_gains`]).
 
-use crate::control::{JointGains, LawKind, PdReference};
+use crate::control::{ClipMode, JointGains, LawKind, PdReference};
 use crate::demo;
 use crate::limits::{MAX_STEPS, MAX_SUBSTEPS};
 use crate::model::regression::RegressionConfig;
@@ -259,6 +259,8 @@ pub struct ControlConfig {
     pub clip_quantile: f64,
     /// Multiplier of the quantile rate limit.
     pub clip_scale: f64,
+    /// What the rate limit applies to.
+    pub clip_mode: ClipMode,
     /// PD backup gains as a multiple of the demonstrations' tracking gains (when `pd_gains`
     /// is not given).
     pub pd_gain_scale: f64,

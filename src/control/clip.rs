@@ -7,6 +7,20 @@
 
 use crate::promp::Promp;
 use crate::scalar::Real;
+use serde::{Deserialize, Serialize};
+
+/// What the rate limit applies to (`control.clip_mode`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClipMode {
+    /// The model-based signal itself (thesis §3.1.4).
+    Signal,
+    /// With the shadow PD reference: the difference `u_MB(y) − u_MB(r)` between the rollout's
+    /// and the shadow's model-based signals, added back to the shadow's signal. An exact model
+    /// has `y ≡ r`, so it is never clipped. Without the shadow (PD off, or the thesis'
+    /// reference) the signal itself is clipped.
+    Shadow,
+}
 
 /// Rate limits (units of u per second) per joint, from the motor-signal ProMP.
 ///

@@ -7,13 +7,14 @@
 //!    a model of the instantaneous derivative, see [`Prediction`]) and, for
 //!    the discrete law, its goal `y* = μ_{k+1} + H_k (y − μ_k)`;
 //! 2. the model-based signal `u_MB` ([`law`]);
-//! 3. rate clipping `uᶜ_MB` against the previous clipped signal ([`clip`]; not at k = 0);
+//! 3. rate clipping `uᶜ_MB` against the previous clipped signal ([`clip`]; not at k = 0;
+//!    with [`ClipMode::Shadow`] of the difference to the shadow's signal, after step 4);
 //! 4. the PD backup `u_PD` towards its reference ([`pd`], [`PdReference`]);
 //! 5. motor noise `ε = B⁺ L_k ξ`, `ξ` from the `ControlNoise` stream of (rollout, k);
 //! 6. `u = uᶜ_MB + u_PD + ε`; the per-rollout state advances (reference, previous clipped
 //!    signal; with the shadow reference, the shadow rollout by one model step).
 
-use super::{ControlSettings, LawKind, PdReference, StepTerms, TimeTerms, clip, law, pd};
+use super::{ClipMode, ControlSettings, LawKind, PdReference, StepTerms, TimeTerms, clip, law, pd};
 use crate::model::{DynamicsModel, LocalModel, Prediction};
 use crate::rng::{Rng, Stream};
 use crate::scalar::Real;
@@ -27,6 +28,8 @@ pub struct Controller<'a, T: Real> {
     /// PD gains `(g_q, g_q̇)` per joint, when the backup is on.
     pd: Option<([T; MAX_LINKS], [T; MAX_LINKS])>,
     pd_reference: PdReference,
+    /// Clip the difference to the shadow's signal ([`ClipMode::Shadow`] with the shadow on).
+    clip_shadow: bool,
     /// RK4 substeps of the analytic model's shadow step.
     substeps: usize,
     /// Rate limit times dt per joint (largest change of `uᶜ_MB` per step), when clipping is on.
@@ -42,7 +45,8 @@ pub struct ControlState<T> {
     pub pd_reference: [T; MAX_STATE],
     /// The shadow rollout `r_k` of [`PdReference::Shadow`] (n entries used).
     pub shadow: [T; MAX_STATE],
-    /// `uᶜ_{k−1}`, the previous rate-clipped model-based signal (D entries used).
+    /// `uᶜ_{k−1}`, the previous rate-clipped model-based signal (D entries used); with
+    /// [`ClipMode::Shadow`] the previous clipped difference to the shadow's signal.
     pub prev_clipped: [T; MAX_LINKS],
 }
 
@@ -87,6 +91,10 @@ impl<'a, T: Real> Controller<'a, T> {
             law: settings.law,
             pd: settings.pd.as_ref().map(|g| (per_joint(&g.q, 1.0), per_joint(&g.qd, 1.0))),
             pd_reference: settings.pd_reference,
+            clip_shadow: settings.clip.is_some()
+                && settings.clip_mode == ClipMode::Shadow
+                && settings.pd.is_some()
+                && settings.pd_reference == PdReference::Shadow,
             substeps,
             max_step: settings.clip.as_ref().map(|l| per_joint(l, terms.dt)),
             rng,
@@ -165,14 +173,10 @@ impl<'a, T: Real> Controller<'a, T> {
         let zero = [T::zero(); MAX_LINKS];
         let mut s =
             ControlSignals { u: zero, u_mb: self.model_based(&step, y, &aim, local), u_clipped: zero, u_pd: zero };
-        match &self.max_step {
-            Some(max_step) if k > 0 => {
-                clip::rate_clip(&state.prev_clipped[..d], &s.u_mb[..d], &max_step[..d], &mut s.u_clipped[..d]);
-            }
-            _ => s.u_clipped = s.u_mb,
-        }
         let mut xi = [T::zero(); MAX_STATE];
         self.rng.normals(Stream::ControlNoise, rollout, k as u32, &mut xi[..n]);
+        // The shadow's model-based signal, when the PD follows the shadow.
+        let mut u_mb_shadow = None;
         if let Some((gq, gqd)) = &self.pd {
             match self.pd_reference {
                 PdReference::Thesis => {
@@ -181,8 +185,33 @@ impl<'a, T: Real> Controller<'a, T> {
                 }
                 PdReference::Shadow => {
                     pd::pd_signal(&gq[..d], &gqd[..d], &state.shadow[..n], &y[..n], &mut s.u_pd[..d]);
-                    self.advance_shadow(k, &step, &xi, model, &mut state.shadow);
+                    u_mb_shadow = Some(self.advance_shadow(k, &step, &xi, model, &mut state.shadow));
                 }
+            }
+        }
+        match (&self.max_step, u_mb_shadow) {
+            (Some(max_step), Some(base)) if self.clip_shadow => {
+                // Rate-limit the difference to the shadow's signal: zero for an exact model.
+                let mut diff = [T::zero(); MAX_LINKS];
+                for j in 0..d {
+                    diff[j] = s.u_mb[j] - base[j];
+                }
+                let mut clipped = diff;
+                if k > 0 {
+                    clip::rate_clip(&state.prev_clipped[..d], &diff[..d], &max_step[..d], &mut clipped[..d]);
+                }
+                for j in 0..d {
+                    s.u_clipped[j] = base[j] + clipped[j];
+                }
+                state.prev_clipped = clipped;
+            }
+            (Some(max_step), _) if k > 0 => {
+                clip::rate_clip(&state.prev_clipped[..d], &s.u_mb[..d], &max_step[..d], &mut s.u_clipped[..d]);
+                state.prev_clipped = s.u_clipped;
+            }
+            _ => {
+                s.u_clipped = s.u_mb;
+                state.prev_clipped = s.u_clipped;
             }
         }
         let mut eps = [T::zero(); MAX_LINKS];
@@ -190,12 +219,12 @@ impl<'a, T: Real> Controller<'a, T> {
         for j in 0..d {
             s.u[j] = s.u_clipped[j] + s.u_pd[j] + eps[j];
         }
-        state.prev_clipped = s.u_clipped;
         (s, aim)
     }
 
     /// `r ← Φ̂(r, u_MB(r) + ε(r))`: the same controller at the shadow state, with the same
-    /// normals `xi`, no PD and no clipping, advanced by the model's own step.
+    /// normals `xi`, no PD and no clipping, advanced by the model's own step. Returns the
+    /// shadow's model-based signal `u_MB(r)`.
     #[inline]
     fn advance_shadow<M: DynamicsModel<T> + ?Sized>(
         &self,
@@ -204,17 +233,19 @@ impl<'a, T: Real> Controller<'a, T> {
         xi: &[T; MAX_STATE],
         model: &M,
         r: &mut [T; MAX_STATE],
-    ) {
+    ) -> [T; MAX_LINKS] {
         let (n, d) = (self.terms.n, self.dof());
         let aim = self.aim(k, r, model.prediction());
         let mut local = LocalModel::<T>::new(d);
         model.local_model(&aim.query[..n], &mut local);
-        let mut u = self.model_based(step, r, &aim, &local);
+        let u_mb = self.model_based(step, r, &aim, &local);
+        let mut u = u_mb;
         let mut eps = [T::zero(); MAX_LINKS];
         law::motor_noise(step, &local, &xi[..n], &mut eps[..d]);
         for (uj, ej) in u[..d].iter_mut().zip(&eps) {
             *uj += *ej;
         }
         model.advance(&mut r[..n], &u[..d], &local, self.terms.dt, self.substeps);
+        u_mb
     }
 }

@@ -14,6 +14,7 @@ pub mod law;
 pub mod pd;
 pub mod terms;
 
+pub use clip::ClipMode;
 pub use controller::{Aim, ControlSignals, ControlState, Controller};
 pub use law::LawKind;
 pub use pd::{JointGains, PdReference};
@@ -30,6 +31,8 @@ pub struct ControlSettings {
     pub pd_reference: PdReference,
     /// Rate limit per joint (units of u per second), when clipping is on.
     pub clip: Option<Vec<f64>>,
+    /// What the rate limit applies to.
+    pub clip_mode: ClipMode,
     /// Open-loop torques `u_k` ((T − 1) × D, row-major) applied *instead of* the controller:
     /// no model query, law, noise, PD or clipping (benchmarks of the integration alone).
     pub open_loop: Option<Vec<f64>>,

@@ -4,7 +4,7 @@
 #![allow(dead_code)]
 
 use promp_rollout::config::{Config, ModelKind, SystemKind};
-use promp_rollout::control::{LawKind, PdReference, TimeTerms};
+use promp_rollout::control::{ClipMode, LawKind, PdReference, TimeTerms};
 use promp_rollout::engine::{CpuEngine, Engine, EngineError, GpuEngine, gpu};
 use promp_rollout::eval::Evaluation;
 use std::path::PathBuf;
@@ -35,6 +35,7 @@ pub fn thesis() -> Config {
     c.control.pd_reference = PdReference::Thesis;
     c.control.pd_gain_scale = 1.0 / 3.0;
     c.control.clip_scale = 1.0;
+    c.control.clip_mode = ClipMode::Signal;
     c
 }
 

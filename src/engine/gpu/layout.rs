@@ -6,7 +6,7 @@
 //! member's name, type, offset and size and each struct's size with naga's layout of the
 //! composed shader.
 
-use crate::control::{ControlSettings, LawKind, PdReference, TimeTerms};
+use crate::control::{ClipMode, ControlSettings, LawKind, PdReference, TimeTerms};
 use crate::system::{MAX_LINKS, System};
 use bytemuck::{Pod, Zeroable};
 
@@ -33,7 +33,9 @@ pub struct Setup {
     pub seed_hi: u32,
     /// 0: the thesis' PD reference, 1: the shadow rollout.
     pub pd_reference: u32,
-    pub pad_qd: u32,
+    /// 1: rate-limit the difference to the shadow's signal (`ClipMode::Shadow` with the
+    /// shadow PD reference on), 0: the signal itself.
+    pub clip_shadow: u32,
     pub gravity: f32,
     pub off_mu_dot: u32,
     pub off_gain: u32,
@@ -148,6 +150,10 @@ impl Setup {
                 PdReference::Thesis => 0,
                 PdReference::Shadow => 1,
             },
+            clip_shadow: (s.control.clip.is_some()
+                && s.control.clip_mode == ClipMode::Shadow
+                && s.control.pd.is_some()
+                && s.control.pd_reference == PdReference::Shadow) as u32,
             seed_lo: s.key[0],
             seed_hi: s.key[1],
             gravity: gravity as f32,
@@ -280,7 +286,7 @@ mod tests {
             seed_lo,
             seed_hi,
             pd_reference,
-            pad_qd,
+            clip_shadow,
             gravity,
             off_mu_dot,
             off_gain,

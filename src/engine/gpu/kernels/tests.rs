@@ -25,7 +25,7 @@
 //! on 1, 2, 4 links and the linear system GPU and mirror agree to < 4e-7 relative).
 
 use crate::config::{Config, SystemKind};
-use crate::control::{ControlSettings, Controller, JointGains, LawKind, PdReference, TimeTerms};
+use crate::control::{ClipMode, ControlSettings, Controller, JointGains, LawKind, PdReference, TimeTerms};
 use crate::engine::gpu::{context, device::GpuContext, kernels};
 use crate::eval::{fit_promp, generate_demos};
 use crate::model::{AnalyticModel, LocalModel};
@@ -137,6 +137,7 @@ fn rk4_step_matches_cpu_f32() {
         law: LawKind::Continuous,
         pd: None,
         pd_reference: PdReference::Thesis,
+        clip_mode: ClipMode::Signal,
         clip: None,
         open_loop: None,
     };
@@ -206,6 +207,7 @@ fn controller_matches_cpu_f32() {
                     qd: (0..d).map(|i| 3.0 - 0.5 * i as f64).collect(),
                 }),
                 pd_reference: PdReference::Thesis,
+                clip_mode: ClipMode::Signal,
                 clip: Some(vec![40.0; d]),
                 open_loop: None,
             };

@@ -10,7 +10,7 @@
 
 use crate::Error;
 use crate::config::{Config, ModelKind};
-use crate::control::{ControlSettings, Controller, PdReference};
+use crate::control::{ControlSettings, Controller};
 use crate::engine::{BatchRequest, Engine, EngineError};
 use crate::eval::{MakeEngine, Prepared};
 use crate::metrics::Moments;
@@ -193,8 +193,7 @@ pub fn run(
             // CPU-timed estimates would not describe them. Learned models are queried on the host.
             let device = transfer.is_some();
             // The shadow PD reference queries the model a second time per step, at the shadow.
-            let shadow = prep.control.pd.is_some() && prep.control.pd_reference == PdReference::Shadow;
-            let per_step = if shadow { 2.0 } else { 1.0 };
+            let per_step = if prep.control.has_shadow() { 2.0 } else { 1.0 };
             let query = (!device || prep.model.is_learned()).then(|| per_step * per_query * (n * steps) as f64);
             let controller = (!device).then(|| per_law * (n * steps) as f64);
             (wall, query, integration, controller, transfer)

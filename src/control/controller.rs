@@ -8,13 +8,13 @@
 //!    the discrete law, its goal `y* = μ_{k+1} + H_k (y − μ_k)`;
 //! 2. the model-based signal `u_MB` ([`law`]);
 //! 3. rate clipping `uᶜ_MB` against the previous clipped signal ([`clip`]; not at k = 0;
-//!    with [`ClipMode::Shadow`] of the difference to the shadow's signal, after step 4);
+//!    with [`ClipMode::Shadow`](super::ClipMode::Shadow) of the difference to the shadow's signal, after step 4);
 //! 4. the PD backup `u_PD` towards its reference ([`pd`], [`PdReference`]);
 //! 5. motor noise `ε = B⁺ L_k ξ`, `ξ` from the `ControlNoise` stream of (rollout, k);
 //! 6. `u = uᶜ_MB + u_PD + ε`; the per-rollout state advances (reference, previous clipped
 //!    signal; with the shadow reference, the shadow rollout by one model step).
 
-use super::{ClipMode, ControlSettings, LawKind, PdReference, StepTerms, TimeTerms, clip, law, pd};
+use super::{ControlSettings, LawKind, PdReference, StepTerms, TimeTerms, clip, law, pd};
 use crate::model::{DynamicsModel, LocalModel, Prediction};
 use crate::rng::{Rng, Stream};
 use crate::scalar::Real;
@@ -28,7 +28,7 @@ pub struct Controller<'a, T: Real> {
     /// PD gains `(g_q, g_q̇)` per joint, when the backup is on.
     pd: Option<([T; MAX_LINKS], [T; MAX_LINKS])>,
     pd_reference: PdReference,
-    /// Clip the difference to the shadow's signal ([`ClipMode::Shadow`] with the shadow on).
+    /// Clip the difference to the shadow's signal ([`ControlSettings::clips_shadow_difference`]).
     clip_shadow: bool,
     /// RK4 substeps of the analytic model's shadow step.
     substeps: usize,
@@ -46,7 +46,7 @@ pub struct ControlState<T> {
     /// The shadow rollout `r_k` of [`PdReference::Shadow`] (n entries used).
     pub shadow: [T; MAX_STATE],
     /// `uᶜ_{k−1}`, the previous rate-clipped model-based signal (D entries used); with
-    /// [`ClipMode::Shadow`] the previous clipped difference to the shadow's signal.
+    /// [`ClipMode::Shadow`](super::ClipMode::Shadow) the previous clipped difference to the shadow's signal.
     pub prev_clipped: [T; MAX_LINKS],
 }
 
@@ -91,10 +91,7 @@ impl<'a, T: Real> Controller<'a, T> {
             law: settings.law,
             pd: settings.pd.as_ref().map(|g| (per_joint(&g.q, 1.0), per_joint(&g.qd, 1.0))),
             pd_reference: settings.pd_reference,
-            clip_shadow: settings.clip.is_some()
-                && settings.clip_mode == ClipMode::Shadow
-                && settings.pd.is_some()
-                && settings.pd_reference == PdReference::Shadow,
+            clip_shadow: settings.clips_shadow_difference(),
             substeps,
             max_step: settings.clip.as_ref().map(|l| per_joint(l, terms.dt)),
             rng,

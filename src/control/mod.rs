@@ -37,3 +37,17 @@ pub struct ControlSettings {
     /// no model query, law, noise, PD or clipping (benchmarks of the integration alone).
     pub open_loop: Option<Vec<f64>>,
 }
+
+impl ControlSettings {
+    /// Whether each rollout carries a shadow rollout (PD on, shadow reference): one more model
+    /// query per step.
+    pub fn has_shadow(&self) -> bool {
+        self.pd.is_some() && self.pd_reference == PdReference::Shadow
+    }
+
+    /// Whether the rate limit applies to the difference to the shadow's signal
+    /// ([`ClipMode::Shadow`] with clipping on and a shadow to compare with).
+    pub fn clips_shadow_difference(&self) -> bool {
+        self.clip.is_some() && self.clip_mode == ClipMode::Shadow && self.has_shadow()
+    }
+}

@@ -6,7 +6,7 @@
 //! member's name, type, offset and size and each struct's size with naga's layout of the
 //! composed shader.
 
-use crate::control::{ClipMode, ControlSettings, LawKind, PdReference, TimeTerms};
+use crate::control::{ControlSettings, LawKind, PdReference, TimeTerms};
 use crate::system::{MAX_LINKS, System};
 use bytemuck::{Pod, Zeroable};
 
@@ -150,10 +150,7 @@ impl Setup {
                 PdReference::Thesis => 0,
                 PdReference::Shadow => 1,
             },
-            clip_shadow: (s.control.clip.is_some()
-                && s.control.clip_mode == ClipMode::Shadow
-                && s.control.pd.is_some()
-                && s.control.pd_reference == PdReference::Shadow) as u32,
+            clip_shadow: s.control.clips_shadow_difference() as u32,
             seed_lo: s.key[0],
             seed_hi: s.key[1],
             gravity: gravity as f32,

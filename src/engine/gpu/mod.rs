@@ -48,7 +48,7 @@ mod plan;
 mod run;
 
 use super::{BatchOutput, BatchRequest, Engine, EngineError, RolloutOutcome, RolloutSetup, Trajectory};
-use crate::control::{Controller, PdReference, TimeTerms};
+use crate::control::{Controller, TimeTerms};
 use crate::metrics::{ChunkAccum, Moments};
 use crate::model::Model;
 use buffers::WG;
@@ -211,7 +211,7 @@ impl Engine for GpuEngine {
         let (d, steps) = (self.terms.n / 2, self.terms.steps);
         let host_model = self.force_host_model || model.is_learned() || req.collect_samples || setup.measure_prediction;
         let want_rec = req.record_below.saturating_sub(first).min(req.count);
-        let shadow = setup.control.pd.is_some() && setup.control.pd_reference == PdReference::Shadow;
+        let shadow = setup.control.has_shadow();
         let want = plan::Want { host_model, shadow, rec: want_rec, max_group: self.max_group };
         let Capacity { cap, .. } = self.prepare(setup, want, req.count)?;
         let Some(run) = self.run.as_ref() else {

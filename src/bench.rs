@@ -6,7 +6,8 @@
 //! alone). The model query and the controller (law, noise, PD, clipping) are timed alone on
 //! the states of recorded rollouts and scaled to the run. The three parts need not add up
 //! to the wall time: open-loop rollouts drift to larger angles, where `sin`/`cos` cost more.
-//! One rollout-step is one control step of `dt` with its RK4 substeps.
+//! One rollout-step is one executed control step of `dt` with its RK4 substeps (a diverged
+//! rollout stops, and its remaining steps are not counted).
 
 use crate::Error;
 use crate::config::{Config, ModelKind};
@@ -43,7 +44,11 @@ pub struct BenchRow {
     pub rollouts: usize,
     pub steps: usize,
     pub wall_seconds: f64,
+    /// Executed control steps per second: a diverged rollout stops, and its remaining steps
+    /// are not counted.
     pub rollout_steps_per_second: f64,
+    /// Rollouts of the timed run that diverged (their remaining steps were not executed).
+    pub diverged_fraction: f64,
     /// Open-loop run of the same rollouts, s (`None` for engines without an open-loop mode).
     pub integration_seconds: Option<f64>,
     /// Model queries (`B`, `B⁺`, `h`; two per step with the shadow PD reference), s; `None`
@@ -76,8 +81,15 @@ pub fn peak_memory_mib() -> Option<f64> {
     Some(kib / 1024.0)
 }
 
-/// Wall seconds of one batch, its trajectories and the engine's transfer seconds.
-type Timed = (f64, Vec<crate::engine::Trajectory>, Option<f64>);
+/// One timed batch.
+struct Timed {
+    wall: f64,
+    trajectories: Vec<crate::engine::Trajectory>,
+    transfer: Option<f64>,
+    /// Control steps executed (all of them open loop; up to the divergence otherwise).
+    executed: u64,
+    diverged: usize,
+}
 
 fn timed_run(
     engine: &mut dyn Engine,
@@ -92,7 +104,13 @@ fn timed_run(
     let req = BatchRequest { first: 0, count: n, record_below: record, collect_samples: false };
     let t0 = Instant::now();
     let out = engine.run_batch(&setup, &prep.model, &req, &mut moments, &|_| {})?;
-    Ok((t0.elapsed().as_secs_f64(), out.trajectories, engine.transfer_seconds()))
+    let wall = t0.elapsed().as_secs_f64();
+    let executed = match control.open_loop {
+        Some(_) => (n * (prep.terms.steps - 1)) as u64,
+        None => out.outcomes.iter().map(|o| o.stats.control_steps).sum(),
+    };
+    let diverged = out.outcomes.iter().filter(|o| o.diverged).count();
+    Ok(Timed { wall, trajectories: out.trajectories, transfer: engine.transfer_seconds(), executed, diverged })
 }
 
 /// A model that answers every query with one fixed local model: times the controller without
@@ -161,19 +179,19 @@ pub fn run(
     // Open-loop torques: the signal the controller applied to rollout 0 (CPU reference), so
     // the open-loop rollouts visit the same kind of states as the controlled ones.
     let reference = crate::engine::CpuEngine::<f64>::new(&prep.terms);
-    let (_, recorded, _) = timed_run(&mut { reference }, &prep, &config, &prep.control, 1, 1)?;
+    let recorded = timed_run(&mut { reference }, &prep, &config, &prep.control, 1, 1)?.trajectories;
     let torques: Vec<f64> = recorded[0].controls.iter().map(|u| if u.is_finite() { *u } else { 0.0 }).collect();
     let open_loop = ControlSettings { open_loop: Some(torques), ..prep.control.clone() };
     let mut rows = Vec::new();
     for &n in &opts.rollouts {
         progress(&format!("bench: {backend}, {n} rollouts x {steps} steps …"));
-        let (wall, query, integration, controller, transfer) = if opts.controller {
+        let (run, query, integration, controller) = if opts.controller {
             let record = n.min(64);
-            let (wall, trajs, transfer) =
-                timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &prep.control, n, record)?;
+            let run = timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &prep.control, n, record)?;
+            let trajs = &run.trajectories;
             // Engines without an open-loop mode (the GPU) report the full run only.
             let integration = match timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &open_loop, n, 0) {
-                Ok((secs, _, _)) => Some(secs),
+                Ok(t) => Some(t.wall),
                 Err(Error::Engine(EngineError::Unsupported { .. })) => None,
                 Err(e) => return Err(e),
             };
@@ -188,18 +206,20 @@ pub fn run(
                 |lm, y| DynamicsModel::<f64>::local_model(&prep.model, y, lm),
             );
             let per_query = t0.elapsed().as_secs_f64() / states.len().max(1) as f64;
-            let per_law = time_controller(&prep, &config, &trajs);
+            let per_law = time_controller(&prep, &config, trajs);
             // On a device engine the controller (and the analytic model) run in-shader: the
             // CPU-timed estimates would not describe them. Learned models are queried on the host.
-            let device = transfer.is_some();
+            let device = run.transfer.is_some();
             // The shadow PD reference queries the model a second time per step, at the shadow.
             let per_step = if prep.control.has_shadow() { 2.0 } else { 1.0 };
-            let query = (!device || prep.model.is_learned()).then(|| per_step * per_query * (n * steps) as f64);
-            let controller = (!device).then(|| per_law * (n * steps) as f64);
-            (wall, query, integration, controller, transfer)
+            let executed = run.executed as f64;
+            let query = (!device || prep.model.is_learned()).then_some(per_step * per_query * executed);
+            let controller = (!device).then_some(per_law * executed);
+            (run, query, integration, controller)
         } else {
-            let (secs, _, transfer) = timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &open_loop, n, 0)?;
-            (secs, None, Some(secs), None, transfer)
+            let run = timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &open_loop, n, 0)?;
+            let integration = Some(run.wall);
+            (run, None, integration, None)
         };
         rows.push(BenchRow {
             backend: backend.to_string(),
@@ -208,12 +228,13 @@ pub fn run(
             controller: opts.controller,
             rollouts: n,
             steps,
-            wall_seconds: wall,
-            rollout_steps_per_second: (n * steps) as f64 / wall,
+            wall_seconds: run.wall,
+            rollout_steps_per_second: run.executed as f64 / run.wall,
+            diverged_fraction: run.diverged as f64 / n as f64,
             integration_seconds: integration,
             model_query_seconds: query,
             controller_seconds: controller,
-            transfer_seconds: transfer,
+            transfer_seconds: run.transfer,
             peak_memory_mib: peak_memory_mib(),
             model_samples: prep.model.sample_count(),
         });
@@ -226,11 +247,12 @@ impl BenchReport {
     pub fn table(&self) -> String {
         let o = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.3}"));
         let mut s = format!(
-            "{:<10} {:>9} {:>7} {:>16} {:>9} {:>12} {:>11} {:>11} {:>9} {:>9}\n",
+            "{:<10} {:>9} {:>7} {:>16} {:>9} {:>9} {:>12} {:>11} {:>11} {:>9} {:>9}\n",
             "backend",
             "rollouts",
             "steps",
             "rollout-steps/s",
+            "diverged",
             "wall s",
             "integrate s",
             "model s",
@@ -240,11 +262,12 @@ impl BenchReport {
         );
         for r in &self.rows {
             s.push_str(&format!(
-                "{:<10} {:>9} {:>7} {:>16.0} {:>9.3} {:>12} {:>11} {:>11} {:>9} {:>9}\n",
+                "{:<10} {:>9} {:>7} {:>16.0} {:>9.3} {:>9.3} {:>12} {:>11} {:>11} {:>9} {:>9}\n",
                 r.backend,
                 r.rollouts,
                 r.steps,
                 r.rollout_steps_per_second,
+                r.diverged_fraction,
                 r.wall_seconds,
                 o(r.integration_seconds),
                 o(r.model_query_seconds),

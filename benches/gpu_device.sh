@@ -1,0 +1,66 @@
+#!/usr/bin/env bash
+# The GPU checks and throughput figures on a machine with a real GPU, in one call.
+#
+#   bash benches/gpu_device.sh [OUT_DIR]      (default: $OUT, else ./gpu-device-results)
+#
+# 1. builds the release binary and the test binaries;
+# 2. runs the GPU equivalence tests (`tests/engines.rs` instantiates every engine test for
+#    cpu_f64, cpu_f32 and gpu; `tests/gpu_engine.rs`; the shader-kernel unit tests) with
+#    PROMP_REQUIRE_GPU=1, so a missing adapter fails instead of skipping;
+# 3. runs `promp-rollout bench --backend both` on the quad pendulum, analytic and weighted,
+#    from 200 to 1 000 000 rollouts (weighted: to 200 000), and writes each as JSON;
+# 4. records the adapter (`wgpu` info through the bench's own report), `nvidia-smi`, the CPU
+#    and the commit.
+#
+# Smoke test on lavapipe: ANALYTIC=200 WEIGHTED=200 DOUBLE=200 bash benches/gpu_device.sh /tmp/d
+#
+# Each stage writes its log under OUT_DIR and the script goes on after a failure, so one call
+# returns everything there is; the exit status is that of the first failed stage.
+set -u
+OUT_DIR=${1:-${OUT:-gpu-device-results}}
+mkdir -p "$OUT_DIR"
+cd "$(dirname "$0")/.."
+export PROMP_REQUIRE_GPU=1
+export WGPU_BACKEND=${WGPU_BACKEND:-vulkan}
+status=0
+stage() { # name command...
+  local name=$1; shift
+  local t0=$SECONDS
+  echo "== $name: $*" | tee -a "$OUT_DIR/stages.log"
+  if "$@" >"$OUT_DIR/$name.log" 2>&1; then
+    echo "   ok in $((SECONDS - t0)) s" | tee -a "$OUT_DIR/stages.log"
+  else
+    local rc=$?
+    echo "   FAILED (exit $rc) in $((SECONDS - t0)) s; tail:" | tee -a "$OUT_DIR/stages.log"
+    tail -20 "$OUT_DIR/$name.log" | tee -a "$OUT_DIR/stages.log"
+    [ $status -eq 0 ] && status=$rc
+  fi
+}
+
+{
+  git rev-parse HEAD 2>/dev/null || echo "no git"
+  nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv 2>/dev/null || echo "no nvidia-smi"
+  nproc
+  grep -m1 "model name" /proc/cpuinfo
+} >"$OUT_DIR/machine.txt" 2>&1
+
+stage build cargo build --release --all-targets
+stage test-engines cargo test --release --test engines --test gpu_engine
+stage test-kernels cargo test --release --lib engine::gpu
+BIN=target/release/promp-rollout
+# Batch sizes; override to smoke-test the script on a software adapter.
+ANALYTIC=${ANALYTIC:-200,2000,20000,200000,1000000}
+WEIGHTED=${WEIGHTED:-200,2000,20000,200000}
+DOUBLE=${DOUBLE:-400,4000}
+# The weighted model is queried on the CPU on both backends (twice per step with the shadow
+# PD reference), so its largest batch is 200 000: 1 000 000 would take ~10 min per backend.
+stage bench-quad-analytic sh -c "$BIN bench --system quad-pendulum --model analytic --backend both \
+  --rollouts $ANALYTIC --json > '$OUT_DIR/bench-quad-analytic.json'"
+stage bench-quad-weighted sh -c "$BIN bench --system quad-pendulum --model weighted --backend both \
+  --rollouts $WEIGHTED --json > '$OUT_DIR/bench-quad-weighted.json'"
+stage bench-double-weighted sh -c "$BIN bench --system double-pendulum --model weighted --backend both \
+  --rollouts $DOUBLE --json > '$OUT_DIR/bench-double-weighted.json'"
+stage batch-eval-gpu sh -c "/usr/bin/time -v $BIN batch-eval --backend gpu --out '$OUT_DIR/batch-eval-gpu' --json \
+  > '$OUT_DIR/batch-eval-gpu.json'"
+echo "exit $status" | tee -a "$OUT_DIR/stages.log"
+exit $status

@@ -204,3 +204,40 @@ fn dispatch_groups_do_not_change_results() {
     };
     assert_eq!(bits(&whole), bits(&split));
 }
+
+/// The host path steps two halves of every group in parallel (double buffering): the halves
+/// split at a multiple of the 64-rollout workgroups, so metrics, prediction errors, learning
+/// samples and recorded trajectories are those of one whole group, bit for bit.
+#[test]
+fn double_buffered_host_path_is_bit_identical() {
+    if !gpu_available("double_buffered_host_path_is_bit_identical") {
+        return;
+    }
+    let engine = |double: bool| {
+        move |t: &TimeTerms<f64>| {
+            Ok(Box::new(GpuEngine::new(t)?.with_host_model(true).with_double_buffer(double)) as Box<dyn Engine>)
+        }
+    };
+    let mut offline = common::recorded(SystemKind::DoublePendulum, ModelKind::Weighted, 200);
+    offline.control.pd = true;
+    offline.control.clip = true;
+    offline.output.csv_rollouts = 150; // recorded rollouts in both halves
+    let mut online = offline.clone();
+    online.rollouts.n = 260;
+    online.rollouts.online = true;
+    online.rollouts.online_batch = 130; // the second batch learns from the first's samples
+    for c in [offline, online] {
+        let split = batch_eval_with(&c, &engine(true), &Silent).unwrap();
+        let whole = batch_eval_with(&c, &engine(false), &Silent).unwrap();
+        assert_eq!(common::numbers(&split), common::numbers(&whole), "online {}", c.rollouts.online);
+        assert_eq!(split.main.trajectories.len(), 150);
+        let bits = |ev: &Evaluation| -> Vec<Vec<u64>> {
+            ev.main
+                .trajectories
+                .iter()
+                .map(|t| t.states.iter().chain(&t.controls).map(|v| v.to_bits()).collect())
+                .collect()
+        };
+        assert_eq!(bits(&split), bits(&whole), "online {}", c.rollouts.online);
+    }
+}

@@ -113,14 +113,16 @@ pub fn staging(ctx: &GpuContext, label: &str, bytes: u64) -> wgpu::Buffer {
 /// copies them out and unmaps.
 #[cfg(test)]
 pub fn read_staged(ctx: &GpuContext, bufs: &[(&wgpu::Buffer, u64)]) -> Result<Vec<Vec<u8>>, EngineError> {
-    read_staged_timed(ctx, bufs, &AtomicU64::new(0))
+    read_staged_timed(ctx, bufs, None, &AtomicU64::new(0))
 }
 
-/// [`read_staged`], adding the host time spent copying out of the mapped buffers (after the
+/// [`read_staged`] once the submission `index` that filled the buffers completed (all work
+/// when `None`), adding the host time spent copying out of the mapped buffers (after the
 /// GPU finished) to `copy_ns`.
 pub fn read_staged_timed(
     ctx: &GpuContext,
     bufs: &[(&wgpu::Buffer, u64)],
+    index: Option<wgpu::SubmissionIndex>,
     copy_ns: &AtomicU64,
 ) -> Result<Vec<Vec<u8>>, EngineError> {
     let (tx, rx) = mpsc::channel();
@@ -131,7 +133,7 @@ pub fn read_staged_timed(
         });
     }
     drop(tx);
-    ctx.wait()?;
+    ctx.wait(index)?;
     for (_, r) in rx.iter() {
         r.map_err(|e| EngineError::Gpu { reason: format!("map: {e}") })?;
     }

@@ -53,10 +53,11 @@ impl GpuContext {
         self.pipelines.pipeline(&self.device, v)
     }
 
-    /// Waits for all submitted work.
-    pub(super) fn wait(&self) -> Result<(), EngineError> {
+    /// Waits for the submission `index` (all submitted work when `None`). Two groups that run
+    /// in parallel on the host path each wait for their own submissions only.
+    pub(super) fn wait(&self, index: Option<wgpu::SubmissionIndex>) -> Result<(), EngineError> {
         self.device
-            .poll(wgpu::PollType::wait_indefinitely())
+            .poll(wgpu::PollType::Wait { submission_index: index, timeout: None })
             .map_err(|e| EngineError::Gpu { reason: format!("poll: {e}") })?;
         self.take_error()
     }

@@ -31,8 +31,10 @@ pub(super) struct GroupJob<'a> {
 /// What one group of slots produced.
 pub(super) struct GroupOut {
     pub slots: SlotState,
-    /// Per step: Σ (q − μ) (D), then Σ (q − μ)² (D), f64 over workgroups in order.
-    pub sums: Vec<f64>,
+    /// Per workgroup of 64 slots, in order, and per step: Σ (q − μ) (D), then Σ (q − μ)²
+    /// (D), f32 (`steps · 2D` floats per workgroup). Summed by the engine in f64 in slot
+    /// order over all groups, so the moments do not depend on how slots are grouped.
+    pub partials: Vec<f32>,
     /// Trajectories of slots `0..nrec` (`buffers::traj_stride` floats each).
     pub traj: Vec<f32>,
     /// Learning samples per slot (host path, when collecting).
@@ -54,8 +56,8 @@ pub(super) fn run_group(job: &GroupJob) -> Result<GroupOut, EngineError> {
         check_complete(&slots, job.terms.steps)?;
         Stepped { slots, samples: Vec::new(), pred: vec![StatSums::default(); g.count] }
     };
-    let (sums, traj) = g.read_results()?;
-    Ok(GroupOut { slots, sums, traj, samples, pred })
+    let (partials, traj) = g.read_results()?;
+    Ok(GroupOut { slots, partials, traj, samples, pred })
 }
 
 /// The slots after their last step, and what the host booked on the way (see [`GroupOut`]).
@@ -184,10 +186,11 @@ impl<'a> Dispatcher<'a> {
         self.encode(&mut enc, entries);
         enc.copy_buffer_to_buffer(&run.roll, 0, &run.st_roll, 0, roll_bytes);
         enc.copy_buffer_to_buffer(&run.status, 0, &run.st_status, 0, status_bytes);
-        ctx.queue.submit([enc.finish()]);
+        let index = ctx.queue.submit([enc.finish()]);
         let got = buffers::read_staged_timed(
             ctx,
             &[(&run.st_roll, roll_bytes), (&run.st_status, status_bytes)],
+            Some(index),
             self.job.transfer_ns,
         )?;
         Ok(SlotState::new(buffers::as_f32(&got[0]), buffers::as_u32(&got[1]), n, d))
@@ -200,9 +203,8 @@ impl<'a> Dispatcher<'a> {
         self.job.transfer_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
     }
 
-    /// Reads the workgroup partial sums (summed in f64 in group order) and the recorded
-    /// trajectories back.
-    fn read_results(&self) -> Result<(Vec<f64>, Vec<f32>), EngineError> {
+    /// Reads the workgroup partial sums and the recorded trajectories back.
+    fn read_results(&self) -> Result<(Vec<f32>, Vec<f32>), EngineError> {
         let (ctx, run) = (self.job.ctx, self.job.run);
         let (n, d, steps) = self.dims();
         let part_bytes = 4 * self.wgs as u64 * (steps * 2 * d) as u64;
@@ -212,21 +214,13 @@ impl<'a> Dispatcher<'a> {
         if traj_bytes > 0 {
             enc.copy_buffer_to_buffer(&run.traj, 0, &run.st_traj, 0, traj_bytes);
         }
-        ctx.queue.submit([enc.finish()]);
+        let index = ctx.queue.submit([enc.finish()]);
         let mut want = vec![(&run.st_partials, part_bytes)];
         if traj_bytes > 0 {
             want.push((&run.st_traj, traj_bytes));
         }
-        let got = buffers::read_staged_timed(ctx, &want, self.job.transfer_ns)?;
-        let parts = buffers::as_f32(&got[0]);
+        let got = buffers::read_staged_timed(ctx, &want, Some(index), self.job.transfer_ns)?;
         let traj = got.get(1).map(|b| buffers::as_f32(b)).unwrap_or_default();
-        let w = steps * 2 * d;
-        let mut sums = vec![0.0f64; w];
-        for group in parts.chunks_exact(w).take(self.wgs as usize) {
-            for (acc, &p) in sums.iter_mut().zip(group) {
-                *acc += p as f64;
-            }
-        }
-        Ok((sums, traj))
+        Ok((buffers::as_f32(&got[0]), traj))
     }
 }

@@ -9,13 +9,16 @@
 //! - Learned models (and any run that collects samples or measures prediction errors): each
 //!   step reads the states back, queries the CPU model (`DynamicsModel<f32>::local_model`, in
 //!   parallel with rayon, at the point `Controller::aim` gives),
-//!   uploads B⁺ and h per rollout and dispatches that one step.
+//!   uploads B⁺ and h per rollout and dispatches that one step. The slots of a group are
+//!   split in two halves (at a multiple of 64), each with its own buffers, run by two host
+//!   threads: while the CPU answers one half's queries, the device steps the other
+//!   (double buffering; bit-identical to one group, tested).
 //!
 //! **Moments and divergence.** Per step, every rollout writes `q − μ` (zero once diverged) to
 //! device scratch, and a `reduce` kernel sums, per group of 64 consecutive slots, step and
 //! joint, those values and their squares in slot order (f32): sums over the rollouts that
 //! have *not diverged yet*. Each rollout records the step at which it diverged. The host
-//! sums the 64-slot partials in f64 in group order. A rollout that diverges at step `k`
+//! sums the 64-slot partials in f64 in slot order (over all groups and halves). A rollout that diverges at step `k`
 //! contributed to steps `0..k`; docs/math.md §9 excludes it from all steps, so the diverged
 //! rollouts are re-run (bit-identical: counter-based RNG, same kernel, same inputs) in a
 //! second pass whose partial sums are exactly their pre-divergence contributions, and these
@@ -69,8 +72,11 @@ pub struct GpuEngine {
     ctx: Arc<GpuContext>,
     terms: TimeTerms<f32>,
     done: usize,
-    run: Option<RunState>,
+    /// The run's buffers: one set, or on the host path two (one per half of a group).
+    runs: Vec<RunState>,
     force_host_model: bool,
+    /// Split host-path groups in two halves stepped in parallel (off: one group, for tests).
+    double_buffer: bool,
     max_group: usize,
     /// Host time in uploads and in copies out of mapped staging buffers, ns (device-side
     /// copies run inside the submissions and are not separated).
@@ -88,8 +94,9 @@ impl GpuEngine {
             ctx,
             terms: terms.cast(),
             done: 0,
-            run: None,
+            runs: Vec::new(),
             force_host_model: false,
+            double_buffer: true,
             max_group: MAX_GROUP,
             transfer_ns: AtomicU64::new(0),
         }
@@ -108,35 +115,54 @@ impl GpuEngine {
         self.force_host_model = on;
         self
     }
+
+    /// Splits host-path groups in two halves stepped in parallel (the default); off runs each
+    /// group whole, for tests of the split.
+    pub fn with_double_buffer(mut self, on: bool) -> Self {
+        self.double_buffer = on;
+        self
+    }
 }
 
 impl GpuEngine {
-    /// The group and trajectory capacity of a run, with a run state that holds them (the
-    /// current one if big enough and made for the same path).
+    /// The group and trajectory capacity of a run, with run states that hold them (the
+    /// current ones if big enough and made for the same path): one, or two on the host path
+    /// with double buffering (each holds a whole group, so either may run any half).
     fn prepare(&mut self, setup: &RolloutSetup, want: plan::Want, count: usize) -> Result<Capacity, EngineError> {
         let Capacity { cap, rec_cap } = plan::capacity(&self.ctx.limits, &self.terms, want)?;
         let (host_model, shadow) = (want.host_model, want.shadow);
         let group_cap = cap.min(count.next_multiple_of(WG));
-        let needs_new = match &self.run {
-            Some(r) => {
-                r.shape.host_model != host_model
-                    || r.shape.shadow != shadow
-                    || r.shape.cap < group_cap
-                    || r.shape.rec_cap < rec_cap
-            }
-            None => true,
+        let sets = if host_model && self.double_buffer { 2 } else { 1 };
+        let fits = |r: &RunState| {
+            r.shape.host_model == host_model
+                && r.shape.shadow == shadow
+                && r.shape.cap >= group_cap
+                && r.shape.rec_cap >= rec_cap
         };
-        if needs_new {
-            let prev = self.run.as_ref().map(|r| r.shape);
+        if self.runs.len() != sets || !self.runs.iter().all(fits) {
+            let prev = self.runs.first().map(|r| r.shape);
             let shape = Shape {
                 cap: group_cap.max(prev.map_or(0, |p| p.cap)),
                 rec_cap: rec_cap.max(prev.map_or(0, |p| p.rec_cap)),
                 host_model,
                 shadow,
             };
-            self.run = Some(RunState::new(&self.ctx, &self.terms, setup, shape)?);
+            self.runs.clear();
+            for _ in 0..sets {
+                self.runs.push(RunState::new(&self.ctx, &self.terms, setup, shape)?);
+            }
         }
         Ok(Capacity { cap, rec_cap })
+    }
+}
+
+/// Adds the workgroup partials `parts` (`w` floats per workgroup) to `sums`, in f64 and in
+/// workgroup order.
+fn add_partials(sums: &mut [f64], parts: &[f32]) {
+    for group in parts.chunks_exact(sums.len()) {
+        for (acc, &p) in sums.iter_mut().zip(group) {
+            *acc += p as f64;
+        }
     }
 }
 
@@ -214,12 +240,12 @@ impl Engine for GpuEngine {
         let shadow = setup.control.has_shadow();
         let want = plan::Want { host_model, shadow, rec: want_rec, max_group: self.max_group };
         let Capacity { cap, .. } = self.prepare(setup, want, req.count)?;
-        let Some(run) = self.run.as_ref() else {
+        if self.runs.is_empty() {
             return Err(EngineError::Gpu { reason: "no run state".into() });
-        };
-        let rc = run.shape.rec_cap;
+        }
+        let rc = self.runs[0].shape.rec_cap;
         let controller = Controller::new(&self.terms, setup.control, setup.rng, setup.substeps);
-        let run_group = |ids: &[u32], nrec: usize, collect: bool| {
+        let run_group = |run: &RunState, ids: &[u32], nrec: usize, collect: bool| {
             group::run_group(&GroupJob {
                 ctx: &self.ctx,
                 run,
@@ -231,7 +257,8 @@ impl Engine for GpuEngine {
             })
         };
 
-        let mut sums = vec![0.0f64; steps * 2 * d];
+        let w = steps * 2 * d;
+        let mut sums = vec![0.0f64; w];
         let mut out = BatchOutput::new(d);
         let mut diverged_ids = Vec::new();
         let mut start = first;
@@ -240,18 +267,36 @@ impl Engine for GpuEngine {
             let size = if rec_left > 0 && rc > 0 { cap.min(rc.max(WG)) } else { cap }.min(end - start);
             let ids: Vec<u32> = (start as u32..(start + size) as u32).collect();
             let nrec = rec_left.min(size).min(rc);
-            let g = run_group(&ids, nrec, req.collect_samples)?;
-            for (a, b) in sums.iter_mut().zip(&g.sums) {
-                *a += b;
+            // The halves: the first at a multiple of 64 slots, so that the workgroup
+            // partials are those of the whole group.
+            let half = if self.runs.len() == 2 { (size / 2).next_multiple_of(WG) } else { size };
+            let groups = if half < size {
+                let (a, b) = ids.split_at(half);
+                let (ga, gb) = std::thread::scope(|scope| {
+                    let second =
+                        scope.spawn(|| run_group(&self.runs[1], b, nrec.saturating_sub(half), req.collect_samples));
+                    let ga = run_group(&self.runs[0], a, nrec.min(half), req.collect_samples);
+                    (ga, second.join())
+                });
+                let gb = gb.map_err(|_| EngineError::Gpu { reason: "a host-path thread panicked".into() })?;
+                vec![(ga?, a), (gb?, b)]
+            } else {
+                vec![(run_group(&self.runs[0], &ids, nrec, req.collect_samples)?, &ids[..])]
+            };
+            for (g, ids) in groups {
+                add_partials(&mut sums, &g.partials[..ids.len().div_ceil(WG) * w]);
+                let nrec = nrec.saturating_sub((ids[0] as usize) - start).min(ids.len());
+                diverged_ids.extend(book_group(&self.terms, g, ids, nrec, &mut out));
             }
-            diverged_ids.extend(book_group(&self.terms, g, &ids, nrec, &mut out));
             progress(size as u64);
             start += size;
         }
         // Remove the pre-divergence contributions of diverged rollouts (see the module docs).
         for chunk in diverged_ids.chunks(cap) {
-            let g = run_group(chunk, 0, false)?;
-            for (a, b) in sums.iter_mut().zip(&g.sums) {
+            let g = run_group(&self.runs[0], chunk, 0, false)?;
+            let mut total = vec![0.0f64; w];
+            add_partials(&mut total, &g.partials[..chunk.len().div_ceil(WG) * w]);
+            for (a, b) in sums.iter_mut().zip(&total) {
                 *a -= b;
             }
         }

@@ -101,23 +101,56 @@ fn model_slot_stride() -> u32 {
     return N * D + N;
 }
 
-// B⁺ (row-major D × N) and h of an upload starting at `base`.
-fn uploaded_local(base: u32, lm: ptr<function, Local>) {
+// B⁺ (row-major D × N) of an upload starting at `base`.
+fn uploaded_local_bp(base: u32, lm: ptr<function, Local>) {
     for (var j = 0u; j < D; j++) {
         for (var i = 0u; i < N; i++) {
             lm.bp[j * MAX_STATE + i] = model[base + j * N + i];
         }
     }
+}
+
+// B⁺ (row-major D × N) and h of an upload starting at `base`.
+fn uploaded_local(base: u32, lm: ptr<function, Local>) {
+    uploaded_local_bp(base, lm);
     for (var i = 0u; i < N; i++) {
         lm.h[i] = model[base + N * D + i];
     }
 }
 
-// The local model at `q`: computed in-shader (analytic) or uploaded by the host per slot.
-// `lm` must be zero-initialised (only the model's entries are written).
+// The global linear model (MODEL_SRC = 2) at `q`, from the block at the start of `model`
+// (mirrors `GlobalModel::device_block`: B⁺ (D × N), A (N × N), c (N), B (N × D), row-major):
+// B⁺ constant, h = c + A q summed in that order as the f32 `GlobalModel::local_model` does;
+// a non-finite h becomes 0.
+fn global_local(q: array<f32, 16>, lm: ptr<function, Local>) {
+    uploaded_local_bp(0u, lm);
+    let a = N * D;
+    let c = a + N * N;
+    var ok = true;
+    for (var i = 0u; i < N; i++) {
+        var acc = model[c + i];
+        for (var k = 0u; k < N; k++) {
+            acc = acc + model[a + i * N + k] * q[k];
+        }
+        lm.h[i] = acc;
+        ok = ok && is_finite(acc);
+    }
+    if !ok {
+        for (var i = 0u; i < N; i++) {
+            lm.h[i] = 0.0;
+        }
+    }
+}
+
+// The local model at `q`: computed in-shader (analytic, global linear) or uploaded by the
+// host per slot. `lm` must be zero-initialised (only the model's entries are written).
 fn local_at(q: array<f32, 16>, slot: u32, lm: ptr<function, Local>) {
     if MODEL_SRC == 0u {
         analytic_local(q, lm);
+        return;
+    }
+    if MODEL_SRC == 2u {
+        global_local(q, lm);
         return;
     }
     uploaded_local(slot * model_slot_stride(), lm);
@@ -128,6 +161,14 @@ fn local_at(q: array<f32, 16>, slot: u32, lm: ptr<function, Local>) {
 fn shadow_local_at(q: array<f32, 16>, slot: u32, lm: ptr<function, Local>, b: ptr<function, array<f32, 128>>) {
     if MODEL_SRC == 0u {
         analytic_local(q, lm);
+        return;
+    }
+    if MODEL_SRC == 2u {
+        global_local(q, lm);
+        let base = N * D + N * N + N;
+        for (var i = 0u; i < N * D; i++) {
+            b[i] = model[base + i];
+        }
         return;
     }
     let base = slot * model_slot_stride() + N * D + N;
@@ -238,6 +279,13 @@ fn aim(k: u32, y: array<f32, 16>) -> Aim {
         return a;
     }
     a.goal = conditional_mean(k, y);
+    // The global linear model is learned from forward differences: it predicts the step
+    // average from y itself (`Prediction::StepAverage`); the analytic model is queried at
+    // the mid-step point. (Host-path models are queried where the host's `aim` says.)
+    if MODEL_SRC == 2u {
+        a.query = y;
+        return a;
+    }
     for (var i = 0u; i < N; i++) {
         a.query[i] = 0.5 * (y[i] + a.goal[i]);
     }

@@ -9,7 +9,8 @@
 // the chain dynamics overflowed (observed as silently truncated dispatches).
 
 // Pipeline-overridable: degrees of freedom, system (0 linear, 1 chain), model source
-// (0 analytic in-shader, 1 uploaded per slot by the host).
+// (0 analytic in-shader, 1 uploaded per slot by the host, 2 the global linear model from
+// one block the host uploads per batch).
 override D: u32 = 2u;
 override SYS: u32 = 0u;
 override MODEL_SRC: u32 = 0u;
@@ -85,7 +86,8 @@ struct Params {
 @group(0) @binding(5) var<storage, read_write> status: array<u32>;
 // Per group of 64 slots, step and joint: Σ (q − μ), then Σ (q − μ)² (2D floats per step).
 @group(0) @binding(6) var<storage, read_write> partials: array<f32>;
-// Scratch: learned local models per slot (MODEL_SRC = 1) from offset 0; per-step
+// Scratch: learned local models per slot (MODEL_SRC = 1) or the global model's block
+// (MODEL_SRC = 2) from offset 0; per-step
 // deviations from `params.dev_off`, at ((k − k0) · cap + slot) · D + i.
 @group(0) @binding(7) var<storage, read_write> model: array<f32>;
 // Trajectories of slots < nrec: states T × N, then controls (T − 1) × D.

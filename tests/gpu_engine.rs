@@ -241,3 +241,89 @@ fn double_buffered_host_path_is_bit_identical() {
         assert_eq!(bits(&split), bits(&whole), "online {}", c.rollouts.online);
     }
 }
+
+/// The global linear model is evaluated in-shader (`h = c + A q` from one uploaded block) and
+/// its transitions are booked from recorded trajectories: the same numbers, bit for bit, as
+/// the per-step host path that queries the f32 model on the CPU, offline and online (the
+/// learning samples included), with the default controller (discrete law, shadow PD whose
+/// learned step uses the model's `B`, shadow clipping).
+#[test]
+fn global_model_on_the_device_matches_the_host_path() {
+    if !gpu_available("global_model_on_the_device_matches_the_host_path") {
+        return;
+    }
+    let engine = |host: bool| {
+        move |t: &TimeTerms<f64>| Ok(Box::new(GpuEngine::new(t)?.with_host_model(host)) as Box<dyn Engine>)
+    };
+    let mut offline = Config::embedded();
+    offline.model.kind = ModelKind::Linear;
+    offline.rollouts.n = 150;
+    offline.time.duration = 2.99;
+    offline.output.csv_rollouts = 40;
+    let mut online = offline.clone();
+    online.rollouts.online = true;
+    online.rollouts.online_batch = 75;
+    for c in [offline, online] {
+        let device = batch_eval_with(&c, &engine(false), &Silent).unwrap();
+        let host = batch_eval_with(&c, &engine(true), &Silent).unwrap();
+        let m = &device.main.metrics;
+        assert!(m.pred_err_ydot.unwrap() > 0.0 && m.pd_share.unwrap() > 0.0, "{m:?}");
+        // (The analytic baseline and reference differ: the host path queries the f32 analytic
+        // model on the CPU, not in-shader.)
+        let main = |ev: &Evaluation| {
+            let mut v = common::numbers(ev);
+            for key in [
+                "baseline",
+                "reference",
+                "reproduces",
+                "reproduces_reason",
+                "reproduces_thesis",
+                "reproduces_thesis_reason",
+            ] {
+                v.as_object_mut().unwrap().remove(key);
+            }
+            (v, serde_json::to_value(&ev.main.curve).unwrap())
+        };
+        assert_eq!(main(&device), main(&host), "online {}", c.rollouts.online);
+        let bits = |ev: &Evaluation| -> Vec<Vec<u64>> {
+            ev.main
+                .trajectories
+                .iter()
+                .map(|t| t.states.iter().chain(&t.controls).map(|v| v.to_bits()).collect())
+                .collect()
+        };
+        assert_eq!(device.main.trajectories.len(), 40);
+        assert_eq!(bits(&device), bits(&host), "online {}", c.rollouts.online);
+    }
+}
+
+/// Which path each model takes: the analytic and the global linear model in-shader (the
+/// global one also when prediction errors are measured and samples collected), the weighted
+/// model on the host.
+#[test]
+fn models_take_their_paths() {
+    if !gpu_available("models_take_their_paths") {
+        return;
+    }
+    use promp_rollout::engine::BatchRequest;
+    use promp_rollout::eval::Prepared;
+    use promp_rollout::metrics::Moments;
+    for (kind, path) in [
+        (ModelKind::Analytic, "analytic in-shader"),
+        (ModelKind::Linear, "global linear in-shader"),
+        (ModelKind::Weighted, "host"),
+    ] {
+        let mut c = Config::embedded();
+        c.model.kind = kind;
+        let prep = Prepared::new(&c).unwrap();
+        let learned = kind != ModelKind::Analytic;
+        let setup = prep.setup(&c, &prep.control, learned);
+        let mut engine = GpuEngine::new(&prep.terms).unwrap();
+        let req = BatchRequest { first: 0, count: 70, record_below: 3, collect_samples: learned };
+        let mut moments = Moments::new(prep.terms.steps, prep.system.dof());
+        let out = engine.run_batch(&setup, &prep.model, &req, &mut moments, &|_| {}).unwrap();
+        assert_eq!(engine.model_path(), Some(path), "{kind:?}");
+        assert_eq!(out.trajectories.len(), 3);
+        assert_eq!(out.samples.is_empty(), !learned, "{kind:?}");
+    }
+}

@@ -9,7 +9,7 @@ use nalgebra::DMatrix;
 
 use super::regression::{
     NormalEquations, RegressionConfig, check_dof, check_samples, convert_local_model, fill_input_and_drift, input_dim,
-    regression_input, robust_pinv, state_is_finite, state_to_f64,
+    regression_input, robust_pinv, state_is_finite,
 };
 use super::{DynamicsModel, LocalModel, ModelError, Samples};
 use crate::scalar::Real;
@@ -90,9 +90,31 @@ impl GlobalModel {
     }
 }
 
+impl GlobalModel {
+    /// The model as the GPU evaluates it in-shader (`global_local` in
+    /// `shaders/control.wgsl`), f32, row-major: `B⁺` (`D × 2D`), `A` (`2D × 2D`), `c` (`2D`),
+    /// `B` (`2D × D`). `B` and `B⁺` are those of the f32 [`DynamicsModel::local_model`]
+    /// (zero when they do not fit f32).
+    pub fn device_block(&self) -> Vec<f32> {
+        let (n, d) = (2 * self.dof, self.dof);
+        let mut constant = LocalModel::<f32>::new(d);
+        convert_local_model(&self.constant, &mut constant);
+        let mut out = Vec::with_capacity(2 * n * d + n * n + n);
+        out.extend_from_slice(&constant.b_pinv[..n * d]);
+        out.extend((0..n).flat_map(|i| (0..n).map(move |k| (i, k))).map(|(i, k)| self.theta[(i, k)] as f32));
+        out.extend((0..n).map(|i| self.theta[(i, n + d)] as f32));
+        out.extend_from_slice(&constant.b[..n * d]);
+        out
+    }
+}
+
 impl<T: Real> DynamicsModel<T> for GlobalModel {
     /// `B`, `B⁺` constant, `h = A y + c`. A non-finite `y` (or one of the wrong length) gives
     /// the all-zero local model.
+    ///
+    /// `h = c + Σ_k A_ik y_k` is summed in `T`, from `A` and `c` rounded once to `T`: in f64
+    /// this is the regression's own `h`; in f32 it is what the shader computes on the GPU
+    /// (the f32 instantiation mirrors it operation by operation).
     fn local_model(&self, y: &[T], out: &mut LocalModel<T>) {
         let n = 2 * self.dof;
         debug_assert_eq!(y.len(), n, "state dimension");
@@ -100,10 +122,20 @@ impl<T: Real> DynamicsModel<T> for GlobalModel {
             *out = LocalModel::new(self.dof);
             return;
         }
-        let y64 = state_to_f64(y);
-        let mut lm = self.constant.clone();
-        fill_input_and_drift(&self.theta, &y64[..n], &mut lm);
-        convert_local_model(&lm, out);
+        convert_local_model(&self.constant, out);
+        let d = self.dof;
+        let mut finite = true;
+        for i in 0..n {
+            let mut acc = T::of(self.theta[(i, n + d)]);
+            for (k, &yk) in y.iter().enumerate() {
+                acc += T::of(self.theta[(i, k)]) * yk;
+            }
+            out.h[i] = acc;
+            finite &= acc.to_f64().is_finite();
+        }
+        if !finite {
+            out.h[..n].fill(T::zero());
+        }
     }
 
     /// Learned from forward differences: the step-averaged derivative from the queried state.

@@ -140,7 +140,8 @@ impl<'a> Dispatcher<'a> {
         let (n, d, _) = self.dims();
         let cap = self.job.run.shape.cap;
         let shape = &self.job.run.shape;
-        let dev_off = if shape.host_model { cap * buffers::model_stride(n, d, shape.shadow) } else { 0 };
+        let dev_off =
+            if shape.host_model { cap * buffers::model_stride(n, d, shape.shadow) } else { shape.global_block };
         std::iter::once(&(0, 0))
             .chain(&self.ranges)
             .map(|&(k0, k1)| Params {

@@ -31,6 +31,53 @@ struct Queried {
     at: [f32; MAX_STATE],
 }
 
+/// The transitions of a group whose model the device evaluated (the global linear model),
+/// booked from its recorded trajectories (`traj`, every slot recorded, in the layout of
+/// [`buffers::traj_stride`]) exactly as [`HostModel::record`] books them step by step:
+/// transition `k` of a slot counts when `y_0..y_k` passed the divergence test, with the
+/// local model at the point [`Controller::aim`] gives. Returns the samples and prediction
+/// errors per slot.
+pub(super) fn observe_recorded(
+    inputs: &HostInputs,
+    slots: &SlotState,
+    traj: &[f32],
+    steps: usize,
+) -> (Vec<Samples>, Vec<StatSums>) {
+    let HostInputs { setup, model, controller, collect } = *inputs;
+    let d = controller.dof();
+    let n = 2 * d;
+    let ts = buffers::traj_stride(steps, n, d);
+    let prediction = DynamicsModel::<f32>::prediction(model);
+    (0..slots.len())
+        .into_par_iter()
+        .map(|s| {
+            let tr = &traj[s * ts..(s + 1) * ts];
+            let (states, controls) = tr.split_at(steps * n);
+            let mut samples = Samples::new(d);
+            let mut pred = StatSums::default();
+            let mut local = LocalModel::<f32>::new(d);
+            let booked = (slots.divergence(s) as usize).min(steps - 1);
+            for k in 0..booked {
+                let y = &states[k * n..(k + 1) * n];
+                let at = controller.aim(k, y, prediction).query;
+                DynamicsModel::<f32>::local_model(model, &at[..n], &mut local);
+                let t = Transition {
+                    y,
+                    query: &at[..n],
+                    u: &controls[k * d..(k + 1) * d],
+                    y_next: &states[(k + 1) * n..(k + 2) * n],
+                };
+                let mut st = StatSums::default();
+                let mut sample = Samples::with_capacity(d, usize::from(collect));
+                transition::observe(setup, &local, &t, &mut st, collect.then_some(&mut sample));
+                pred.add(&st);
+                samples.append(&sample);
+            }
+            (samples, pred)
+        })
+        .unzip()
+}
+
 /// The host-model work of one group of slots, step by step.
 pub(super) struct HostModel<'a> {
     inputs: HostInputs<'a>,

@@ -6,8 +6,13 @@
 //! - Analytic model: the model is evaluated in-shader and all steps of a group of rollouts are
 //!   encoded in one submission (a `steps` and a `reduce` dispatch per step, see
 //!   `buffers::STEPS_PER_DISPATCH`), with no host round trip per step.
-//! - Learned models (and any run that collects samples or measures prediction errors): each
-//!   step reads the states back, queries the CPU model (`DynamicsModel<f32>::local_model`, in
+//! - Global linear model: evaluated in-shader too (`B⁺`, `B` constant, `h = c + A q`, from
+//!   one block uploaded per batch, [`crate::model::GlobalModel::device_block`]). When its
+//!   prediction errors are measured or samples collected, every slot records its trajectory
+//!   and the host books the transitions from them after the group (`host::observe_recorded`),
+//!   exactly as the per-step path would.
+//! - Weighted model (and any other run that collects samples or measures prediction errors):
+//!   each step reads the states back, queries the CPU model (`DynamicsModel<f32>::local_model`, in
 //!   parallel with rayon, at the point `Controller::aim` gives),
 //!   uploads B⁺ and h per rollout and dispatches that one step. The slots of a group are
 //!   split in two halves (at a multiple of 64), each with its own buffers, run by two host
@@ -50,6 +55,7 @@ mod pipelines;
 mod plan;
 mod run;
 
+use super::transition;
 use super::{BatchOutput, BatchRequest, Engine, EngineError, RolloutOutcome, RolloutSetup, Trajectory};
 use crate::control::{Controller, TimeTerms};
 use crate::metrics::{ChunkAccum, Moments};
@@ -116,6 +122,16 @@ impl GpuEngine {
         self
     }
 
+    /// Where the last batch's model was evaluated: `"analytic in-shader"`, `"global linear
+    /// in-shader"` or `"host"` (the per-step host path); `None` before the first batch.
+    pub fn model_path(&self) -> Option<&'static str> {
+        self.runs.first().map(|r| match r.shape.model_source() {
+            0 => "analytic in-shader",
+            2 => "global linear in-shader",
+            _ => "host",
+        })
+    }
+
     /// Splits host-path groups in two halves stepped in parallel (the default); off runs each
     /// group whole, for tests of the split.
     pub fn with_double_buffer(mut self, on: bool) -> Self {
@@ -136,6 +152,7 @@ impl GpuEngine {
         let fits = |r: &RunState| {
             r.shape.host_model == host_model
                 && r.shape.shadow == shadow
+                && r.shape.global_block == want.global_block
                 && r.shape.cap >= group_cap
                 && r.shape.rec_cap >= rec_cap
         };
@@ -146,6 +163,7 @@ impl GpuEngine {
                 rec_cap: rec_cap.max(prev.map_or(0, |p| p.rec_cap)),
                 host_model,
                 shadow,
+                global_block: want.global_block,
             };
             self.runs.clear();
             for _ in 0..sets {
@@ -235,13 +253,44 @@ impl Engine for GpuEngine {
             return Err(EngineError::TooLarge { reason: format!("rollout index {end} exceeds u32") });
         }
         let (d, steps) = (self.terms.n / 2, self.terms.steps);
-        let host_model = self.force_host_model || model.is_learned() || req.collect_samples || setup.measure_prediction;
         let want_rec = req.record_below.saturating_sub(first).min(req.count);
         let shadow = setup.control.has_shadow();
-        let want = plan::Want { host_model, shadow, rec: want_rec, max_group: self.max_group };
+        let observe = transition::wants_observation(setup, req.collect_samples);
+        let mut want =
+            plan::Want { host_model: false, shadow, global_block: 0, rec: want_rec, max_group: self.max_group };
+        // The global linear model runs on the device; its transitions (prediction errors,
+        // learning samples) are then booked from recorded trajectories, so every slot records,
+        // and groups shrink to what the trajectory buffer holds (the host path otherwise).
+        let block = match model {
+            Model::Global(m) if !self.force_host_model => Some(m.device_block()),
+            _ => None,
+        };
+        let mut record_all = false;
+        match &block {
+            Some(b) => {
+                want.global_block = b.len();
+                if observe {
+                    let all = plan::Want { rec: req.count, ..want };
+                    let rec_cap = plan::capacity(&self.ctx.limits, &self.terms, all)?.rec_cap;
+                    if rec_cap >= req.count.min(WG) {
+                        (want, record_all) = (all, true);
+                    } else {
+                        want = plan::Want { host_model: true, global_block: 0, ..want };
+                    }
+                }
+            }
+            None => {
+                want.host_model = self.force_host_model || model.is_learned() || observe;
+            }
+        }
         let Capacity { cap, .. } = self.prepare(setup, want, req.count)?;
         if self.runs.is_empty() {
             return Err(EngineError::Gpu { reason: "no run state".into() });
+        }
+        if let (Some(b), true) = (&block, want.global_block > 0) {
+            for run in &self.runs {
+                self.ctx.queue.write_buffer(&run.model, 0, bytemuck::cast_slice(b));
+            }
         }
         let rc = self.runs[0].shape.rec_cap;
         let controller = Controller::new(&self.terms, setup.control, setup.rng, setup.substeps);
@@ -264,9 +313,18 @@ impl Engine for GpuEngine {
         let mut start = first;
         while start < end {
             let rec_left = req.record_below.saturating_sub(start);
-            let size = if rec_left > 0 && rc > 0 { cap.min(rc.max(WG)) } else { cap }.min(end - start);
+            let left = end - start;
+            let size = if record_all {
+                cap.min(if rc >= left { left } else { rc - rc % WG })
+            } else if rec_left > 0 && rc > 0 {
+                cap.min(rc.max(WG))
+            } else {
+                cap
+            }
+            .min(left);
             let ids: Vec<u32> = (start as u32..(start + size) as u32).collect();
             let nrec = rec_left.min(size).min(rc);
+            let run_nrec = if record_all { size } else { nrec };
             // The halves: the first at a multiple of 64 slots, so that the workgroup
             // partials are those of the whole group.
             let half = if self.runs.len() == 2 { (size / 2).next_multiple_of(WG) } else { size };
@@ -274,16 +332,20 @@ impl Engine for GpuEngine {
                 let (a, b) = ids.split_at(half);
                 let (ga, gb) = std::thread::scope(|scope| {
                     let second =
-                        scope.spawn(|| run_group(&self.runs[1], b, nrec.saturating_sub(half), req.collect_samples));
-                    let ga = run_group(&self.runs[0], a, nrec.min(half), req.collect_samples);
+                        scope.spawn(|| run_group(&self.runs[1], b, run_nrec.saturating_sub(half), req.collect_samples));
+                    let ga = run_group(&self.runs[0], a, run_nrec.min(half), req.collect_samples);
                     (ga, second.join())
                 });
                 let gb = gb.map_err(|_| EngineError::Gpu { reason: "a host-path thread panicked".into() })?;
                 vec![(ga?, a), (gb?, b)]
             } else {
-                vec![(run_group(&self.runs[0], &ids, nrec, req.collect_samples)?, &ids[..])]
+                vec![(run_group(&self.runs[0], &ids, run_nrec, req.collect_samples)?, &ids[..])]
             };
-            for (g, ids) in groups {
+            for (mut g, ids) in groups {
+                if record_all {
+                    let inputs = HostInputs { setup, model, controller: &controller, collect: req.collect_samples };
+                    (g.samples, g.pred) = host::observe_recorded(&inputs, &g.slots, &g.traj, steps);
+                }
                 add_partials(&mut sums, &g.partials[..ids.len().div_ceil(WG) * w]);
                 let nrec = nrec.saturating_sub((ids[0] as usize) - start).min(ids.len());
                 diverged_ids.extend(book_group(&self.terms, g, ids, nrec, &mut out));

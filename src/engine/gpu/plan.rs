@@ -14,6 +14,8 @@ pub(super) struct Want {
     pub host_model: bool,
     /// The shadow PD reference (a second uploaded local model per slot on the host path).
     pub shadow: bool,
+    /// Floats of the global linear model's block the device evaluates (0: none).
+    pub global_block: usize,
     /// Recorded trajectories.
     pub rec: usize,
     /// Most slots per group the engine allows.
@@ -50,8 +52,12 @@ pub(super) fn capacity(lim: &wgpu::Limits, t: &TimeTerms<f32>, want: Want) -> Re
             terms_bytes.max(per_wg)
         )));
     }
+    let block = 4 * want.global_block as u64;
+    if block >= bind {
+        return Err(too(format!("the global model's {block} bytes do not fit the adapter's {bind}-byte bindings")));
+    }
     let mut cap = (bind / (4 * buffers::roll_stride(n, d) as u64)) as usize;
-    cap = cap.min((bind / (4 * buffers::scratch_stride(n, d, want.host_model, want.shadow) as u64)) as usize);
+    cap = cap.min(((bind - block) / (4 * buffers::scratch_stride(n, d, want.host_model, want.shadow) as u64)) as usize);
     cap = cap.min((bind / per_wg) as usize * WG);
     cap = cap.min(lim.max_compute_workgroups_per_dimension as usize * WG).min(want.max_group);
     cap -= cap % WG;

@@ -21,6 +21,23 @@ pub(super) struct Shape {
     pub host_model: bool,
     /// The shadow PD reference.
     pub shadow: bool,
+    /// Floats of the global linear model's block at the start of `model` (0: none; the
+    /// shader then evaluates that model, `MODEL_SRC = 2`).
+    pub global_block: usize,
+}
+
+impl Shape {
+    /// The shader's `MODEL_SRC`: 0 analytic in-shader, 1 uploaded per slot by the host, 2 the
+    /// global linear model's block.
+    pub fn model_source(&self) -> u32 {
+        if self.host_model {
+            1
+        } else if self.global_block > 0 {
+            2
+        } else {
+            0
+        }
+    }
 }
 
 /// Buffers, pipelines and bind group of one run.
@@ -54,7 +71,7 @@ impl RunState {
             entry,
             dof: d as u32,
             system: SystemCode::of(setup.system),
-            model_source: shape.host_model as u32,
+            model_source: shape.model_source(),
         };
         let init = ctx.pipeline(variant("init"))?;
         let steps_pipe = ctx.pipeline(variant("steps"))?;
@@ -90,7 +107,8 @@ impl RunState {
         });
         let roll_bytes = 4 * cap * buffers::roll_stride(n, d) as u64;
         let part_bytes = 4 * (cap / WG as u64) * (steps * 2 * d) as u64;
-        let model_bytes = 4 * cap * buffers::scratch_stride(n, d, shape.host_model, shape.shadow) as u64;
+        let model_bytes = 4
+            * (cap * buffers::scratch_stride(n, d, shape.host_model, shape.shadow) as u64 + shape.global_block as u64);
         let traj_bytes = 4 * shape.rec_cap as u64 * buffers::traj_stride(steps, n, d) as u64;
         let ids = buffers::storage(ctx, "ids", 4 * cap, none);
         let roll = buffers::storage(ctx, "roll", roll_bytes, none);

@@ -57,6 +57,14 @@ pub struct BenchRow {
     /// Law, motor noise (with its random numbers), PD and clipping, s: measured per step on
     /// recorded states and scaled to the run, like the model query.
     pub controller_seconds: Option<f64>,
+    /// Mean time of one model query, µs: the timing loop's wall time over its query count.
+    /// The loop runs on all worker threads, so with `T` threads this is about a `T`-th of
+    /// one query's latency (`--threads 1` gives the latency). `None` where
+    /// `model_query_seconds` is.
+    pub model_query_us: Option<f64>,
+    /// Mean time of one controller call ([`Controller::step`] without the model query), µs,
+    /// measured like `model_query_us`. `None` where `controller_seconds` is.
+    pub controller_us: Option<f64>,
     /// Host↔device transfers of the full run, s (GPU engines only): host time in uploads and
     /// in copies out of mapped staging buffers; device-side copies run inside the GPU's time.
     pub transfer_seconds: Option<f64>,
@@ -185,7 +193,7 @@ pub fn run(
     let mut rows = Vec::new();
     for &n in &opts.rollouts {
         progress(&format!("bench: {backend}, {n} rollouts x {steps} steps …"));
-        let (run, query, integration, controller) = if opts.controller {
+        let (run, query, integration, controller, query_us, controller_us) = if opts.controller {
             let record = n.min(64);
             let run = timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &prep.control, n, record)?;
             let trajs = &run.trajectories;
@@ -213,13 +221,21 @@ pub fn run(
             // The shadow PD reference queries the model a second time per step, at the shadow.
             let per_step = if prep.control.has_shadow() { 2.0 } else { 1.0 };
             let executed = run.executed as f64;
-            let query = (!device || prep.model.is_learned()).then_some(per_step * per_query * executed);
+            let queried = !device || prep.model.is_learned();
+            let query = queried.then_some(per_step * per_query * executed);
             let controller = (!device).then_some(per_law * executed);
-            (run, query, integration, controller)
+            (
+                run,
+                query,
+                integration,
+                controller,
+                queried.then_some(per_query * 1e6),
+                (!device).then_some(per_law * 1e6),
+            )
         } else {
             let run = timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &open_loop, n, 0)?;
             let integration = Some(run.wall);
-            (run, None, integration, None)
+            (run, None, integration, None, None, None)
         };
         rows.push(BenchRow {
             backend: backend.to_string(),
@@ -234,6 +250,8 @@ pub fn run(
             integration_seconds: integration,
             model_query_seconds: query,
             controller_seconds: controller,
+            model_query_us: query_us,
+            controller_us,
             transfer_seconds: run.transfer,
             peak_memory_mib: peak_memory_mib(),
             model_samples: prep.model.sample_count(),
@@ -246,8 +264,9 @@ impl BenchReport {
     /// A readable table.
     pub fn table(&self) -> String {
         let o = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.3}"));
+        let us = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.2}"));
         let mut s = format!(
-            "{:<10} {:>9} {:>7} {:>16} {:>9} {:>9} {:>12} {:>11} {:>11} {:>9} {:>9}\n",
+            "{:<10} {:>9} {:>7} {:>16} {:>9} {:>9} {:>12} {:>11} {:>11} {:>9} {:>11} {:>9} {:>9}\n",
             "backend",
             "rollouts",
             "steps",
@@ -257,12 +276,14 @@ impl BenchReport {
             "integrate s",
             "model s",
             "control s",
+            "query µs",
+            "control µs",
             "xfer s",
             "peak MiB"
         );
         for r in &self.rows {
             s.push_str(&format!(
-                "{:<10} {:>9} {:>7} {:>16.0} {:>9.3} {:>9.3} {:>12} {:>11} {:>11} {:>9} {:>9}\n",
+                "{:<10} {:>9} {:>7} {:>16.0} {:>9.3} {:>9.3} {:>12} {:>11} {:>11} {:>9} {:>11} {:>9} {:>9}\n",
                 r.backend,
                 r.rollouts,
                 r.steps,
@@ -272,6 +293,8 @@ impl BenchReport {
                 o(r.integration_seconds),
                 o(r.model_query_seconds),
                 o(r.controller_seconds),
+                us(r.model_query_us),
+                us(r.controller_us),
                 o(r.transfer_seconds),
                 r.peak_memory_mib.map_or("-".into(), |m| format!("{m:.0}")),
             ));

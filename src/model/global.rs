@@ -69,7 +69,7 @@ impl GlobalModel {
 
     fn refresh_constant(&mut self) {
         let zero = [0.0; MAX_STATE];
-        fill_input_and_drift(&self.theta, &zero[..2 * self.dof], &mut self.constant);
+        fill_input_and_drift(self.theta.as_slice(), &zero[..2 * self.dof], &mut self.constant);
         let (n, d) = (self.constant.n, self.constant.d);
         robust_pinv(&self.constant.b, n, d, self.cfg.pinv_rcond, &mut self.constant.b_pinv);
     }
@@ -102,7 +102,7 @@ impl<T: Real> DynamicsModel<T> for GlobalModel {
         }
         let y64 = state_to_f64(y);
         let mut lm = self.constant.clone();
-        fill_input_and_drift(&self.theta, &y64[..n], &mut lm);
+        fill_input_and_drift(self.theta.as_slice(), &y64[..n], &mut lm);
         convert_local_model(&lm, out);
     }
 

@@ -12,38 +12,118 @@
 //! distance" would be a zero bandwidth) all get weight 1. If no stored sample is farther than
 //! the `K`-th (all equidistant) every sample gets weight 1.
 //!
-//! kiddo's mutable tree has fixed-size buckets (32) split on an axis chosen by depth and
-//! cannot split a bucket whose points all share the value on that axis: repeated states
-//! (e.g. every rollout starting at the same `y_0`) or an exactly constant coordinate would
-//! make insertion fail. Hence
-//! * samples with bit-identical `y` form one *group*, and the tree stores one point per group;
-//! * the tree holds `R y` with a fixed rotation `R` (an isometry, so distances are unchanged)
-//!   so that no coordinate axis of the tree is aligned with a state coordinate;
-//! * a group the tree still refuses goes to an overflow list searched by brute force, so every
-//!   sample stays reachable whatever the data.
+//! # Search
 //!
-//! The tree itself lives in the private submodule `tree`.
+//! The states live in static kd-trees (private submodule `tree`, tight bounding boxes, no
+//! bucket limits: repeated states and constant coordinates need no special care) that give
+//! exactly the `m` smallest `(distance², index)` pairs, `m = K + 2` unless ties ask for
+//! more (see [`WeightedModel::neighbour_weights`]). They are sorted by `(distance, index)`
+//! and the regression's sums run in that order, so the answer is a function of the stored
+//! samples alone: not of how they are distributed over trees, nor of the search's
+//! shortcuts (below), nor of the thread.
+//!
+//! # Online learning
+//!
+//! [`WeightedModel::absorb`] keeps two trees: *main* over the samples of the last full
+//! build and *recent* over the ones added since, rebuilt at every absorb. When the recent
+//! samples exceed `max(256, main / 8)` the main tree is rebuilt over all samples and recent
+//! starts empty. Cost: a tree over `b` points builds in `O(b log b)`; the main rebuild over
+//! `n` samples comes after at least `n / 8` new ones, so it costs `O(8 log n)` amortised
+//! per absorbed sample, and the recent rebuild `O(b log b)` per absorb with
+//! `b ≤ max(256, n / 8)`. A query searches both trees into one candidate set (the main
+//! tree first, so the recent one is pruned by an already tight bound).
+//!
+//! # Per query: no allocation, little branching
+//!
+//! The candidates live in a per-thread scratch (`thread_local`, reused by every rayon
+//! worker across queries); the normal equations, their Cholesky solve and the SVD of `B`
+//! are fixed-size and on the stack (`regression::FixedNormalEquations`,
+//! [`super::regression::robust_pinv`]). The state dimension is a const parameter of both, so
+//! the model holds one variant per supported `D`. The scratch also remembers the last two
+//! queries of its thread: a rollout queries at `y_k`, at its shadow, then at `y_{k+1}`, so
+//! their neighbourhood radii bound the next search by the triangle inequality, which then
+//! visits little beyond the answer. A bound that turns out too tight (fewer than `m`
+//! samples within it) only makes the search run again without one.
 
-use std::collections::HashMap;
-use std::collections::hash_map::DefaultHasher;
-use std::hash::{Hash, Hasher};
-use std::num::NonZeroUsize;
+use std::cell::RefCell;
 
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, SMatrix};
 
 use super::regression::{
-    NormalEquations, RegressionConfig, check_dof, check_samples, convert_local_model, fill_local_model, input_dim,
+    FixedNormalEquations, RegressionConfig, check_dof, check_samples, convert_local_model, fill_local_model, input_dim,
     regression_input, state_is_finite, state_to_f64,
 };
-use super::{DynamicsModel, LocalModel, ModelError, SampleRef, Samples};
+use super::{DynamicsModel, LocalModel, ModelError, Samples};
 use crate::scalar::Real;
 use crate::system::{MAX_LINKS, MAX_STATE};
-use tree::{StateTree, tree_rotation};
+use tree::{Best, KdTree, to_array};
 
 mod tree;
 
-/// No next sample in a group's list.
-const END: usize = usize::MAX;
+/// Fewest recent samples that trigger a rebuild of the main tree.
+const REBUILD_MIN: usize = 256;
+
+thread_local! {
+    /// This thread's query scratch, kept between queries so that its storage is allocated
+    /// once per thread.
+    static SCRATCH: RefCell<(Scratch, LocalModel<f64>)> = RefCell::new((Scratch::default(), LocalModel::new(1)));
+}
+
+/// Per-thread state of the queries: the search's candidates and the last two queries,
+/// whose neighbourhood radii bound the next search (see the module doc). The bound only
+/// saves work: answers never depend on this state.
+#[derive(Debug, Default)]
+struct Scratch {
+    best: Best,
+    recent: [Recent; 2],
+    next: usize,
+}
+
+/// A past query: the model (address and size), `m`, the state and the distance of its
+/// `m`-th nearest sample.
+#[derive(Clone, Copy, Debug, Default)]
+struct Recent {
+    /// The model's address: a key for guesses only (an address reused after a drop gives
+    /// a useless but harmless bound).
+    model: usize,
+    samples: usize,
+    m: usize,
+    y: [f64; MAX_STATE],
+    radius: f64,
+}
+
+impl Scratch {
+    /// A bound on the squared distance of the `m`-th nearest sample to `y` by the triangle
+    /// inequality from a recent query of the same model within half its radius (`+∞`
+    /// without one: a looser bound would cost more than the search's own first bound). The
+    /// 1e-9 margin covers rounding; should it not, the search is repeated (see above).
+    fn bound(&self, model: &WeightedModel, m: usize, y: &[f64]) -> f64 {
+        let key = model as *const WeightedModel as usize;
+        self.recent
+            .iter()
+            .filter(|r| r.model == key && r.samples == model.sample_count() && r.m == m)
+            .map(|r| (r.radius, distance(&r.y[..y.len()], y)))
+            .filter(|&(radius, gap)| gap <= 0.5 * radius)
+            .map(|(radius, gap)| {
+                let reach = (radius + gap) * (1.0 + 1e-9);
+                reach * reach
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    fn remember(&mut self, model: &WeightedModel, m: usize, y: &[f64], radius: f64) {
+        let mut r = Recent {
+            model: model as *const WeightedModel as usize,
+            samples: model.sample_count(),
+            m,
+            radius,
+            ..Recent::default()
+        };
+        r.y[..y.len()].copy_from_slice(y);
+        self.recent[self.next] = r;
+        self.next = (self.next + 1) % self.recent.len();
+    }
+}
 
 /// The kd-tree weighted learned model.
 #[derive(Debug)]
@@ -54,22 +134,73 @@ pub struct WeightedModel {
     xs: Vec<f64>,
     /// Targets `ẏ`, `2D` per sample.
     ydots: Vec<f64>,
-    /// Next sample of the same group, or `END`.
-    next_in_group: Vec<usize>,
-    /// Most recently added sample of each group.
-    group_head: Vec<usize>,
-    /// Hash of a state's bits → a group with that hash (bit equality is re-checked, so a
-    /// collision only costs a duplicate group).
-    group_of_state: HashMap<u64, usize>,
-    /// Orthogonal `R` (row-major `2D × 2D`); the tree holds `R y`.
-    rotation: [f64; MAX_STATE * MAX_STATE],
-    tree: StateTree,
-    /// Groups the tree could not take; searched exhaustively.
-    overflow: Vec<usize>,
+    index: Index,
 }
 
-/// One candidate neighbour: Euclidean distance in `y` and sample index.
-type Neighbour = (f64, usize);
+/// The trees of one state dimension `N`.
+#[derive(Debug, Default)]
+struct Trees<const N: usize> {
+    /// Samples `0..main.len()`.
+    main: KdTree<N>,
+    /// Samples `main.len()..`: added since the last build of `main`.
+    recent: KdTree<N>,
+}
+
+/// The trees, one variant per supported `D` (`N = 2D` is a const parameter of the tree).
+#[derive(Debug)]
+enum Index {
+    D1(Trees<2>),
+    D2(Trees<4>),
+    D3(Trees<6>),
+    D4(Trees<8>),
+    D5(Trees<10>),
+    D6(Trees<12>),
+    D7(Trees<14>),
+    D8(Trees<16>),
+}
+
+/// `match` on an [`Index`] with the variant's trees bound to `$t` and `D`, `N = 2D`,
+/// `P = 3D + 1` as consts named by the caller.
+macro_rules! dispatch {
+    ($index:expr, |$t:ident, $d:ident, $n:ident, $p:ident| $body:expr) => {
+        match $index {
+            Index::D1($t) => dispatch!(@arm 1, 2, 4, $d, $n, $p, $body),
+            Index::D2($t) => dispatch!(@arm 2, 4, 7, $d, $n, $p, $body),
+            Index::D3($t) => dispatch!(@arm 3, 6, 10, $d, $n, $p, $body),
+            Index::D4($t) => dispatch!(@arm 4, 8, 13, $d, $n, $p, $body),
+            Index::D5($t) => dispatch!(@arm 5, 10, 16, $d, $n, $p, $body),
+            Index::D6($t) => dispatch!(@arm 6, 12, 19, $d, $n, $p, $body),
+            Index::D7($t) => dispatch!(@arm 7, 14, 22, $d, $n, $p, $body),
+            Index::D8($t) => dispatch!(@arm 8, 16, 25, $d, $n, $p, $body),
+        }
+    };
+    (@arm $dv:literal, $nv:literal, $pv:literal, $d:ident, $n:ident, $p:ident, $body:expr) => {{
+        #[allow(dead_code)]
+        const $d: usize = $dv;
+        #[allow(dead_code)]
+        const $n: usize = $nv;
+        #[allow(dead_code)]
+        const $p: usize = $pv;
+        $body
+    }};
+}
+
+impl Index {
+    /// Empty trees for `dof` (`None` outside `1..=MAX_LINKS`).
+    fn new(dof: usize) -> Option<Self> {
+        Some(match dof {
+            1 => Index::D1(Trees::default()),
+            2 => Index::D2(Trees::default()),
+            3 => Index::D3(Trees::default()),
+            4 => Index::D4(Trees::default()),
+            5 => Index::D5(Trees::default()),
+            6 => Index::D6(Trees::default()),
+            7 => Index::D7(Trees::default()),
+            8 => Index::D8(Trees::default()),
+            _ => return None,
+        })
+    }
+}
 
 impl WeightedModel {
     /// Stores `samples` in the tree. `cfg.neighbours = 0` is treated as 1.
@@ -85,68 +216,44 @@ impl WeightedModel {
             return Err(ModelError::TooFewSamples { needed, have: samples.len() });
         }
         check_samples(dof, samples)?;
-        let n = 2 * dof;
         let mut model = Self {
             dof,
             cfg: cfg.clone(),
             xs: Vec::with_capacity(samples.len() * input_dim(dof)),
-            ydots: Vec::with_capacity(samples.len() * n),
-            next_in_group: Vec::with_capacity(samples.len()),
-            group_head: Vec::new(),
-            group_of_state: HashMap::new(),
-            rotation: tree_rotation(n),
-            // check_dof guarantees n ∈ {2, 4, …, 16}, all of which have a variant.
-            tree: StateTree::empty(n).ok_or(ModelError::UnsupportedDof { dof, max: MAX_LINKS })?,
-            overflow: Vec::new(),
+            ydots: Vec::with_capacity(samples.len() * 2 * dof),
+            index: Index::new(dof).ok_or(ModelError::UnsupportedDof { dof, max: MAX_LINKS })?,
         };
-        // Every group is new here; all are inserted by the bulk build below.
-        samples.iter().for_each(|s| {
-            let _ = model.push_sample(s);
-        });
-        // A bulk build is balanced (incremental insertion in trajectory order is not); kiddo
-        // numbers the points 0.., which are exactly the group ids here.
-        let groups = model.group_head.len();
-        let mut points = Vec::with_capacity(groups * n);
-        for g in 0..groups {
-            points.extend_from_slice(&model.rotate(model.state(model.group_head[g]))[..n]);
-        }
-        match StateTree::build(n, &points) {
-            Some(tree) => model.tree = tree,
-            None => (0..groups).for_each(|g| model.insert_group(g)),
-        }
+        model.push(samples);
+        let (xs, total) = (&model.xs, model.sample_count());
+        dispatch!(&mut model.index, |t, D, N, P| t.main = KdTree::build(tree_items::<N>(xs, P, 0..total)));
         Ok(model)
     }
 
-    /// Test hook: the same model with the tree in the state's own axes (no rotation).
-    #[cfg(test)]
-    fn fit_unrotated(dof: usize, samples: &Samples, cfg: &RegressionConfig) -> Result<Self, ModelError> {
-        let first = cfg.neighbours.max(1) + 1;
-        let mut m = Self::fit(dof, &samples.slice(0..first), cfg)?;
-        let n = 2 * dof;
-        m.rotation = [0.0; MAX_STATE * MAX_STATE];
-        (0..n).for_each(|i| m.rotation[i * n + i] = 1.0);
-        m.tree = StateTree::empty(n).expect("supported dimension");
-        m.overflow.clear();
-        (0..m.group_head.len()).for_each(|g| m.insert_group(g));
-        m.absorb(&samples.slice(first..samples.len()))?;
-        Ok(m)
-    }
-
-    /// Inserts samples into the existing tree (no rebuild). All-or-nothing: on error nothing
-    /// is added (error indices refer to positions in `samples`).
+    /// Adds samples (online learning; see the module doc for when the trees are rebuilt).
+    /// All-or-nothing: on error nothing is added (error indices refer to positions in
+    /// `samples`).
     pub fn absorb(&mut self, samples: &Samples) -> Result<(), ModelError> {
         check_samples(self.dof, samples)?;
-        for s in samples.iter() {
-            if let Some(g) = self.push_sample(s) {
-                self.insert_group(g);
-            }
+        if samples.is_empty() {
+            return Ok(());
         }
+        self.push(samples);
+        let (xs, total) = (&self.xs, self.sample_count());
+        dispatch!(&mut self.index, |t, D, N, P| {
+            let main = t.main.len();
+            if total - main > REBUILD_MIN.max(main / 8) {
+                t.main = KdTree::build(tree_items::<N>(xs, P, 0..total));
+                t.recent = KdTree::default();
+            } else {
+                t.recent = KdTree::build(tree_items::<N>(xs, P, main..total));
+            }
+        });
         Ok(())
     }
 
     /// Number of stored samples.
     pub fn sample_count(&self) -> usize {
-        self.next_in_group.len()
+        self.ydots.len() / (2 * self.dof)
     }
 
     /// Degrees of freedom `D`.
@@ -157,144 +264,138 @@ impl WeightedModel {
     /// `(sample index, weight)` of the neighbourhood of `y` (length `2D`), nearest first (ties
     /// by index): the `K` nearest and everything tied with the `K`-th, then the first sample
     /// at the bandwidth (weight 0). With distinct distances: the `K + 1` nearest. Empty for a
-    /// non-finite `y` or one of the wrong length.
+    /// non-finite `y` or one of the wrong length. (A diagnostic: it allocates.)
     pub fn neighbour_weights(&self, y: &[f64]) -> Vec<(usize, f64)> {
         if y.len() != 2 * self.dof || !state_is_finite(y) {
             return Vec::new();
         }
-        let (neighbours, bandwidth) = self.neighbourhood(y);
-        neighbours.into_iter().map(|(dist, i)| (i, tricube(dist, bandwidth))).collect()
+        let (y64, mut scratch) = (state_to_f64(y), Scratch::default());
+        dispatch!(&self.index, |t, D, N, P| {
+            let (len, bandwidth) = self.neighbourhood(t, &to_array::<N>(&y64), &mut scratch);
+            scratch.best.items()[..len].iter().map(|c| (c.id, tricube(c.d, bandwidth))).collect()
+        })
     }
 
     /// The local `θ(y) = [A B c]` (`2D × (3D + 1)`); `None` for a non-finite `y`, one of the
-    /// wrong length, or a regression without a finite solution.
+    /// wrong length, or a regression without a finite solution. (A diagnostic: it allocates.)
     pub fn theta_at(&self, y: &[f64]) -> Option<DMatrix<f64>> {
         if y.len() != 2 * self.dof || !state_is_finite(y) {
             return None;
         }
-        let (neighbours, bandwidth) = self.neighbourhood(y);
-        let mut ne = NormalEquations::new(self.dof);
-        let (n, p) = (2 * self.dof, input_dim(self.dof));
-        for &(dist, i) in &neighbours {
-            let w = tricube(dist, bandwidth);
-            if w > 0.0 {
-                ne.add(&self.xs[i * p..(i + 1) * p], &self.ydots[i * n..(i + 1) * n], w);
-            }
-        }
-        ne.solve(&self.cfg).ok()
+        let (y64, mut scratch) = (state_to_f64(y), Scratch::default());
+        dispatch!(&self.index, |t, D, N, P| {
+            let theta = self.theta::<D, N, P>(t, &to_array::<N>(&y64), &mut scratch)?;
+            Some(DMatrix::from_column_slice(N, P, theta.as_slice()))
+        })
     }
 
-    #[inline]
-    fn state(&self, sample: usize) -> &[f64] {
+    /// Appends (checked) samples to `xs` and `ydots`.
+    fn push(&mut self, samples: &Samples) {
         let p = input_dim(self.dof);
-        &self.xs[sample * p..sample * p + 2 * self.dof]
-    }
-
-    fn rotate(&self, y: &[f64]) -> [f64; MAX_STATE] {
-        let n = y.len();
-        let mut r = [0.0; MAX_STATE];
-        for (i, ri) in r.iter_mut().enumerate().take(n) {
-            *ri = self.rotation[i * n..(i + 1) * n].iter().zip(y).map(|(a, b)| a * b).sum();
-        }
-        r
-    }
-
-    /// Appends a (checked) sample; returns its group id if it opened a new group.
-    fn push_sample(&mut self, s: SampleRef<'_>) -> Option<usize> {
-        let index = self.next_in_group.len();
-        let p = input_dim(self.dof);
-        let start = self.xs.len();
-        self.xs.resize(start + p, 0.0);
-        regression_input(s.y, s.u, &mut self.xs[start..]);
-        self.ydots.extend_from_slice(s.ydot);
-        let key = state_key(s.y);
-        if let Some(&g) = self.group_of_state.get(&key)
-            && same_state(self.state(self.group_head[g]), s.y)
-        {
-            self.next_in_group.push(self.group_head[g]);
-            self.group_head[g] = index;
-            return None;
-        }
-        let g = self.group_head.len();
-        self.group_head.push(index);
-        self.next_in_group.push(END);
-        self.group_of_state.entry(key).or_insert(g);
-        Some(g)
-    }
-
-    fn insert_group(&mut self, g: usize) {
-        let point = self.rotate(self.state(self.group_head[g]));
-        let placed = match u32::try_from(g) {
-            Ok(item) => self.tree.add(&point[..2 * self.dof], item),
-            Err(_) => false,
-        };
-        if !placed {
-            self.overflow.push(g);
+        for s in samples.iter() {
+            let start = self.xs.len();
+            self.xs.resize(start + p, 0.0);
+            regression_input(s.y, s.u, &mut self.xs[start..]);
+            self.ydots.extend_from_slice(s.ydot);
         }
     }
 
-    /// Appends every sample of group `g` with its distance to `y`.
-    fn expand_group(&self, g: usize, y: &[f64], out: &mut Vec<Neighbour>) {
-        let mut s = self.group_head[g];
-        let dist = distance(self.state(s), y);
-        while s != END {
-            out.push((dist, s));
-            s = self.next_in_group[s];
-        }
-    }
-
-    /// Sorted neighbourhood (see [`Self::neighbour_weights`]) and the bandwidth (`+∞` when no
-    /// sample is farther than the `K`-th).
+    /// The sorted neighbourhood of `y` (see [`Self::neighbour_weights`]) in the first `len`
+    /// entries of `scratch.best` (`d` the distance), and the bandwidth (`+∞` when no sample
+    /// is farther than the `K`-th).
     ///
-    /// The `m` nearest groups hold at least `m ≥ K + 1` samples, and every sample outside them
-    /// is at least as far as all of them (up to the ~1e-16 relative rounding of the rotation),
-    /// so the sample-level answer is found among them unless all are tied; then `m` doubles.
-    fn neighbourhood(&self, y: &[f64]) -> (Vec<Neighbour>, f64) {
+    /// The trees give the `m` smallest `(distance², index)`; every other sample is at least
+    /// as far as all of them (the square root is monotone). So the answer is complete once a
+    /// fetched sample is farther than the `K`-th and the last fetched is farther still (no
+    /// unfetched sample ties with the bandwidth), or once all samples are fetched; until
+    /// then `m` doubles (only where distances tie).
+    fn neighbourhood<const N: usize>(&self, t: &Trees<N>, y: &[f64; N], scratch: &mut Scratch) -> (usize, f64) {
         let k = self.cfg.neighbours.max(1);
-        let rotated = self.rotate(y);
-        let tree_size = self.tree.size();
-        let mut m = (k + 1).min(tree_size);
-        let mut groups = Vec::with_capacity(k + 1 + self.overflow.len());
-        let mut cand = Vec::with_capacity(k + 1);
+        let total = self.sample_count();
+        // Invariant: fit guarantees N ≥ K + 1 samples, so m ≥ K + 1.
+        let first = (k + 2).min(total);
+        let mut m = first;
+        let mut bound = scratch.bound(self, m, y);
         loop {
-            groups.clear();
-            cand.clear();
-            if let Some(m) = NonZeroUsize::new(m) {
-                self.tree.nearest(&rotated[..2 * self.dof], m, &mut groups);
+            let best = &mut scratch.best;
+            best.reset(m, bound);
+            t.main.search(y, best);
+            t.recent.search(y, best);
+            if best.count() < m && bound.is_finite() {
+                // The recent queries' bound was too tight (rounding, or far queries).
+                bound = f64::INFINITY;
+                continue;
             }
-            groups.extend_from_slice(&self.overflow);
-            for &g in &groups {
-                self.expand_group(g, y, &mut cand);
+            let cand = best.sort_by_distance();
+            let d_k = cand[k - 1].d;
+            let complete = m >= total;
+            let last = cand[cand.len() - 1].d;
+            // Sorted: the first candidate farther than the K-th.
+            let pos = cand.partition_point(|c| c.d <= d_k);
+            let done = if pos < cand.len() && (complete || last > cand[pos].d) {
+                Some((pos + 1, cand[pos].d))
+            } else if pos == cand.len() && complete {
+                Some((cand.len(), f64::INFINITY))
+            } else {
+                None
+            };
+            if m == first {
+                scratch.remember(self, m, y, last);
             }
-            cand.sort_unstable_by(|a: &Neighbour, b: &Neighbour| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            // Invariant: fit guarantees N ≥ K + 1 samples; either m = K + 1 groups (≥ K + 1
-            // samples) were fetched or m = tree size and every group was, so cand.len() ≥ K.
-            let d_k = cand[k - 1].0;
-            if let Some(pos) = cand.iter().position(|c| c.0 > d_k) {
-                let bandwidth = cand[pos].0;
-                cand.truncate(pos + 1);
-                return (cand, bandwidth);
+            if let Some(answer) = done {
+                return answer;
             }
-            if m >= tree_size {
-                return (cand, f64::INFINITY);
-            }
-            m = (2 * m).min(tree_size);
+            (m, bound) = ((2 * m).min(total), f64::INFINITY);
         }
     }
 
-    /// Every sample within `radius` of `y` (unordered), through the tree and the overflow.
-    #[cfg(test)]
-    fn within(&self, y: &[f64], radius: f64) -> Vec<(usize, f64)> {
-        let mut groups = Vec::new();
-        // The rotation is an isometry up to rounding; widen so no boundary point is lost.
-        self.tree.within(&self.rotate(y)[..2 * self.dof], radius * (1.0 + 1e-12) + 1e-300, &mut groups);
-        groups.extend_from_slice(&self.overflow);
-        let mut cand = Vec::new();
-        for g in groups {
-            self.expand_group(g, y, &mut cand);
-        }
-        cand.into_iter().filter(|c| c.0 <= radius).map(|(d, i)| (i, d)).collect()
+    /// The weighted MAP `θ` at `y`, accumulated in neighbourhood order (nearest first).
+    fn theta<const D: usize, const N: usize, const P: usize>(
+        &self,
+        t: &Trees<N>,
+        y: &[f64; N],
+        scratch: &mut Scratch,
+    ) -> Option<SMatrix<f64, N, P>> {
+        let (len, bandwidth) = self.neighbourhood(t, y, scratch);
+        let near = &mut scratch.best.items_mut()[..len];
+        near.iter_mut().for_each(|c| c.d = tricube(c.d, bandwidth));
+        // The weight does not increase along the sorted neighbourhood: the positive ones are
+        // a prefix, and the zero ones are not added (as `NormalEquations` callers do).
+        let near = &near[..near.partition_point(|c| c.d > 0.0)];
+        let mut ne = FixedNormalEquations::<N, P>::default();
+        ne.add_all(near.len(), |k| {
+            let i = near[k].id;
+            let (x, ydot) = (&self.xs[i * P..(i + 1) * P], &self.ydots[i * N..(i + 1) * N]);
+            (x.try_into().expect("P entries"), ydot.try_into().expect("N entries"), near[k].d)
+        });
+        ne.solve::<D>(&self.cfg)
     }
+
+    /// Fills `out` from the regression at `y`; `false` when it has no finite solution.
+    fn fill<const D: usize, const N: usize, const P: usize>(
+        &self,
+        t: &Trees<N>,
+        y: &[f64; N],
+        scratch: &mut Scratch,
+        out: &mut LocalModel<f64>,
+    ) -> bool {
+        let Some(theta) = self.theta::<D, N, P>(t, y, scratch) else {
+            return false;
+        };
+        fill_local_model(theta.as_slice(), y, self.cfg.pinv_rcond, out);
+        true
+    }
+
+    /// Every stored sample index, once per tree that holds it (a test of the bookkeeping).
+    #[cfg(test)]
+    fn stored_ids(&self) -> Vec<usize> {
+        dispatch!(&self.index, |t, D, N, P| t.main.ids().iter().chain(t.recent.ids()).copied().collect())
+    }
+}
+
+/// The tree items `(y, index)` of samples `range` (`xs` holds `p` entries per sample).
+fn tree_items<const N: usize>(xs: &[f64], p: usize, range: std::ops::Range<usize>) -> Vec<([f64; N], usize)> {
+    range.map(|i| (to_array::<N>(&xs[i * p..]), i)).collect()
 }
 
 /// Tricube weight `(1 − |d|³)³` of `|d| = dist / bandwidth < 1`, else 0; 1 for every sample
@@ -313,23 +414,9 @@ fn tricube(dist: f64, bandwidth: f64) -> f64 {
     }
 }
 
-#[inline]
+/// Euclidean distance, summed in coordinate order (the order of the tree's search).
 fn distance(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
-}
-
-/// Hash of the state's bits with `−0` folded into `+0` (they are the same point).
-fn state_key(y: &[f64]) -> u64 {
-    let mut h = DefaultHasher::new();
-    for &v in y {
-        (if v == 0.0 { 0.0f64 } else { v }).to_bits().hash(&mut h);
-    }
-    h.finish()
-}
-
-/// Equal as points (`−0 == +0`; NaN never occurs, samples are checked).
-fn same_state(a: &[f64], b: &[f64]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x == y)
 }
 
 impl<T: Real> DynamicsModel<T> for WeightedModel {
@@ -344,13 +431,18 @@ impl<T: Real> DynamicsModel<T> for WeightedModel {
             return;
         }
         let y64 = state_to_f64(y);
-        let Some(theta) = self.theta_at(&y64[..n]) else {
-            *out = LocalModel::new(self.dof);
-            return;
-        };
-        let mut lm = LocalModel::<f64>::new(self.dof);
-        fill_local_model(&theta, &y64[..n], self.cfg.pinv_rcond, &mut lm);
-        convert_local_model(&lm, out);
+        SCRATCH.with(|cell| {
+            // The f64 model is scratch too: every entry `convert_local_model` reads is
+            // written first.
+            let (scratch, lm) = &mut *cell.borrow_mut();
+            let solved =
+                dispatch!(&self.index, |t, D, N, P| self.fill::<D, N, P>(t, &to_array::<N>(&y64), scratch, lm));
+            if solved {
+                convert_local_model(lm, out);
+            } else {
+                *out = LocalModel::new(self.dof);
+            }
+        });
     }
 
     /// Learned from forward differences: the step-averaged derivative from the queried state.

@@ -145,6 +145,7 @@ pub fn advance_by_local_model<T: Real>(y: &mut [T], u: &[T], local: &LocalModel<
 
 /// Every model the evaluation can use; an enum so the engine dispatches statically and the
 /// learners can absorb samples between online batches.
+#[allow(clippy::large_enum_variant)] // one per run: its size does not matter
 pub enum Model {
     Analytic(AnalyticModel),
     Global(GlobalModel),

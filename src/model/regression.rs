@@ -12,12 +12,15 @@
 //! The weighted MAP estimate is `θ_r = (σ_r⁻² I + ΦᵀWΦ)⁻¹ (ΦᵀW y_r + σ_r⁻² μ_r)`. All rows of
 //! one group share the matrix, so one Cholesky factorisation per group serves the whole group.
 
-use nalgebra::{Cholesky, DMatrix, SVD};
+use nalgebra::{Cholesky, DMatrix, SMatrix, SVD};
 use serde::{Deserialize, Serialize};
 
 use super::{LocalModel, ModelError, Samples};
 use crate::scalar::Real;
 use crate::system::{MAX_LINKS, MAX_STATE};
+
+mod fixed;
+pub(crate) use fixed::FixedNormalEquations;
 
 /// Hyper-parameters of the learned models (thesis §3.1.2–§3.1.3).
 ///
@@ -169,12 +172,7 @@ impl NormalEquations {
             }
             let sol = match Cholesky::new(m.clone()) {
                 Some(chol) => chol.solve(&rhs),
-                None => {
-                    m.fill_upper_triangle_with_lower_triangle();
-                    SVD::try_new(m, true, true, 5.0 * f64::EPSILON, SVD_MAX_ITER)
-                        .and_then(|svd| svd.solve(&rhs, f64::EPSILON * lam).ok())
-                        .ok_or(ModelError::NotPositiveDefinite)?
-                }
+                None => svd_solve(m, &rhs, lam).ok_or(ModelError::NotPositiveDefinite)?,
             };
             for i in 0..d {
                 theta.row_mut(2 * i + group).tr_copy_from(&sol.column(i));
@@ -184,26 +182,37 @@ impl NormalEquations {
     }
 }
 
+/// The fallback of a failed Cholesky factorisation: `m x = rhs` by SVD, `m` symmetric with
+/// its lower triangle filled (`lam` is the prior precision, which sets the singular-value
+/// cut-off). `None` when the SVD fails.
+pub(crate) fn svd_solve(mut m: DMatrix<f64>, rhs: &DMatrix<f64>, lam: f64) -> Option<DMatrix<f64>> {
+    m.fill_upper_triangle_with_lower_triangle();
+    SVD::try_new(m, true, true, 5.0 * f64::EPSILON, SVD_MAX_ITER)
+        .and_then(|svd| svd.solve(rhs, f64::EPSILON * lam).ok())
+}
+
 /// Iteration cap of nalgebra's SVD so that a pathological input cannot loop forever; small
 /// matrices converge in a few dozen iterations.
 const SVD_MAX_ITER: usize = 10_000;
 
 /// Writes `B` (the `u` columns of `θ`) into `out.b` and `h = A y + c` into `out.h`; sets
-/// `out.n`, `out.d`. Leaves `out.b_pinv` alone.
+/// `out.n`, `out.d`. Leaves `out.b_pinv` alone. `theta` is `θ` column-major (`n = y.len()`
+/// rows, `p` columns: a `DMatrix`'s or `SMatrix`'s `as_slice()`).
 ///
 /// A non-finite `h` (only possible when `A y` overflows) is replaced by 0.
-pub fn fill_input_and_drift(theta: &DMatrix<f64>, y: &[f64], out: &mut LocalModel<f64>) {
-    let n = theta.nrows();
+pub fn fill_input_and_drift(theta: &[f64], y: &[f64], out: &mut LocalModel<f64>) {
+    let n = y.len();
     let d = n / 2;
+    let at = |r: usize, c: usize| theta[c * n + r];
     out.n = n;
     out.d = d;
     for i in 0..n {
         for j in 0..d {
-            out.b[i * d + j] = theta[(i, n + j)];
+            out.b[i * d + j] = at(i, n + j);
         }
-        let mut h = theta[(i, n + d)];
+        let mut h = at(i, n + d);
         for (k, &yk) in y.iter().enumerate() {
-            h += theta[(i, k)] * yk;
+            h += at(i, k) * yk;
         }
         out.h[i] = h;
     }
@@ -231,33 +240,69 @@ pub fn robust_pinv(b: &[f64], n: usize, d: usize, rcond: f64, out: &mut [f64]) {
     if b.iter().any(|v| !v.is_finite()) || b.iter().all(|&v| v == 0.0) {
         return;
     }
-    let Some(svd) = SVD::try_new(DMatrix::from_row_slice(n, d, b), true, true, 5.0 * f64::EPSILON, SVD_MAX_ITER) else {
-        return;
-    };
-    let (Some(u), Some(v_t)) = (&svd.u, &svd.v_t) else {
-        return;
-    };
-    let s = &svd.singular_values;
-    let s_max = s.iter().fold(0.0f64, |a, &b| a.max(b));
-    let cut = rcond.max(0.0) * s_max;
-    for k in 0..s.len() {
-        if s[k] > cut && s[k] > 0.0 {
-            let inv = 1.0 / s[k];
-            for j in 0..d {
-                let vj = v_t[(k, j)] * inv;
-                for i in 0..n {
-                    out[j * n + i] += vj * u[(i, k)];
-                }
+    // The shapes of the engine (`n = 2d`, d ≤ MAX_LINKS) on the stack, without allocating;
+    // nalgebra's SVD runs the same operations for fixed and dynamic sizes (bit for bit, see
+    // the test `fixed_size_pinv_equals_the_dynamic_one`).
+    macro_rules! fixed {
+        ($($dd:literal => $nn:literal),*) => {
+            match (n, d) {
+                $(($nn, $dd) => {
+                    if let Some(svd) =
+                        SVD::try_new(SMatrix::<f64, $nn, $dd>::from_row_slice(b), true, true, 5.0 * f64::EPSILON, SVD_MAX_ITER)
+                        && let (Some(u), Some(v_t)) = (&svd.u, &svd.v_t)
+                    {
+                        accumulate_pinv(svd.singular_values.as_slice(), |i, k| u[(i, k)], |k, j| v_t[(k, j)], n, d, rcond, out);
+                    }
+                })*
+                _ => pinv_dynamic(b, n, d, rcond, out),
             }
-        }
+        };
     }
+    fixed!(1 => 2, 2 => 4, 3 => 6, 4 => 8, 5 => 10, 6 => 12, 7 => 14, 8 => 16);
     if out.iter().any(|v| !v.is_finite()) {
         out.fill(0.0);
     }
 }
 
-/// `B`, `B⁺` (robust, per [`robust_pinv`]) and `h` from `θ` at the state `y`.
-pub fn fill_local_model(theta: &DMatrix<f64>, y: &[f64], rcond: f64, out: &mut LocalModel<f64>) {
+/// [`robust_pinv`]'s SVD and accumulation for any shape, on the heap.
+fn pinv_dynamic(b: &[f64], n: usize, d: usize, rcond: f64, out: &mut [f64]) {
+    if let Some(svd) = SVD::try_new(DMatrix::from_row_slice(n, d, b), true, true, 5.0 * f64::EPSILON, SVD_MAX_ITER)
+        && let (Some(u), Some(v_t)) = (&svd.u, &svd.v_t)
+    {
+        accumulate_pinv(svd.singular_values.as_slice(), |i, k| u[(i, k)], |k, j| v_t[(k, j)], n, d, rcond, out);
+    }
+}
+
+/// `B⁺ = Σ_{σ_k > cut} v_k σ_k⁻¹ u_kᵀ` into `out` (`d × n` row-major, zeroed by the caller)
+/// from the SVD factors (`u(i, k)`, `v_t(k, j)`, singular values `s`).
+#[inline]
+fn accumulate_pinv(
+    s: &[f64],
+    u: impl Fn(usize, usize) -> f64,
+    v_t: impl Fn(usize, usize) -> f64,
+    n: usize,
+    d: usize,
+    rcond: f64,
+    out: &mut [f64],
+) {
+    let s_max = s.iter().fold(0.0f64, |a, &b| a.max(b));
+    let cut = rcond.max(0.0) * s_max;
+    for (k, &sk) in s.iter().enumerate() {
+        if sk > cut && sk > 0.0 {
+            let inv = 1.0 / sk;
+            for j in 0..d {
+                let vj = v_t(k, j) * inv;
+                for i in 0..n {
+                    out[j * n + i] += vj * u(i, k);
+                }
+            }
+        }
+    }
+}
+
+/// `B`, `B⁺` (robust, per [`robust_pinv`]) and `h` from `θ` (column-major, as in
+/// [`fill_input_and_drift`]) at the state `y`.
+pub fn fill_local_model(theta: &[f64], y: &[f64], rcond: f64, out: &mut LocalModel<f64>) {
     fill_input_and_drift(theta, y, out);
     robust_pinv(&out.b, out.n, out.d, rcond, &mut out.b_pinv);
     if out.b[..out.n * out.d].iter().any(|v| !v.is_finite()) {
@@ -348,6 +393,31 @@ mod tests {
         for j in 0..d {
             for i in 0..n {
                 assert!((p[j * n + i] - reference[(j, i)]).abs() < 1e-12);
+            }
+        }
+    }
+
+    /// The fixed-size SVD path gives exactly the numbers of the dynamic one (nalgebra runs
+    /// the same operations), on well- and ill-conditioned, rank-deficient and scaled `B`.
+    #[test]
+    fn fixed_size_pinv_equals_the_dynamic_one() {
+        let mut rng = TestRng::new(17);
+        for d in 1..=MAX_LINKS {
+            let n = 2 * d;
+            for trial in 0..300 {
+                let mut b: Vec<f64> =
+                    (0..n * d).map(|_| rng.range(-1.0, 1.0) * 10f64.powf(rng.range(-3.0, 3.0))).collect();
+                if trial % 3 == 0 {
+                    (0..n).for_each(|i| b[i * d] = 2.0 * b[i * d + d - 1]);
+                }
+                if trial % 5 == 0 {
+                    (0..d).for_each(|j| b[j] = 0.0);
+                }
+                let (mut fixed, mut dynamic) = (vec![0.0; n * d], vec![0.0; n * d]);
+                robust_pinv(&b, n, d, 1e-4, &mut fixed);
+                pinv_dynamic(&b, n, d, 1e-4, &mut dynamic);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&fixed), bits(&dynamic), "d = {d}, trial {trial}");
             }
         }
     }

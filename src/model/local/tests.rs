@@ -201,10 +201,7 @@ fn assert_every_sample_stored_once(model: &WeightedModel, all: &Samples) {
         assert_eq!(first, (i, 1.0), "sample {i}");
     }
     let mut seen = vec![0usize; all.len()];
-    for (i, d) in model.within(all.get(0).y, 1e3) {
-        seen[i] += 1;
-        assert!(d <= 1e3);
-    }
+    model.stored_ids().into_iter().for_each(|i| seen[i] += 1);
     assert!(seen.iter().all(|&c| c == 1), "each index exactly once");
 }
 
@@ -216,13 +213,27 @@ fn brute_tie_rule(samples: &Samples, y: &[f64], k: usize) -> Vec<(usize, f64)> {
     d[..=pos].iter().map(|&(dist, i)| (i, tricube(dist, d[pos].0))).collect()
 }
 
+/// The model after `fit` on the first `K + 1` samples and `absorb` of the rest in chunks of
+/// the given sizes (cycled).
+fn grown(dof: usize, samples: &Samples, cfg: &RegressionConfig, chunks: &[usize]) -> WeightedModel {
+    let first = cfg.neighbours.max(1) + 1;
+    let mut m = WeightedModel::fit(dof, &samples.slice(0..first), cfg).unwrap();
+    let (mut at, mut c) = (first, 0);
+    while at < samples.len() {
+        let end = (at + chunks[c % chunks.len()]).min(samples.len());
+        m.absorb(&samples.slice(at..end)).unwrap();
+        (at, c) = (end, c + 1);
+    }
+    m
+}
+
 #[test]
 fn repeated_states_and_constant_coordinates_are_handled() {
     let (dof, k) = (2, 20);
     let cfg = test_config(k);
     let mut samples = random_samples(dof, 400, 31);
-    // 150 rollouts from the same y0, and 300 states with an exactly constant coordinate
-    // (q̇2 = 0): both defeat kiddo's fixed buckets without the grouping and rotation.
+    // 150 rollouts from the same y0, and 250 states with an exactly constant coordinate
+    // (q̇2 = 0): kiddo's mutable tree could not split buckets of such points.
     let y0 = vec![0.25, 0.0, -0.5, 0.0];
     let mut rng = TestRng::new(32);
     for j in 0..samples.len() {
@@ -234,12 +245,9 @@ fn repeated_states_and_constant_coordinates_are_handled() {
         }
         u.copy_from_slice(&[rng.range(-2.0, 2.0), rng.range(-2.0, 2.0)]);
     }
-    let plain = WeightedModel::fit_unrotated(dof, &samples, &cfg).unwrap();
-    let model = WeightedModel::fit(dof, &samples, &cfg).unwrap();
-    assert!(!plain.overflow.is_empty(), "in the state axes kiddo refuses some states");
-    assert!(model.overflow.is_empty(), "rotated, every group is in the tree");
-    assert_eq!(model.group_head.len(), 251);
-    for m in [&plain, &model] {
+    let fitted = WeightedModel::fit(dof, &samples, &cfg).unwrap();
+    let online = grown(dof, &samples, &cfg, &[1, 7, 40]);
+    for m in [&fitted, &online] {
         assert_eq!(m.sample_count(), samples.len());
         // At y0 every coincident sample (not just K+1 of them) has weight 1.
         let at = m.neighbour_weights(&y0);
@@ -253,11 +261,68 @@ fn repeated_states_and_constant_coordinates_are_handled() {
         let near = [0.26, 0.0, -0.5, 0.0];
         assert_eq!(m.neighbour_weights(&near), brute_tie_rule(&samples, &near, k));
         let mut seen = vec![0usize; samples.len()];
-        m.within(&y0, 1e3).into_iter().for_each(|(i, _)| seen[i] += 1);
+        m.stored_ids().into_iter().for_each(|i| seen[i] += 1);
         assert!(seen.iter().all(|&c| c == 1));
         let mut lm = LocalModel::<f32>::new(dof);
         m.local_model(&[0.25f32, 0.0, -0.5, 0.0], &mut lm);
         assert!(lm.b_pinv.iter().all(|v| v.is_finite()) && lm.b_pinv.iter().any(|&v| v != 0.0));
+    }
+}
+
+/// Ties everywhere: states on a coarse grid (many equal distances, also at the bandwidth)
+/// with duplicates; the neighbourhood still follows the tie rule exactly.
+#[test]
+fn grid_states_with_ties_follow_the_tie_rule() {
+    let (dof, k) = (2, 12);
+    let mut samples = random_samples(dof, 500, 35);
+    for j in 0..samples.len() {
+        let y = samples.get_mut(j).0;
+        y.iter_mut().enumerate().for_each(|(c, v)| *v = ((j * (c + 3) / 7) % 5) as f64 * 0.5);
+    }
+    let model = grown(dof, &samples, &test_config(k), &[60]);
+    let mut rng = TestRng::new(36);
+    for q in 0..30 {
+        let y: Vec<f64> = (0..4)
+            .map(|_| if q % 2 == 0 { (rng.range(0.0, 5.0) as usize) as f64 * 0.5 } else { rng.range(0.0, 2.0) })
+            .collect();
+        assert_eq!(model.neighbour_weights(&y), brute_tie_rule(&samples, &y, k), "query {q}");
+    }
+}
+
+/// Online growth (recent-tree rebuilds and main rebuilds) answers exactly like a fit from
+/// scratch on the same samples: the same neighbourhoods and bit-identical local models.
+#[test]
+fn online_growth_equals_a_fit_from_scratch() {
+    for (dof, k, seed) in [(2, 25, 71u64), (1, 8, 72), (3, 30, 73)] {
+        let cfg = test_config(k);
+        let samples = random_samples(dof, 3000, seed);
+        let first = k + 1;
+        let mut online = WeightedModel::fit(dof, &samples.slice(0..first), &cfg).unwrap();
+        let mut rng = TestRng::new(seed + 1);
+        let (mut at, mut main_rebuilds) = (first, 0);
+        for chunk in [1usize, 3, 300, 2, 17, 290, 600, 5, 1200, 400].iter().cycle() {
+            if at >= samples.len() {
+                break;
+            }
+            let end = (at + chunk).min(samples.len());
+            online.absorb(&samples.slice(at..end)).unwrap();
+            at = end;
+            main_rebuilds += dispatch!(&online.index, |t, D, N, P| usize::from(t.recent.len() == 0));
+            let scratch = WeightedModel::fit(dof, &samples.slice(0..at), &cfg).unwrap();
+            for _ in 0..8 {
+                let y: Vec<f64> = (0..2 * dof).map(|_| rng.range(-1.1, 1.1)).collect();
+                assert_eq!(online.neighbour_weights(&y), scratch.neighbour_weights(&y));
+                let (mut a, mut b) = (LocalModel::<f64>::new(dof), LocalModel::<f64>::new(dof));
+                online.local_model(&y, &mut a);
+                scratch.local_model(&y, &mut b);
+                let bits = |m: &LocalModel<f64>| {
+                    m.b.iter().chain(&m.b_pinv).chain(&m.h).map(|v| v.to_bits()).collect::<Vec<_>>()
+                };
+                assert_eq!(bits(&a), bits(&b), "dof {dof}, {at} samples");
+            }
+        }
+        assert!(main_rebuilds >= 2, "the main tree was rebuilt ({main_rebuilds})");
+        assert_every_sample_stored_once(&online, &samples);
     }
 }
 
@@ -340,4 +405,76 @@ fn timing_of_one_weighted_query() {
     }
     let search = t1.elapsed() / ys.len() as u32;
     println!("one weighted query (K=100, N=60000, D=2): {per:?} (neighbour search alone {search:?}) [{acc}]");
+}
+
+/// Information only, on the default run's model and the states its rollouts visit:
+/// `cargo test --release --lib -- --ignored --nocapture timing_on_the_default`.
+#[test]
+#[ignore]
+fn timing_on_the_default_run() {
+    use crate::engine::{BatchRequest, CpuEngine, Engine};
+    let cfg = crate::config::Config::embedded();
+    let prep = crate::eval::Prepared::new(&cfg).unwrap();
+    let crate::model::Model::Weighted(model) = &prep.model else { panic!("the default model is weighted") };
+    let setup = prep.setup(&cfg, &prep.control, false);
+    let mut moments = crate::metrics::Moments::new(prep.terms.steps, prep.system.dof());
+    let req = BatchRequest { first: 0, count: 32, record_below: 32, collect_samples: false };
+    let out = CpuEngine::<f64>::new(&prep.terms).run_batch(&setup, &prep.model, &req, &mut moments, &|_| {}).unwrap();
+    let states: Vec<[f64; 4]> = out
+        .trajectories
+        .iter()
+        .flat_map(|t| t.states.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]]))
+        .filter(|y| y.iter().all(|v| v.is_finite()))
+        .collect();
+    // CPU time of this thread (ns), not wall time: the machine may be shared.
+    let cpu = || -> f64 {
+        let s = std::fs::read_to_string("/proc/thread-self/schedstat").unwrap_or_default();
+        s.split_whitespace().next().and_then(|v| v.parse().ok()).unwrap_or(f64::NAN)
+    };
+    let mut lm = LocalModel::<f64>::new(2);
+    let mut acc = 0.0;
+    let Index::D2(t) = &model.index else { unreachable!() };
+    let t_trees = t;
+    for round in 0..3 {
+        let t0 = cpu();
+        for y in &states {
+            model.local_model(y, &mut lm);
+            acc += lm.h[1];
+        }
+        let per = (cpu() - t0) * 1e-3 / states.len() as f64;
+        let (t1, mut best) = (cpu(), Scratch::default());
+        for y in &states {
+            acc += model.neighbourhood(t, y, &mut best).1;
+        }
+        let search = (cpu() - t1) * 1e-3 / states.len() as f64;
+        if round == 0 {
+            // kiddo's immutable tree on the same states, the K + 2 nearest, sorted (it
+            // allocates its answer; no tie rule).
+            use kiddo::{ImmutableKdTree, SquaredEuclidean};
+            let points: Vec<[f64; 4]> = (0..model.sample_count()).map(|i| to_array::<4>(&model.xs[i * 7..])).collect();
+            let kd = ImmutableKdTree::<f64, 4>::new_from_slice(&points).expect("kiddo builds");
+            let m = std::num::NonZeroUsize::new(model.cfg.neighbours + 2).unwrap();
+            let t = cpu();
+            for y in &states {
+                acc += kd.query(y).nearest_n::<SquaredEuclidean<f64>>(m).execute()[3].distance;
+            }
+            println!("kiddo ImmutableKdTree nearest_n: {:.2} µs", (cpu() - t) * 1e-3 / states.len() as f64);
+            let (t, mut cold) = (cpu(), Scratch::default());
+            for y in &states {
+                cold.recent = Default::default();
+                acc += model.neighbourhood(t_trees, y, &mut cold).1;
+            }
+            println!("own tree without the per-thread bound: {:.2} µs", (cpu() - t) * 1e-3 / states.len() as f64);
+        }
+        let t2 = cpu();
+        for y in &states {
+            acc += model.theta::<2, 4, 7>(t, y, &mut best).map_or(0.0, |th| th[(1, 4)]);
+        }
+        let theta = (cpu() - t2) * 1e-3 / states.len() as f64;
+        println!(
+            "round {round}: {} samples, {} queries: {per:.2} µs CPU per query; search {search:.2}, search + θ {theta:.2} [{acc}]",
+            model.sample_count(),
+            states.len()
+        );
+    }
 }

@@ -1,0 +1,231 @@
+//! The normal equations of [`super::NormalEquations`] on the stack, for the per-query
+//! regression of the weighted model: `N = 2D` outputs, `P = 3D + 1` inputs as const
+//! parameters, so accumulating and solving allocate nothing (except the SVD fallback of a
+//! failed Cholesky factorisation, which rounding alone can cause and which is rare).
+//!
+//! Every entry is accumulated and solved by the same floating-point operations in the same
+//! order as [`super::NormalEquations`] (whose Cholesky factorisation and solve, nalgebra's,
+//! are replayed operation by operation here), so both give bit-identical `θ` (tested).
+
+use nalgebra::{DMatrix, SMatrix};
+
+use super::{RegressionConfig, svd_solve};
+
+/// `ΦᵀWΦ` (`P × P`, lower triangle) and `ΦᵀWY` (`P × N`) of one weighted regression.
+#[derive(Clone, Debug)]
+pub struct FixedNormalEquations<const N: usize, const P: usize> {
+    /// Only the lower triangle (row ≥ column) is accumulated, which is all Cholesky reads.
+    gram: SMatrix<f64, P, P>,
+    /// Column `r` belongs to output row `r`.
+    moment: SMatrix<f64, P, N>,
+}
+
+impl<const N: usize, const P: usize> Default for FixedNormalEquations<N, P> {
+    fn default() -> Self {
+        Self { gram: SMatrix::zeros(), moment: SMatrix::zeros() }
+    }
+}
+
+impl<const N: usize, const P: usize> FixedNormalEquations<N, P> {
+    /// Adds one sample `x = [y; u; 1]` (length `P`), target `ẏ` (length `N`), weight `w ≥ 0`.
+    #[cfg(test)]
+    pub fn add(&mut self, x: &[f64; P], ydot: &[f64; N], w: f64) {
+        self.add_all(1, |_| (x, ydot, w));
+    }
+
+    /// Adds the samples `sample(0..count)` (`(x, ẏ, w)` as in [`Self::add`]) in this order.
+    ///
+    /// Each entry gets the same operations in the same order as from repeated single adds;
+    /// the loops run over the samples per block of entries, so the sums stay in registers
+    /// (`ΦᵀWΦ` first, then `ΦᵀWY`: together they would not fit).
+    #[inline(always)]
+    pub fn add_all<'a>(&mut self, count: usize, sample: impl Fn(usize) -> (&'a [f64; P], &'a [f64; N], f64)) {
+        let mut gram = self.gram;
+        let g = gram.as_mut_slice();
+        for k in 0..count {
+            let (x, _, w) = sample(k);
+            for j in 0..P {
+                let wxj = w * x[j];
+                for i in j..P {
+                    g[j * P + i] += wxj * x[i];
+                }
+            }
+        }
+        self.gram = gram;
+        let mut moment = self.moment;
+        let mo = moment.as_mut_slice();
+        for k in 0..count {
+            let (x, ydot, w) = sample(k);
+            for r in 0..N {
+                let wt = w * ydot[r];
+                for i in 0..P {
+                    mo[r * P + i] += wt * x[i];
+                }
+            }
+        }
+        self.moment = moment;
+    }
+
+    /// The MAP `θ` (`N × P`) as [`super::NormalEquations::solve`] computes it; `None` where
+    /// that returns an error. `D = N / 2`.
+    pub fn solve<const D: usize>(&self, cfg: &RegressionConfig) -> Option<SMatrix<f64, N, P>> {
+        debug_assert_eq!(2 * D, N);
+        cfg.validate().ok()?;
+        let mut theta = SMatrix::<f64, N, P>::zeros();
+        // Group 1: q̈ rows (2i + 1), mean 0; group 0: q̇ rows (2i), prior mean e_{q̇_i}
+        // (+ dt/2 · θ_{q̈_i} with the consistent prior, hence q̈ first).
+        let half_step = 0.5 * cfg.position_prior_step;
+        for (group, var) in [(1usize, cfg.prior_var), (0, cfg.qdot_prior_var)] {
+            let lam = 1.0 / var;
+            let mut rhs = SMatrix::<f64, P, D>::zeros();
+            for i in 0..D {
+                rhs.column_mut(i).copy_from(&self.moment.column(2 * i + group));
+                if group == 0 {
+                    rhs[(2 * i + 1, i)] += lam;
+                    if half_step > 0.0 {
+                        for c in 0..P {
+                            rhs[(c, i)] += lam * half_step * theta[(2 * i + 1, c)];
+                        }
+                    }
+                }
+            }
+            let mut m = self.gram;
+            for k in 0..P {
+                m[(k, k)] += lam;
+            }
+            let mut chol = m;
+            let sol = match cholesky(&mut chol) {
+                true => {
+                    for i in 0..D {
+                        solve_factored(&chol, rhs.column_mut(i).as_mut_slice());
+                    }
+                    rhs
+                }
+                false => {
+                    let rhs = DMatrix::from_column_slice(P, D, rhs.as_slice());
+                    let sol = svd_solve(DMatrix::from_column_slice(P, P, m.as_slice()), &rhs, lam)?;
+                    SMatrix::<f64, P, D>::from_column_slice(sol.as_slice())
+                }
+            };
+            for i in 0..D {
+                theta.row_mut(2 * i + group).tr_copy_from(&sol.column(i));
+            }
+        }
+        theta.iter().all(|v| v.is_finite()).then_some(theta)
+    }
+}
+
+/// Cholesky factorisation `m = L Lᵀ` in place (`L` in the lower triangle; the upper one is
+/// not read) by exactly the operations, in the same order, of nalgebra's `Cholesky::new`
+/// (which the dynamic [`super::NormalEquations`] uses), so `L` is bit-identical; `false`
+/// where nalgebra gives `None` (a zero, negative or NaN pivot). Hand-rolled because
+/// nalgebra's generic views cost about three times as much at these sizes.
+fn cholesky<const P: usize>(m: &mut SMatrix<f64, P, P>) -> bool {
+    let a = m.as_mut_slice(); // column-major: (row i, column j) at j·P + i
+    for j in 0..P {
+        for k in 0..j {
+            // nalgebra: column j += (−L_jk) · column k, rows j.. (an axpy).
+            let factor = -a[k * P + j];
+            for i in j..P {
+                a[j * P + i] += factor * a[k * P + i];
+            }
+        }
+        let diag = a[j * P + j];
+        // `try_sqrt` refuses negative and NaN pivots, `is_zero` a zero one.
+        if diag.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+            return false;
+        }
+        let denom = diag.sqrt();
+        a[j * P + j] = denom;
+        for i in j + 1..P {
+            a[j * P + i] /= denom;
+        }
+    }
+    true
+}
+
+/// Solves `L Lᵀ x = b` in place for one right-hand side, by the operations of nalgebra's
+/// `Cholesky::solve_mut` (forward substitution by axpys, back substitution by its unrolled
+/// dot product).
+fn solve_factored<const P: usize>(l: &SMatrix<f64, P, P>, b: &mut [f64]) {
+    let l = l.as_slice();
+    for i in 0..P {
+        let coeff = b[i] / l[i * P + i];
+        b[i] = coeff;
+        for r in i + 1..P {
+            b[r] += -coeff * l[i * P + r];
+        }
+    }
+    for i in (0..P).rev() {
+        let dot = nalgebra_dot(&l[i * P + i + 1..(i + 1) * P], &b[i + 1..P]);
+        b[i] = (b[i] - dot) / l[i * P + i];
+    }
+}
+
+/// nalgebra's dot product of dynamic-length vectors: eight partial sums over blocks of
+/// eight, combined pairwise, then the remainder one by one.
+#[inline(always)]
+fn nalgebra_dot(a: &[f64], b: &[f64]) -> f64 {
+    let len = a.len();
+    let mut acc = [0.0f64; 8];
+    let mut k = 0;
+    while len - k >= 8 {
+        for (t, s) in acc.iter_mut().enumerate() {
+            *s += a[k + t] * b[k + t];
+        }
+        k += 8;
+    }
+    let mut res = 0.0;
+    res += acc[0] + acc[4];
+    res += acc[1] + acc[5];
+    res += acc[2] + acc[6];
+    res += acc[3] + acc[7];
+    for t in k..len {
+        res += a[t] * b[t];
+    }
+    res
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{NormalEquations, test_config};
+    use super::*;
+    use crate::rng::TestRng;
+
+    /// Random statistics, solved by both: the same bits, including the consistent prior
+    /// (`position_prior_step > 0`) and a Gram matrix so large that Cholesky fails.
+    fn check<const D: usize, const N: usize, const P: usize>(seed: u64) {
+        let mut rng = TestRng::new(seed);
+        for trial in 0..40 {
+            let mut fixed = FixedNormalEquations::<N, P>::default();
+            let mut dynamic = NormalEquations::new(D);
+            let scale = if trial == 7 { 1e150 } else { 1.0 };
+            for _ in 0..(10 + trial) {
+                let mut x = [1.0; P];
+                x[..P - 1].iter_mut().for_each(|v| *v = scale * rng.range(-2.0, 2.0));
+                let t: [f64; N] = std::array::from_fn(|_| rng.range(-3.0, 3.0));
+                let w = rng.uniform();
+                fixed.add(&x, &t, w);
+                dynamic.add(&x, &t, w);
+            }
+            let cfg =
+                RegressionConfig { position_prior_step: if trial % 2 == 0 { 0.01 } else { 0.0 }, ..test_config(10) };
+            let want = dynamic.solve(&cfg).ok();
+            let got = fixed.solve::<D>(&cfg);
+            assert_eq!(want.is_some(), got.is_some(), "D = {D}, trial {trial}");
+            if let (Some(w), Some(g)) = (want, got) {
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(w.as_slice()), bits(g.as_slice()), "D = {D}, trial {trial}");
+            }
+        }
+    }
+
+    #[test]
+    fn fixed_solve_equals_the_dynamic_one_bit_for_bit() {
+        check::<1, 2, 4>(1);
+        check::<2, 4, 7>(2);
+        check::<3, 6, 10>(3);
+        check::<4, 8, 13>(4);
+        check::<8, 16, 25>(8);
+    }
+}

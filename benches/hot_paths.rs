@@ -47,7 +47,9 @@ fn rk4_batch(c: &mut Criterion) {
     });
 }
 
-/// One weighted-regression query (K = 100) on 60 000 and 300 000 stored double-pendulum samples.
+/// One weighted-regression query (K = 100) on 60 000 and 300 000 stored double-pendulum samples,
+/// at states that move along a path near the data the way a rollout's queries do (the model
+/// bounds a search by its thread's previous queries, so one repeated state would flatter it).
 fn weighted_query(c: &mut Criterion) {
     let mut g = c.benchmark_group("weighted_query_k100");
     let cfg = Config::embedded();
@@ -62,9 +64,18 @@ fn weighted_query(c: &mut Criterion) {
         }
         let model = WeightedModel::fit(2, &samples, &reg).expect("enough samples");
         let mut lm = LocalModel::<f64>::new(2);
-        let q = [0.3, 0.9, -0.2, 0.5];
+        let path: Vec<[f64; 4]> = (0..1000)
+            .map(|k| {
+                let t = 17.0 + k as f64 * 0.01;
+                [t.sin() + 0.02, t.cos(), (1.3 * t).sin() * 0.5 - 0.01, (0.7 * t).cos()]
+            })
+            .collect();
+        let mut k = 0;
         g.bench_with_input(BenchmarkId::from_parameter(stored), &stored, |b, _| {
-            b.iter(|| DynamicsModel::<f64>::local_model(&model, black_box(&q), &mut lm))
+            b.iter(|| {
+                k = (k + 1) % path.len();
+                DynamicsModel::<f64>::local_model(&model, black_box(&path[k]), &mut lm)
+            })
         });
     }
     g.finish();

@@ -6,6 +6,7 @@ use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_ma
 use promp_rollout::config::{Config, ModelKind, SystemKind};
 use promp_rollout::control::{Controller, law};
 use promp_rollout::eval::{Prepared, Silent, batch_eval};
+use promp_rollout::model::gp::{GpConfig, GpInverseDynamics};
 use promp_rollout::model::{DynamicsModel, LocalModel, Samples, WeightedModel};
 use promp_rollout::rng::Rng;
 use promp_rollout::system::{Chain, Link, System, rk4};
@@ -70,6 +71,37 @@ fn weighted_query(c: &mut Criterion) {
     g.finish();
 }
 
+/// One GP inverse-dynamics query `u = g(y, q̈)` (all D joints) conditioned on the thesis' §4.4
+/// data: double pendulum 5 demonstrations (1500 samples), quad pendulum 10 (3000). The query
+/// cost does not depend on the hyperparameters' values, so the search is cut to one L-BFGS
+/// iteration to keep the setup short (the fit's own time: `examples/gp_fit_time.rs`).
+fn gp_inverse_query(c: &mut Criterion) {
+    let mut g = c.benchmark_group("gp_inverse_query");
+    let cfg = GpConfig { restarts: 0, max_iters: 1, ..GpConfig::default() };
+    for (links, demos) in [(2usize, 5usize), (4, 10)] {
+        let sys = chain(links);
+        let (via, noise) = promp_rollout::demo::preset_via_points(links);
+        let times: Vec<f64> = (0..=300).map(|k| k as f64 * 0.01).collect();
+        let spec = promp_rollout::demo::DemoSpec {
+            via_points: &via,
+            via_noise: &noise,
+            gains: promp_rollout::demo::tracking_gains(&sys, 0.01),
+            times: &times,
+            dt: 0.01,
+            substeps: 10,
+        };
+        let samples = promp_rollout::demo::Demonstrations::generate(&sys, &spec, demos, Rng::new(1)).samples();
+        let model = GpInverseDynamics::fit(links, &samples, &cfg, 1).expect("demonstrations fit");
+        let s = samples.get(100);
+        let qdd: Vec<f64> = (0..links).map(|i| s.ydot[2 * i + 1]).collect();
+        let mut u = vec![0.0; links];
+        g.bench_with_input(BenchmarkId::from_parameter(samples.len()), &links, |b, _| {
+            b.iter(|| model.inverse(black_box(s.y), black_box(&qdd), &mut u))
+        });
+    }
+    g.finish();
+}
+
 /// The per-sample law `u_MB = B⁺(μ̇ + G(y − μ) − h)` for the quad pendulum.
 fn controller_law(c: &mut Criterion) {
     let mut cfg = Config::embedded();
@@ -104,5 +136,13 @@ fn default_batch_eval(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, chain_dynamics, rk4_batch, weighted_query, controller_law, default_batch_eval);
+criterion_group!(
+    benches,
+    chain_dynamics,
+    rk4_batch,
+    weighted_query,
+    gp_inverse_query,
+    controller_law,
+    default_batch_eval
+);
 criterion_main!(benches);

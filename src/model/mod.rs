@@ -6,6 +6,7 @@
 
 pub mod analytic;
 pub mod global;
+pub mod gp;
 pub mod local;
 pub mod regression;
 pub mod samples;
@@ -89,6 +90,8 @@ pub enum ModelError {
     UnsupportedDof { dof: usize, max: usize },
     #[error("the regression's normal equations are not positive definite (prior precision must be > 0)")]
     NotPositiveDefinite,
+    #[error(transparent)]
+    Gp(#[from] gp::GpError),
 }
 
 /// What a model's `ẏ ≈ B u + h` stands for, which decides where the discrete law queries it.

@@ -14,7 +14,7 @@ kernel is the only diagonal term, as in Rust.
         the `pendulum` preset, m = 0.2 kg, l = 0.5 m, with b = 0.05 N m s so that every input
         matters) plus N(0, 0.01^2) noise, 20 query points, and sklearn's optimum (10 restarts).
 
-    python3 benches/gp_reference.py timing FILE.json [--joints K]
+    python3 benches/gp_reference.py timing FILE.json [--joints K] [--restarts R]
         Fits every joint (or the first K) of a data set dumped by `cargo run --release --example
         gp_fit_time -- ... --dump FILE.json` with the same number of starts, and prints the time,
         evaluations and LML of each.
@@ -126,10 +126,11 @@ def fixture(out):
     print(f"wrote {out}: sklearn lml {result['lml']:.6f}, {evaluations} evaluations, {seconds:.2f} s")
 
 
-def timing(path, joints=None, evaluations=None):
+def timing(path, joints=None, evaluations=None, restarts=None):
     with open(path) as f:
         data = json.load(f)
-    dof, restarts = data["dof"], data["restarts"]
+    dof = data["dof"]
+    restarts = data["restarts"] if restarts is None else restarts
     x = np.array(data["x"]).reshape(-1, 3 * dof)
     u = np.array(data["u"]).reshape(-1, dof)
     xs, _ = standardise(x)
@@ -165,11 +166,12 @@ def main():
     t.add_argument("file")
     t.add_argument("--joints", type=int, default=None)
     t.add_argument("--evaluations", type=int, default=None)
+    t.add_argument("--restarts", type=int, default=None)
     a = p.parse_args()
     if a.command == "fixture":
         fixture(a.out)
     else:
-        timing(a.file, a.joints, a.evaluations)
+        timing(a.file, a.joints, a.evaluations, a.restarts)
 
 
 if __name__ == "__main__":

@@ -28,6 +28,13 @@
 //! faer's 0.05 s + 0.09 s and 0.20 s + 0.38 s. At 250·d samples of the quad-pendulum (n = 3000)
 //! that is the difference between ~0.6 s and ~14 s per LML evaluation.
 //!
+//! **Cost** (`cargo run --release --example gp_fit_time -- double|quad`, 2 cores shared with
+//! other builds): double pendulum, 1500 samples (d = 6), 2 joints × 3 starts: 41–51 s, 432
+//! LML evaluations (scikit-learn on the same data and box: 376 s, same optimum); quad pendulum,
+//! 3000 samples (d = 12), 4 × 3 starts: 676 s, 1287 evaluations of ~1.1 s; one start per joint
+//! (`restarts = 0`, the same optimum on this data) 161 s. A query costs `D · n` exponentials:
+//! 24 µs (double, 1500) and 144 µs (quad, 3000) (`cargo bench --bench hot_paths -- gp_inverse`).
+//!
 //! **Conditioning set.** A GP's fit is `O(n³)` and its query `O(n d)`, so the model conditions
 //! on at most `max_samples` (default 3000) samples: a uniform reservoir sample (Algorithm R,
 //! seeded) of every sample offered so far, so no region of the data is favoured and memory is

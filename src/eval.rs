@@ -9,6 +9,7 @@ use crate::demo::{DemoSpec, Demonstrations};
 use crate::engine::transition::divergence_bounds;
 use crate::engine::{BatchRequest, CpuEngine, Engine, EngineError, GpuEngine, RolloutSetup, Trajectory};
 use crate::metrics::{self, Moments, RunMetrics, StatSums, run_metrics};
+use crate::model::gp::GpInverseDynamics;
 use crate::model::{AnalyticModel, GlobalModel, Model, WeightedModel};
 use crate::promp::{Basis, Promp};
 use crate::rng::Rng;
@@ -154,6 +155,9 @@ pub fn build_model(config: &Config, system: &System, demos: &Demonstrations) -> 
         ModelKind::Analytic => Model::Analytic(AnalyticModel::new(system.clone())),
         ModelKind::Linear => Model::Global(GlobalModel::fit(system.dof(), &demos.samples(), &reg)?),
         ModelKind::Weighted => Model::Weighted(WeightedModel::fit(system.dof(), &demos.samples(), &reg)?),
+        ModelKind::Gp => {
+            Model::Gp(GpInverseDynamics::fit(system.dof(), &demos.samples(), &config.model.gp, config.seed)?)
+        }
     })
 }
 
@@ -275,7 +279,10 @@ pub fn batch_eval_with(config: &Config, make: MakeEngine, progress: &dyn Progres
         online: config.rollouts.online,
         record: config.output.csv_rollouts.max(config.output.figure_rollouts),
     };
-    let main = execute(&prep.setup(config, &prep.control, learned), make, &mut model, &plan, &target, progress)?;
+    // The GP's local model is the kinematic one of A.6 and its signal an acceleration, so
+    // the prediction errors of `ẏ ≈ B u + h` do not apply to it.
+    let measure = learned && !matches!(model, Model::Gp(_));
+    let main = execute(&prep.setup(config, &prep.control, measure), make, &mut model, &plan, &target, progress)?;
 
     // The analytic model on the same seed and initial states, offline, without PD or clipping:
     // under the run's own law (the thesis' baseline) and under the discrete law (the reference).

@@ -27,7 +27,7 @@
 //! | [`system`] | linear system, planar chain (M(q), bias, presets), RK4 (§1), central-difference linearisation (§9) |
 //! | [`demo`] | via-point splines, PD tracking (gains, via-point presets), demonstration CSV |
 //! | [`promp`] | basis φ, φ̇, φ̈; ridge fit, μ_w, Σ_w; μ_t, Σ_t (§2) |
-//! | [`model`] | `DynamicsModel` trait, `Samples`, analytic / global LR / kd-tree weighted LR (§6) |
+//! | [`model`] | `DynamicsModel` trait, `Samples`, analytic / global LR / kd-tree weighted LR (§6), GP inverse dynamics (§10) |
 //! | [`control`] | per-time terms (§3); [`control::Controller`], the per-rollout step: law and noise (§4, §5), PD backup (§7), rate clipping (§8) |
 //! | [`engine`] | batched rollouts: the CPU engine (generic over f32/f64), the wgpu GPU engine (f32, `shaders/*.wgsl`); `engine/transition.rs`: divergence, shares, prediction errors and samples, once for both |
 //! | [`rng`] | counter-based Philox RNG shared with the shaders (§1); `PhiloxRng` for rand's distributions |

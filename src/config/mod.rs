@@ -72,6 +72,8 @@ pub enum ModelKind {
     Linear,
     /// kd-tree weighted linear regression.
     Weighted,
+    /// GP inverse dynamics, the thesis' reference method (§4.4; CPU only, no clipping).
+    Gp,
 }
 
 impl ModelKind {
@@ -80,6 +82,7 @@ impl ModelKind {
             ModelKind::Analytic => "analytic",
             ModelKind::Linear => "linear",
             ModelKind::Weighted => "weighted",
+            ModelKind::Gp => "gp",
         }
     }
 }
@@ -221,6 +224,8 @@ pub struct ModelConfig {
     pub prior_var: f64,
     pub pinv_rcond: f64,
     pub position_prior: PositionPrior,
+    /// The GP inverse dynamics (`model.kind = "gp"`).
+    pub gp: crate::model::gp::GpConfig,
 }
 
 /// The prior mean of a learned model's position rows (`model.position_prior`).
@@ -489,6 +494,18 @@ impl Config {
         }
         if self.rollouts.online_batch == 0 {
             return Err(invalid("rollouts.online_batch", "must be at least 1"));
+        }
+        if self.model.kind == ModelKind::Gp {
+            self.model.gp.validate().map_err(|e| invalid("model.gp", e.to_string()))?;
+            if self.control.clip {
+                return Err(invalid(
+                    "control.clip",
+                    "not available with model.kind = \"gp\": the rate limit is a torque, the GP controller's signal an acceleration (--no-clip)",
+                ));
+            }
+            if self.rollouts.backend == Backend::Gpu {
+                return Err(invalid("rollouts.backend", "the GP model runs on the CPU engine only (--backend cpu)"));
+            }
         }
         if self.rollouts.online && self.model.kind == ModelKind::Analytic {
             return Err(invalid("rollouts.online", "online learning needs a learned model (--model linear|weighted)"));

@@ -124,6 +124,15 @@ pub trait DynamicsModel<T: Real>: Sync {
         let _ = substeps;
         advance_by_local_model(y, u, local, dt);
     }
+
+    /// For an inverse-dynamics model (the GP of thesis A.6), whose local model is kinematic so
+    /// that the controller's signal is a desired acceleration `qdd` (D): writes the torque
+    /// `u = g(y, qdd)` and returns `true`. Forward models, whose signal is the torque, keep the
+    /// default: `false`, `u` untouched.
+    fn inverse_dynamics(&self, y: &[T], qdd: &[T], u: &mut [T]) -> bool {
+        let _ = (y, qdd, u);
+        false
+    }
 }
 
 /// One step `dt` of `ẏ = B u + h` (`local`): `q̇_{k+1} = q̇_k + dt·q̈`,
@@ -153,6 +162,8 @@ pub enum Model {
     Analytic(AnalyticModel),
     Global(GlobalModel),
     Weighted(WeightedModel),
+    /// GP inverse dynamics (thesis §4.4; CPU engine only).
+    Gp(gp::GpInverseDynamics),
 }
 
 impl Model {
@@ -162,6 +173,7 @@ impl Model {
             Model::Analytic(_) => Ok(()),
             Model::Global(m) => m.absorb(samples),
             Model::Weighted(m) => m.absorb(samples),
+            Model::Gp(m) => m.extend(samples),
         }
     }
 
@@ -176,6 +188,7 @@ impl Model {
             Model::Analytic(_) => 0,
             Model::Global(m) => m.sample_count(),
             Model::Weighted(m) => m.sample_count(),
+            Model::Gp(m) => m.sample_count(),
         }
     }
 }
@@ -187,13 +200,14 @@ impl<T: Real> DynamicsModel<T> for Model {
             Model::Analytic(m) => m.local_model(y, out),
             Model::Global(m) => m.local_model(y, out),
             Model::Weighted(m) => m.local_model(y, out),
+            Model::Gp(m) => m.local_model(y, out),
         }
     }
 
     fn prediction(&self) -> Prediction {
         match self {
             Model::Analytic(_) => Prediction::Instantaneous,
-            Model::Global(_) | Model::Weighted(_) => Prediction::StepAverage,
+            Model::Global(_) | Model::Weighted(_) | Model::Gp(_) => Prediction::StepAverage,
         }
     }
 
@@ -202,6 +216,14 @@ impl<T: Real> DynamicsModel<T> for Model {
             Model::Analytic(m) => m.advance(y, u, local, dt, substeps),
             Model::Global(m) => m.advance(y, u, local, dt, substeps),
             Model::Weighted(m) => m.advance(y, u, local, dt, substeps),
+            Model::Gp(m) => m.advance(y, u, local, dt, substeps),
+        }
+    }
+
+    fn inverse_dynamics(&self, y: &[T], qdd: &[T], u: &mut [T]) -> bool {
+        match self {
+            Model::Gp(m) => m.inverse_dynamics(y, qdd, u),
+            _ => false,
         }
     }
 }

@@ -249,6 +249,12 @@ impl Engine for GpuEngine {
                 what: "open-loop torques (bench --controller off)",
             });
         }
+        if matches!(model, Model::Gp(_)) {
+            return Err(EngineError::Unsupported {
+                engine: "the GPU engine",
+                what: "the GP inverse-dynamics model (model.kind = \"gp\" runs on the CPU engine)",
+            });
+        }
         if u32::try_from(end).is_err() {
             return Err(EngineError::TooLarge { reason: format!("rollout index {end} exceeds u32") });
         }

@@ -47,6 +47,7 @@
 //! warm-started from the current ones with no random restart. So an extension costs
 //! `D · n³/3` flops, the re-search one L-BFGS run per joint.
 
+mod controller;
 pub mod hyper;
 mod inverse;
 mod regression;

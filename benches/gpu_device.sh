@@ -8,11 +8,15 @@
 #    cpu_f64, cpu_f32 and gpu; `tests/gpu_engine.rs`; the shader-kernel unit tests) with
 #    PROMP_REQUIRE_GPU=1, so a missing adapter fails instead of skipping;
 # 3. runs `promp-rollout bench --backend both` on the quad pendulum, analytic and weighted,
-#    from 200 to 1 000 000 rollouts (weighted: to 200 000), and writes each as JSON;
-# 4. records the adapter (`wgpu` info through the bench's own report), `nvidia-smi`, the CPU
-#    and the commit.
+#    from 200 to 1 000 000 rollouts on the GPU (CPU and weighted: to 200 000), and writes
+#    each as JSON;
+# 4. records `nvidia-smi`, the CPU and the commit (`machine.txt`); the adapter wgpu chose is
+#    in `batch-eval-gpu.json` ("adapter").
 #
-# Smoke test on lavapipe: ANALYTIC=200 WEIGHTED=200 DOUBLE=200 bash benches/gpu_device.sh /tmp/d
+# Smoke test on lavapipe (passes here in ~2.5 min with a warm build):
+#   ANALYTIC=200 ANALYTIC_CPU=200 WEIGHTED=200 DOUBLE=200 bash benches/gpu_device.sh /tmp/d
+# Expected on a 16-core machine with a GPU: ~2 min to build, ~1 min of tests, ~6 min of benches
+# (run it with a 600 s limit).
 #
 # Each stage writes its log under OUT_DIR and the script goes on after a failure, so one call
 # returns everything there is; the exit status is that of the first failed stage.
@@ -50,12 +54,16 @@ stage test-kernels cargo test --release --lib engine::gpu
 BIN=target/release/promp-rollout
 # Batch sizes; override to smoke-test the script on a software adapter.
 ANALYTIC=${ANALYTIC:-200,2000,20000,200000,1000000}
+ANALYTIC_CPU=${ANALYTIC_CPU:-200,2000,20000,200000}
 WEIGHTED=${WEIGHTED:-200,2000,20000,200000}
 DOUBLE=${DOUBLE:-400,4000}
-# The weighted model is queried on the CPU on both backends (twice per step with the shadow
-# PD reference), so its largest batch is 200 000: 1 000 000 would take ~10 min per backend.
-stage bench-quad-analytic sh -c "$BIN bench --system quad-pendulum --model analytic --backend both \
-  --rollouts $ANALYTIC --json > '$OUT_DIR/bench-quad-analytic.json'"
+# The CPU side of the comparison stops at 200 000 rollouts (1 000 000 analytic quad rollouts
+# take ~6 min on 16 cores); the weighted model is queried on the CPU on both backends (twice
+# per step with the shadow PD reference), so its largest batch is 200 000.
+stage bench-quad-analytic-gpu sh -c "$BIN bench --system quad-pendulum --model analytic --backend gpu \
+  --rollouts $ANALYTIC --json > '$OUT_DIR/bench-quad-analytic-gpu.json'"
+stage bench-quad-analytic-cpu sh -c "$BIN bench --system quad-pendulum --model analytic --backend cpu \
+  --rollouts $ANALYTIC_CPU --json > '$OUT_DIR/bench-quad-analytic-cpu.json'"
 stage bench-quad-weighted sh -c "$BIN bench --system quad-pendulum --model weighted --backend both \
   --rollouts $WEIGHTED --json > '$OUT_DIR/bench-quad-weighted.json'"
 stage bench-double-weighted sh -c "$BIN bench --system double-pendulum --model weighted --backend both \

@@ -170,6 +170,16 @@ fn summary_names_backend_and_adapter() {
     assert_eq!(json["backend"], a["backend"]);
 }
 
+/// Each recorded trajectory of the main run as (rollout, diverged, the bits of its states and
+/// controls): NaN entries after a divergence compare equal bit for bit.
+fn trajectory_bits(ev: &Evaluation) -> Vec<(usize, bool, Vec<u64>)> {
+    ev.main
+        .trajectories
+        .iter()
+        .map(|t| (t.rollout, t.diverged, t.states.iter().chain(&t.controls).map(|v| v.to_bits()).collect()))
+        .collect()
+}
+
 /// Rollouts split into several dispatch groups (and diverged ones re-run in several chunks)
 /// give the same metrics as one group: groups are aligned to the 64-rollout workgroups, so
 /// only the re-run's grouping of the subtracted sums differs.
@@ -195,14 +205,7 @@ fn dispatch_groups_do_not_change_results() {
     assert!((a.dist_error.unwrap() - b.dist_error.unwrap()).abs() < 1e-9, "{:?} vs {:?}", a.dist_error, b.dist_error);
     assert_eq!(a.pd_share, b.pd_share);
     // Bitwise: recorded trajectories of diverged rollouts hold NaN after the divergence.
-    let bits = |ev: &promp_rollout::eval::Evaluation| -> Vec<(usize, bool, Vec<u64>)> {
-        ev.main
-            .trajectories
-            .iter()
-            .map(|t| (t.rollout, t.diverged, t.states.iter().chain(&t.controls).map(|v| v.to_bits()).collect()))
-            .collect()
-    };
-    assert_eq!(bits(&whole), bits(&split));
+    assert_eq!(trajectory_bits(&whole), trajectory_bits(&split));
 }
 
 /// The host path steps two halves of every group in parallel (double buffering): the halves
@@ -231,14 +234,7 @@ fn double_buffered_host_path_is_bit_identical() {
         let whole = batch_eval_with(&c, &engine(false), &Silent).unwrap();
         assert_eq!(common::numbers(&split), common::numbers(&whole), "online {}", c.rollouts.online);
         assert_eq!(split.main.trajectories.len(), 150);
-        let bits = |ev: &Evaluation| -> Vec<Vec<u64>> {
-            ev.main
-                .trajectories
-                .iter()
-                .map(|t| t.states.iter().chain(&t.controls).map(|v| v.to_bits()).collect())
-                .collect()
-        };
-        assert_eq!(bits(&split), bits(&whole), "online {}", c.rollouts.online);
+        assert_eq!(trajectory_bits(&split), trajectory_bits(&whole), "online {}", c.rollouts.online);
     }
 }
 
@@ -285,15 +281,8 @@ fn global_model_on_the_device_matches_the_host_path() {
             (v, serde_json::to_value(&ev.main.curve).unwrap())
         };
         assert_eq!(main(&device), main(&host), "online {}", c.rollouts.online);
-        let bits = |ev: &Evaluation| -> Vec<Vec<u64>> {
-            ev.main
-                .trajectories
-                .iter()
-                .map(|t| t.states.iter().chain(&t.controls).map(|v| v.to_bits()).collect())
-                .collect()
-        };
         assert_eq!(device.main.trajectories.len(), 40);
-        assert_eq!(bits(&device), bits(&host), "online {}", c.rollouts.online);
+        assert_eq!(trajectory_bits(&device), trajectory_bits(&host), "online {}", c.rollouts.online);
     }
 }
 

@@ -367,6 +367,7 @@ impl WeightedModel {
         ne.add_all(near.len(), |k| {
             let i = near[k].id;
             let (x, ydot) = (&self.xs[i * P..(i + 1) * P], &self.ydots[i * N..(i + 1) * N]);
+            // Cannot fail: the slices are exactly P and N long (the ranges above).
             (x.try_into().expect("P entries"), ydot.try_into().expect("N entries"), near[k].d)
         });
         ne.solve::<D>(&self.cfg)

@@ -67,11 +67,10 @@ pub(super) fn observe_recorded(
                     u: &controls[k * d..(k + 1) * d],
                     y_next: &states[(k + 1) * n..(k + 2) * n],
                 };
+                // A fresh sum per transition, added in step order: the host path's arithmetic.
                 let mut st = StatSums::default();
-                let mut sample = Samples::with_capacity(d, usize::from(collect));
-                transition::observe(setup, &local, &t, &mut st, collect.then_some(&mut sample));
+                transition::observe(setup, &local, &t, &mut st, collect.then_some(&mut samples));
                 pred.add(&st);
-                samples.append(&sample);
             }
             (samples, pred)
         })

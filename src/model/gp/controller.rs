@@ -10,7 +10,7 @@
 use super::GpInverseDynamics;
 use crate::model::{DynamicsModel, LocalModel, Prediction};
 use crate::scalar::Real;
-use crate::system::MAX_LINKS;
+use crate::system::{MAX_LINKS, MAX_STATE};
 
 impl<T: Real> DynamicsModel<T> for GpInverseDynamics {
     /// The A.6 matrices at `y`; a non-finite `y` gives the all-zero local model.
@@ -35,13 +35,17 @@ impl<T: Real> DynamicsModel<T> for GpInverseDynamics {
 
     fn inverse_dynamics(&self, y: &[T], qdd: &[T], u: &mut [T]) -> bool {
         let d = self.dof();
-        let y64: Vec<f64> = y.iter().map(|v| v.to_f64()).collect();
+        // On the stack: this runs twice per rollout-step.
+        let mut y64 = [0.0; MAX_STATE];
+        for (o, v) in y64.iter_mut().zip(y) {
+            *o = v.to_f64();
+        }
         let mut a = [0.0; MAX_LINKS];
         for (a, q) in a.iter_mut().zip(qdd) {
             *a = q.to_f64();
         }
         let mut out = [0.0; MAX_LINKS];
-        self.inverse(&y64, &a[..d], &mut out[..d]);
+        self.inverse(&y64[..2 * d], &a[..d], &mut out[..d]);
         for (u, o) in u.iter_mut().zip(&out[..d]) {
             *u = T::of(*o);
         }

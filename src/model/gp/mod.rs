@@ -1,11 +1,11 @@
-//! Gaussian-process inverse dynamics (thesis §4.4, A.6; DESIGN "GP inverse dynamics").
+//! Gaussian-process inverse dynamics (thesis §4.4, A.6; docs/math.md §10).
 //!
 //! One GP per joint, `u_i = g_i(y, q̈)`, input `x = [y; q̈]` of `d = 3D` values: the state in
 //! the system's interleaved order `[q_1, q̇_1, …, q_D, q̇_D]`, then the accelerations. Samples
 //! come from [`Samples`](super::Samples): `q̈_i` is the velocity row `ẏ[2i + 1]` of the
 //! forward difference `(y_{k+1} − y_k)/dt`, the step-average acceleration that the held `u_k`
-//! produced from `y_k` (the thesis pairs `y_i` with `q̈_{i+1}`, DESIGN with the same forward
-//! difference as the linear models; this follows DESIGN).
+//! produced from `y_k` (the thesis pairs `y_i` with `q̈_{i+1}`; here the GP uses the same
+//! forward difference as the linear models, docs/math.md §10).
 //!
 //! **GP** ([`GpRegression`]). Kernel `k(x, x') = σ_f² exp(−½ Σ_j (x_j − x'_j)²/ℓ_j²)` plus
 //! `σ_n²` on the diagonal, zero prior mean, in standardised units ([`Standardisation`]: each

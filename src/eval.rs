@@ -220,23 +220,7 @@ impl Prepared {
         let learned_mean: Vec<Vec<f64>> = state_mean.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();
         let learned_std: Vec<Vec<f64>> = state_std.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();
         let bounds = divergence_bounds(&learned_std);
-        let clip = if config.control.clip {
-            let signals: Vec<Vec<Vec<f64>>> =
-                (0..demos.demos.len()).map(|j| (0..dof).map(|i| demos.controls(j, i)).collect()).collect();
-            let motor = Promp::fit(&signals, times, promp.basis.clone(), config.promp.ridge, 0.0)?;
-            let limits = clip::rate_limits(&motor, times, config.control.clip_quantile);
-            Some(limits.into_iter().map(|l| l * config.control.clip_scale).collect())
-        } else {
-            None
-        };
-        let control = ControlSettings {
-            law: config.control.law,
-            pd: config.control.pd.then(|| config.pd_gains().clone()),
-            pd_reference: config.control.pd_reference,
-            clip_mode: config.control.clip_mode,
-            clip,
-            open_loop: None,
-        };
+        let control = control_settings(config, &demos, &promp)?;
         let model = build_model(config, &system, &demos)?;
         Ok(Self { system, demos, promp, terms, learned_mean, learned_std, bounds, control, model })
     }
@@ -260,15 +244,57 @@ impl Prepared {
     }
 }
 
+/// The controller settings of `config` for a run on `demos` and their ProMP `promp`: the law,
+/// the PD backup's gains and reference, and the rate limits of clipping (a second ProMP, on the
+/// same basis, of the demonstrations' motor signals, thesis §3.1.4).
+pub fn control_settings(config: &ValidConfig, demos: &Demonstrations, promp: &Promp) -> Result<ControlSettings, Error> {
+    let dof = demos.dof;
+    let clip = if config.control.clip {
+        let signals: Vec<Vec<Vec<f64>>> =
+            (0..demos.demos.len()).map(|j| (0..dof).map(|i| demos.controls(j, i)).collect()).collect();
+        let motor = Promp::fit(&signals, &demos.times, promp.basis.clone(), config.promp.ridge, 0.0)?;
+        let limits = clip::rate_limits(&motor, &demos.times, config.control.clip_quantile);
+        Some(limits.into_iter().map(|l| l * config.control.clip_scale).collect())
+    } else {
+        None
+    };
+    Ok(ControlSettings {
+        law: config.control.law,
+        pd: config.control.pd.then(|| config.pd_gains().clone()),
+        pd_reference: config.control.pd_reference,
+        clip_mode: config.control.clip_mode,
+        clip,
+        open_loop: None,
+    })
+}
+
 /// Runs `batch-eval` with engines made by `make` (one per run: model and baseline).
 pub fn batch_eval_with(config: &Config, make: MakeEngine, progress: &dyn Progress) -> Result<Evaluation, Error> {
     let started = Instant::now();
     let mut prep = Prepared::new(config)?;
     let mut model = std::mem::replace(&mut prep.model, Model::Analytic(AnalyticModel::new(prep.system.clone())));
+    let mut ev = evaluate(config, &prep, &prep.control, &mut model, make, progress)?;
+    ev.wall_seconds = started.elapsed().as_secs_f64();
+    Ok(ev)
+}
+
+/// Executes `model` under `control` on the prepared run (`prep`, built from a config that
+/// differs from `config` at most in its controller), then the analytic baseline and
+/// reference on the same seed and initial states. The wall time counts from this call.
+/// Offline the model is left as it was; online it absorbs every batch.
+pub fn evaluate(
+    config: &Config,
+    prep: &Prepared,
+    control: &ControlSettings,
+    model: &mut Model,
+    make: MakeEngine,
+    progress: &dyn Progress,
+) -> Result<Evaluation, Error> {
+    let started = Instant::now();
     let learned = model.is_learned();
     let n = config.rollouts.n;
-    let corrected = prep.control.pd.is_some() || prep.control.clip.is_some();
-    let is_reference = !learned && !corrected && prep.control.law == LawKind::Discrete;
+    let corrected = control.pd.is_some() || control.clip.is_some();
+    let is_reference = !learned && !corrected && control.law == LawKind::Discrete;
     let runs = 1 + usize::from(learned || corrected) + usize::from(!is_reference);
     progress.start((runs * n) as u64);
     let target = Target { mu: &prep.learned_mean, sigma: &prep.learned_std };
@@ -282,19 +308,19 @@ pub fn batch_eval_with(config: &Config, make: MakeEngine, progress: &dyn Progres
     // The GP's local model is the kinematic one of A.6 and its signal an acceleration, so
     // the prediction errors of `ẏ ≈ B u + h` do not apply to it.
     let measure = learned && !matches!(model, Model::Gp(_));
-    let main = execute(&prep.setup(config, &prep.control, measure), make, &mut model, &plan, &target, progress)?;
+    let main = execute(&prep.setup(config, control, measure), make, model, &plan, &target, progress)?;
 
     // The analytic model on the same seed and initial states, offline, without PD or clipping:
     // under the run's own law (the thesis' baseline) and under the discrete law (the reference).
     let analytic_plan = RunPlan { name: "analytic", batch: n.min(OFFLINE_BATCH), online: false, ..plan };
     let analytic_run = |law: LawKind, record: usize| -> Result<Run, Error> {
-        let plain = ControlSettings { law, pd: None, clip: None, ..prep.control.clone() };
+        let plain = ControlSettings { law, pd: None, clip: None, ..control.clone() };
         let mut analytic = Model::Analytic(AnalyticModel::new(prep.system.clone()));
         let plan = RunPlan { record, ..analytic_plan };
         execute(&prep.setup(config, &plain, false), make, &mut analytic, &plan, &target, progress)
     };
     let thesis_baseline = if learned || corrected {
-        Some(analytic_run(prep.control.law, if learned { plan.record } else { 0 })?)
+        Some(analytic_run(control.law, if learned { plan.record } else { 0 })?)
     } else {
         None
     };
@@ -304,11 +330,11 @@ pub fn batch_eval_with(config: &Config, make: MakeEngine, progress: &dyn Progres
         config: config.clone(),
         times: prep.demos.times.clone(),
         dof: prep.system.dof(),
-        clip_limits: prep.control.clip.clone(),
+        clip_limits: control.clip.clone(),
         clamped_steps: prep.terms.clamped_steps,
         most_negative_eig: prep.terms.most_negative_eig,
-        learned_mean: prep.learned_mean,
-        learned_std: prep.learned_std,
+        learned_mean: prep.learned_mean.clone(),
+        learned_std: prep.learned_std.clone(),
         main,
         baseline,
         plain,

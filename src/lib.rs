@@ -51,6 +51,7 @@ pub mod metrics;
 pub mod model;
 pub mod promp;
 pub mod report;
+pub mod reproduce;
 pub mod rng;
 pub mod scalar;
 pub mod system;

@@ -46,9 +46,12 @@ fn cases() -> Vec<(String, Config)> {
         .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("fig"))
         .collect();
     files.sort();
+    // The GP presets (a hyperparameter search of 36 s and 3 min on two cores) are covered by
+    // tests/gp.rs and by `reproduce --quick` in tests/reproduce.rs.
     let mut out: Vec<(String, Config)> = files
         .iter()
         .map(|p| (p.file_stem().unwrap().to_string_lossy().into_owned(), Config::from_file(p).unwrap()))
+        .filter(|(_, c)| c.model.kind != ModelKind::Gp)
         .collect();
     out.push(("default".into(), Config::embedded()));
     // The thesis' controller (fig4.5's), under the discrete law and with the analytic model.

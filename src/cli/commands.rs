@@ -1,7 +1,7 @@
 //! The commands of `promp-rollout`: each merges its flags onto the config, checks inputs,
 //! resources and the output location before any work, runs the library and prints.
 
-use super::{BatchEvalArgs, BenchArgs, BenchBackend, DemosArgs, FitArgs, OnOff, SimulateArgs};
+use super::{BatchEvalArgs, BenchArgs, BenchBackend, DemosArgs, FitArgs, OnOff, ReproduceArgs, SimulateArgs};
 use crate::Error;
 use crate::config::{Backend, Config, ConfigError, SystemKind, ValidConfig};
 use crate::control::TimeTerms;
@@ -291,5 +291,29 @@ pub fn bench(a: BenchArgs) -> Result<(), Error> {
         );
         print!("{}", report.table());
     }
+    Ok(())
+}
+
+pub fn reproduce(a: ReproduceArgs) -> Result<(), Error> {
+    use crate::reproduce::{Options, reproduce};
+    let mut options = if a.quick { Options::quick() } else { Options::full(5) };
+    if let Some(n) = a.seeds {
+        if n == 0 {
+            return Err(usage("--seeds", "must be at least 1"));
+        }
+        options.seeds = n;
+        options.curve_sets = options.curve_sets.max(n);
+    }
+    let dir = a.out.unwrap_or_else(|| PathBuf::from("out/reproduce"));
+    check_output_dir(&dir)?;
+    let log = |line: &str| eprintln!("{line}");
+    let result = reproduce(&options, &log)?;
+    let written = result.write(&dir)?;
+    println!("| figure | matches the thesis | why |\n|---|---|---|");
+    for e in &result.experiments {
+        println!("| {} | {} | {} |", e.experiment.id, e.matches.word(), e.why);
+    }
+    let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
+    println!("wall {:.0} s; wrote {}", result.wall_seconds, names.join(", "));
     Ok(())
 }

@@ -37,6 +37,10 @@ pub enum Command {
     Fit(FitArgs),
     /// Measure rollout throughput and where the time goes.
     Bench(BenchArgs),
+    /// Run every experiment of the thesis' chapter 4 (figures 4.1–4.10, 5.1) over seeds,
+    /// under the thesis' and the project's controller; writes report.md, report.json and
+    /// one SVG per figure.
+    Reproduce(ReproduceArgs),
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -204,6 +208,21 @@ pub struct FitArgs {
     pub out: PathBuf,
 }
 
+#[derive(Args)]
+pub struct ReproduceArgs {
+    /// Seeds per experiment, 1..=N (default 5; --quick: 1). Online experiments run
+    /// max(N, 10) demonstration sets (--quick: max(N, 2)).
+    #[arg(long)]
+    pub seeds: Option<u64>,
+    /// The smoke-test scale: 100 rollouts per run, 1 seed, 2 demonstration sets, a cheaper
+    /// GP hyperparameter search (a few minutes instead of about half an hour).
+    #[arg(long)]
+    pub quick: bool,
+    /// Output directory (default out/reproduce).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
 /// Runs one parsed command.
 pub fn run(cli: Cli) -> Result<(), crate::Error> {
     match cli.command {
@@ -212,6 +231,7 @@ pub fn run(cli: Cli) -> Result<(), crate::Error> {
         Command::Demos(a) => commands::demos(a),
         Command::Fit(a) => commands::fit(a),
         Command::Bench(a) => commands::bench(a),
+        Command::Reproduce(a) => commands::reproduce(a),
     }
 }
 

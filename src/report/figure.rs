@@ -7,11 +7,11 @@ use super::ReportError;
 use crate::eval::{CurvePoint, Evaluation, Run};
 use plotters::prelude::*;
 
-const LEARNED: RGBColor = RGBColor(200, 30, 30);
-const ANALYTIC: RGBColor = RGBColor(30, 70, 200);
-const MODEL: RGBColor = RGBColor(20, 150, 50);
+pub(crate) const LEARNED: RGBColor = RGBColor(200, 30, 30);
+pub(crate) const ANALYTIC: RGBColor = RGBColor(30, 70, 200);
+pub(crate) const MODEL: RGBColor = RGBColor(20, 150, 50);
 
-fn fig_err<E: std::fmt::Display>(e: E) -> ReportError {
+pub(crate) fn fig_err<E: std::fmt::Display>(e: E) -> ReportError {
     ReportError::Figure(e.to_string())
 }
 
@@ -22,97 +22,117 @@ fn colour(run: &Run) -> RGBColor {
 
 /// One panel per joint: positions over time.
 pub fn distribution_svg(ev: &Evaluation) -> Result<String, ReportError> {
+    let title = format!("{} ({} rollouts)", ev.config.system.kind.name(), ev.config.rollouts.n);
+    distribution_grid_svg(&[(title, ev)], 900)
+}
+
+/// One column per `(title, evaluation)`, `width` pixels wide, with one panel per joint.
+pub fn distribution_grid_svg(columns: &[(String, &Evaluation)], width: u32) -> Result<String, ReportError> {
+    let rows = columns.iter().map(|(_, ev)| ev.dof).max().unwrap_or(1);
+    let mut svg = String::new();
+    {
+        let size = (width * columns.len().max(1) as u32, 320 * rows as u32);
+        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+        root.fill(&WHITE).map_err(fig_err)?;
+        let grid = root.split_evenly((rows, columns.len().max(1)));
+        for (c, (title, ev)) in columns.iter().enumerate() {
+            for i in 0..ev.dof {
+                draw_joint(&grid[i * columns.len() + c], ev, i, title)?;
+            }
+        }
+        root.present().map_err(fig_err)?;
+    }
+    Ok(svg)
+}
+
+/// Joint `i` of `ev` on `area`: the learned band, the reproduced bands and single rollouts.
+fn draw_joint<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    ev: &Evaluation,
+    i: usize,
+    title: &str,
+) -> Result<(), ReportError>
+where
+    DB::ErrorType: 'static,
+{
     let d = ev.dof;
     let times = &ev.times;
     let t_end = times[times.len() - 1];
     let runs: Vec<&Run> = ev.baseline.iter().chain(std::iter::once(&ev.main)).collect();
     let n_single = ev.config.output.figure_rollouts;
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (900, 320 * d as u32)).into_drawing_area();
-        root.fill(&WHITE).map_err(fig_err)?;
-        let panels = root.split_evenly((d, 1));
-        for (i, area) in panels.iter().enumerate() {
-            let band = |mean: &[Vec<f64>], std: &[Vec<f64>], sign: f64| -> Vec<(f64, f64)> {
-                times.iter().enumerate().map(|(k, &t)| (t, mean[k][i] + sign * 2.0 * std[k][i])).collect()
-            };
-            // y range from the learned band, widened to include reproduced bands (finite only).
-            let mut lo = f64::INFINITY;
-            let mut hi = f64::NEG_INFINITY;
-            let mut widen = |v: f64| {
-                if v.is_finite() {
-                    lo = lo.min(v);
-                    hi = hi.max(v);
-                }
-            };
-            for (m, s) in std::iter::once((&ev.learned_mean, &ev.learned_std))
-                .chain(runs.iter().map(|r| (&r.metrics.mean, &r.metrics.std)))
-            {
-                for k in 0..times.len() {
-                    widen(m[k][i] - 2.0 * s[k][i]);
-                    widen(m[k][i] + 2.0 * s[k][i]);
-                }
-            }
-            if !lo.is_finite() {
-                (lo, hi) = (-1.0, 1.0);
-            }
-            let pad = 0.1 * (hi - lo).max(1e-3);
-            let (lo, hi) = (lo - pad, hi + pad);
-            let mut chart = ChartBuilder::on(area)
-                .caption(
-                    format!("joint {} — {} ({} rollouts)", i + 1, ev.config.system.kind.name(), ev.config.rollouts.n),
-                    ("sans-serif", 18),
-                )
-                .margin(12)
-                .x_label_area_size(35)
-                .y_label_area_size(60)
-                .build_cartesian_2d(0.0..t_end, lo..hi)
-                .map_err(fig_err)?;
-            chart.configure_mesh().x_desc("t [s]").y_desc(format!("q{} [rad]", i + 1)).draw().map_err(fig_err)?;
-
-            let mut draw_dist =
-                |mean: &[Vec<f64>], std: &[Vec<f64>], c: RGBColor, label: String| -> Result<(), ReportError> {
-                    let mut poly = band(mean, std, 1.0);
-                    poly.extend(band(mean, std, -1.0).into_iter().rev());
-                    poly.retain(|p| p.1.is_finite());
-                    chart.draw_series(std::iter::once(Polygon::new(poly, c.mix(0.15)))).map_err(fig_err)?;
-                    chart
-                        .draw_series(LineSeries::new(
-                            times.iter().enumerate().map(|(k, &t)| (t, mean[k][i])).filter(|p| p.1.is_finite()),
-                            c.stroke_width(2),
-                        ))
-                        .map_err(fig_err)?
-                        .label(label)
-                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
-                    Ok(())
-                };
-            draw_dist(&ev.learned_mean, &ev.learned_std, LEARNED, "learned ProMP (mean ± 2σ)".into())?;
-            for r in &runs {
-                let label = format!("{} model (mean ± 2σ)", r.model);
-                draw_dist(&r.metrics.mean, &r.metrics.std, colour(r), label)?;
-            }
-            for r in &runs {
-                let c = colour(r);
-                for tr in r.trajectories.iter().take(n_single) {
-                    let pts = times
-                        .iter()
-                        .enumerate()
-                        .map(|(k, &t)| (t, tr.states[k * 2 * d + 2 * i]))
-                        .filter(|p| p.1.is_finite() && p.1 >= lo && p.1 <= hi);
-                    chart.draw_series(LineSeries::new(pts, c.mix(0.5).stroke_width(1))).map_err(fig_err)?;
-                }
-            }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .position(SeriesLabelPosition::UpperRight)
-                .draw()
-                .map_err(fig_err)?;
+    let band = |mean: &[Vec<f64>], std: &[Vec<f64>], sign: f64| -> Vec<(f64, f64)> {
+        times.iter().enumerate().map(|(k, &t)| (t, mean[k][i] + sign * 2.0 * std[k][i])).collect()
+    };
+    // y range from the learned band, widened to include reproduced bands (finite only).
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    let mut widen = |v: f64| {
+        if v.is_finite() {
+            lo = lo.min(v);
+            hi = hi.max(v);
         }
-        root.present().map_err(fig_err)?;
+    };
+    for (m, s) in std::iter::once((&ev.learned_mean, &ev.learned_std))
+        .chain(runs.iter().map(|r| (&r.metrics.mean, &r.metrics.std)))
+    {
+        for k in 0..times.len() {
+            widen(m[k][i] - 2.0 * s[k][i]);
+            widen(m[k][i] + 2.0 * s[k][i]);
+        }
     }
-    Ok(svg)
+    if !lo.is_finite() {
+        (lo, hi) = (-1.0, 1.0);
+    }
+    let pad = 0.1 * (hi - lo).max(1e-3);
+    let (lo, hi) = (lo - pad, hi + pad);
+    let mut chart = ChartBuilder::on(area)
+        .caption(format!("joint {} — {title}", i + 1), ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(35)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..t_end, lo..hi)
+        .map_err(fig_err)?;
+    chart.configure_mesh().x_desc("t [s]").y_desc(format!("q{} [rad]", i + 1)).draw().map_err(fig_err)?;
+
+    let mut draw_dist = |mean: &[Vec<f64>], std: &[Vec<f64>], c: RGBColor, label: String| -> Result<(), ReportError> {
+        let mut poly = band(mean, std, 1.0);
+        poly.extend(band(mean, std, -1.0).into_iter().rev());
+        poly.retain(|p| p.1.is_finite());
+        chart.draw_series(std::iter::once(Polygon::new(poly, c.mix(0.15)))).map_err(fig_err)?;
+        chart
+            .draw_series(LineSeries::new(
+                times.iter().enumerate().map(|(k, &t)| (t, mean[k][i])).filter(|p| p.1.is_finite()),
+                c.stroke_width(2),
+            ))
+            .map_err(fig_err)?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+        Ok(())
+    };
+    draw_dist(&ev.learned_mean, &ev.learned_std, LEARNED, "learned ProMP (mean ± 2σ)".into())?;
+    for r in &runs {
+        let label = format!("{} model (mean ± 2σ)", r.model);
+        draw_dist(&r.metrics.mean, &r.metrics.std, colour(r), label)?;
+    }
+    for r in &runs {
+        let c = colour(r);
+        for tr in r.trajectories.iter().take(n_single) {
+            let pts = times
+                .iter()
+                .enumerate()
+                .map(|(k, &t)| (t, tr.states[k * 2 * d + 2 * i]))
+                .filter(|p| p.1.is_finite() && p.1 >= lo && p.1 <= hi);
+            chart.draw_series(LineSeries::new(pts, c.mix(0.5).stroke_width(1))).map_err(fig_err)?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(fig_err)?;
+    Ok(())
 }
 
 /// Three panels over batches: `pred_err_ydot`, `pd_share`, `clipped`.

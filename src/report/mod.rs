@@ -255,29 +255,7 @@ impl Evaluation {
             files.push(("learning_curve.csv", self.curve_csv()));
             files.push(("learning_curve.svg", figure::learning_curve_svg(&self.main.curve)?));
         }
-        let mut staged: Vec<(PathBuf, PathBuf)> = Vec::new();
-        for (name, text) in &files {
-            let path = dir.join(name);
-            let tmp = tmp_path(&path);
-            if let Err(e) = std::fs::write(&tmp, text.as_bytes()) {
-                let _ = std::fs::remove_file(&tmp);
-                staged.iter().for_each(|(t, _)| {
-                    let _ = std::fs::remove_file(t);
-                });
-                return Err(ReportError::Write { path: path.display().to_string(), reason: e.to_string() });
-            }
-            staged.push((tmp, path));
-        }
-        let mut written = Vec::new();
-        for (i, (tmp, path)) in staged.iter().enumerate() {
-            if let Err(e) = std::fs::rename(tmp, path) {
-                staged[i..].iter().for_each(|(t, _)| {
-                    let _ = std::fs::remove_file(t);
-                });
-                return Err(ReportError::Write { path: path.display().to_string(), reason: e.to_string() });
-            }
-            written.push(path.clone());
-        }
+        let written = write_staged(dir, &files)?;
         if !online {
             for name in CURVE_FILES {
                 let stale = dir.join(name);
@@ -291,6 +269,35 @@ impl Evaluation {
         }
         Ok(written)
     }
+}
+
+/// Writes `(name, text)` files into `dir`, all or nothing: each under a `.tmp` name first,
+/// renamed into place once every one is written; returns the paths written.
+pub fn write_staged<N: AsRef<Path>>(dir: &Path, files: &[(N, String)]) -> Result<Vec<PathBuf>, ReportError> {
+    let mut staged: Vec<(PathBuf, PathBuf)> = Vec::new();
+    for (name, text) in files {
+        let path = dir.join(name);
+        let tmp = tmp_path(&path);
+        if let Err(e) = std::fs::write(&tmp, text.as_bytes()) {
+            let _ = std::fs::remove_file(&tmp);
+            staged.iter().for_each(|(t, _)| {
+                let _ = std::fs::remove_file(t);
+            });
+            return Err(ReportError::Write { path: path.display().to_string(), reason: e.to_string() });
+        }
+        staged.push((tmp, path));
+    }
+    let mut written = Vec::new();
+    for (i, (tmp, path)) in staged.iter().enumerate() {
+        if let Err(e) = std::fs::rename(tmp, path) {
+            staged[i..].iter().for_each(|(t, _)| {
+                let _ = std::fs::remove_file(t);
+            });
+            return Err(ReportError::Write { path: path.display().to_string(), reason: e.to_string() });
+        }
+        written.push(path.clone());
+    }
+    Ok(written)
 }
 
 /// What the table prints for `pd_share` and `clipped` when the action is off.

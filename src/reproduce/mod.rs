@@ -1,0 +1,377 @@
+//! `promp-rollout reproduce`: every experiment of the thesis' chapter 4 (figures 4.1–4.10)
+//! and figure 5.1, over seeds, under two controllers, with a report of what matches the
+//! thesis.
+//!
+//! Each variant of an experiment is a preset of `configs/` ([`experiments::PRESETS`]) run
+//! per seed under two [`Arm`]s: the thesis' own controller (the preset as it stands) and the
+//! project's best (the embedded default's law, PD reference, gains and clipping mode, with
+//! the preset's PD and clipping switches). Both arms of a seed share the demonstrations, the
+//! ProMP and the fitted model (only the controller differs), so each model is fitted once.
+//! A run that several experiments use (figure 4.9's weighted LR is figure 4.5's PD + clip) is
+//! run once. The verdicts and the "matches the thesis" tests are those of the thesis' arm;
+//! the best arm's numbers stand beside them.
+
+pub mod experiments;
+mod figures;
+mod report;
+mod stats;
+
+pub use experiments::{EXPERIMENTS, Experiment, FigureKind, Runs, Variant};
+pub use stats::{ArmStats, CurveStat, CurveStats, Stat};
+
+use crate::Error;
+use crate::config::{Backend, Config, ConfigError, ModelKind};
+use crate::engine::{CpuEngine, Engine};
+use crate::eval::{self, Evaluation, Prepared, Silent};
+use crate::model::{AnalyticModel, Model};
+use serde::Serialize;
+use std::collections::HashMap;
+use std::rc::Rc;
+use std::time::Instant;
+
+/// How much to run.
+#[derive(Clone, Debug, Serialize)]
+pub struct Options {
+    /// Seeds 1..=seeds per experiment (the thesis' figures are single runs; 5 gives mean ± sd).
+    pub seeds: u64,
+    /// Demonstration sets (seeds 1..=curve_sets) of the online experiments (thesis: 10).
+    pub curve_sets: u64,
+    /// Rollouts per run (thesis: 200).
+    pub rollouts: usize,
+    /// The smoke-test scale: fewer rollouts, sets and a cheaper GP hyperparameter search.
+    pub quick: bool,
+}
+
+impl Options {
+    /// The thesis' scale: 200 rollouts, `seeds` seeds, 10 demonstration sets (or `seeds`, if more).
+    pub fn full(seeds: u64) -> Self {
+        Self { seeds, curve_sets: seeds.max(10), rollouts: 200, quick: false }
+    }
+
+    /// The CI smoke run: 1 seed, 2 demonstration sets, 100 rollouts, and the GP's
+    /// hyperparameters searched on 50·d samples from one start ([`Options::apply`]).
+    pub fn quick() -> Self {
+        Self { seeds: 1, curve_sets: 2, rollouts: 100, quick: true }
+    }
+
+    /// The seeds an experiment runs.
+    pub fn seeds_of(&self, runs: Runs) -> std::ops::RangeInclusive<u64> {
+        1..=match runs {
+            Runs::Seeds => self.seeds,
+            Runs::DemoSets => self.curve_sets,
+        }
+    }
+
+    /// The preset with this scale applied: seed, rollouts, no CSV, the CPU engine.
+    fn apply(&self, preset: &Config, seed: u64) -> Config {
+        let mut c = preset.clone();
+        c.seed = seed;
+        c.rollouts.n = self.rollouts;
+        c.rollouts.backend = Backend::Cpu;
+        c.output.csv_rollouts = 0;
+        if self.quick && c.model.kind == ModelKind::Gp {
+            c.model.gp.subset_per_dim = 50;
+            c.model.gp.max_samples = 500;
+            c.model.gp.restarts = 0;
+            c.model.gp.max_iters = 50;
+        }
+        c
+    }
+}
+
+/// The controller a run executes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Arm {
+    /// The preset as it stands: the continuous-time law, PD towards the conditioned mean path
+    /// at a third of the tracking gains, the rate limit on the signal.
+    Thesis,
+    /// The embedded default's controller: the discrete law, the shadow PD reference at twice
+    /// the tracking gains, the rate limit on the difference to the shadow's signal.
+    Best,
+}
+
+impl Arm {
+    pub const BOTH: [Arm; 2] = [Arm::Thesis, Arm::Best];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Arm::Thesis => "thesis' controller",
+            Arm::Best => "project's controller",
+        }
+    }
+
+    /// `config` with this arm's controller (its PD and clipping switches kept).
+    pub fn config(self, config: &Config) -> Config {
+        let mut c = config.clone();
+        if self == Arm::Best {
+            let best = Config::embedded().control;
+            c.control.law = best.law;
+            c.control.pd_reference = best.pd_reference;
+            c.control.pd_gain_scale = best.pd_gain_scale;
+            c.control.clip_mode = best.clip_mode;
+            c.control.clip_scale = best.clip_scale;
+            c.control.clip_quantile = best.clip_quantile;
+        }
+        c
+    }
+}
+
+/// "Matches the thesis": all, some or none of the thesis' statements hold.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Match {
+    Yes,
+    Partly,
+    No,
+}
+
+impl Match {
+    pub fn word(self) -> &'static str {
+        match self {
+            Match::Yes => "yes",
+            Match::Partly => "partly",
+            Match::No => "no",
+        }
+    }
+}
+
+/// One run: a preset under one arm on one seed.
+pub struct SeedRun {
+    pub seed: u64,
+    pub evaluation: Evaluation,
+}
+
+/// The runs of one variant under one arm, and their statistics.
+pub struct ArmResult {
+    pub arm: Arm,
+    pub runs: Vec<Rc<SeedRun>>,
+    pub stats: ArmStats,
+    /// Online runs: the learning curve's mean ± sd over the runs, batch by batch.
+    pub curve: CurveStats,
+}
+
+impl ArmResult {
+    fn new(arm: Arm, runs: Vec<Rc<SeedRun>>) -> Self {
+        let evs: Vec<&Evaluation> = runs.iter().map(|r| &r.evaluation).collect();
+        Self { arm, stats: ArmStats::of(&evs), curve: CurveStats::of(&evs), runs }
+    }
+
+    /// Runs that meet `reproduces` (against the exact-model reference).
+    pub fn reproduces_count(&self) -> usize {
+        self.runs.iter().filter(|r| r.evaluation.reproduces().reproduces).count()
+    }
+
+    /// Runs that meet `reproduces_thesis` (the thesis-era criterion, against the baseline).
+    pub fn thesis_count(&self) -> usize {
+        self.runs.iter().filter(|r| r.evaluation.reproduces_thesis().reproduces).count()
+    }
+
+    pub fn thesis_rate(&self) -> f64 {
+        self.thesis_count() as f64 / self.runs.len().max(1) as f64
+    }
+
+    /// `dist_error` as mean ± sd.
+    pub fn dist(&self) -> String {
+        self.stats.dist_error.short()
+    }
+}
+
+/// One variant under both arms.
+pub struct VariantResult {
+    pub variant: Variant,
+    pub thesis: ArmResult,
+    pub best: ArmResult,
+}
+
+impl VariantResult {
+    pub fn arms(&self) -> [&ArmResult; 2] {
+        [&self.thesis, &self.best]
+    }
+}
+
+/// What an experiment measured, variant by variant.
+pub struct Measured {
+    pub variants: Vec<VariantResult>,
+}
+
+/// One experiment's outcome.
+pub struct ExperimentResult {
+    pub experiment: &'static Experiment,
+    pub measured: Measured,
+    pub matches: Match,
+    /// One line on why, with the numbers.
+    pub why: String,
+    /// Wall seconds of the runs first made for this experiment.
+    pub wall_seconds: f64,
+}
+
+/// The whole chapter.
+pub struct Reproduction {
+    pub options: Options,
+    pub experiments: Vec<ExperimentResult>,
+    pub wall_seconds: f64,
+}
+
+/// Runs every experiment of [`EXPERIMENTS`] at the scale of `options`, writing one line per
+/// run to `log` (progress).
+pub fn reproduce(options: &Options, log: &dyn Fn(&str)) -> Result<Reproduction, Error> {
+    reproduce_only(options, EXPERIMENTS, log)
+}
+
+/// [`reproduce`] for a chosen list of experiments.
+pub fn reproduce_only(
+    options: &Options,
+    experiments: &'static [Experiment],
+    log: &dyn Fn(&str),
+) -> Result<Reproduction, Error> {
+    let started = Instant::now();
+    let mut runner = Runner::new(options, experiments)?;
+    let mut out = Vec::new();
+    for experiment in experiments {
+        let before = runner.busy_seconds;
+        let mut variants = Vec::new();
+        for &variant in experiment.variants {
+            let mut arm_runs = Vec::new();
+            for arm in Arm::BOTH {
+                let runs: Vec<Rc<SeedRun>> = options
+                    .seeds_of(experiment.runs)
+                    .map(|seed| runner.run(experiment, variant, arm, seed, log))
+                    .collect::<Result<_, _>>()?;
+                arm_runs.push(ArmResult::new(arm, runs));
+            }
+            let best = arm_runs.pop().expect("two arms");
+            let thesis = arm_runs.pop().expect("two arms");
+            variants.push(VariantResult { variant, thesis, best });
+        }
+        let measured = Measured { variants };
+        let (matches, why) = (experiment.judge)(&measured);
+        out.push(ExperimentResult { experiment, measured, matches, why, wall_seconds: runner.busy_seconds - before });
+    }
+    Ok(Reproduction { options: options.clone(), experiments: out, wall_seconds: started.elapsed().as_secs_f64() })
+}
+
+/// Runs (preset, seed) pairs on demand, both arms at once, and keeps them for reuse.
+struct Runner<'a> {
+    options: &'a Options,
+    presets: HashMap<&'static str, Config>,
+    done: HashMap<(&'static str, u64, Arm), Rc<SeedRun>>,
+    total: usize,
+    busy_seconds: f64,
+}
+
+impl<'a> Runner<'a> {
+    fn new(options: &'a Options, experiments: &[Experiment]) -> Result<Self, Error> {
+        let mut presets = HashMap::new();
+        for &(name, text) in experiments::PRESETS {
+            let config = Config::from_toml_str(text).map_err(|e| preset_error(name, e))?;
+            presets.insert(name, config);
+        }
+        let mut pairs = std::collections::HashSet::new();
+        for e in experiments {
+            for v in e.variants {
+                pairs.extend(options.seeds_of(e.runs).map(|s| (v.preset, s)));
+            }
+        }
+        Ok(Self { options, presets, done: HashMap::new(), total: pairs.len(), busy_seconds: 0.0 })
+    }
+
+    fn run(
+        &mut self,
+        experiment: &Experiment,
+        variant: Variant,
+        arm: Arm,
+        seed: u64,
+        log: &dyn Fn(&str),
+    ) -> Result<Rc<SeedRun>, Error> {
+        if let Some(r) = self.done.get(&(variant.preset, seed, arm)) {
+            return Ok(r.clone());
+        }
+        let started = Instant::now();
+        let preset = self.presets.get(variant.preset).ok_or_else(|| {
+            preset_error(variant.preset, ConfigError::Invalid { key: "preset", reason: "not compiled in".into() })
+        })?;
+        let thesis = self.options.apply(preset, seed);
+        let mut prep = Prepared::new(&thesis)?;
+        let mut model = std::mem::replace(&mut prep.model, Model::Analytic(AnalyticModel::new(prep.system.clone())));
+        let fitted = started.elapsed().as_secs_f64();
+        let make = |t: &_| -> Result<Box<dyn Engine>, _> { Ok(Box::new(CpuEngine::<f64>::new(t))) };
+        let mut walls = Vec::new();
+        for a in Arm::BOTH {
+            let config = a.config(&thesis);
+            let control = eval::control_settings(&config.validate()?, &prep.demos, &prep.promp)?;
+            let t = Instant::now();
+            if a != Arm::Thesis && config.rollouts.online {
+                // The thesis' arm taught the model its rollouts: start again from the demonstrations.
+                model = eval::build_model(&config, &prep.system, &prep.demos)?;
+            }
+            let evaluation = eval::evaluate(&config, &prep, &control, &mut model, &make, &Silent)?;
+            walls.push(t.elapsed().as_secs_f64());
+            self.done.insert((variant.preset, seed, a), Rc::new(SeedRun { seed, evaluation }));
+        }
+        self.busy_seconds += started.elapsed().as_secs_f64();
+        log(&format!(
+            "[{:>3}/{}] {:<8} {:<32} seed {:>2}: model {:.1} s, thesis' controller {:.1} s, project's {:.1} s",
+            self.done.len() / 2,
+            self.total,
+            experiment.id,
+            variant.preset,
+            seed,
+            fitted,
+            walls[0],
+            walls[1]
+        ));
+        Ok(self.done[&(variant.preset, seed, arm)].clone())
+    }
+}
+
+fn preset_error(name: &str, e: ConfigError) -> Error {
+    Error::Config(ConfigError::Invalid { key: "preset", reason: format!("configs/{name}.toml: {e}") })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_preset_parses_and_every_variant_names_one() {
+        for &(name, text) in experiments::PRESETS {
+            let c = Config::from_toml_str(text).unwrap_or_else(|e| panic!("{name}: {e}"));
+            c.validate().unwrap_or_else(|e| panic!("{name}: {e}"));
+            let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("configs/{name}.toml"));
+            assert_eq!(std::fs::read_to_string(file).unwrap(), text, "{name} is the file in configs/");
+        }
+        for e in EXPERIMENTS {
+            for v in e.variants {
+                assert!(experiments::PRESETS.iter().any(|p| p.0 == v.preset), "{}: {}", e.id, v.preset);
+            }
+        }
+    }
+
+    #[test]
+    fn the_best_arm_changes_the_controller_only() {
+        let (_, text) = experiments::PRESETS.iter().find(|p| p.0 == "fig4.5-double-pendulum-pd-clip").unwrap();
+        let thesis = Config::from_toml_str(text).unwrap();
+        let best = Arm::Best.config(&thesis);
+        let default = Config::embedded();
+        assert_eq!(best.control.law, default.control.law);
+        assert_eq!(best.control.pd_reference, default.control.pd_reference);
+        assert_eq!(best.control.pd_gain_scale, default.control.pd_gain_scale);
+        assert_eq!(best.control.clip_mode, default.control.clip_mode);
+        assert_eq!((best.control.pd, best.control.clip), (thesis.control.pd, thesis.control.clip));
+        let mut same = best.clone();
+        same.control = thesis.control.clone();
+        assert_eq!(format!("{same:?}"), format!("{thesis:?}"));
+        assert_eq!(format!("{:?}", Arm::Thesis.config(&thesis)), format!("{thesis:?}"));
+    }
+
+    #[test]
+    fn identical_marginals_are_no_gap_apart() {
+        let mu = vec![vec![0.0, 1.0]; 3];
+        let sd = vec![vec![0.5, 0.25]; 3];
+        assert_eq!(experiments::marginal_gap((&mu, &sd), (&mu, &sd)), 0.0);
+        let shifted: Vec<Vec<f64>> = mu.iter().map(|r| vec![r[0] + 0.5, r[1]]).collect();
+        // Joint 1 is off by one σ̄ everywhere, joint 2 not at all: a mean of 0.5.
+        assert!((experiments::marginal_gap((&mu, &sd), (&shifted, &sd)) - 0.5).abs() < 1e-15);
+    }
+}

@@ -1,0 +1,306 @@
+//! `report.md`, `report.json` and the figures of a [`Reproduction`].
+
+use super::{Arm, ArmResult, ArmStats, CurveStats, ExperimentResult, Match, Options, Reproduction, figures};
+use crate::report::{ReportError, check_output_dir, write_staged};
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// The name of an experiment's figure in the output directory.
+pub fn figure_name(id: &str) -> String {
+    format!("{id}.svg")
+}
+
+impl Reproduction {
+    /// Writes `report.md`, `report.json` and one SVG per experiment into `dir` (created if
+    /// needed), all or nothing; returns the paths written.
+    pub fn write(&self, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
+        check_output_dir(dir)?;
+        let mut files = vec![("report.md".to_string(), self.markdown()), ("report.json".to_string(), self.json()?)];
+        for e in &self.experiments {
+            files.push((figure_name(e.experiment.id), figures::svg(e)?));
+        }
+        write_staged(dir, &files)
+    }
+
+    /// The command that reproduces this run.
+    pub fn command(&self) -> String {
+        let o = &self.options;
+        if o.quick {
+            format!(
+                "promp-rollout reproduce --quick{}",
+                if o.seeds != 1 { format!(" --seeds {}", o.seeds) } else { String::new() }
+            )
+        } else {
+            format!("promp-rollout reproduce --seeds {}", o.seeds)
+        }
+    }
+
+    /// `report.md`: a summary table, then one section per experiment.
+    pub fn markdown(&self) -> String {
+        let o = &self.options;
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "# Chapter 4 of \"Model Learning for Probabilistic Movement Primitives\" (Klink, 2016), reproduced\n"
+        );
+        let _ = writeln!(
+            s,
+            "`{}`: {} rollouts per run, {} (online experiments: {} demonstration sets, {}), CPU engine (f64), \
+             {:.0} s wall.{}\n",
+            self.command(),
+            o.rollouts,
+            seed_range(o.seeds),
+            o.curve_sets,
+            seed_range(o.curve_sets),
+            self.wall_seconds,
+            if o.quick {
+                " **Quick run**: a smoke test at a reduced scale (the GP's hyperparameters searched on 50·d \
+                 samples from one start, at most 500 samples); its numbers are not the chapter's."
+            } else {
+                ""
+            }
+        );
+        s.push_str(CONTROLLERS);
+        s.push_str(
+            "\n## Summary\n\n| figure | experiment | thesis | matches the thesis | why (thesis' controller) | \
+             project's controller: reproduces |\n|---|---|---|---|---|---|\n",
+        );
+        for e in &self.experiments {
+            let x = e.experiment;
+            let best: Vec<String> = e
+                .measured
+                .variants
+                .iter()
+                .map(|v| format!("{} {}/{}", v.variant.label, v.best.reproduces_count(), v.best.runs.len()))
+                .collect();
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | **{}** | {} | {} |",
+                x.id,
+                x.title,
+                x.thesis,
+                e.matches.word(),
+                e.why,
+                best.join("; ")
+            );
+        }
+        s.push_str(
+            "\nPer variant, mean ± sd over the runs; `reproduces` and the thesis criterion count the runs that meet \
+             them:\n\n| figure | variant | controller | runs | dist_error | diverged | reference | baseline | \
+             pd_share | clipped | reproduces | thesis criterion |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        );
+        for e in &self.experiments {
+            for v in &e.measured.variants {
+                for a in v.arms() {
+                    let st = &a.stats;
+                    let _ = writeln!(
+                        s,
+                        "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}/{} | {}/{} |",
+                        e.experiment.id,
+                        v.variant.label,
+                        a.arm.name(),
+                        a.runs.len(),
+                        st.dist_error.short(),
+                        st.diverged.short(),
+                        st.reference.short(),
+                        st.baseline.short(),
+                        st.pd_share.short(),
+                        st.clipped.short(),
+                        a.reproduces_count(),
+                        a.runs.len(),
+                        a.thesis_count(),
+                        a.runs.len()
+                    );
+                }
+            }
+        }
+        for e in &self.experiments {
+            section(&mut s, e);
+        }
+        s
+    }
+
+    /// `report.json`: the options, and per experiment, variant and controller the statistics,
+    /// the learning curve and every run's metrics and verdicts.
+    pub fn json(&self) -> Result<String, ReportError> {
+        let doc = JsonReport {
+            command: self.command(),
+            options: &self.options,
+            wall_seconds: self.wall_seconds,
+            experiments: self.experiments.iter().map(JsonExperiment::of).collect(),
+        };
+        serde_json::to_string_pretty(&doc).map_err(|e| ReportError::Json(e.to_string()))
+    }
+}
+
+/// `seed 1` or `seeds 1–n`.
+fn seed_range(n: u64) -> String {
+    if n == 1 { "seed 1".into() } else { format!("seeds 1–{n}") }
+}
+
+const CONTROLLERS: &str = "Every experiment runs under two controllers, on the same seeds, demonstrations and \
+fitted models:\n\n- **thesis' controller**: the preset (`configs/<preset>.toml`) as it stands: the continuous-time \
+law, the PD backup towards the conditioned mean path at a third of the tracking gains, the rate limit on the \
+model-based signal. \"Matches the thesis\" is judged on it.\n- **project's controller**: the `batch-eval` \
+default's: the discrete-time law, the PD backup towards a shadow rollout at twice the tracking gains, the rate \
+limit on the difference to the shadow's signal; PD and clipping on or off as in the preset.\n\nPer run, \
+`reproduces` means diverged ≤ 0.02 and dist_error ≤ reference + 0.10, the reference being the analytic model \
+under the discrete law without corrections (the best the controller does with an exact model); the thesis \
+criterion means diverged ≤ 0.02 and dist_error ≤ baseline + 0.15, the baseline being the analytic model under the \
+run's own law (the thesis' blue). Under the continuous law the baseline itself is far off at dt = 10 ms, so the \
+thesis criterion is lenient there.\n";
+
+fn section(s: &mut String, e: &ExperimentResult) {
+    let x = e.experiment;
+    let _ = writeln!(s, "\n## {}: {}\n", x.id, x.title);
+    let _ = writeln!(s, "Thesis: {}.\n", x.thesis);
+    let _ = writeln!(s, "Matches the thesis: **{}**: {}.\n", e.matches.word(), e.why);
+    s.push_str(
+        "| variant | preset | controller | runs | dist_error | dist_error max | diverged | pd_share | clipped | \
+         pred_err ẏ / B / h | reproduces | thesis criterion | wall s |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for v in &e.measured.variants {
+        for a in v.arms() {
+            let st = &a.stats;
+            let _ = writeln!(
+                s,
+                "| {} | `{}` | {} | {} | {} | {} | {} | {} | {} | {} / {} / {} | {}/{} | {}/{} | {:.1} |",
+                v.variant.label,
+                v.variant.preset,
+                a.arm.name(),
+                a.runs.len(),
+                st.dist_error.short(),
+                st.dist_error_max.short(),
+                st.diverged.short(),
+                st.pd_share.short(),
+                st.clipped.short(),
+                st.pred_err_ydot.short(),
+                st.pred_err_b.short(),
+                st.pred_err_h.short(),
+                a.reproduces_count(),
+                a.runs.len(),
+                a.thesis_count(),
+                a.runs.len(),
+                st.wall_seconds.mean
+            );
+        }
+    }
+    let _ = writeln!(s, "\n![{}]({})", x.id, figure_name(x.id));
+}
+
+#[derive(Serialize)]
+struct JsonReport<'a> {
+    command: String,
+    options: &'a Options,
+    wall_seconds: f64,
+    experiments: Vec<JsonExperiment<'a>>,
+}
+
+#[derive(Serialize)]
+struct JsonExperiment<'a> {
+    id: &'static str,
+    title: &'static str,
+    thesis: &'static str,
+    matches: Match,
+    why: &'a str,
+    figure: String,
+    wall_seconds: f64,
+    variants: Vec<JsonVariant<'a>>,
+}
+
+impl<'a> JsonExperiment<'a> {
+    fn of(e: &'a ExperimentResult) -> Self {
+        Self {
+            id: e.experiment.id,
+            title: e.experiment.title,
+            thesis: e.experiment.thesis,
+            matches: e.matches,
+            why: &e.why,
+            figure: figure_name(e.experiment.id),
+            wall_seconds: e.wall_seconds,
+            variants: e
+                .measured
+                .variants
+                .iter()
+                .map(|v| JsonVariant {
+                    label: v.variant.label,
+                    preset: v.variant.preset,
+                    arms: v.arms().into_iter().map(JsonArm::of).collect(),
+                })
+                .collect(),
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct JsonVariant<'a> {
+    label: &'static str,
+    preset: &'static str,
+    arms: Vec<JsonArm<'a>>,
+}
+
+#[derive(Serialize)]
+struct JsonArm<'a> {
+    arm: Arm,
+    runs: usize,
+    reproduces: usize,
+    reproduces_thesis: usize,
+    stats: &'a ArmStats,
+    #[serde(skip_serializing_if = "curve_empty")]
+    curve: &'a CurveStats,
+    /// The first run's configuration (the others differ in the seed only).
+    config: Option<&'a crate::config::Config>,
+    seeds: Vec<JsonSeed<'a>>,
+}
+
+fn curve_empty(c: &&CurveStats) -> bool {
+    c.points.is_empty()
+}
+
+impl<'a> JsonArm<'a> {
+    fn of(a: &'a ArmResult) -> Self {
+        Self {
+            arm: a.arm,
+            runs: a.runs.len(),
+            reproduces: a.reproduces_count(),
+            reproduces_thesis: a.thesis_count(),
+            stats: &a.stats,
+            curve: &a.curve,
+            config: a.runs.first().map(|r| &r.evaluation.config),
+            seeds: a
+                .runs
+                .iter()
+                .map(|r| {
+                    let ev = &r.evaluation;
+                    let (v, t) = (ev.reproduces(), ev.reproduces_thesis());
+                    JsonSeed {
+                        seed: r.seed,
+                        metrics: &ev.main.metrics,
+                        baseline_dist_error: ev.baseline_metrics().dist_error,
+                        reference_dist_error: ev.reference_metrics().dist_error,
+                        reproduces: v.reproduces,
+                        reproduces_reason: v.reason,
+                        reproduces_thesis: t.reproduces,
+                        reproduces_thesis_reason: t.reason,
+                        wall_seconds: ev.wall_seconds,
+                    }
+                })
+                .collect(),
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct JsonSeed<'a> {
+    seed: u64,
+    #[serde(flatten)]
+    metrics: &'a crate::metrics::RunMetrics,
+    baseline_dist_error: Option<f64>,
+    reference_dist_error: Option<f64>,
+    reproduces: bool,
+    reproduces_reason: Option<String>,
+    reproduces_thesis: bool,
+    reproduces_thesis_reason: Option<String>,
+    wall_seconds: f64,
+}

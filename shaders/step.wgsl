@@ -10,7 +10,8 @@
 
 // Pipeline-overridable: degrees of freedom, system (0 linear, 1 chain), model source
 // (0 analytic in-shader, 1 uploaded per slot by the host, 2 the global linear model from
-// one block the host uploads per batch).
+// one block the host uploads per batch, 3 the signals of the host's controller per slot:
+// the GP inverse dynamics, whose torque map follows the law).
 override D: u32 = 2u;
 override SYS: u32 = 0u;
 override MODEL_SRC: u32 = 0u;
@@ -140,6 +141,21 @@ fn init(@builtin(global_invocation_id) gid: vec3<u32>) {
     status[2u * slot + 1u] = 0u;
 }
 
+// The signals the host's controller computed for `slot` (MODEL_SRC = 3): u, u_MB, uᶜ_MB
+// and u_PD, D each, at the start of the slot's upload (`HostModel::control`). The controller's
+// state then lives on the host; the slot's copy in `roll` stays as `init` left it.
+fn host_signals(slot: u32) -> ControlOut {
+    var out: ControlOut;
+    let base = slot * model_slot_stride();
+    for (var j = 0u; j < D; j++) {
+        out.u[j] = model[base + j];
+        out.u_mb[j] = model[base + D + j];
+        out.u_clipped[j] = model[base + 2u * D + j];
+        out.u_pd[j] = model[base + 3u * D + j];
+    }
+    return out;
+}
+
 // Advances one slot through step k; returns its deviations q − μ_k (zeros unless it is
 // still alive after the divergence test on y_k).
 fn advance(slot: u32, k: u32) -> array<f32, 8> {
@@ -201,7 +217,12 @@ fn advance(slot: u32, k: u32) -> array<f32, 8> {
     for (var j = 0u; j < D; j++) {
         state.prev_clipped[j] = roll[base + 2u * N + j];
     }
-    let c = control(k, ids[slot], slot, y, &state);
+    var c: ControlOut;
+    if MODEL_SRC == 3u {
+        c = host_signals(slot);
+    } else {
+        c = control(k, ids[slot], slot, y, &state);
+    }
     var n_pd = 0.0;
     var n_mb = 0.0;
     var n_clip = 0.0;

@@ -1,6 +1,6 @@
 //! The GP inverse-dynamics baseline (thesis §4.4, A.6) end to end: with ample data it
-//! controls the 1-link pendulum as well as the exact model; its configuration errors are one
-//! line each.
+//! controls the 1-link pendulum as well as the exact model; clipping, which does not apply to
+//! it, is refused in one line.
 
 mod common;
 
@@ -38,20 +38,13 @@ fn gp_with_ample_data_controls_the_pendulum() {
 }
 
 #[test]
-fn gp_rejects_clipping_and_the_gpu_in_one_line() {
-    for (args, key) in [
-        (&["--model", "gp"][..], "control.clip"),
-        (&["--model", "gp", "--no-clip", "--backend", "gpu"][..], "rollouts.backend"),
-    ] {
-        let out = bin()
-            .arg("batch-eval")
-            .args(args)
-            .args(["--out", common::tmp("gp-errors").to_str().unwrap()])
-            .output()
-            .unwrap();
-        assert_eq!(out.status.code(), Some(2), "{args:?}");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(err.trim().lines().count(), 1, "{err}");
-        assert!(err.contains(key), "{err}");
-    }
+fn gp_rejects_clipping_in_one_line() {
+    let out = bin()
+        .args(["batch-eval", "--model", "gp", "--out", common::tmp("gp-errors").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("control.clip"), "{err}");
 }

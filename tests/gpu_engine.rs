@@ -286,9 +286,42 @@ fn global_model_on_the_device_matches_the_host_path() {
     }
 }
 
+/// The GP inverse dynamics on the GPU: the host runs the controller (the law, the shadow PD
+/// backup stepped by the commanded accelerations, the torque map through the GPs) and the
+/// device integrates, 130 rollouts so that both halves of the double-buffered group run.
+/// States and controls within the tolerance of the other engine comparisons, metrics within
+/// 0.02 of the CPU f64 engine's.
+#[test]
+fn gp_on_the_gpu_matches_the_cpu_engines() {
+    if !gpu_available("gp_on_the_gpu_matches_the_cpu_engines") {
+        return;
+    }
+    let mut c = common::recorded(SystemKind::Pendulum, ModelKind::Gp, 130);
+    c.model.gp.restarts = 0;
+    c.control.law = LawKind::Discrete;
+    c.control.pd = true;
+    c.control.pd_reference = promp_rollout::control::PdReference::Shadow;
+    let a = batch_eval_with(&c, &cpu, &Silent).unwrap();
+    let b = batch_eval_with(&c, &make(&c), &Silent).unwrap();
+    let m = batch_eval_with(&c, &cpu_f32, &Silent).unwrap();
+    let (gpu_diff, f32_diff) = (worst_difference(&a, &b), worst_difference(&a, &m));
+    eprintln!("gp: max state/control difference to f64: GPU {gpu_diff:e}, CPU f32 {f32_diff:e}");
+    assert!(gpu_diff <= 4.0 * f32_diff + 1e-4, "GPU {gpu_diff:e} vs CPU f32 {f32_diff:e}");
+    let (ma, mb) = (&a.main.metrics, &b.main.metrics);
+    eprintln!(
+        "gp: dist_error {:?} / {:?}, pd_share {:?} / {:?}",
+        ma.dist_error, mb.dist_error, ma.pd_share, mb.pd_share
+    );
+    assert!((ma.dist_error.unwrap() - mb.dist_error.unwrap()).abs() <= 0.02);
+    assert!((ma.pd_share.unwrap() - mb.pd_share.unwrap()).abs() <= 0.02);
+    assert!(mb.pd_share.unwrap() > 0.0, "the PD backup acted");
+    assert_eq!(ma.diverged, mb.diverged);
+    assert_eq!(b.main.backend, "gpu-f32");
+}
+
 /// Which path each model takes: the analytic and the global linear model in-shader (the
 /// global one also when prediction errors are measured and samples collected), the weighted
-/// model on the host.
+/// model on the host, the GP's whole controller on the host.
 #[test]
 fn models_take_their_paths() {
     if !gpu_available("models_take_their_paths") {
@@ -301,9 +334,13 @@ fn models_take_their_paths() {
         (ModelKind::Analytic, "analytic in-shader"),
         (ModelKind::Linear, "global linear in-shader"),
         (ModelKind::Weighted, "host"),
+        (ModelKind::Gp, "host controller"),
     ] {
         let mut c = Config::embedded();
         c.model.kind = kind;
+        if kind == ModelKind::Gp {
+            (c.control.clip, c.model.gp.restarts, c.model.gp.max_samples) = (false, 0, 300);
+        }
         let prep = Prepared::new(&c).unwrap();
         let learned = kind != ModelKind::Analytic;
         let setup = prep.setup(&c, &prep.control, learned);

@@ -72,7 +72,7 @@ pub enum ModelKind {
     Linear,
     /// kd-tree weighted linear regression.
     Weighted,
-    /// GP inverse dynamics, the thesis' reference method (§4.4; CPU only, no clipping).
+    /// GP inverse dynamics, the thesis' reference method (§4.4; no clipping).
     Gp,
 }
 
@@ -502,9 +502,6 @@ impl Config {
                     "control.clip",
                     "not available with model.kind = \"gp\": the rate limit is a torque, the GP controller's signal an acceleration (--no-clip)",
                 ));
-            }
-            if self.rollouts.backend == Backend::Gpu {
-                return Err(invalid("rollouts.backend", "the GP model runs on the CPU engine only (--backend cpu)"));
             }
         }
         if self.rollouts.online && self.model.kind == ModelKind::Analytic {

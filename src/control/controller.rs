@@ -13,8 +13,8 @@
 //! 5. motor noise `ε = B⁺ L_k ξ`, `ξ` from the `ControlNoise` stream of (rollout, k);
 //! 6. `u = uᶜ_MB + u_PD + ε`; the per-rollout state advances (reference, previous clipped
 //!    signal; with the shadow reference, the shadow rollout by one model step).
-//! 7. Only for an inverse-dynamics model (the GP of thesis A.6, CPU only, so not in the
-//!    shader): `uᶜ_MB + ε` is a desired acceleration, and the applied torque is
+//! 7. Only for an inverse-dynamics model (the GP of thesis A.6, not in the shader: on the
+//!    GPU engine the host runs this controller): `uᶜ_MB + ε` is a desired acceleration, and the applied torque is
 //!    `u = g(y, uᶜ_MB + ε) + u_PD`, with `u_MB` reported as the torque `g(y, u_MB)`.
 
 use super::{ControlSettings, LawKind, PdReference, StepTerms, TimeTerms, clip, law, pd};

@@ -162,7 +162,7 @@ pub enum Model {
     Analytic(AnalyticModel),
     Global(GlobalModel),
     Weighted(WeightedModel),
-    /// GP inverse dynamics (thesis §4.4; CPU engine only).
+    /// GP inverse dynamics (thesis §4.4; on the GPU engine its controller runs on the host).
     Gp(gp::GpInverseDynamics),
 }
 

@@ -71,7 +71,7 @@ struct Stepped {
 /// and its transitions booked after it.
 fn host_steps(g: &Dispatcher) -> Result<Stepped, EngineError> {
     let steps = g.job.terms.steps;
-    let mut host = HostModel::new(g.job.host, g.count);
+    let mut host = HostModel::new(g.job.host, g.job.ids);
     let mut cur = g.dispatch_and_read(&[0])?;
     for k in 0..steps {
         let controlled = k + 1 < steps;

@@ -7,7 +7,7 @@
 use super::super::RolloutSetup;
 use super::super::transition::{self, Transition};
 use super::buffers::{self, SlotState};
-use crate::control::Controller;
+use crate::control::{ControlState, Controller};
 use crate::metrics::StatSums;
 use crate::model::{DynamicsModel, LocalModel, Model, Samples};
 use crate::system::MAX_STATE;
@@ -22,6 +22,9 @@ pub(super) struct HostInputs<'a> {
     pub controller: &'a Controller<'a, f32>,
     /// Collect learning samples.
     pub collect: bool,
+    /// Run the whole controller on the host and upload its signals (`MODEL_SRC = 3`: the GP
+    /// inverse dynamics, whose torque map follows the law).
+    pub host_control: bool,
 }
 
 /// A slot's local model and the point it was queried at, for the current step.
@@ -43,7 +46,7 @@ pub(super) fn observe_recorded(
     traj: &[f32],
     steps: usize,
 ) -> (Vec<Samples>, Vec<StatSums>) {
-    let HostInputs { setup, model, controller, collect } = *inputs;
+    let HostInputs { setup, model, controller, collect, .. } = *inputs;
     let d = controller.dof();
     let n = 2 * d;
     let ts = buffers::traj_stride(steps, n, d);
@@ -80,7 +83,11 @@ pub(super) fn observe_recorded(
 /// The host-model work of one group of slots, step by step.
 pub(super) struct HostModel<'a> {
     inputs: HostInputs<'a>,
+    /// The rollout of each slot.
+    ids: &'a [u32],
     queried: Vec<Queried>,
+    /// Per slot, the controller's state when the host runs it (`host_control`).
+    states: Vec<ControlState<f32>>,
     /// Per slot: B⁺ (d × n) and h (n), the layout of the `model` buffer.
     upload: Vec<f32>,
     /// Learning samples per slot (empty unless collecting).
@@ -90,11 +97,15 @@ pub(super) struct HostModel<'a> {
 }
 
 impl<'a> HostModel<'a> {
-    pub fn new(inputs: HostInputs<'a>, count: usize) -> Self {
+    pub fn new(inputs: HostInputs<'a>, ids: &'a [u32]) -> Self {
         let d = inputs.controller.dof();
         let n = 2 * d;
+        let count = ids.len();
+        let start = inputs.controller.start(&[0.0; MAX_STATE]);
         Self {
             inputs,
+            ids,
+            states: if inputs.host_control { vec![start; count] } else { Vec::new() },
             queried: vec![Queried { local: LocalModel::new(d), at: [0.0; MAX_STATE] }; count],
             upload: vec![0f32; count * buffers::model_stride(n, d, inputs.controller.has_shadow())],
             samples: vec![Samples::new(d); count],
@@ -107,6 +118,9 @@ impl<'a> HostModel<'a> {
     /// the uploads of every slot (zeros for the others) in the layout of
     /// [`buffers::model_stride`].
     pub fn query(&mut self, k: usize, cur: &SlotState) -> &[f32] {
+        if self.inputs.host_control {
+            return self.control(k, cur);
+        }
         let HostInputs { model, controller, .. } = self.inputs;
         let d = controller.dof();
         let n = 2 * d;
@@ -131,6 +145,34 @@ impl<'a> HostModel<'a> {
                 up[..n * d].copy_from_slice(&local.b_pinv[..n * d]);
                 up[n * d..n * d + n].copy_from_slice(&local.h[..n]);
                 up[n * d + n..].copy_from_slice(&local.b[..n * d]);
+            }
+        });
+        &self.upload
+    }
+
+    /// Before controlled step `k` from the states `cur`, with the host running the controller:
+    /// [`Controller::step`] for every live slot (its state starts at the slot's `y_0`), as the
+    /// CPU engine runs it; returns per slot `u`, `u_MB`, `uᶜ_MB`, `u_PD` (D each) at the start
+    /// of its upload (`shaders/step.wgsl`, `host_signals`).
+    fn control(&mut self, k: usize, cur: &SlotState) -> &[f32] {
+        let HostInputs { model, controller, .. } = self.inputs;
+        let d = controller.dof();
+        let ms = buffers::model_stride(2 * d, d, controller.has_shadow());
+        let ids = self.ids;
+        let slots = self.upload.par_chunks_mut(ms).zip(self.queried.par_iter_mut()).zip(self.states.par_iter_mut());
+        slots.enumerate().for_each(|(s, ((up, q), state))| {
+            let y = cur.y(s);
+            if !cur.alive(s) || !y.iter().all(|v| v.is_finite()) {
+                up.fill(0.0);
+                return;
+            }
+            if k == 0 {
+                *state = controller.start(y);
+            }
+            let (signals, aim) = controller.step(k, ids[s], y, model, &mut q.local, state);
+            q.at = aim.query;
+            for (j, part) in [signals.u, signals.u_mb, signals.u_clipped, signals.u_pd].iter().enumerate() {
+                up[j * d..(j + 1) * d].copy_from_slice(&part[..d]);
             }
         });
         &self.upload

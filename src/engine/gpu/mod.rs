@@ -18,6 +18,10 @@
 //!   split in two halves (at a multiple of 64), each with its own buffers, run by two host
 //!   threads: while the CPU answers one half's queries, the device steps the other
 //!   (double buffering; bit-identical to one group, tested).
+//! - GP inverse dynamics: its torque map follows the law, so on the same per-step path the
+//!   host runs the whole `Controller::step` per slot (the f32 controller of the CPU engine,
+//!   its per-rollout state kept on the host) and uploads `u`, `u_MB`, `uᶜ_MB`, `u_PD`; the
+//!   device integrates, records and reduces (`MODEL_SRC = 3`).
 //!
 //! **Moments and divergence.** Per step, every rollout writes `q − μ` (zero once diverged) to
 //! device scratch, and a `reduce` kernel sums, per group of 64 consecutive slots, step and
@@ -128,6 +132,7 @@ impl GpuEngine {
         self.runs.first().map(|r| match r.shape.model_source() {
             0 => "analytic in-shader",
             2 => "global linear in-shader",
+            3 => "host controller",
             _ => "host",
         })
     }
@@ -151,6 +156,7 @@ impl GpuEngine {
         let sets = if host_model && self.double_buffer { 2 } else { 1 };
         let fits = |r: &RunState| {
             r.shape.host_model == host_model
+                && r.shape.host_control == want.host_control
                 && r.shape.shadow == shadow
                 && r.shape.global_block == want.global_block
                 && r.shape.cap >= group_cap
@@ -162,6 +168,7 @@ impl GpuEngine {
                 cap: group_cap.max(prev.map_or(0, |p| p.cap)),
                 rec_cap: rec_cap.max(prev.map_or(0, |p| p.rec_cap)),
                 host_model,
+                host_control: want.host_control,
                 shadow,
                 global_block: want.global_block,
             };
@@ -249,12 +256,6 @@ impl Engine for GpuEngine {
                 what: "open-loop torques (bench --controller off)",
             });
         }
-        if matches!(model, Model::Gp(_)) {
-            return Err(EngineError::Unsupported {
-                engine: "the GPU engine",
-                what: "the GP inverse-dynamics model (model.kind = \"gp\" runs on the CPU engine)",
-            });
-        }
         if u32::try_from(end).is_err() {
             return Err(EngineError::TooLarge { reason: format!("rollout index {end} exceeds u32") });
         }
@@ -262,8 +263,17 @@ impl Engine for GpuEngine {
         let want_rec = req.record_below.saturating_sub(first).min(req.count);
         let shadow = setup.control.has_shadow();
         let observe = transition::wants_observation(setup, req.collect_samples);
-        let mut want =
-            plan::Want { host_model: false, shadow, global_block: 0, rec: want_rec, max_group: self.max_group };
+        // The GP's torque map runs on the host, after the law: the host runs the whole
+        // controller there and the device integrates what it uploads.
+        let host_control = matches!(model, Model::Gp(_));
+        let mut want = plan::Want {
+            host_model: host_control,
+            host_control,
+            shadow,
+            global_block: 0,
+            rec: want_rec,
+            max_group: self.max_group,
+        };
         // The global linear model runs on the device; its transitions (prediction errors,
         // learning samples) are then booked from recorded trajectories, so every slot records,
         // and groups shrink to what the trajectory buffer holds (the host path otherwise).
@@ -286,7 +296,7 @@ impl Engine for GpuEngine {
                 }
             }
             None => {
-                want.host_model = self.force_host_model || model.is_learned() || observe;
+                want.host_model = host_control || self.force_host_model || model.is_learned() || observe;
             }
         }
         let Capacity { cap, .. } = self.prepare(setup, want, req.count)?;
@@ -308,7 +318,7 @@ impl Engine for GpuEngine {
                 transfer_ns: &self.transfer_ns,
                 ids,
                 nrec,
-                host: HostInputs { setup, model, controller: &controller, collect },
+                host: HostInputs { setup, model, controller: &controller, collect, host_control },
             })
         };
 
@@ -349,7 +359,13 @@ impl Engine for GpuEngine {
             };
             for (mut g, ids) in groups {
                 if record_all {
-                    let inputs = HostInputs { setup, model, controller: &controller, collect: req.collect_samples };
+                    let inputs = HostInputs {
+                        setup,
+                        model,
+                        controller: &controller,
+                        collect: req.collect_samples,
+                        host_control,
+                    };
                     (g.samples, g.pred) = host::observe_recorded(&inputs, &g.slots, &g.traj, steps);
                 }
                 add_partials(&mut sums, &g.partials[..ids.len().div_ceil(WG) * w]);

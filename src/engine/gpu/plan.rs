@@ -12,6 +12,9 @@ use crate::control::TimeTerms;
 pub(super) struct Want {
     /// The per-step host-model path (a larger scratch buffer per slot).
     pub host_model: bool,
+    /// On the host path, the host runs the whole controller and uploads the signals (the GP
+    /// inverse dynamics, `MODEL_SRC = 3`).
+    pub host_control: bool,
     /// The shadow PD reference (a second uploaded local model per slot on the host path).
     pub shadow: bool,
     /// Floats of the global linear model's block the device evaluates (0: none).

@@ -19,6 +19,8 @@ pub(super) struct Shape {
     pub rec_cap: usize,
     /// The per-step host-model path.
     pub host_model: bool,
+    /// On the host path, the signals come from the host's controller (the GP).
+    pub host_control: bool,
     /// The shadow PD reference.
     pub shadow: bool,
     /// Floats of the global linear model's block at the start of `model` (0: none; the
@@ -28,9 +30,11 @@ pub(super) struct Shape {
 
 impl Shape {
     /// The shader's `MODEL_SRC`: 0 analytic in-shader, 1 uploaded per slot by the host, 2 the
-    /// global linear model's block.
+    /// global linear model's block, 3 the signals of the host's controller per slot.
     pub fn model_source(&self) -> u32 {
-        if self.host_model {
+        if self.host_control {
+            3
+        } else if self.host_model {
             1
         } else if self.global_block > 0 {
             2

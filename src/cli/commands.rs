@@ -309,9 +309,10 @@ pub fn reproduce(a: ReproduceArgs) -> Result<(), Error> {
     let log = |line: &str| eprintln!("{line}");
     let result = reproduce(&options, &log)?;
     let written = result.write(&dir)?;
-    println!("| figure | matches the thesis | why |\n|---|---|---|");
+    println!("| figure | matches the thesis: thesis' controller | project's controller | why (thesis' controller) |");
+    println!("|---|---|---|---|");
     for e in &result.experiments {
-        println!("| {} | {} | {} |", e.experiment.id, e.matches.word(), e.why);
+        println!("| {} | {} | {} | {} |", e.experiment.id, e.matches.word(), e.matches_best.word(), e.why);
     }
     let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
     println!("wall {:.0} s; wrote {}", result.wall_seconds, names.join(", "));

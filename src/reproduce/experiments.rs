@@ -4,7 +4,7 @@
 //! Every variant is a preset of `configs/` (compiled in), so `batch-eval --config
 //! configs/<preset>.toml` runs the same experiment alone under the thesis' controller.
 
-use super::{ArmResult, Match, Measured};
+use super::{Arm, ArmResult, Match, Measured};
 
 /// The presets the experiments run, by name (`configs/<name>.toml`).
 pub const PRESETS: &[(&str, &str)] = &[
@@ -61,8 +61,8 @@ pub struct Experiment {
     pub variants: &'static [Variant],
     pub figure: FigureKind,
     pub runs: Runs,
-    /// Whether the measurement under the thesis' controller matches the thesis, and why.
-    pub judge: fn(&Measured) -> (Match, String),
+    /// Whether the measurement under one controller matches the thesis, and why.
+    pub judge: fn(&Measured, Arm) -> (Match, String),
 }
 
 const fn v(label: &'static str, preset: &'static str) -> Variant {
@@ -200,12 +200,13 @@ fn verdict(held: &[bool]) -> Match {
     }
 }
 
-fn thesis_arm(m: &Measured, variant: usize) -> &ArmResult {
-    &m.variants[variant].thesis
+fn arm_of(m: &Measured, arm: Arm, variant: usize) -> &ArmResult {
+    let v = &m.variants[variant];
+    if arm == Arm::Thesis { &v.thesis } else { &v.best }
 }
 
-fn judge_reproduces(m: &Measured) -> (Match, String) {
-    let a = thesis_arm(m, 0);
+fn judge_reproduces(m: &Measured, arm: Arm) -> (Match, String) {
+    let a = arm_of(m, arm, 0);
     let rate = a.thesis_rate();
     (
         verdict(&[rate >= RELIABLE]),
@@ -213,8 +214,8 @@ fn judge_reproduces(m: &Measured) -> (Match, String) {
     )
 }
 
-fn judge_basis(m: &Measured) -> (Match, String) {
-    let (a, b) = (thesis_arm(m, 0), thesis_arm(m, 1));
+fn judge_basis(m: &Measured, arm: Arm) -> (Match, String) {
+    let (a, b) = (arm_of(m, arm, 0), arm_of(m, arm, 1));
     // The distance between the two learned ProMPs, in the units of dist_error.
     let gaps: Vec<f64> = a
         .runs
@@ -255,8 +256,8 @@ pub fn marginal_gap(a: (&[Vec<f64>], &[Vec<f64>]), b: (&[Vec<f64>], &[Vec<f64>])
     sum / (steps * dof) as f64
 }
 
-fn judge_pendulum(m: &Measured) -> (Match, String) {
-    let (few, many) = (thesis_arm(m, 0), thesis_arm(m, 1));
+fn judge_pendulum(m: &Measured, arm: Arm) -> (Match, String) {
+    let (few, many) = (arm_of(m, arm, 0), arm_of(m, arm, 1));
     let unreliable = few.stats.diverged.mean > 0.02 || few.thesis_rate() < RELIABLE;
     let reliable = many.thesis_rate() >= RELIABLE;
     (
@@ -276,8 +277,8 @@ fn judge_pendulum(m: &Measured) -> (Match, String) {
     )
 }
 
-fn judge_many_demos(m: &Measured) -> (Match, String) {
-    let (double, quad) = (thesis_arm(m, 0), thesis_arm(m, 1));
+fn judge_many_demos(m: &Measured, arm: Arm) -> (Match, String) {
+    let (double, quad) = (arm_of(m, arm, 0), arm_of(m, arm, 1));
     let quad_fails = quad.thesis_rate() <= FAILS;
     let double_closer = quad.stats.diverged.mean > double.stats.diverged.mean
         || quad.stats.dist_error.mean.is_nan()
@@ -298,8 +299,8 @@ fn judge_many_demos(m: &Measured) -> (Match, String) {
     )
 }
 
-fn judge_clipping(m: &Measured) -> (Match, String) {
-    let (pd, clip) = (thesis_arm(m, 0), thesis_arm(m, 1));
+fn judge_clipping(m: &Measured, arm: Arm) -> (Match, String) {
+    let (pd, clip) = (arm_of(m, arm, 0), arm_of(m, arm, 1));
     let prevents = clip.stats.diverged.mean < pd.stats.diverged.mean;
     let reproduces = clip.thesis_rate() >= RELIABLE;
     (
@@ -316,8 +317,8 @@ fn judge_clipping(m: &Measured) -> (Match, String) {
     )
 }
 
-fn judge_learning(m: &Measured) -> (Match, String) {
-    let a = thesis_arm(m, 0);
+fn judge_learning(m: &Measured, arm: Arm) -> (Match, String) {
+    let a = arm_of(m, arm, 0);
     let c = &a.curve;
     let (ydot, pd, clip) = (c.falls(|p| p.ydot), c.falls(|p| p.pd_share), c.falls(|p| p.clipped));
     let show = |r: Option<(f64, f64)>| r.map_or("–".to_string(), |(f, l)| format!("{f:.4} → {l:.4}"));
@@ -339,8 +340,8 @@ fn falls((first, last): (f64, f64)) -> bool {
     last < FALLS * first
 }
 
-fn judge_gp(m: &Measured) -> (Match, String) {
-    let (gp, wlr) = (thesis_arm(m, 0), thesis_arm(m, 1));
+fn judge_gp(m: &Measured, arm: Arm) -> (Match, String) {
+    let (gp, wlr) = (arm_of(m, arm, 0), arm_of(m, arm, 1));
     let gp_fails = gp.thesis_rate() <= FAILS;
     let wlr_reproduces = wlr.thesis_rate() >= RELIABLE;
     (
@@ -359,11 +360,11 @@ fn judge_gp(m: &Measured) -> (Match, String) {
     )
 }
 
-fn judge_prediction_errors(m: &Measured) -> (Match, String) {
+fn judge_prediction_errors(m: &Measured, arm: Arm) -> (Match, String) {
     let mut held = Vec::new();
     let mut why = Vec::new();
-    for (variant, label) in m.variants.iter().zip(["double", "quad"]) {
-        let c = &variant.thesis.curve;
+    for (i, label) in ["double", "quad"].into_iter().enumerate() {
+        let c = &arm_of(m, arm, i).curve;
         let (y, b, h) = (c.falls(|p| p.ydot), c.falls(|p| p.b), c.falls(|p| p.h));
         held.push(y.is_some_and(falls));
         // "flat or slightly rising": not falling by more than a tenth.

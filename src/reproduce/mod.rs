@@ -8,8 +8,9 @@
 //! the preset's PD and clipping switches). Both arms of a seed share the demonstrations, the
 //! ProMP and the fitted model (only the controller differs), so each model is fitted once.
 //! A run that several experiments use (figure 4.9's weighted LR is figure 4.5's PD + clip) is
-//! run once. The verdicts and the "matches the thesis" tests are those of the thesis' arm;
-//! the best arm's numbers stand beside them.
+//! run once. "Matches the thesis" is judged for each arm: the thesis' arm is the
+//! reproduction, the best arm shows what the thesis' statements become with a better
+//! controller.
 
 pub mod experiments;
 mod figures;
@@ -199,9 +200,13 @@ pub struct Measured {
 pub struct ExperimentResult {
     pub experiment: &'static Experiment,
     pub measured: Measured,
+    /// Whether the thesis' controller's measurement matches the thesis.
     pub matches: Match,
     /// One line on why, with the numbers.
     pub why: String,
+    /// The same for the project's controller.
+    pub matches_best: Match,
+    pub why_best: String,
     /// Wall seconds of the runs first made for this experiment.
     pub wall_seconds: f64,
 }
@@ -245,8 +250,10 @@ pub fn reproduce_only(
             variants.push(VariantResult { variant, thesis, best });
         }
         let measured = Measured { variants };
-        let (matches, why) = (experiment.judge)(&measured);
-        out.push(ExperimentResult { experiment, measured, matches, why, wall_seconds: runner.busy_seconds - before });
+        let (matches, why) = (experiment.judge)(&measured, Arm::Thesis);
+        let (matches_best, why_best) = (experiment.judge)(&measured, Arm::Best);
+        let wall_seconds = runner.busy_seconds - before;
+        out.push(ExperimentResult { experiment, measured, matches, why, matches_best, why_best, wall_seconds });
     }
     Ok(Reproduction { options: options.clone(), experiments: out, wall_seconds: started.elapsed().as_secs_f64() })
 }

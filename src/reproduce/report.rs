@@ -63,26 +63,21 @@ impl Reproduction {
         );
         s.push_str(CONTROLLERS);
         s.push_str(
-            "\n## Summary\n\n| figure | experiment | thesis | matches the thesis | why (thesis' controller) | \
-             project's controller: reproduces |\n|---|---|---|---|---|---|\n",
+            "\n## Summary\n\n| figure | experiment | thesis | matches: thesis' controller | why | matches: project's \
+             controller | why |\n|---|---|---|---|---|---|---|\n",
         );
         for e in &self.experiments {
             let x = e.experiment;
-            let best: Vec<String> = e
-                .measured
-                .variants
-                .iter()
-                .map(|v| format!("{} {}/{}", v.variant.label, v.best.reproduces_count(), v.best.runs.len()))
-                .collect();
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | **{}** | {} | {} |",
+                "| {} | {} | {} | **{}** | {} | **{}** | {} |",
                 x.id,
                 x.title,
                 x.thesis,
                 e.matches.word(),
                 e.why,
-                best.join("; ")
+                e.matches_best.word(),
+                e.why_best
             );
         }
         s.push_str(
@@ -142,9 +137,10 @@ fn seed_range(n: u64) -> String {
 const CONTROLLERS: &str = "Every experiment runs under two controllers, on the same seeds, demonstrations and \
 fitted models:\n\n- **thesis' controller**: the preset (`configs/<preset>.toml`) as it stands: the continuous-time \
 law, the PD backup towards the conditioned mean path at a third of the tracking gains, the rate limit on the \
-model-based signal. \"Matches the thesis\" is judged on it.\n- **project's controller**: the `batch-eval` \
+model-based signal: the reproduction proper.\n- **project's controller**: the `batch-eval` \
 default's: the discrete-time law, the PD backup towards a shadow rollout at twice the tracking gains, the rate \
-limit on the difference to the shadow's signal; PD and clipping on or off as in the preset.\n\nPer run, \
+limit on the difference to the shadow's signal; PD and clipping on or off as in the preset. \"Matches the thesis\" is judged \
+for each: what the thesis' statements become with a better controller.\n\nPer run, \
 `reproduces` means diverged ≤ 0.02 and dist_error ≤ reference + 0.10, the reference being the analytic model \
 under the discrete law without corrections (the best the controller does with an exact model); the thesis \
 criterion means diverged ≤ 0.02 and dist_error ≤ baseline + 0.15, the baseline being the analytic model under the \
@@ -155,7 +151,8 @@ fn section(s: &mut String, e: &ExperimentResult) {
     let x = e.experiment;
     let _ = writeln!(s, "\n## {}: {}\n", x.id, x.title);
     let _ = writeln!(s, "Thesis: {}.\n", x.thesis);
-    let _ = writeln!(s, "Matches the thesis: **{}**: {}.\n", e.matches.word(), e.why);
+    let _ = writeln!(s, "Matches the thesis, thesis' controller: **{}**: {}.\n", e.matches.word(), e.why);
+    let _ = writeln!(s, "Matches the thesis, project's controller: **{}**: {}.\n", e.matches_best.word(), e.why_best);
     s.push_str(
         "| variant | preset | controller | runs | dist_error | dist_error max | diverged | pd_share | clipped | \
          pred_err ẏ / B / h | reproduces | thesis criterion | wall s |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
@@ -204,6 +201,8 @@ struct JsonExperiment<'a> {
     thesis: &'static str,
     matches: Match,
     why: &'a str,
+    matches_best: Match,
+    why_best: &'a str,
     figure: String,
     wall_seconds: f64,
     variants: Vec<JsonVariant<'a>>,
@@ -217,6 +216,8 @@ impl<'a> JsonExperiment<'a> {
             thesis: e.experiment.thesis,
             matches: e.matches,
             why: &e.why,
+            matches_best: e.matches_best,
+            why_best: &e.why_best,
             figure: figure_name(e.experiment.id),
             wall_seconds: e.wall_seconds,
             variants: e

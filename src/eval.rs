@@ -209,10 +209,14 @@ impl Prepared {
             None => generate_demos(config),
         };
         demos.check_finite()?;
-        let promp = match &config.promp.file {
+        let mut promp = match &config.promp.file {
             Some(path) => crate::userdata::promp_for_run(config, path, &demos.times)?,
             None => fit_promp(config, &demos)?,
         };
+        // The run executes, and is measured against, the conditioned distribution.
+        for v in &config.promp.via {
+            promp = promp.condition(v.t, &v.q, v.std)?;
+        }
         let times = &demos.times;
         let terms = TimeTerms::new(&promp, times.len(), config.time.dt)?;
         let dof = system.dof();

@@ -141,6 +141,18 @@ fn zero_counts_are_rejected() {
 }
 
 #[test]
+fn bad_via_points_and_seed_counts_are_rejected() {
+    let dir = tmp("via");
+    let d = dir.to_str().unwrap();
+    for (via, key) in [("1.5", "--via"), ("1.5:x,0", "--via"), ("9:0.1,0.2", "promp.via"), ("1:0.1", "promp.via")] {
+        assert_bad_input(&run(&["batch-eval", "--via", via, "--out", d]), key);
+    }
+    assert_bad_input(&run(&["batch-eval", "--via", "1:0.1,0.2:-1", "--out", d]), "std");
+    no_outputs(&dir);
+    assert_bad_input(&run(&["reproduce", "--seeds", "0", "--out", d]), "--seeds");
+}
+
+#[test]
 fn wrong_state_length_is_rejected() {
     assert_bad_input(
         &run(&["simulate", "--system", "pendulum", "--state", "0,0,1", "--torque", "0", "--steps", "3"]),

@@ -115,6 +115,9 @@ pub fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
     if let Some(f) = &a.promp {
         crate::userdata::apply_promp_file(&mut c, &f.display().to_string())?;
     }
+    for v in &a.via {
+        c.promp.via.push(v.parse().map_err(|e: String| usage("--via", &e))?);
+    }
     let valid = c.validate()?;
     check_memory("this batch-eval", batch_eval_bytes(&valid))?;
     let dir = Path::new(&c.output.dir);

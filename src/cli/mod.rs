@@ -99,6 +99,11 @@ pub struct BatchEvalArgs {
     /// A ProMP written by `fit` instead of fitting one; its time grid must be the run's.
     #[arg(long)]
     pub promp: Option<PathBuf>,
+    /// Condition the ProMP on a via-point before executing it: time T (s), one position per
+    /// joint (rad) and the observation's standard deviation (rad, default 1e-3); repeatable.
+    /// The metrics and the figure compare against the conditioned distribution.
+    #[arg(long = "via", value_name = "T:Q1,Q2,..[:STD]")]
+    pub via: Vec<String>,
     /// Number of rollouts.
     #[arg(long)]
     pub rollouts: Option<usize>,

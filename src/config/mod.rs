@@ -213,6 +213,9 @@ pub struct PrompConfig {
     /// A ProMP JSON written by `fit` to use instead of fitting one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub file: Option<String>,
+    /// Via-points the ProMP is conditioned on before execution, in order (`--via`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub via: Vec<ViaPoint>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -471,6 +474,24 @@ impl Config {
         if !(self.promp.obs_noise.is_finite() && self.promp.obs_noise >= 0.0) {
             return Err(invalid("promp.obs_noise", "must be >= 0"));
         }
+        for (i, v) in self.promp.via.iter().enumerate() {
+            let dof = self.dof();
+            if !(v.t.is_finite() && (0.0..=self.time.duration).contains(&v.t)) {
+                return Err(invalid(
+                    "promp.via",
+                    format!("via-point {}: t = {} is outside [0, {}]", i + 1, v.t, self.time.duration),
+                ));
+            }
+            if v.q.len() != dof || !v.q.iter().all(|x| x.is_finite()) {
+                return Err(invalid(
+                    "promp.via",
+                    format!("via-point {}: needs {dof} finite positions, got {:?}", i + 1, v.q),
+                ));
+            }
+            if !(v.std.is_finite() && v.std >= 0.0) {
+                return Err(invalid("promp.via", format!("via-point {}: std must be >= 0", i + 1)));
+            }
+        }
         if self.model.neighbours == 0 {
             return Err(invalid("model.neighbours", "must be at least 1"));
         }
@@ -547,48 +568,13 @@ impl Config {
 }
 
 mod valid;
+mod via;
 pub use valid::ValidConfig;
+pub use via::ViaPoint;
 
 fn one_line(s: &str) -> String {
     s.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn embedded_default_is_valid() {
-        let c = Config::embedded().validate().unwrap();
-        assert_eq!(c.time.steps(), 301);
-        assert_eq!(c.system().dof(), 2);
-        assert_eq!(c.pd_gains(), &c.demo_gains().scaled(c.control.pd_gain_scale));
-        // The thesis presets spell a third so that it parses to exactly 1/3.
-        assert_eq!("0.3333333333333333".parse::<f64>().unwrap(), 1.0 / 3.0);
-    }
-
-    #[test]
-    fn partial_file_merges_onto_default() {
-        let c = Config::from_toml_str("[system]\nkind = \"pendulum\"\n[rollouts]\nn = 7\n").unwrap();
-        assert_eq!(c.system.kind, SystemKind::Pendulum);
-        assert_eq!(c.rollouts.n, 7);
-        assert_eq!(c.promp.basis, Config::embedded().promp.basis);
-        assert_eq!(c.dof(), 1);
-    }
-
-    #[test]
-    fn unknown_key_is_rejected() {
-        let e = Config::from_toml_str("[promp]\nbasis_count = 3\n").unwrap_err();
-        assert!(matches!(&e, ConfigError::Parse(m) if m.contains("basis_count")), "{e}");
-    }
-
-    #[test]
-    fn invalid_values_name_their_key() {
-        let mut c = Config::embedded();
-        c.rollouts.n = 0;
-        assert!(matches!(c.validate(), Err(ConfigError::Invalid { key: "rollouts.n", .. })));
-        let mut c = Config::embedded();
-        c.demos.via_points = Some(vec![vec![0.0], vec![1.0]]);
-        assert!(matches!(c.validate(), Err(ConfigError::Invalid { key: "demos.via_points", .. })));
-    }
-}
+mod tests;

@@ -6,6 +6,7 @@
 //! the interleaved state `y = [q1, q̇1, …]`; `Ψ̇_t` has `φ̇(t)ᵀ` and `φ̈(t)ᵀ`.
 
 pub mod basis;
+mod condition;
 pub mod fit;
 
 pub use basis::Basis;
@@ -22,6 +23,10 @@ pub enum PrompError {
          there; raise promp.obs_noise or add demonstrations"
     )]
     SingularCovariance { step: usize },
+    #[error(
+        "cannot condition the ProMP on the via-point at t = {t}: the positions there do not vary; give it a std > 0"
+    )]
+    SingularConditioning { t: f64 },
     #[error("need at least one demonstration")]
     NoDemonstrations,
     #[error("the fitted ProMP's {what} is not finite: the demonstrations' values are too large")]

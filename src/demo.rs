@@ -9,6 +9,8 @@ use crate::system::{System, rk4};
 use std::fmt::Write as _;
 use std::path::Path;
 
+mod arrays;
+
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum DemoError {
     #[error("cannot read {path}: {reason}")]
@@ -19,6 +21,8 @@ pub enum DemoError {
     NonFinite { line: usize, column: String },
     #[error("demonstration CSV has no data rows")]
     Empty,
+    #[error("demonstration arrays: {reason}")]
+    Arrays { reason: String },
     #[error(
         "demonstration {demo} is not finite from step {step} on: the system diverges under its tracking \
          controller (check system.gravity, system.links and time.dt)"

@@ -183,6 +183,18 @@ pub fn batch_eval(config: &Config, progress: &dyn Progress) -> Result<Evaluation
     batch_eval_with(config, &|t| configured_engine(config.rollouts.backend, t), progress)
 }
 
+/// Demonstrations and a ProMP (in `fit`'s format) given in memory for a run.
+#[derive(Clone, Debug, Default)]
+pub struct RunData {
+    pub demos: Option<Demonstrations>,
+    pub promp: Option<crate::promp::PrompJson>,
+}
+
+/// [`batch_eval`] on demonstrations or a ProMP given in memory ([`Prepared::with_data`]).
+pub fn batch_eval_data(config: &Config, data: RunData, progress: &dyn Progress) -> Result<Evaluation, Error> {
+    run_prepared(config, data, &|t| configured_engine(config.rollouts.backend, t), progress)
+}
+
 /// Everything a run needs before the first rollout: the system, demonstrations, the ProMP,
 /// its per-time terms, the controller settings and the dynamics model.
 pub struct Prepared {
@@ -202,16 +214,25 @@ pub struct Prepared {
 impl Prepared {
     /// Validates `config` and builds every piece (the pipeline of the module docs up to the rollouts).
     pub fn new(config: &Config) -> Result<Self, Error> {
+        Self::with_data(config, RunData::default())
+    }
+
+    /// [`Prepared::new`] with demonstrations or a ProMP given in memory (they take the place
+    /// of `demos.file` and `promp.file`; [`crate::userdata::apply_demos`] and
+    /// [`crate::userdata::apply_promp`] set the config's grid and basis from them).
+    pub fn with_data(config: &Config, data: RunData) -> Result<Self, Error> {
         let config = &config.validate()?;
         let system = config.system().clone();
-        let demos = match &config.demos.file {
-            Some(path) => crate::userdata::demos_for_run(config, path)?,
-            None => generate_demos(config),
+        let demos = match (data.demos, &config.demos.file) {
+            (Some(d), _) => crate::userdata::check_demos(config, d, "the demonstrations")?,
+            (None, Some(path)) => crate::userdata::demos_for_run(config, path)?,
+            (None, None) => generate_demos(config),
         };
         demos.check_finite()?;
-        let mut promp = match &config.promp.file {
-            Some(path) => crate::userdata::promp_for_run(config, path, &demos.times)?,
-            None => fit_promp(config, &demos)?,
+        let mut promp = match (data.promp, &config.promp.file) {
+            (Some(p), _) => crate::userdata::check_promp(config, p, "the ProMP", &demos.times)?,
+            (None, Some(path)) => crate::userdata::promp_for_run(config, path, &demos.times)?,
+            (None, None) => fit_promp(config, &demos)?,
         };
         // The run executes, and is measured against, the conditioned distribution.
         for v in &config.promp.via {
@@ -274,8 +295,12 @@ pub fn control_settings(config: &ValidConfig, demos: &Demonstrations, promp: &Pr
 
 /// Runs `batch-eval` with engines made by `make` (one per run: model and baseline).
 pub fn batch_eval_with(config: &Config, make: MakeEngine, progress: &dyn Progress) -> Result<Evaluation, Error> {
+    run_prepared(config, RunData::default(), make, progress)
+}
+
+fn run_prepared(config: &Config, data: RunData, make: MakeEngine, progress: &dyn Progress) -> Result<Evaluation, Error> {
     let started = Instant::now();
-    let mut prep = Prepared::new(config)?;
+    let mut prep = Prepared::with_data(config, data)?;
     let mut model = std::mem::replace(&mut prep.model, Model::Analytic(AnalyticModel::new(prep.system.clone())));
     let mut ev = evaluate(config, &prep, &prep.control, &mut model, make, progress)?;
     ev.wall_seconds = started.elapsed().as_secs_f64();

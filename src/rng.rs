@@ -34,6 +34,8 @@ pub enum Stream {
     Demo = 2,
     /// Host-only draws of [`PhiloxRng`]; no shader uses this stream.
     Host = 3,
+    /// Weight samples of a ProMP ([`crate::promp::Promp::sample`]); `rollout` is the sample.
+    PrompSample = 4,
 }
 
 #[inline(always)]

@@ -11,8 +11,7 @@
 use crate::Error;
 use crate::config::{Config, ModelKind, ValidConfig};
 use crate::demo::Demonstrations;
-use crate::promp::{Basis, Promp, PrompJson};
-use nalgebra::{DMatrix, DVector};
+use crate::promp::{Promp, PrompJson};
 use std::path::Path;
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -34,28 +33,38 @@ fn same_grid(times: &[f64], steps: usize, dt: f64) -> bool {
 /// `time.duration` from the CSV at `path`.
 pub fn apply_demos_file(config: &mut Config, path: &str) -> Result<(), Error> {
     let demos = Demonstrations::read_csv(Path::new(path))?;
-    let dt = demos.dt();
+    apply_demos(config, &demos);
     config.demos.file = Some(path.to_string());
+    Ok(())
+}
+
+/// Sets `demos.n`, `time.dt` and (when the step count differs) `time.duration` from the
+/// grid of `demos` (given in memory, or read from a file).
+pub fn apply_demos(config: &mut Config, demos: &Demonstrations) {
+    let dt = demos.dt();
     config.demos.n = demos.demos.len();
     config.time.dt = dt;
     if config.time.steps() != demos.steps() {
         config.time.duration = (demos.steps() - 1) as f64 * dt;
     }
-    Ok(())
 }
 
-/// The demonstrations of the CSV at `path` on the run's relative time grid; checks the
-/// system's joints, the grid and that learned models and clipping get motor signals.
+/// The demonstrations of the CSV at `path` on the run's relative time grid ([`check_demos`]).
 pub fn demos_for_run(config: &ValidConfig, path: &str) -> Result<Demonstrations, Error> {
-    let mut demos = Demonstrations::read_csv(Path::new(path))?;
+    check_demos(config, Demonstrations::read_csv(Path::new(path))?, path)
+}
+
+/// `demos` (named `name` in errors) on the run's relative time grid: checks the system's
+/// joints, the grid and that learned models and clipping get motor signals.
+pub fn check_demos(config: &ValidConfig, mut demos: Demonstrations, name: &str) -> Result<Demonstrations, Error> {
     let dof = config.system().dof();
     if demos.dof != dof {
-        return Err(invalid(path, format!("has {} joints, the system {dof}", demos.dof)));
+        return Err(invalid(name, format!("has {} joints, the system {dof}", demos.dof)));
     }
     let times = config.time.times();
     if !same_grid(&demos.times, times.len(), config.time.dt) {
         return Err(invalid(
-            path,
+            name,
             format!(
                 "its time grid ({} steps of {} s) is not the run's ({} steps of time.dt = {} s)",
                 demos.steps(),
@@ -67,10 +76,10 @@ pub fn demos_for_run(config: &ValidConfig, path: &str) -> Result<Demonstrations,
     }
     if !demos.has_controls() {
         if config.model.kind != ModelKind::Analytic {
-            return Err(invalid(path, "has no u columns: a learned model needs the demonstrations' motor signals"));
+            return Err(invalid(name, "has no u columns: a learned model needs the demonstrations' motor signals"));
         }
         if config.control.clip {
-            return Err(invalid(path, "has no u columns: clipping (control.clip) needs the motor signals"));
+            return Err(invalid(name, "has no u columns: clipping (control.clip) needs the motor signals"));
         }
     }
     demos.times = times;
@@ -80,12 +89,16 @@ pub fn demos_for_run(config: &ValidConfig, path: &str) -> Result<Demonstrations,
 /// Sets `promp.file` and the basis settings (`basis`, `width`, `obs_noise`) from the ProMP
 /// JSON at `path`, so the config echo tells what ran.
 pub fn apply_promp_file(config: &mut Config, path: &str) -> Result<(), Error> {
-    let json = read_promp_json(path)?;
+    apply_promp(config, &read_promp_json(path)?);
     config.promp.file = Some(path.to_string());
+    Ok(())
+}
+
+/// Sets the basis settings (`basis`, `width`, `obs_noise`) from a ProMP in `fit`'s format.
+pub fn apply_promp(config: &mut Config, json: &PrompJson) {
     config.promp.basis = json.centres.len();
     config.promp.width = json.width;
     config.promp.obs_noise = json.obs_noise;
-    Ok(())
 }
 
 fn read_promp_json(path: &str) -> Result<PrompJson, Error> {
@@ -93,27 +106,22 @@ fn read_promp_json(path: &str) -> Result<PrompJson, Error> {
     serde_json::from_str(&text).map_err(|e| invalid(path, format!("not a ProMP written by fit: {e}")))
 }
 
-/// The ProMP of the JSON at `path` for a run on `times` (relative, from 0): checks its
-/// joints, shapes and time grid, and shifts its centres by its own first time.
+/// The ProMP of the JSON at `path` for a run on `times` ([`check_promp`]).
 pub fn promp_for_run(config: &ValidConfig, path: &str, times: &[f64]) -> Result<Promp, Error> {
-    let json = read_promp_json(path)?;
-    let (dof, m) = (config.system().dof(), json.centres.len());
+    check_promp(config, read_promp_json(path)?, path, times)
+}
+
+/// The ProMP `json` (in `fit`'s format, named `name` in errors) for a run on `times`
+/// (relative, from 0): checks its joints, shapes and time grid, and shifts its centres by its
+/// own first time.
+pub fn check_promp(config: &ValidConfig, json: PrompJson, name: &str, times: &[f64]) -> Result<Promp, Error> {
+    let dof = config.system().dof();
     if json.dof != dof {
-        return Err(invalid(path, format!("has {} joints, the system {dof}", json.dof)));
-    }
-    if m < 2 || json.basis != m {
-        return Err(invalid(path, format!("basis = {} does not match its {m} centres", json.basis)));
-    }
-    let dm = dof * m;
-    if json.mu_w.len() != dm || json.sigma_w.len() != dm || json.sigma_w.iter().any(|r| r.len() != dm) {
-        return Err(invalid(path, format!("mu_w and sigma_w must have {dm} = dof × basis entries per row")));
-    }
-    if !(json.width.is_finite() && json.width > 0.0 && json.obs_noise.is_finite() && json.obs_noise >= 0.0) {
-        return Err(invalid(path, "width must be > 0 and obs_noise >= 0"));
+        return Err(invalid(name, format!("has {} joints, the system {dof}", json.dof)));
     }
     if json.times.is_empty() || !same_grid(&json.times, times.len(), config.time.dt) {
         return Err(invalid(
-            path,
+            name,
             format!(
                 "its time grid ({} steps) is not the run's ({} steps of time.dt = {} s)",
                 json.times.len(),
@@ -123,14 +131,9 @@ pub fn promp_for_run(config: &ValidConfig, path: &str, times: &[f64]) -> Result<
         ));
     }
     let t0 = json.times[0];
-    let basis = Basis { centres: json.centres.iter().map(|c| c - t0).collect(), width: json.width };
-    let promp = Promp {
-        basis,
-        dof,
-        mu_w: DVector::from_vec(json.mu_w),
-        sigma_w: DMatrix::from_fn(dm, dm, |i, j| json.sigma_w[i][j]),
-        obs_noise: json.obs_noise,
-    };
-    promp.check_finite()?;
+    let mut promp = Promp::from_json(&json).map_err(|e| invalid(name, e.to_string()))?;
+    for c in &mut promp.basis.centres {
+        *c -= t0;
+    }
     Ok(promp)
 }

@@ -3,7 +3,7 @@
 
 use super::{BatchEvalArgs, BenchArgs, BenchBackend, DemosArgs, FitArgs, OnOff, ReproduceArgs, SimulateArgs};
 use crate::Error;
-use crate::config::{Backend, Config, ConfigError, SystemKind, ValidConfig};
+use crate::config::{Backend, Config, ConfigError, Overrides, SystemKind, ValidConfig};
 use crate::control::TimeTerms;
 use crate::demo::Demonstrations;
 use crate::eval::{self, OFFLINE_BATCH, Progress};
@@ -63,60 +63,28 @@ fn batch_eval_bytes(c: &ValidConfig) -> f64 {
 
 pub fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
     let mut c = load(&a.config)?;
-    if let Some(s) = a.system {
-        c.system.kind = s;
-        c.system.links = None;
-    }
-    if let Some(n) = a.demos {
-        c.demos.n = n;
-    }
-    if let Some(n) = a.rollouts {
-        c.rollouts.n = n;
-    }
-    if let Some(m) = a.model {
-        c.model.kind = m;
-    }
-    if let Some(l) = a.law {
-        c.control.law = l;
-    }
-    if a.pd {
-        c.control.pd = true;
-    }
-    if a.no_pd {
-        c.control.pd = false;
-    }
-    if a.clip {
-        c.control.clip = true;
-    }
-    if a.no_clip {
-        c.control.clip = false;
-    }
-    if a.online {
-        c.rollouts.online = true;
-    }
-    if let Some(b) = a.online_batch {
-        if !c.rollouts.online {
-            return Err(usage("--online-batch", "only applies to online runs: add --online"));
-        }
-        c.rollouts.online_batch = b;
-    }
-    if let Some(b) = a.backend {
-        c.rollouts.backend = b;
-    }
-    if let Some(s) = a.seed {
-        c.seed = s;
-    }
-    if let Some(o) = &a.out {
-        c.output.dir = o.display().to_string();
-    }
+    let on_off = |on: bool, off: bool| if on { Some(true) } else if off { Some(false) } else { None };
+    let via = a.via.iter().map(|v| v.parse().map_err(|e: String| usage("--via", &e))).collect::<Result<_, _>>()?;
+    c.apply(&Overrides {
+        system: a.system,
+        demos: a.demos,
+        rollouts: a.rollouts,
+        model: a.model,
+        law: a.law,
+        pd: on_off(a.pd, a.no_pd),
+        clip: on_off(a.clip, a.no_clip),
+        online: a.online.then_some(true),
+        online_batch: a.online_batch,
+        backend: a.backend,
+        seed: a.seed,
+        out: a.out.as_ref().map(|o| o.display().to_string()),
+        via,
+    })?;
     if let Some(f) = &a.demos_file {
         crate::userdata::apply_demos_file(&mut c, &f.display().to_string())?;
     }
     if let Some(f) = &a.promp {
         crate::userdata::apply_promp_file(&mut c, &f.display().to_string())?;
-    }
-    for v in &a.via {
-        c.promp.via.push(v.parse().map_err(|e: String| usage("--via", &e))?);
     }
     let valid = c.validate()?;
     check_memory("this batch-eval", batch_eval_bytes(&valid))?;

@@ -567,8 +567,10 @@ impl Config {
     }
 }
 
+mod overrides;
 mod valid;
 mod via;
+pub use overrides::Overrides;
 pub use valid::ValidConfig;
 pub use via::ViaPoint;
 

@@ -6,7 +6,7 @@
 //! the interleaved state `y = [q1, q̇1, …]`; `Ψ̇_t` has `φ̇(t)ᵀ` and `φ̈(t)ᵀ`.
 
 pub mod basis;
-mod condition;
+mod ops;
 pub mod fit;
 
 pub use basis::Basis;
@@ -27,6 +27,8 @@ pub enum PrompError {
         "cannot condition the ProMP on the via-point at t = {t}: the positions there do not vary; give it a std > 0"
     )]
     SingularConditioning { t: f64 },
+    #[error("not a ProMP in fit's format: {reason}")]
+    Json { reason: String },
     #[error("need at least one demonstration")]
     NoDemonstrations,
     #[error("the fitted ProMP's {what} is not finite: the demonstrations' values are too large")]
@@ -154,7 +156,7 @@ impl Promp {
 /// JSON form of a fitted ProMP (`promp-rollout fit`): the basis configuration, `μ_w`, `Σ_w`
 /// and the per-step mean and standard deviation of every state coordinate
 /// (`[q1, dq1, …]` order).
-#[derive(Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PrompJson {
     pub dof: usize,
     pub basis: usize,

@@ -298,7 +298,12 @@ pub fn batch_eval_with(config: &Config, make: MakeEngine, progress: &dyn Progres
     run_prepared(config, RunData::default(), make, progress)
 }
 
-fn run_prepared(config: &Config, data: RunData, make: MakeEngine, progress: &dyn Progress) -> Result<Evaluation, Error> {
+fn run_prepared(
+    config: &Config,
+    data: RunData,
+    make: MakeEngine,
+    progress: &dyn Progress,
+) -> Result<Evaluation, Error> {
     let started = Instant::now();
     let mut prep = Prepared::with_data(config, data)?;
     let mut model = std::mem::replace(&mut prep.model, Model::Analytic(AnalyticModel::new(prep.system.clone())));

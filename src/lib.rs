@@ -55,6 +55,7 @@ pub mod reproduce;
 pub mod rng;
 pub mod scalar;
 pub mod system;
+pub mod tasks;
 pub mod userdata;
 
 /// Every error the library reports; `main` prints it on one line and exits with code 2.

@@ -3,13 +3,13 @@
 
 use super::{BatchEvalArgs, BenchArgs, BenchBackend, DemosArgs, FitArgs, OnOff, ReproduceArgs, SimulateArgs};
 use crate::Error;
-use crate::config::{Backend, Config, ConfigError, Overrides, SystemKind, ValidConfig};
+use crate::config::{Backend, Config, Overrides, SystemKind, ValidConfig};
 use crate::control::TimeTerms;
 use crate::demo::Demonstrations;
 use crate::eval::{self, OFFLINE_BATCH, Progress};
-use crate::limits::{self, MAX_STEPS, MAX_SUBSTEPS, check_memory};
-use crate::promp::{Basis, Promp, PrompError};
+use crate::limits::{self, check_memory};
 use crate::report::{ReportError, check_output_dir, check_output_file, write_atomic};
+use crate::tasks;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 
@@ -20,10 +20,7 @@ fn load(path: &Option<PathBuf>) -> Result<Config, Error> {
     })
 }
 
-/// A bad command-line value, named by its flag.
-pub fn usage(key: &'static str, reason: &str) -> Error {
-    Error::Config(ConfigError::Invalid { key, reason: reason.to_string() })
-}
+pub use crate::tasks::usage;
 
 fn json<T: serde::Serialize>(v: &T, pretty: bool) -> Result<String, Error> {
     let text = if pretty { serde_json::to_string_pretty(v) } else { serde_json::to_string(v) };
@@ -63,7 +60,15 @@ fn batch_eval_bytes(c: &ValidConfig) -> f64 {
 
 pub fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
     let mut c = load(&a.config)?;
-    let on_off = |on: bool, off: bool| if on { Some(true) } else if off { Some(false) } else { None };
+    let on_off = |on: bool, off: bool| {
+        if on {
+            Some(true)
+        } else if off {
+            Some(false)
+        } else {
+            None
+        }
+    };
     let via = a.via.iter().map(|v| v.parse().map_err(|e: String| usage("--via", &e))).collect::<Result<_, _>>()?;
     c.apply(&Overrides {
         system: a.system,
@@ -115,49 +120,17 @@ fn with_system(mut c: Config, system: Option<SystemKind>, default: Option<System
 }
 
 pub fn simulate(a: SimulateArgs) -> Result<(), Error> {
-    let mut c = with_system(load(&a.config)?, a.system, None);
-    if let Some(dt) = a.dt {
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(usage("--dt", &format!("must be a positive number, got {dt}")));
-        }
-        c.time.dt = dt;
-    }
-    if let Some(s) = a.substeps {
-        if s == 0 || s > MAX_SUBSTEPS {
-            return Err(usage("--substeps", &format!("must be 1 to {MAX_SUBSTEPS}, got {s}")));
-        }
-        c.time.substeps = s;
-    }
-    if a.steps == 0 || a.steps > MAX_STEPS {
-        return Err(usage("--steps", &format!("must be 1 to {MAX_STEPS}, got {}", a.steps)));
-    }
-    // The run spans exactly `steps` steps of dt: the config's duration does not apply.
-    c.time.duration = c.time.dt * a.steps as f64;
-    if !c.time.duration.is_finite() {
-        return Err(usage("--dt", "--dt × --steps must be finite"));
-    }
-    let valid = c.validate()?;
-    let sys = valid.system();
-    let (n, d) = (sys.state_dim(), sys.dof());
-    let name = c.system_label();
-    if a.state.len() != n {
-        return Err(usage("--state", &format!("{name} needs {n} values q1,dq1,…")));
-    }
-    if a.torque.len() != d {
-        return Err(usage("--torque", &format!("{name} needs {d} values")));
-    }
-    if a.state.iter().chain(&a.torque).any(|v| !v.is_finite()) {
-        return Err(usage("--state/--torque", "values must be finite"));
-    }
-    check_memory("simulate's output", limits::simulate_bytes(a.steps, n))?;
-    let states = crate::system::simulate(sys, &a.state, &a.torque, c.time.dt, c.time.substeps, a.steps)?;
+    let c = with_system(load(&a.config)?, a.system, None);
+    let spec = tasks::SimulateSpec { state: a.state, torque: a.torque, steps: a.steps, dt: a.dt, substeps: a.substeps };
+    let (states, dt) = tasks::simulate(&c, &spec)?;
+    let d = spec.torque.len();
     let mut out = String::from("t");
     for i in 1..=d {
         out.push_str(&format!(",q{i},dq{i}"));
     }
     out.push('\n');
     for (k, y) in states.iter().enumerate() {
-        out.push_str(&(k as f64 * c.time.dt).to_string());
+        out.push_str(&(k as f64 * dt).to_string());
         for v in y {
             out.push_str(&format!(",{v}"));
         }
@@ -173,48 +146,36 @@ pub fn demos(a: DemosArgs) -> Result<(), Error> {
     if let Some(s) = a.seed {
         c.seed = s;
     }
-    let valid = c.validate()?;
-    check_memory(
-        format!("generating {} demonstrations", a.n),
-        limits::demos_bytes(a.n, c.time.steps(), valid.system().dof(), true),
-    )?;
+    c.validate()?;
     check_output_file(&a.out)?;
-    let demos = eval::generate_demos(&valid);
-    demos.check_finite()?;
+    let demos = tasks::demonstrations(&c)?;
     write_atomic(&a.out, demos.to_csv().as_bytes())?;
     eprintln!("wrote {} demonstrations of {} to {}", a.n, c.system_label(), a.out.display());
     Ok(())
 }
 
 pub fn fit(a: FitArgs) -> Result<(), Error> {
-    let mut c = Config::embedded();
+    let mut p = Config::embedded().promp;
     if let Some(m) = a.basis {
-        c.promp.basis = m;
+        p.basis = m;
     }
     if let Some(h) = a.width {
-        c.promp.width = h;
+        p.width = h;
     }
     if let Some(l) = a.ridge {
-        c.promp.ridge = l;
+        p.ridge = l;
     }
     if let Some(s) = a.obs_noise {
-        c.promp.obs_noise = s;
+        p.obs_noise = s;
     }
+    let mut c = Config::embedded();
+    c.promp = p.clone();
     c.validate()?;
     check_output_file(&a.out)?;
     let demos = Demonstrations::read_csv(&a.demos)?;
-    let (m, t, d) = (c.promp.basis, demos.times.len(), demos.dof);
-    check_memory(format!("a fit with {m} basis functions"), limits::fit_bytes(m, t, d, demos.demos.len()))?;
-    let trajs: Vec<Vec<Vec<f64>>> =
-        (0..demos.demos.len()).map(|j| (0..d).map(|i| demos.positions(j, i)).collect()).collect();
-    // Centres uniform on the CSV's own span [t₀, t_end], in its absolute times.
-    let basis = Basis::spanning(m, c.promp.width, &demos.times);
-    let promp = Promp::fit(&trajs, &demos.times, basis, c.promp.ridge, c.promp.obs_noise)?;
-    promp.check_finite()?;
-    let out = promp.to_json(&demos.times, c.promp.ridge);
-    if !out.state_mean.iter().chain(&out.state_std).flatten().all(|v| v.is_finite()) {
-        return Err(PrompError::NonFinite { what: "state mean or standard deviation" }.into());
-    }
+    let promp = tasks::fit(&demos, &p)?;
+    let (m, d) = (p.basis, demos.dof);
+    let out = promp.to_json(&demos.times, p.ridge);
     write_atomic(&a.out, json(&out, true)?.as_bytes())?;
     eprintln!("fitted a ProMP ({d} joints, {} demos, M = {m}) to {}", demos.demos.len(), a.out.display());
     Ok(())

@@ -11,7 +11,12 @@ impl Demonstrations {
     /// (N × T × D), optional velocities `dq` (N × T × D; without them central differences
     /// inside and one-sided ones at the ends, as for a CSV without `dq`) and optional motor
     /// signals `u` (N × (T − 1) × D). Every value must be finite.
-    pub fn from_arrays(times: &[f64], q: &PerDemo, dq: Option<&PerDemo>, u: Option<&PerDemo>) -> Result<Self, DemoError> {
+    pub fn from_arrays(
+        times: &[f64],
+        q: &PerDemo,
+        dq: Option<&PerDemo>,
+        u: Option<&PerDemo>,
+    ) -> Result<Self, DemoError> {
         let bad = |reason: String| DemoError::Arrays { reason };
         let (n, t) = (q.len(), times.len());
         if n == 0 {
@@ -53,7 +58,11 @@ impl Demonstrations {
         let demos = (0..n)
             .map(|j| Demo {
                 states: match dq {
-                    Some(dq) => q[j].iter().zip(&dq[j]).map(|(p, v)| p.iter().zip(v).flat_map(|(&a, &b)| [a, b]).collect()).collect(),
+                    Some(dq) => q[j]
+                        .iter()
+                        .zip(&dq[j])
+                        .map(|(p, v)| p.iter().zip(v).flat_map(|(&a, &b)| [a, b]).collect())
+                        .collect(),
                     None => with_velocities(&q[j], dt),
                 },
                 controls: u.map_or_else(Vec::new, |u| u[j].clone()),

@@ -6,8 +6,8 @@
 //! the interleaved state `y = [q1, q̇1, …]`; `Ψ̇_t` has `φ̇(t)ᵀ` and `φ̈(t)ᵀ`.
 
 pub mod basis;
-mod ops;
 pub mod fit;
+mod ops;
 
 pub use basis::Basis;
 

@@ -1,0 +1,102 @@
+//! The library's one-call tasks behind `demos`, `fit` and `simulate`, shared by the command
+//! line and the Python package: each checks its inputs and resources (memory, step counts)
+//! as the CLI does, with the CLI's messages, then runs.
+
+use crate::Error;
+use crate::config::{Config, ConfigError};
+use crate::demo::Demonstrations;
+use crate::limits::{self, MAX_STEPS, MAX_SUBSTEPS, check_memory};
+use crate::promp::{Basis, Promp, PrompError};
+
+/// A bad argument, named by its command-line flag.
+pub fn usage(key: &'static str, reason: &str) -> Error {
+    Error::Config(ConfigError::Invalid { key, reason: reason.to_string() })
+}
+
+/// The demonstrations of `config` (validated; its `demos.n`, system and seed).
+pub fn demonstrations(config: &Config) -> Result<Demonstrations, Error> {
+    let valid = config.validate()?;
+    let n = config.demos.n;
+    check_memory(
+        format!("generating {n} demonstrations"),
+        limits::demos_bytes(n, config.time.steps(), valid.system().dof(), true),
+    )?;
+    let demos = crate::eval::generate_demos(&valid);
+    demos.check_finite()?;
+    Ok(demos)
+}
+
+/// The ProMP fitted to `demos` with `promp`'s basis (`basis` functions of `width`, centres
+/// uniform on the demonstrations' own span `[t₀, t_end]` in their absolute times), ridge and
+/// observation noise.
+pub fn fit(demos: &Demonstrations, promp: &crate::config::PrompConfig) -> Result<Promp, Error> {
+    let mut c = Config::embedded();
+    c.promp = crate::config::PrompConfig { file: None, via: Vec::new(), ..promp.clone() };
+    c.validate()?;
+    let (m, t, d) = (promp.basis, demos.times.len(), demos.dof);
+    check_memory(format!("a fit with {m} basis functions"), limits::fit_bytes(m, t, d, demos.demos.len()))?;
+    let trajs: Vec<Vec<Vec<f64>>> =
+        (0..demos.demos.len()).map(|j| (0..d).map(|i| demos.positions(j, i)).collect()).collect();
+    let basis = Basis::spanning(m, promp.width, &demos.times);
+    let fitted = Promp::fit(&trajs, &demos.times, basis, promp.ridge, promp.obs_noise)?;
+    fitted.check_finite()?;
+    let (mean, std) = fitted.state_marginals(&demos.times);
+    if !mean.iter().chain(&std).flatten().all(|v| v.is_finite()) {
+        return Err(PrompError::NonFinite { what: "state mean or standard deviation" }.into());
+    }
+    Ok(fitted)
+}
+
+/// How `simulate` steps: `None` keeps the config's `time.dt` and `time.substeps`.
+#[derive(Clone, Debug, Default)]
+pub struct SimulateSpec {
+    /// State `[q1, q̇1, …]` (2D).
+    pub state: Vec<f64>,
+    /// Torque per joint, held constant (D).
+    pub torque: Vec<f64>,
+    pub steps: usize,
+    pub dt: Option<f64>,
+    pub substeps: Option<usize>,
+}
+
+/// The states `y_0..y_steps` of `config`'s system from `spec.state` under the constant torque,
+/// exactly `steps` steps of `dt` (the config's `time.duration` does not apply); with the
+/// resolved `dt`.
+pub fn simulate(config: &Config, spec: &SimulateSpec) -> Result<(Vec<Vec<f64>>, f64), Error> {
+    let mut c = config.clone();
+    if let Some(dt) = spec.dt {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(usage("--dt", &format!("must be a positive number, got {dt}")));
+        }
+        c.time.dt = dt;
+    }
+    if let Some(s) = spec.substeps {
+        if s == 0 || s > MAX_SUBSTEPS {
+            return Err(usage("--substeps", &format!("must be 1 to {MAX_SUBSTEPS}, got {s}")));
+        }
+        c.time.substeps = s;
+    }
+    if spec.steps == 0 || spec.steps > MAX_STEPS {
+        return Err(usage("--steps", &format!("must be 1 to {MAX_STEPS}, got {}", spec.steps)));
+    }
+    c.time.duration = c.time.dt * spec.steps as f64;
+    if !c.time.duration.is_finite() {
+        return Err(usage("--dt", "--dt × --steps must be finite"));
+    }
+    let valid = c.validate()?;
+    let sys = valid.system();
+    let (n, d) = (sys.state_dim(), sys.dof());
+    let name = c.system_label();
+    if spec.state.len() != n {
+        return Err(usage("--state", &format!("{name} needs {n} values q1,dq1,…")));
+    }
+    if spec.torque.len() != d {
+        return Err(usage("--torque", &format!("{name} needs {d} values")));
+    }
+    if spec.state.iter().chain(&spec.torque).any(|v| !v.is_finite()) {
+        return Err(usage("--state/--torque", "values must be finite"));
+    }
+    check_memory("simulate's output", limits::simulate_bytes(spec.steps, n))?;
+    let states = crate::system::simulate(sys, &spec.state, &spec.torque, c.time.dt, c.time.substeps, spec.steps)?;
+    Ok((states, c.time.dt))
+}

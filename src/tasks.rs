@@ -3,8 +3,9 @@
 //! as the CLI does, with the CLI's messages, then runs.
 
 use crate::Error;
-use crate::config::{Config, ConfigError};
+use crate::config::{Config, ConfigError, ValidConfig};
 use crate::demo::Demonstrations;
+use crate::eval::OFFLINE_BATCH;
 use crate::limits::{self, MAX_STEPS, MAX_SUBSTEPS, check_memory};
 use crate::promp::{Basis, Promp, PrompError};
 
@@ -99,4 +100,19 @@ pub fn simulate(config: &Config, spec: &SimulateSpec) -> Result<(Vec<Vec<f64>>, 
     check_memory("simulate's output", limits::simulate_bytes(spec.steps, n))?;
     let states = crate::system::simulate(sys, &spec.state, &spec.torque, c.time.dt, c.time.substeps, spec.steps)?;
     Ok((states, c.time.dt))
+}
+
+/// Memory estimate of a whole `batch-eval` run (demonstrations, fit, per-time terms,
+/// rollout batches and, online, every sample kept in the model).
+pub fn batch_eval_bytes(c: &ValidConfig) -> f64 {
+    let (t, d, nd) = (c.time.steps(), c.system().dof(), c.demos.n);
+    let n = c.rollouts.n;
+    let batch = if c.rollouts.online { c.rollouts.online_batch.min(n) } else { n.min(OFFLINE_BATCH) };
+    let record = c.output.csv_rollouts.max(c.output.figure_rollouts).min(n);
+    let online = if c.rollouts.online { n } else { 0 };
+    let terms = t as f64 * 8.0 * (8.0 * (2 * d * 2 * d) as f64 + 4.0 * (2 * d * d * c.promp.basis) as f64);
+    limits::demos_bytes(nd, t, d, false)
+        + 2.0 * limits::fit_bytes(c.promp.basis, t, d, nd)
+        + terms
+        + limits::rollout_bytes(batch, t, d, record, online + nd)
 }

@@ -3,10 +3,10 @@
 
 use super::{BatchEvalArgs, BenchArgs, BenchBackend, DemosArgs, FitArgs, OnOff, ReproduceArgs, SimulateArgs};
 use crate::Error;
-use crate::config::{Backend, Config, Overrides, SystemKind, ValidConfig};
+use crate::config::{Backend, Config, Overrides, SystemKind};
 use crate::control::TimeTerms;
 use crate::demo::Demonstrations;
-use crate::eval::{self, OFFLINE_BATCH, Progress};
+use crate::eval::{self, Progress};
 use crate::limits::{self, check_memory};
 use crate::report::{ReportError, check_output_dir, check_output_file, write_atomic};
 use crate::tasks;
@@ -43,21 +43,6 @@ impl Progress for Bar {
     }
 }
 
-/// Memory estimate of a whole `batch-eval` run (demonstrations, fit, per-time terms,
-/// rollout batches and, online, every sample kept in the model).
-fn batch_eval_bytes(c: &ValidConfig) -> f64 {
-    let (t, d, nd) = (c.time.steps(), c.system().dof(), c.demos.n);
-    let n = c.rollouts.n;
-    let batch = if c.rollouts.online { c.rollouts.online_batch.min(n) } else { n.min(OFFLINE_BATCH) };
-    let record = c.output.csv_rollouts.max(c.output.figure_rollouts).min(n);
-    let online = if c.rollouts.online { n } else { 0 };
-    let terms = t as f64 * 8.0 * (8.0 * (2 * d * 2 * d) as f64 + 4.0 * (2 * d * d * c.promp.basis) as f64);
-    limits::demos_bytes(nd, t, d, false)
-        + 2.0 * limits::fit_bytes(c.promp.basis, t, d, nd)
-        + terms
-        + limits::rollout_bytes(batch, t, d, record, online + nd)
-}
-
 pub fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
     let mut c = load(&a.config)?;
     let on_off = |on: bool, off: bool| {
@@ -92,7 +77,7 @@ pub fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
         crate::userdata::apply_promp_file(&mut c, &f.display().to_string())?;
     }
     let valid = c.validate()?;
-    check_memory("this batch-eval", batch_eval_bytes(&valid))?;
+    check_memory("this batch-eval", tasks::batch_eval_bytes(&valid))?;
     let dir = Path::new(&c.output.dir);
     check_output_dir(dir)?;
     let bar = Bar(ProgressBar::new(0));

@@ -1,0 +1,130 @@
+"""Type stubs of promp_rollout._native (the PyO3 extension). Shapes: N demonstrations, T time
+steps, D joints, R recorded rollouts; arrays are float64."""
+
+from os import PathLike
+from typing import Any, Mapping, Optional, Sequence, Tuple, Union, overload
+
+import numpy as np
+import numpy.typing as npt
+
+ArrayLike = npt.ArrayLike
+Config = Union[None, Mapping[str, Any], str, PathLike]
+
+class PrompRolloutError(ValueError):
+    """A bad input or a failed run; the message is the command line's one-line error."""
+
+class Demos:
+    """Demonstrations on one uniform time grid."""
+
+    @staticmethod
+    def from_arrays(t: ArrayLike, q: ArrayLike, dq: Optional[ArrayLike] = None, u: Optional[ArrayLike] = None) -> "Demos":
+        """t [T] (uniform, T >= 2), q [N, T, D]; dq [N, T, D] (default: central differences of q);
+        u [N, T-1, D] (needed by learned models and clipping)."""
+    @property
+    def t(self) -> np.ndarray:
+        """Times [T], s."""
+    @property
+    def q(self) -> np.ndarray:
+        """Positions [N, T, D], rad."""
+    @property
+    def dq(self) -> np.ndarray:
+        """Velocities [N, T, D], rad/s."""
+    @property
+    def u(self) -> Optional[np.ndarray]:
+        """Motor signals [N, T-1, D] held over each step, or None."""
+    def __len__(self) -> int: ...
+
+class ProMP:
+    """N(mu_w, Sigma_w) over basis weights, on the time grid it was fitted on."""
+
+    @overload
+    def mean(self, t: float) -> np.ndarray:
+        """Position mean [D] at one time."""
+    @overload
+    def mean(self, t: ArrayLike) -> np.ndarray:
+        """Position means [len(t), D]."""
+    @overload
+    def std(self, t: float) -> np.ndarray:
+        """Position standard deviation [D] (with the observation noise)."""
+    @overload
+    def std(self, t: ArrayLike) -> np.ndarray:
+        """Position standard deviations [len(t), D]."""
+    @overload
+    def cov(self, t: float) -> np.ndarray:
+        """Position covariance [D, D] (with the observation noise)."""
+    @overload
+    def cov(self, t: ArrayLike) -> np.ndarray:
+        """Position covariances [len(t), D, D]."""
+    def sample(self, n: int, seed: int = 1) -> np.ndarray:
+        """n position trajectories [n, T, D] of weights drawn from N(mu_w, Sigma_w)."""
+    def condition(self, t: float, q: Sequence[float], std: float = 1e-3) -> "ProMP":
+        """The ProMP conditioned on positions q [D] observed at t with noise N(0, std^2 I)."""
+    def to_json(self) -> str:
+        """The JSON `promp-rollout fit` writes."""
+    @staticmethod
+    def from_json(text: str) -> "ProMP":
+        """A ProMP from fit's JSON."""
+    @property
+    def t(self) -> np.ndarray:
+        """Times [T] of its grid, s."""
+    @property
+    def dof(self) -> int: ...
+    @property
+    def mu_w(self) -> np.ndarray:
+        """Mean weights [D*M], joint-major."""
+    @property
+    def sigma_w(self) -> np.ndarray:
+        """Weight covariance [D*M, D*M]."""
+
+class Result:
+    """What batch_eval produced."""
+
+    @property
+    def summary(self) -> dict:
+        """summary.json as a dict."""
+    @property
+    def rollouts(self) -> np.ndarray:
+        """States [R, T, 2D] ([q1, dq1, ...]) of the first R = output.csv_rollouts rollouts."""
+    @property
+    def controls(self) -> np.ndarray:
+        """Applied signals [R, T-1, D] of the same rollouts."""
+    def write(self, out: Union[str, PathLike]) -> list:
+        """Writes batch-eval's files into out; returns their paths."""
+
+def demos(system: str, n: int, seed: int = 1, config: Config = None) -> Demos:
+    """n demonstrations of system ("linear", "pendulum", "double-pendulum", "quad-pendulum")."""
+
+def fit(demos: Demos, basis: int = 50, width: float = 0.2, ridge: float = 1e-7, obs_noise: float = 1e-3) -> ProMP:
+    """Fits a ProMP to the demonstrations' positions (what `promp-rollout fit` does)."""
+
+def batch_eval(
+    config: Config = None,
+    demos: Optional[Demos] = None,
+    promp: Optional[ProMP] = None,
+    *,
+    system: str = ...,
+    n_demos: int = ...,
+    rollouts: int = ...,
+    model: str = ...,
+    law: str = ...,
+    pd: bool = ...,
+    clip: bool = ...,
+    online: bool = ...,
+    online_batch: int = ...,
+    backend: str = ...,
+    seed: int = ...,
+    via: Sequence[Union[Tuple[float, Sequence[float]], Tuple[float, Sequence[float], float]]] = ...,
+) -> Result:
+    """promp-rollout batch-eval: config a dict shaped like the TOML, a path, or None (the
+    embedded default); keyword overrides named after the flags. Writes no file."""
+
+def simulate(
+    system: str,
+    state: Sequence[float],
+    torque: Sequence[float],
+    steps: int,
+    dt: Optional[float] = None,
+    substeps: Optional[int] = None,
+    config: Config = None,
+) -> np.ndarray:
+    """States [steps + 1, 2D] under a constant torque (what `promp-rollout simulate` prints)."""

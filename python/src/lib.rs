@@ -1,0 +1,62 @@
+//! `promp_rollout._native`: the Python bindings of promp-rollout (PyO3). Thin: every
+//! function converts its arguments, calls one library function with the GIL released where
+//! it runs long, and converts the result; errors become `PrompRolloutError` carrying the
+//! command line's one-line message.
+
+mod arrays;
+mod demos;
+mod promp;
+mod run;
+
+use promp_rollout::config::Config;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::path::PathBuf;
+
+pyo3::create_exception!(
+    promp_rollout,
+    PrompRolloutError,
+    PyValueError,
+    "A bad input or a failed run: the message is the command line's one-line error."
+);
+
+/// The library's error as a Python exception.
+pub(crate) fn err(e: impl std::fmt::Display) -> PyErr {
+    PrompRolloutError::new_err(e.to_string())
+}
+
+/// A config argument: `None` (the embedded default), a dict shaped like the TOML, or a path
+/// to a TOML file; both merge onto the embedded default.
+pub(crate) fn load_config(config: Option<&Bound<'_, PyAny>>) -> PyResult<Config> {
+    let Some(obj) = config else { return Ok(Config::embedded()) };
+    if obj.is_none() {
+        return Ok(Config::embedded());
+    }
+    if let Ok(dict) = obj.cast::<PyDict>() {
+        let json = obj.py().import("json")?.call_method1("dumps", (dict,))?;
+        return Config::from_json_str(&json.extract::<String>()?).map_err(err);
+    }
+    match obj.extract::<PathBuf>() {
+        Ok(path) => Config::from_file(&path).map_err(err),
+        Err(_) => Err(err("config must be a dict shaped like the TOML, a path to a TOML file, or None")),
+    }
+}
+
+/// A name of the command line (`"pendulum"`, `"weighted"`, `"discrete"`, …) as its enum.
+pub(crate) fn parse_name<T: serde::de::DeserializeOwned>(what: &str, name: &str) -> PyResult<T> {
+    serde_json::from_value(serde_json::Value::String(name.to_string())).map_err(|e| err(format!("{what}: {e}")))
+}
+
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("PrompRolloutError", m.py().get_type::<PrompRolloutError>())?;
+    m.add_class::<demos::Demos>()?;
+    m.add_class::<promp::ProMP>()?;
+    m.add_class::<run::Result>()?;
+    m.add_function(wrap_pyfunction!(demos::demos, m)?)?;
+    m.add_function(wrap_pyfunction!(promp::fit, m)?)?;
+    m.add_function(wrap_pyfunction!(run::batch_eval, m)?)?;
+    m.add_function(wrap_pyfunction!(run::simulate, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,154 @@
+"""pytest suite of the Python package (run by .ci/run after `cargo test --release`)."""
+
+import json
+import os
+import pathlib
+import subprocess
+
+import numpy as np
+import pytest
+
+import promp_rollout as pr
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+
+
+def cli():
+    """The command-line binary the test compares with (built by `cargo test --release`)."""
+    path = pathlib.Path(os.environ.get("PROMP_ROLLOUT_BIN", REPO / "target" / "release" / "promp-rollout"))
+    assert path.is_file(), f"{path} not built: run `cargo build --release` (or set PROMP_ROLLOUT_BIN)"
+    return str(path)
+
+
+def test_the_same_config_gives_the_same_numbers_as_the_cli(tmp_path):
+    config = {"system": {"kind": "pendulum"}, "rollouts": {"n": 40}, "seed": 3}
+    toml = tmp_path / "run.toml"
+    toml.write_text('seed = 3\n[system]\nkind = "pendulum"\n[rollouts]\nn = 40\n')
+    out = subprocess.run(
+        [cli(), "batch-eval", "--config", str(toml), "--json", "--out", str(tmp_path / "out")],
+        check=True, capture_output=True, text=True,
+    )
+    want = json.loads(out.stdout)
+    for got in (pr.batch_eval(config), pr.batch_eval(str(toml)), pr.batch_eval(system="pendulum", rollouts=40, seed=3)):
+        s = got.summary
+        for key in ("dist_error", "dist_error_max", "diverged_fraction", "pd_share", "clipped", "pred_err_ydot"):
+            assert s[key] == want[key], key
+        assert s["reference"]["dist_error"] == want["reference"]["dist_error"]
+        assert s["reproduces"] == want["reproduces"]
+
+
+def test_via_points_match_the_cli(tmp_path):
+    args = ["--system", "pendulum", "--rollouts", "30", "--via", "1.2:0.5:0.05", "--via", "2.0:0.3"]
+    out = subprocess.run([cli(), "batch-eval", *args, "--json", "--out", str(tmp_path)], check=True,
+                         capture_output=True, text=True)
+    want = json.loads(out.stdout)
+    got = pr.batch_eval(system="pendulum", rollouts=30, via=[(1.2, [0.5], 0.05), (2.0, [0.3])]).summary
+    assert got["dist_error"] == want["dist_error"]
+    assert got["config"]["promp"]["via"] == want["config"]["promp"]["via"]
+
+
+def basis(promp_json, t):
+    """The normalised Gaussian basis φ(t) of docs/math.md §2, written again in NumPy."""
+    c = np.asarray(promp_json["centres"])
+    b = np.exp(-((t - c) ** 2) / (2.0 * promp_json["width"]))
+    return b / b.sum()
+
+
+def test_conditioning_is_the_gaussian_conditional_of_the_weights():
+    p = pr.fit(pr.demos("double-pendulum", 5, seed=2))
+    t, q, std = 1.3, np.array([0.4, -0.3]), 0.02
+    c = p.condition(t, q, std)
+    pj = json.loads(p.to_json())
+    mu, sigma = np.asarray(pj["mu_w"]), np.asarray(pj["sigma_w"])
+    psi = np.kron(np.eye(2), basis(pj, t))  # position rows, joint-major weights
+    s = psi @ sigma @ psi.T + std**2 * np.eye(2)
+    k = sigma @ psi.T @ np.linalg.inv(s)
+    mu_c = mu + k @ (q - psi @ mu)
+    sigma_c = sigma - k @ psi @ sigma
+    np.testing.assert_allclose(c.mu_w, mu_c, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(c.sigma_w, sigma_c, rtol=0, atol=1e-9)
+    # The conditioned marginal at t: near q, with about std of spread.
+    np.testing.assert_allclose(c.mean(t), psi @ mu_c, atol=1e-9)
+    assert np.all(np.abs(c.mean(t) - q) < 3 * std) and np.all(c.std(t) < 1.5 * std)
+    # The original is unchanged.
+    np.testing.assert_allclose(p.mu_w, mu)
+
+
+def test_arrays_have_the_documented_shapes_and_dtypes():
+    d = pr.demos("double-pendulum", 3, seed=1)
+    T = len(d.t)
+    assert len(d) == 3 and T == 301
+    for a, shape in ((d.t, (T,)), (d.q, (3, T, 2)), (d.dq, (3, T, 2)), (d.u, (3, T - 1, 2))):
+        assert a.shape == shape and a.dtype == np.float64
+    p = pr.fit(d, basis=30, width=0.3)
+    assert p.mean(1.0).shape == (2,) and p.std(1.0).shape == (2,) and p.cov(1.0).shape == (2, 2)
+    ts = np.linspace(0, 3, 7)
+    assert p.mean(ts).shape == (7, 2) and p.std(ts).shape == (7, 2) and p.cov(ts).shape == (7, 2, 2)
+    np.testing.assert_allclose(np.sqrt(np.diagonal(p.cov(ts), axis1=1, axis2=2)), p.std(ts))
+    assert p.sample(4, seed=5).shape == (4, T, 2)
+    np.testing.assert_array_equal(p.sample(4, seed=5), p.sample(4, seed=5))
+    assert p.mu_w.shape == (60,) and p.sigma_w.shape == (60, 60)
+    r = pr.batch_eval(rollouts=12)
+    assert r.rollouts.shape == (12, T, 4) and r.controls.shape == (12, T - 1, 2)
+    assert r.rollouts.dtype == np.float64 and isinstance(r.summary, dict)
+    y = pr.simulate("quad-pendulum", [0.1, 0.0] * 4, [0.0] * 4, 25, dt=0.005)
+    assert y.shape == (26, 8) and y.dtype == np.float64
+
+
+def test_json_round_trip_and_user_arrays():
+    d = pr.demos("pendulum", 4, seed=7)
+    p = pr.fit(d)
+    q = pr.ProMP.from_json(p.to_json())
+    np.testing.assert_array_equal(q.mu_w, p.mu_w)
+    np.testing.assert_array_equal(q.mean(d.t), p.mean(d.t))
+    # The same demonstrations given back as arrays run exactly as the generated ones.
+    back = pr.Demos.from_arrays(d.t, d.q, d.dq, d.u)
+    np.testing.assert_array_equal(back.q, d.q)
+    a = pr.batch_eval(system="pendulum", n_demos=4, seed=7, rollouts=20).summary
+    b = pr.batch_eval(system="pendulum", seed=7, rollouts=20, demos=back).summary
+    assert a["dist_error"] == b["dist_error"]
+    # Without velocities they are derived; without motor signals a learned model refuses.
+    assert pr.Demos.from_arrays(d.t, d.q).dq.shape == d.dq.shape
+    with pytest.raises(pr.PrompRolloutError, match="motor signals"):
+        pr.batch_eval(system="pendulum", rollouts=5, demos=pr.Demos.from_arrays(d.t, d.q))
+    # A given ProMP is executed instead of a fitted one.
+    c = p.condition(1.5, [0.6], 0.05)
+    r = pr.batch_eval(system="pendulum", seed=7, rollouts=20, promp=c, model="analytic", pd=False, clip=False)
+    got = r.summary["config"]["promp"]
+    assert got["basis"] == 50 and r.rollouts.shape == (20, 301, 2)
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: pr.demos("triple-pendulum", 3), "system"),
+        (lambda: pr.demos("pendulum", 0), "demos.n"),
+        (lambda: pr.batch_eval(rollouts=0), "rollouts.n"),
+        (lambda: pr.batch_eval(colour="red"), "unknown override"),
+        (lambda: pr.batch_eval(online_batch=4), "--online-batch"),
+        (lambda: pr.batch_eval({"rollouts": {"count": 3}}), "count"),
+        (lambda: pr.batch_eval(config=42), "config must be"),
+        (lambda: pr.batch_eval(config="/no/such/file.toml"), "no/such"),
+        (lambda: pr.batch_eval(model="gp"), "control.clip"),
+        (lambda: pr.batch_eval(via=[(9.0, [0.1, 0.2])]), "promp.via"),
+        (lambda: pr.simulate("pendulum", [0.1], [0.0], 5), "--state"),
+        (lambda: pr.simulate("pendulum", [0.1, 0.0], [0.0], 0), "--steps"),
+        (lambda: pr.Demos.from_arrays([0.0, 1.0], np.zeros((1, 3, 1))), "q\\[0\\]"),
+        (lambda: pr.Demos.from_arrays([0.0, 1.0, 5.0], np.zeros((1, 3, 1))), "uniformly"),
+        (lambda: pr.fit(pr.demos("pendulum", 2), basis=1), "promp.basis"),
+        (lambda: pr.fit(pr.demos("pendulum", 2)).condition(1.0, [0.1, 0.2]), "one per joint"),
+        (lambda: pr.fit(pr.demos("pendulum", 2)).condition(1.0, [0.1], -1.0), "std"),
+        (lambda: pr.ProMP.from_json("{}"), "fit"),
+    ],
+)
+def test_bad_arguments_raise_the_cli_message(call, match):
+    with pytest.raises(pr.PrompRolloutError, match=match) as e:
+        call()
+    assert "\n" not in str(e.value) and isinstance(e.value, ValueError)
+
+
+def test_wrong_types_raise_type_errors():
+    with pytest.raises(TypeError):
+        pr.demos("pendulum", "three")
+    with pytest.raises(TypeError):
+        pr.fit("not demos")

@@ -50,7 +50,7 @@ impl Options {
     }
 
     /// The CI smoke run: 1 seed, 2 demonstration sets, 100 rollouts, and the GP's
-    /// hyperparameters searched on 50·d samples from one start ([`Options::apply`]).
+    /// hyperparameters searched on 50·d samples from one start, conditioned on at most 500.
     pub fn quick() -> Self {
         Self { seeds: 1, curve_sets: 2, rollouts: 100, quick: true }
     }

@@ -5,7 +5,9 @@ use numpy::ndarray::{Array2, Array3};
 use numpy::{AllowTypeChange, PyArray2, PyArray3, PyArrayLike3, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
-/// `[a][b][c]` (every row of one length) as an `a × b × c` array; `c` when `a` or `b` is 0.
+/// `[a][b][c]` as an `a × b × c` array. Callers pass rectangular data (demonstrations on one
+/// grid, recorded trajectories of full length with NaN after divergence, samples on one grid),
+/// which is what the `expect` states.
 pub fn array3<'py>(py: Python<'py>, v: &[Vec<Vec<f64>>], c: usize) -> Bound<'py, PyArray3<f64>> {
     let b = v.first().map_or(0, Vec::len);
     let flat: Vec<f64> = v.iter().flatten().flatten().copied().collect();
@@ -13,7 +15,7 @@ pub fn array3<'py>(py: Python<'py>, v: &[Vec<Vec<f64>>], c: usize) -> Bound<'py,
     PyArray3::from_owned_array(py, arr)
 }
 
-/// `[a][b]` (rows of length `b`) as an `a × b` array.
+/// `[a][b]` (rows of length `b`: callers pass per-time vectors of one size) as an `a × b` array.
 pub fn array2<'py>(py: Python<'py>, v: &[Vec<f64>], b: usize) -> Bound<'py, PyArray2<f64>> {
     let flat: Vec<f64> = v.iter().flatten().copied().collect();
     let arr = Array2::from_shape_vec((v.len(), b), flat).expect("rows of one length");

@@ -86,6 +86,7 @@ impl ProMP {
             Times::One(x) => array2(py, &self.positions(x).1, d).into_any().unbind(),
             Times::Many(v) => {
                 let flat: Vec<f64> = v.iter().flat_map(|&x| self.positions(x).1.into_iter().flatten()).collect();
+                // Invariant: `positions` gives d × d per time.
                 let arr = Array3::from_shape_vec((v.len(), d, d), flat).expect("d × d per time");
                 PyArray3::from_owned_array(py, arr).into_any().unbind()
             }
@@ -104,9 +105,6 @@ impl ProMP {
     /// `N(0, std² I)` (the Gaussian conditional of the weights).
     #[pyo3(signature = (t, q, std=ViaPoint::DEFAULT_STD))]
     fn condition(&self, t: f64, q: Vec<f64>, std: f64) -> PyResult<ProMP> {
-        if q.len() != self.promp.dof {
-            return Err(err(format!("q needs {} positions (one per joint), got {}", self.promp.dof, q.len())));
-        }
         if !(t.is_finite() && q.iter().all(|v| v.is_finite()) && std.is_finite() && std >= 0.0) {
             return Err(err("t and q must be finite and std >= 0"));
         }

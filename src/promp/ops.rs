@@ -13,9 +13,11 @@ impl Promp {
     /// `S = Ψ_q Σ_w Ψ_qᵀ + std² I`, `K = Σ_w Ψ_qᵀ S⁻¹`,
     /// `μ_w' = μ_w + K (q − Ψ_q μ_w)` and `Σ_w' = Σ_w − K Ψ_q Σ_w` (symmetrised).
     /// `SingularConditioning` when `S` is not positive definite (std = 0 where the ProMP
-    /// does not vary).
+    /// does not vary), `ViaPointJoints` when `q` does not hold one position per joint.
     pub fn condition(&self, t: f64, q: &[f64], std: f64) -> Result<Promp, PrompError> {
-        assert_eq!(q.len(), self.dof, "one position per joint");
+        if q.len() != self.dof {
+            return Err(PrompError::ViaPointJoints { expected: self.dof, got: q.len() });
+        }
         let psi = self.features(t).psi;
         let rows: Vec<usize> = (0..self.dof).map(|i| 2 * i).collect();
         let psi_q = psi.select_rows(&rows);
@@ -149,5 +151,6 @@ mod tests {
         let mut p = promp();
         p.sigma_w.fill(0.0);
         assert_eq!(p.condition(0.5, &[0.0, 0.0], 0.0), Err(PrompError::SingularConditioning { t: 0.5 }));
+        assert_eq!(p.condition(0.5, &[0.0], 0.1), Err(PrompError::ViaPointJoints { expected: 2, got: 1 }));
     }
 }

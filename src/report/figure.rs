@@ -135,32 +135,75 @@ where
     Ok(())
 }
 
-/// Three panels over batches: `pred_err_ydot`, `pd_share`, `clipped`.
+/// A band's `(rollouts executed, mean, sd)` per batch.
+pub(crate) type Band = Vec<(f64, f64, f64)>;
+
+/// Three panels over batches of one online run: `pred_err_ydot`, `pd_share`, `clipped`.
 pub fn learning_curve_svg(curve: &[CurvePoint]) -> Result<String, ReportError> {
+    type Series = (&'static str, fn(&CurvePoint) -> Option<f64>);
+    let series: [Series; 3] =
+        [("prediction error of ẏ", |p| p.pred_err_ydot), ("PD share", |p| p.pd_share), ("clipped", |p| p.clipped)];
+    let panels = series
+        .iter()
+        .map(|&(name, get)| {
+            let pts: Band = curve
+                .iter()
+                .filter_map(|p| get(p).filter(|v| v.is_finite()).map(|v| (p.rollouts_done as f64, v, 0.0)))
+                .collect();
+            Panel { title: name.to_string(), series: vec![("per batch".to_string(), MODEL, pts)] }
+        })
+        .collect();
+    bands_svg(&[panels], (400, 360))
+}
+
+/// One panel of bands: its title and `(label, colour, points)` per series.
+pub(crate) struct Panel {
+    pub title: String,
+    pub series: Vec<(String, RGBColor, Band)>,
+}
+
+/// A grid of panels (`rows` of equal length), each `size` pixels: per series its mean over
+/// executed rollouts and, where the sd is not zero, the mean ± sd band.
+pub(crate) fn bands_svg(rows: &[Vec<Panel>], size: (u32, u32)) -> Result<String, ReportError> {
+    let cols = rows.first().map_or(1, |r| r.len().max(1));
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (1200, 360)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (size.0 * cols as u32, size.1 * rows.len().max(1) as u32))
+            .into_drawing_area();
         root.fill(&WHITE).map_err(fig_err)?;
-        let panels = root.split_evenly((1, 3));
-        type Series = (&'static str, fn(&CurvePoint) -> Option<f64>);
-        let series: [Series; 3] =
-            [("prediction error of ẏ", |p| p.pred_err_ydot), ("PD share", |p| p.pd_share), ("clipped", |p| p.clipped)];
-        let x_max = curve.last().map_or(1, |p| p.rollouts_done) as f64;
-        for (area, (name, get)) in panels.iter().zip(series) {
-            let pts: Vec<(f64, f64)> = curve
-                .iter()
-                .filter_map(|p| get(p).filter(|v| v.is_finite()).map(|v| (p.rollouts_done as f64, v)))
-                .collect();
-            let hi = pts.iter().map(|p| p.1).fold(0.0, f64::max).max(1e-6) * 1.1;
+        let grid = root.split_evenly((rows.len().max(1), cols));
+        for (area, panel) in grid.iter().zip(rows.iter().flatten()) {
+            let pts = panel.series.iter().flat_map(|s| s.2.iter());
+            let x_max = pts.clone().map(|p| p.0).fold(1.0, f64::max);
+            let hi = pts.map(|p| p.1 + p.2).filter(|v| v.is_finite()).fold(1e-6, f64::max) * 1.1;
             let mut chart = ChartBuilder::on(area)
-                .caption(name, ("sans-serif", 18))
+                .caption(&panel.title, ("sans-serif", 17))
                 .margin(12)
                 .x_label_area_size(35)
                 .y_label_area_size(60)
                 .build_cartesian_2d(0.0..x_max, 0.0..hi)
                 .map_err(fig_err)?;
             chart.configure_mesh().x_desc("executed rollouts").draw().map_err(fig_err)?;
-            chart.draw_series(LineSeries::new(pts, MODEL.stroke_width(2))).map_err(fig_err)?;
+            for (label, c, p) in &panel.series {
+                let c = *c;
+                let mut poly: Vec<(f64, f64)> = p.iter().map(|&(x, m, s)| (x, m + s)).collect();
+                poly.extend(p.iter().rev().map(|&(x, m, s)| (x, (m - s).max(0.0))));
+                if p.iter().any(|&(_, _, s)| s > 0.0) {
+                    chart.draw_series(std::iter::once(Polygon::new(poly, c.mix(0.18)))).map_err(fig_err)?;
+                }
+                chart
+                    .draw_series(LineSeries::new(p.iter().map(|&(x, m, _)| (x, m)), c.stroke_width(2)))
+                    .map_err(fig_err)?
+                    .label(label.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .position(SeriesLabelPosition::UpperRight)
+                .draw()
+                .map_err(fig_err)?;
         }
         root.present().map_err(fig_err)?;
     }

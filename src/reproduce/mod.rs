@@ -221,15 +221,7 @@ pub struct Reproduction {
 /// Runs every experiment of [`EXPERIMENTS`] at the scale of `options`, writing one line per
 /// run to `log` (progress).
 pub fn reproduce(options: &Options, log: &dyn Fn(&str)) -> Result<Reproduction, Error> {
-    reproduce_only(options, EXPERIMENTS, log)
-}
-
-/// [`reproduce`] for a chosen list of experiments.
-pub fn reproduce_only(
-    options: &Options,
-    experiments: &'static [Experiment],
-    log: &dyn Fn(&str),
-) -> Result<Reproduction, Error> {
+    let experiments = EXPERIMENTS;
     let started = Instant::now();
     let mut runner = Runner::new(options, experiments)?;
     let mut out = Vec::new();
@@ -245,6 +237,7 @@ pub fn reproduce_only(
                     .collect::<Result<_, _>>()?;
                 arm_runs.push(ArmResult::new(arm, runs));
             }
+            // Invariant: the loop above pushed one result per arm of `Arm::BOTH`, two.
             let best = arm_runs.pop().expect("two arms");
             let thesis = arm_runs.pop().expect("two arms");
             variants.push(VariantResult { variant, thesis, best });
@@ -328,6 +321,7 @@ impl<'a> Runner<'a> {
             walls[0],
             walls[1]
         ));
+        // Both arms of this (preset, seed) were inserted just above.
         Ok(self.done[&(variant.preset, seed, arm)].clone())
     }
 }

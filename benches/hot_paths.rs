@@ -99,6 +99,7 @@ fn gp_inverse_query(c: &mut Criterion) {
             gains: promp_rollout::demo::tracking_gains(&sys, 0.01),
             times: &times,
             dt: 0.01,
+            torque_noise: vec![0.0; links],
             substeps: 10,
         };
         let samples = promp_rollout::demo::Demonstrations::generate(&sys, &spec, demos, Rng::new(1)).samples();

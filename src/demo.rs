@@ -57,6 +57,9 @@ pub struct DemoSpec<'a> {
     pub via_noise: &'a [f64],
     /// PD tracking gains.
     pub gains: JointGains,
+    /// Standard deviation of the white torque noise added to the tracking signal, N·m per
+    /// joint (D values; zeros for noise-free tracking).
+    pub torque_noise: Vec<f64>,
     /// Time grid `t_k`, T entries.
     pub times: &'a [f64],
     pub dt: f64,
@@ -90,18 +93,30 @@ pub fn tracking_gains(system: &System, dt: f64) -> JointGains {
         System::Linear(lin) => JointGains::uniform(lin.dof, 50.0, 10.0),
         System::Chain(chain) => {
             let d = chain.dof();
-            let terms = chain.terms(&vec![0.0; 2 * d]);
-            let m = nalgebra::DMatrix::from_fn(d, d, |i, j| terms.mass[i][j]);
-            // Invariant: the chain's mass matrix is SPD, so it is invertible.
-            let minv = m.try_inverse().unwrap_or_else(|| nalgebra::DMatrix::identity(d, d));
             let omega = (0.5 / (d as f64 * dt)).min(20.0);
-            let eff: Vec<f64> = (0..d).map(|i| 1.0 / minv[(i, i)]).collect();
+            let eff = effective_inertia(system);
             JointGains {
                 q: eff.iter().map(|m| omega * omega * m).collect(),
                 qd: eff.iter().map(|m| 2.0 * omega * m).collect(),
             }
         }
     }
+}
+
+/// The effective inertia of each joint at rest, `m_i = 1 / (M(0)⁻¹)_ii` (kg·m²; for the
+/// linear system `M⁻¹ = Bu`): the torque per rad/s² of joint i alone.
+pub fn effective_inertia(system: &System) -> Vec<f64> {
+    let d = system.dof();
+    let minv = match system {
+        System::Linear(lin) => nalgebra::DMatrix::from_fn(d, d, |i, j| lin.bu[i * d + j]),
+        System::Chain(chain) => {
+            let terms = chain.terms(&vec![0.0; 2 * d]);
+            let m = nalgebra::DMatrix::from_fn(d, d, |i, j| terms.mass[i][j]);
+            // Invariant: the chain's mass matrix is SPD, so it is invertible.
+            m.try_inverse().unwrap_or_else(|| nalgebra::DMatrix::identity(d, d))
+        }
+    };
+    (0..d).map(|i| 1.0 / minv[(i, i)]).collect()
 }
 
 /// A cubic spline with zero end slopes (the movement starts and ends at rest).
@@ -185,7 +200,7 @@ impl Demonstrations {
                 }
             }
             let splines: Vec<Spline> = noisy.iter().map(|vals| Spline::clamped(&knots, vals)).collect();
-            demos.push(track(system, &splines, spec));
+            demos.push(track(system, &splines, spec, |k, noise| rng.normals(Stream::DemoTorque, j as u32, k, noise)));
         }
         Self { dof: d, times: spec.times.to_vec(), demos }
     }
@@ -227,16 +242,24 @@ impl Demonstrations {
 
     /// Regression samples `(y_k, u_k) → (y_{k+1} − y_k)/dt` of all demonstrations.
     pub fn samples(&self) -> Samples {
+        self.samples_lagged(0)
+    }
+
+    /// [`Self::samples`] with each `[y_k; u_k]` labelled by the forward difference `lag`
+    /// steps later, `(y_{k+lag+1} − y_{k+lag})/dt` (the GP's `model.gp.label`); the last
+    /// `lag` steps of each demonstration have no label and are left out.
+    pub fn samples_lagged(&self, lag: usize) -> Samples {
         let dt = self.dt();
-        let mut out = Samples::with_capacity(self.dof, self.demos.len() * (self.steps() - 1));
+        let per_demo = (self.steps() - 1).saturating_sub(lag);
+        let mut out = Samples::with_capacity(self.dof, self.demos.len() * per_demo);
         let mut ydot = vec![0.0; 2 * self.dof];
         for demo in &self.demos {
-            for k in 0..self.steps() - 1 {
-                let (y0, y1) = (&demo.states[k], &demo.states[k + 1]);
+            for k in 0..per_demo {
+                let (y0, y1) = (&demo.states[k + lag], &demo.states[k + lag + 1]);
                 for ((d, a), b) in ydot.iter_mut().zip(y0).zip(y1) {
                     *d = (b - a) / dt;
                 }
-                out.push(y0, &demo.controls[k], &ydot);
+                out.push(&demo.states[k], &demo.controls[k], &ydot);
             }
         }
         out
@@ -397,19 +420,28 @@ fn with_velocities(positions: &[Vec<f64>], dt: f64) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// PD tracking of the goal splines from rest at their start.
-fn track(system: &System, splines: &[Spline], spec: &DemoSpec) -> Demo {
+/// PD tracking of the goal splines from rest at their start, plus `spec.torque_noise` times
+/// the standard normals `normals(k, ·)` writes for step k.
+fn track(system: &System, splines: &[Spline], spec: &DemoSpec, normals: impl Fn(u32, &mut [f64])) -> Demo {
     let d = splines.len();
     let t_len = spec.times.len();
     let mut y: Vec<f64> = splines.iter().flat_map(|s| [s.eval(0.0).0, 0.0]).collect();
     let mut states = Vec::with_capacity(t_len);
     let mut controls = Vec::with_capacity(t_len - 1);
     let mut u = vec![0.0; d];
+    let mut z = vec![0.0; d];
+    let noisy = spec.torque_noise.iter().any(|&s| s > 0.0);
     states.push(y.clone());
-    for &t in &spec.times[..t_len - 1] {
+    for (k, &t) in spec.times[..t_len - 1].iter().enumerate() {
+        if noisy {
+            normals(k as u32, &mut z);
+        }
         for (i, s) in splines.iter().enumerate() {
             let (q_ref, qd_ref) = s.eval(t);
             u[i] = spec.gains.q[i] * (q_ref - y[2 * i]) + spec.gains.qd[i] * (qd_ref - y[2 * i + 1]);
+            if noisy {
+                u[i] += spec.torque_noise[i] * z[i];
+            }
         }
         rk4(system, &mut y, &u, spec.dt, spec.substeps);
         controls.push(u.clone());
@@ -449,6 +481,7 @@ mod tests {
             gains: JointGains::uniform(2, 50.0, 10.0),
             times: &times,
             dt: 0.01,
+            torque_noise: vec![0.0; 2],
             substeps: 10,
         };
         let demos = Demonstrations::generate(&sys, &spec, 3, Rng::new(4));

@@ -94,14 +94,27 @@ impl Evaluation {
         self.reference.as_ref().map_or(&self.main.metrics, |r| &r.metrics)
     }
 
-    /// `reproduces` (docs/math.md §9): against the reference, `dist_error ≤ reference + 0.10`.
+    /// `reproduces` (docs/verdict.md): the calibrated distribution test, divergence and the
+    /// correction effort, with the thresholds of `[verdict]`.
     pub fn reproduces(&self) -> metrics::Verdict {
-        metrics::verdict(&self.main.metrics, self.reference_metrics(), metrics::REPRODUCE_MARGIN, "reference")
+        metrics::verdict(&self.main.metrics, &self.config.verdict)
     }
 
-    /// `reproduces_thesis` (docs/math.md §9): against the baseline, `dist_error ≤ baseline + 0.15`.
+    /// The same verdict for the exact-model reference.
+    pub fn reference_reproduces(&self) -> metrics::Verdict {
+        metrics::verdict(self.reference_metrics(), &self.config.verdict)
+    }
+
+    /// `reproduces_thesis` (the thesis-era criterion, docs/verdict.md): against the baseline,
+    /// `dist_error ≤ baseline + 0.15`.
     pub fn reproduces_thesis(&self) -> metrics::Verdict {
-        metrics::verdict(&self.main.metrics, self.baseline_metrics(), metrics::THESIS_MARGIN, "baseline")
+        metrics::thesis_verdict(&self.main.metrics, self.baseline_metrics(), metrics::THESIS_MARGIN, "baseline")
+    }
+
+    /// `push_deflection` of the run over the exact-model reference's (`control.push`).
+    pub fn push_ratio(&self) -> Option<f64> {
+        let (run, reference) = (self.main.metrics.push_deflection?, self.reference_metrics().push_deflection?);
+        (reference > 0.0).then(|| run / reference)
     }
 
     /// Rollout-steps (one control step with its substeps) per second over all runs.
@@ -141,6 +154,10 @@ pub fn generate_demos(config: &ValidConfig) -> Demonstrations {
         via_points: config.via_points(),
         via_noise: config.via_noise(),
         gains: config.demo_gains().clone(),
+        torque_noise: crate::demo::effective_inertia(config.system())
+            .iter()
+            .map(|m| config.demos.torque_noise * m)
+            .collect(),
         times: &times,
         dt: config.time.dt,
         substeps: config.time.substeps,
@@ -151,14 +168,17 @@ pub fn generate_demos(config: &ValidConfig) -> Demonstrations {
 /// Builds the configured dynamics model from the demonstrations.
 pub fn build_model(config: &Config, system: &System, demos: &Demonstrations) -> Result<Model, Error> {
     let reg = config.model.regression(config.time.dt);
-    Ok(match config.model.kind {
+    let model = match config.model.kind {
         ModelKind::Analytic => Model::Analytic(AnalyticModel::new(system.clone())),
         ModelKind::Linear => Model::Global(GlobalModel::fit(system.dof(), &demos.samples(), &reg)?),
         ModelKind::Weighted => Model::Weighted(WeightedModel::fit(system.dof(), &demos.samples(), &reg)?),
         ModelKind::Gp => {
-            Model::Gp(GpInverseDynamics::fit(system.dof(), &demos.samples(), &config.model.gp, config.seed)?)
+            let samples = demos.samples_lagged(config.model.gp.label.lag());
+            Model::Gp(GpInverseDynamics::fit(system.dof(), &samples, &config.model.gp, config.seed)?)
         }
-    })
+    };
+    // `validate` allows a scale only for the forward models.
+    Ok(if config.model.b_scale == 1.0 { model } else { Model::ScaledB(Box::new(model), config.model.b_scale) })
 }
 
 /// Creates the engine of one run from its per-time terms.
@@ -290,6 +310,11 @@ pub fn control_settings(config: &ValidConfig, demos: &Demonstrations, promp: &Pr
         clip_mode: config.control.clip_mode,
         clip,
         open_loop: None,
+        feedforward: config.control.feedforward,
+        push: config.control.push.as_ref().map(|p| crate::control::PushStep {
+            step: (p.t / config.time.dt).round() as usize,
+            torque: p.torque.clone(),
+        }),
     })
 }
 
@@ -331,24 +356,37 @@ pub fn evaluate(
     let is_reference = !learned && !corrected && control.law == LawKind::Discrete;
     let runs = 1 + usize::from(learned || corrected) + usize::from(!is_reference);
     progress.start((runs * n) as u64);
-    let target = Target { mu: &prep.learned_mean, sigma: &prep.learned_std };
+    let grid = metrics::corr::CorrGrid::new(prep.terms.steps);
+    let promp_corr = metrics::corr::promp_correlations(&prep.promp, &prep.demos.times, &grid);
+    let target = Target { mu: &prep.learned_mean, sigma: &prep.learned_std, promp_corr: &promp_corr };
+    // The push is measured against the same rollouts unpushed: every run below is unpushed.
+    let pushed_control = control;
+    let control = &ControlSettings { push: None, ..control.clone() };
+    let push_rollouts = if pushed_control.push.is_some() { n.min(PUSH_ROLLOUTS) } else { 0 };
     let plan = RunPlan {
         name: config.model.kind.name(),
         rollouts: n,
         batch: if config.rollouts.online { config.rollouts.online_batch } else { n.min(OFFLINE_BATCH) },
         online: config.rollouts.online,
-        record: config.output.csv_rollouts.max(config.output.figure_rollouts),
+        record: config.output.csv_rollouts.max(config.output.figure_rollouts).max(push_rollouts),
     };
     // The GP's local model is the kinematic one of A.6 and its signal an acceleration, so
     // the prediction errors of `ẏ ≈ B u + h` do not apply to it.
     let measure = learned && !matches!(model, Model::Gp(_));
-    let main = execute(&prep.setup(config, control, measure), make, model, &plan, &target, progress)?;
+    let mut main = execute(&prep.setup(config, control, measure), make, model, &plan, &target, progress)?;
 
     // The analytic model on the same seed and initial states, offline, without PD or clipping:
     // under the run's own law (the thesis' baseline) and under the discrete law (the reference).
     let analytic_plan = RunPlan { name: "analytic", batch: n.min(OFFLINE_BATCH), online: false, ..plan };
+    let analytic_settings = |law: LawKind, c: &ControlSettings| ControlSettings {
+        law,
+        pd: None,
+        clip: None,
+        feedforward: true,
+        ..c.clone()
+    };
     let analytic_run = |law: LawKind, record: usize| -> Result<Run, Error> {
-        let plain = ControlSettings { law, pd: None, clip: None, ..control.clone() };
+        let plain = analytic_settings(law, control);
         let mut analytic = Model::Analytic(AnalyticModel::new(prep.system.clone()));
         let plan = RunPlan { record, ..analytic_plan };
         execute(&prep.setup(config, &plain, false), make, &mut analytic, &plan, &target, progress)
@@ -358,8 +396,50 @@ pub fn evaluate(
     } else {
         None
     };
-    let (baseline, plain) = if learned { (thesis_baseline, None) } else { (None, thesis_baseline) };
-    let reference = if is_reference { None } else { Some(analytic_run(LawKind::Discrete, 0)?) };
+    let (mut baseline, mut plain) = if learned { (thesis_baseline, None) } else { (None, thesis_baseline) };
+    let mut reference = if is_reference { None } else { Some(analytic_run(LawKind::Discrete, push_rollouts)?) };
+    if let Some(push) = &pushed_control.push {
+        // The same first rollouts pushed, offline (validate refuses a push online), for the
+        // run and for the reference.
+        let pushed_plan = RunPlan { rollouts: push_rollouts, batch: push_rollouts, record: push_rollouts, ..plan };
+        let window = (PUSH_WINDOW / config.time.dt).round() as usize;
+        let pushed = execute(&prep.setup(config, pushed_control, false), make, model, &pushed_plan, &target, progress)?;
+        main.metrics.push_deflection =
+            deflection(&pushed.trajectories, &main.trajectories, push.step, window, prep.system.dof());
+        if let Some(r) = reference.as_mut() {
+            let settings = analytic_settings(LawKind::Discrete, pushed_control);
+            let mut analytic = Model::Analytic(AnalyticModel::new(prep.system.clone()));
+            let plan = RunPlan { name: "analytic", ..pushed_plan };
+            let pushed = execute(&prep.setup(config, &settings, false), make, &mut analytic, &plan, &target, progress)?;
+            r.metrics.push_deflection =
+                deflection(&pushed.trajectories, &r.trajectories, push.step, window, prep.system.dof());
+        }
+    }
+    let replicates = config.verdict.null_replicates;
+    let mut nulls: Vec<metrics::null::NullDistribution> = Vec::new();
+    let spec = metrics::null::NullSpec {
+        promp: &prep.promp,
+        times: &prep.demos.times,
+        mu: &prep.learned_mean,
+        sigma: &prep.learned_std,
+        promp_corr: &promp_corr,
+    };
+    let runs = [Some(&mut main), baseline.as_mut(), plain.as_mut(), reference.as_mut()];
+    for run in runs.into_iter().flatten() {
+        let kept = (run.metrics.rollouts - run.metrics.diverged) as usize;
+        if kept < 2 {
+            continue;
+        }
+        // One null per kept-rollout count (usually every run keeps them all).
+        let null = match nulls.iter().position(|d| d.rollouts == kept) {
+            Some(i) => &nulls[i],
+            None => {
+                nulls.push(metrics::null::NullDistribution::sample(&spec, kept, replicates, Rng::new(config.seed)));
+                &nulls[nulls.len() - 1]
+            }
+        };
+        run.metrics.attach_null(null, replicates);
+    }
     Ok(Evaluation {
         config: config.clone(),
         times: prep.demos.times.clone(),
@@ -389,10 +469,38 @@ struct RunPlan<'a> {
     record: usize,
 }
 
-/// The learned position marginals the rollouts are compared with (T × D each).
+/// The learned position marginals the rollouts are compared with (T × D each), and the
+/// ProMP's correlations on the run's [`metrics::corr::CorrGrid`].
 struct Target<'a> {
     mu: &'a [Vec<f64>],
     sigma: &'a [Vec<f64>],
+    promp_corr: &'a [f64],
+}
+
+/// Rollouts pushed to measure compliance (`control.push`): the first this many.
+pub const PUSH_ROLLOUTS: usize = 200;
+
+/// The window after a push over which its deflection peaks are taken, s: the immediate
+/// response (a few periods of the stiffest loop), not the drift of a chain whose pushed
+/// rollout never rejoins the unpushed one.
+pub const PUSH_WINDOW: f64 = 0.25;
+
+/// Mean over the rollouts kept in both of the peak |q_pushed − q| over the `window` steps
+/// after step `step`, rad; `None` when no rollout was kept in both.
+fn deflection(pushed: &[Trajectory], unpushed: &[Trajectory], step: usize, window: usize, dof: usize) -> Option<f64> {
+    let n = 2 * dof;
+    let peaks: Vec<f64> = pushed
+        .iter()
+        .zip(unpushed)
+        .filter(|(p, u)| !p.diverged && !u.diverged && p.rollout == u.rollout)
+        .map(|(p, u)| {
+            let steps = (p.states.len() / n).min(step + 1 + window);
+            (step + 1..steps)
+                .flat_map(|k| (0..dof).map(move |i| (p.states[k * n + 2 * i] - u.states[k * n + 2 * i]).abs()))
+                .fold(0.0, f64::max)
+        })
+        .collect();
+    (!peaks.is_empty()).then(|| peaks.iter().sum::<f64>() / peaks.len() as f64)
 }
 
 /// Executes a plan in batches, absorbing each batch's samples into the model when online.
@@ -436,7 +544,7 @@ fn execute(
         trajectories.extend(out.trajectories);
         first += count;
     }
-    let metrics = run_metrics(&moments.finish(), target.mu, target.sigma);
+    let metrics = run_metrics(&moments.finish(), target.mu, target.sigma, target.promp_corr);
     Ok(Run {
         model: plan.name.to_string(),
         metrics,

@@ -31,12 +31,15 @@
 //! | [`control`] | per-time terms (§3); [`control::Controller`], the per-rollout step: law and noise (§4, §5), PD backup (§7), rate clipping (§8) |
 //! | [`engine`] | batched rollouts: the CPU engine (generic over f32/f64), the wgpu GPU engine (f32, `shaders/*.wgsl`); `engine/transition.rs`: divergence, shares, prediction errors and samples, once for both |
 //! | [`rng`] | counter-based Philox RNG shared with the shaders (§1); `PhiloxRng` for rand's distributions |
-//! | [`metrics`] | `dist_error`, `diverged_fraction`, `pd_share`, `clipped`, prediction errors, `reproduces` (§9) |
+//! | [`metrics`] | `dist_error`, `diverged_fraction`, `pd_share`, `clipped`, prediction errors, `reproduces` (§9); `metrics::null` (the calibrated test), `metrics::corr` (`corr_error`) |
 //! | [`eval`] | the `batch-eval` pipeline |
 //! | [`report`] | table, `summary.json`, `rollouts.csv`, SVG figures |
 //! | [`bench`](mod@bench) | `promp-rollout bench`: throughput and its split |
 //! | [`limits`] | memory estimates and caps checked before a command starts |
 //! | [`userdata`] | the user's own demonstrations (`--demos-file`) and ProMP (`--promp`) |
+//! | [`reproduce`] | `promp-rollout reproduce`: chapter 4's experiments over seeds, both controllers, the report |
+//! | [`tasks`] | `demos`, `fit`, `simulate` as library calls with the CLI's checks |
+//! | [`scalar`] | the `Real` scalar trait the engines are generic over (f32, f64) |
 //! | [`cli`] | the `promp-rollout` commands (`main.rs` only parses and prints errors) |
 
 pub mod bench;

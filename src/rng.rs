@@ -36,6 +36,12 @@ pub enum Stream {
     Host = 3,
     /// Weight samples of a ProMP ([`crate::promp::Promp::sample`]); `rollout` is the sample.
     PrompSample = 4,
+    /// Torque noise of the demonstrations' tracking; `rollout` is the demonstration index,
+    /// `step` the control step. Host only.
+    DemoTorque = 5,
+    /// Null replicates of the verdict's distribution test; `rollout` is the replicate.
+    /// Host only.
+    NullSample = 6,
 }
 
 #[inline(always)]

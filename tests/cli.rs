@@ -153,6 +153,41 @@ fn bad_via_points_and_seed_counts_are_rejected() {
 }
 
 #[test]
+fn bad_settings_and_pushes_are_rejected() {
+    let dir = tmp("set");
+    let d = dir.to_str().unwrap();
+    for (set, needle) in [
+        ("control.pd_gain=1", "control.pd_gain"),
+        ("control.pd=maybe", "control.pd"),
+        ("no-equals-sign", "KEY=VALUE"),
+        ("verdict.p_min=2", "verdict.p_min"),
+        ("model.b_scale=0", "model.b_scale"),
+        ("demos.torque_noise=-1", "demos.torque_noise"),
+    ] {
+        assert_bad_input(&run(&["batch-eval", "--set", set, "--out", d]), needle);
+    }
+    for (push, needle) in [("1.0", "--push"), ("1.0:5", "control.push"), ("9:1,1", "control.push")] {
+        assert_bad_input(&run(&["batch-eval", "--push", push, "--out", d]), needle);
+    }
+    assert_bad_input(&run(&["batch-eval", "--push", "1:1,1", "--online", "--out", d]), "offline");
+    assert_bad_input(&run(&["batch-eval", "--push", "1:1,1", "--backend", "gpu", "--out", d]), "cpu");
+    assert_bad_input(&run(&["reproduce", "--only", "fig9.9", "--out", d]), "fig9.9");
+    no_outputs(&dir);
+    // A setting changes the run exactly as the same key in a file does.
+    let cfg = write(&dir, "c.toml", "[control]\npd_gain_scale = 0.5\n[rollouts]\nn = 20\n");
+    let json = |args: &[&str]| -> serde_json::Value {
+        let out = run(args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let by_file = json(&["batch-eval", "--json", "--config", &cfg, "--out", d]);
+    let by_set =
+        json(&["batch-eval", "--json", "--set", "control.pd_gain_scale=0.5", "--set", "rollouts.n=20", "--out", d]);
+    assert_eq!(by_file["dist_error"], by_set["dist_error"]);
+    assert_eq!(by_file["config"], by_set["config"]);
+}
+
+#[test]
 fn wrong_state_length_is_rejected() {
     assert_bad_input(
         &run(&["simulate", "--system", "pendulum", "--state", "0,0,1", "--torque", "0", "--steps", "3"]),
@@ -495,9 +530,10 @@ fn verdicts_are_booleans_with_a_reason() {
     assert_eq!(all["reproduces"], false);
     assert!(all["reproduces_reason"].as_str().unwrap().contains("0 of 20 rollouts kept"), "{all}");
 
-    // Under the thesis' law this basis makes the analytic baseline diverge (measured 96 %).
+    // Under the thesis' law this basis makes the analytic baseline diverge (measured 96 %, on
+    // noise-free demonstrations).
     let narrow = verdict(
-        &["--rollouts", "50", "--law", "continuous"],
+        &["--rollouts", "50", "--law", "continuous", "--set", "demos.torque_noise=0"],
         Some("[promp]\nbasis = 200\nwidth = 0.001\nridge = 1e-12\n[control]\npd_reference = \"thesis\"\n"),
     );
     assert!(narrow["baseline"]["diverged_fraction"].as_f64().unwrap() > 0.5, "{narrow}");

@@ -2,9 +2,9 @@
 //! controller under the discrete law and with the analytic model give exactly the numbers
 //! recorded in `tests/data/preset_metrics.json` (seed 1, 200 rollouts, CPU f64).
 //!
-//! The recorded numbers were produced by the code before the controller was unified into
-//! `control::Controller` (one implementation for the CPU engine, `bench` and the GPU host
-//! path); a refactoring must leave them bit for bit unchanged. A change that is *meant* to
+//! The recorded numbers were re-recorded when the demonstrations gained torque noise and the
+//! verdict its calibrated test (CHANGELOG.md, 2026-12-18); a refactoring must leave them bit
+//! for bit unchanged. A change that is *meant* to
 //! move them rewrites the file with `PROMP_BLESS=1 cargo test --release --test presets` and
 //! says why in its commit.
 
@@ -15,8 +15,10 @@ use serde_json::{Map, Value};
 use std::path::Path;
 
 const RECORD: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/preset_metrics.json");
-const RUN_KEYS: [&str; 10] = [
+const RUN_KEYS: [&str; 12] = [
     "dist_error",
+    "p_value",
+    "corr_error",
     "dist_error_max",
     "diverged_fraction",
     "rollouts",
@@ -27,9 +29,11 @@ const RUN_KEYS: [&str; 10] = [
     "pred_err_B",
     "pred_err_h",
 ];
-const TOP_KEYS: [&str; 7] = [
+const TOP_KEYS: [&str; 9] = [
     "reproduces",
     "reproduces_reason",
+    "reference_reproduces",
+    "reference_reproduces_reason",
     "reproduces_thesis",
     "reproduces_thesis_reason",
     "clip_limits",

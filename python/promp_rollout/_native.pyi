@@ -101,6 +101,7 @@ def batch_eval(
     config: Config = None,
     demos: Optional[Demos] = None,
     promp: Optional[ProMP] = None,
+    settings: Optional[Mapping[str, Any]] = None,
     *,
     system: str = ...,
     n_demos: int = ...,
@@ -114,9 +115,11 @@ def batch_eval(
     backend: str = ...,
     seed: int = ...,
     via: Sequence[Union[Tuple[float, Sequence[float]], Tuple[float, Sequence[float], float]]] = ...,
+    **dotted: Any,
 ) -> Result:
     """promp-rollout batch-eval: config a dict shaped like the TOML, a path, or None (the
-    embedded default); keyword overrides named after the flags. Writes no file."""
+    embedded default); `settings` and dotted keyword arguments (`**{"control.pd_gain_scale": 1.0}`)
+    set single TOML keys like `--set`; keyword overrides named after the flags. Writes no file."""
 
 def simulate(
     system: str,

@@ -5,7 +5,7 @@ use crate::demos::Demos;
 use crate::promp::ProMP;
 use crate::{err, load_config, parse_name};
 use numpy::{PyArray2, PyArray3};
-use promp_rollout::config::{Overrides, ViaPoint};
+use promp_rollout::config::{Overrides, Setting, ViaPoint};
 use promp_rollout::eval::{self, Evaluation, RunData, Silent};
 use promp_rollout::limits::check_memory;
 use promp_rollout::{tasks, userdata};
@@ -16,11 +16,37 @@ use std::path::PathBuf;
 /// The keyword overrides of `batch_eval`, by `batch-eval`'s flag names.
 const OVERRIDES: &str = "system, n_demos, rollouts, model, law, pd, clip, online, online_batch, backend, seed, via";
 
+/// `settings` and the dotted keyword arguments (`**{"control.pd_gain_scale": 1.0}`) as
+/// [`Setting`]s, in that order.
+fn settings(settings: Option<&Bound<'_, PyDict>>, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<Setting>> {
+    let mut out = Vec::new();
+    // Every key of `settings`; of the keyword arguments only the dotted ones.
+    for (dict, all) in [(settings, true), (kwargs, false)] {
+        let Some(dict) = dict else { continue };
+        let dumps = dict.py().import("json")?.getattr("dumps")?;
+        for (key, value) in dict.iter() {
+            let key: String = key.extract()?;
+            if !all && !key.contains('.') {
+                continue;
+            }
+            let json: String = dumps
+                .call1((value,))
+                .and_then(|j| j.extract())
+                .map_err(|e| err(format!("{key}: not a JSON-like value ({e})")))?;
+            out.push(Setting::from_json(&key, &json).map_err(err)?);
+        }
+    }
+    Ok(out)
+}
+
 fn overrides(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Overrides> {
     let mut o = Overrides::default();
     let Some(kwargs) = kwargs else { return Ok(o) };
     for (key, value) in kwargs.iter() {
         let key: String = key.extract()?;
+        if key.contains('.') {
+            continue; // a dotted setting (see `settings`)
+        }
         let name = |v: &Bound<'_, PyAny>| v.extract::<String>().map_err(|_| err(format!("{key} must be a string")));
         let bad = |_| err(format!("{key} has the wrong type"));
         match key.as_str() {
@@ -111,17 +137,21 @@ impl Result {
 /// `None` for the embedded default), optionally `demos` (a `Demos`, whose grid sets the run's)
 /// and `promp` (a `ProMP` to execute instead of fitting one), and keyword overrides named
 /// after the flags (system, n_demos, rollouts, model, law, pd, clip, online, online_batch,
-/// backend, seed, via=[(t, q[, std]), …]). Writes no file (see `Result.write`).
+/// backend, seed, via=[(t, q[, std]), …]). Dotted keys of the TOML set any other key, as
+/// `settings={"control.pd_gain_scale": 1.0}` or `**{"demos.torque_noise": 0.0}` (merged after
+/// `config`, before the flag-named overrides, like `--set`). Writes no file (see `Result.write`).
 #[pyfunction]
-#[pyo3(signature = (config=None, demos=None, promp=None, **overrides))]
+#[pyo3(signature = (config=None, demos=None, promp=None, settings=None, **overrides))]
 pub fn batch_eval(
     py: Python<'_>,
     config: Option<&Bound<'_, PyAny>>,
     demos: Option<&Demos>,
     promp: Option<&ProMP>,
+    settings: Option<&Bound<'_, PyDict>>,
     overrides: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<Result> {
     let mut c = load_config(config)?;
+    c.set(&self::settings(settings, overrides)?).map_err(err)?;
     c.apply(&self::overrides(overrides)?).map_err(err)?;
     let mut data = RunData::default();
     if let Some(d) = demos {

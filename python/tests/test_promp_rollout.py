@@ -118,6 +118,17 @@ def test_json_round_trip_and_user_arrays():
     assert got["basis"] == 50 and r.rollouts.shape == (20, 301, 2)
 
 
+def test_dotted_settings_merge_like_the_toml():
+    by_dict = pr.batch_eval({"control": {"pd_gain_scale": 0.5}}, system="pendulum", rollouts=20).summary
+    by_settings = pr.batch_eval(settings={"control.pd_gain_scale": 0.5}, system="pendulum", rollouts=20).summary
+    by_kwarg = pr.batch_eval(system="pendulum", rollouts=20, **{"control.pd_gain_scale": 0.5}).summary
+    assert by_dict["config"] == by_settings["config"] == by_kwarg["config"]
+    assert by_dict["dist_error"] == by_settings["dist_error"] == by_kwarg["dist_error"]
+    assert by_dict["config"]["control"]["pd_gain_scale"] == 0.5
+    # The calibrated verdict's fields reach Python.
+    assert 0.0 <= by_dict["p_value"] <= 1.0 and by_dict["null"]["replicates"] == 500
+
+
 @pytest.mark.parametrize(
     "call, match",
     [
@@ -131,6 +142,9 @@ def test_json_round_trip_and_user_arrays():
         (lambda: pr.batch_eval(config="/no/such/file.toml"), "no/such"),
         (lambda: pr.batch_eval(model="gp"), "control.clip"),
         (lambda: pr.batch_eval(via=[(9.0, [0.1, 0.2])]), "promp.via"),
+        (lambda: pr.batch_eval(settings={"control.pd_gain": 1.0}), "control.pd_gain"),
+        (lambda: pr.batch_eval(**{"model.b_scale": 0.0}), "model.b_scale"),
+        (lambda: pr.batch_eval(settings={"seed": None}), "None"),
         (lambda: pr.simulate("pendulum", [0.1], [0.0], 5), "--state"),
         (lambda: pr.simulate("pendulum", [0.1, 0.0], [0.0], 0), "--steps"),
         (lambda: pr.Demos.from_arrays([0.0, 1.0], np.zeros((1, 3, 1))), "q\\[0\\]"),

@@ -1,9 +1,11 @@
 //! The commands of `promp-rollout`: each merges its flags onto the config, checks inputs,
 //! resources and the output location before any work, runs the library and prints.
 
-use super::{BatchEvalArgs, BenchArgs, BenchBackend, DemosArgs, FitArgs, OnOff, ReproduceArgs, SimulateArgs};
+use super::{
+    BatchEvalArgs, BenchArgs, BenchBackend, ConfigArgs, DemosArgs, FitArgs, OnOff, ReproduceArgs, SimulateArgs,
+};
 use crate::Error;
-use crate::config::{Backend, Config, Overrides, SystemKind};
+use crate::config::{Backend, Config, Overrides, Setting, SystemKind};
 use crate::control::TimeTerms;
 use crate::demo::Demonstrations;
 use crate::eval::{self, Progress};
@@ -13,11 +15,15 @@ use crate::tasks;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 
-fn load(path: &Option<PathBuf>) -> Result<Config, Error> {
-    Ok(match path {
+/// The config of `--config` (or the embedded default) with the `--set`s merged on.
+fn load(a: &ConfigArgs) -> Result<Config, Error> {
+    let mut c = match &a.config {
         Some(p) => Config::from_file(p)?,
         None => Config::embedded(),
-    })
+    };
+    let sets = a.set.iter().map(|s| s.parse::<Setting>()).collect::<Result<Vec<_>, _>>()?;
+    c.set(&sets)?;
+    Ok(c)
 }
 
 pub use crate::tasks::usage;
@@ -44,7 +50,7 @@ impl Progress for Bar {
 }
 
 pub fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
-    let mut c = load(&a.config)?;
+    let mut c = load(&a.cfg)?;
     let on_off = |on: bool, off: bool| {
         if on {
             Some(true)
@@ -70,6 +76,9 @@ pub fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
         out: a.out.as_ref().map(|o| o.display().to_string()),
         via,
     })?;
+    if let Some(p) = &a.push {
+        c.control.push = Some(p.parse().map_err(|e: String| usage("--push", &e))?);
+    }
     if let Some(f) = &a.demos_file {
         crate::userdata::apply_demos_file(&mut c, &f.display().to_string())?;
     }
@@ -105,7 +114,7 @@ fn with_system(mut c: Config, system: Option<SystemKind>, default: Option<System
 }
 
 pub fn simulate(a: SimulateArgs) -> Result<(), Error> {
-    let c = with_system(load(&a.config)?, a.system, None);
+    let c = with_system(load(&a.cfg)?, a.system, None);
     let spec = tasks::SimulateSpec { state: a.state, torque: a.torque, steps: a.steps, dt: a.dt, substeps: a.substeps };
     let (states, dt) = tasks::simulate(&c, &spec)?;
     let d = spec.torque.len();
@@ -126,7 +135,7 @@ pub fn simulate(a: SimulateArgs) -> Result<(), Error> {
 }
 
 pub fn demos(a: DemosArgs) -> Result<(), Error> {
-    let mut c = with_system(load(&a.config)?, a.system, None);
+    let mut c = with_system(load(&a.cfg)?, a.system, None);
     c.demos.n = a.n;
     if let Some(s) = a.seed {
         c.seed = s;
@@ -170,8 +179,8 @@ pub fn bench(a: BenchArgs) -> Result<(), Error> {
     if a.rollouts.contains(&0) {
         return Err(usage("--rollouts", "batch sizes must be at least 1"));
     }
-    let default = a.config.is_none().then_some(SystemKind::QuadPendulum);
-    let config = with_system(load(&a.config)?, a.system, default);
+    let default = a.cfg.config.is_none().then_some(SystemKind::QuadPendulum);
+    let config = with_system(load(&a.cfg)?, a.system, default);
     let valid = config.validate()?;
     let largest = a.rollouts.iter().copied().max().unwrap_or(1);
     let bytes = limits::rollout_bytes(largest, config.time.steps(), valid.system().dof(), largest.min(64), 0);
@@ -221,6 +230,8 @@ pub fn reproduce(a: ReproduceArgs) -> Result<(), Error> {
         options.seeds = n;
         options.curve_sets = options.curve_sets.max(n);
     }
+    options.set = a.set;
+    options.only = a.only;
     let dir = a.out.unwrap_or_else(|| PathBuf::from("out/reproduce"));
     check_output_dir(&dir)?;
     let log = |line: &str| eprintln!("{line}");

@@ -56,11 +56,23 @@ pub enum OnOff {
     Off,
 }
 
+/// The configuration of a command: a TOML file and dotted-key settings, merged in that
+/// order onto the embedded default (configs/default.toml).
 #[derive(Args)]
-pub struct BenchArgs {
-    /// TOML config merged onto the embedded default (a described chain included).
+pub struct ConfigArgs {
+    /// TOML config merged onto the embedded default (configs/default.toml).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Set one key of the TOML after --config, e.g. `--set control.pd_gain_scale=1.0` or
+    /// `--set demos.torque_noise=0` (repeatable; the flags below override both).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+#[derive(Args)]
+pub struct BenchArgs {
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
     /// The system (default: quad-pendulum, or the system of --config).
     #[arg(long, value_enum)]
     pub system: Option<SystemKind>,
@@ -83,9 +95,8 @@ pub struct BenchArgs {
 
 #[derive(Args)]
 pub struct BatchEvalArgs {
-    /// TOML config merged onto the embedded default (configs/default.toml).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
     /// The system to execute the ProMP on (a preset; other chains via --config).
     #[arg(long, value_enum)]
     pub system: Option<SystemKind>,
@@ -104,6 +115,10 @@ pub struct BatchEvalArgs {
     /// The metrics and the figure compare against the conditioned distribution.
     #[arg(long = "via", value_name = "T:Q1,Q2,..[:STD]")]
     pub via: Vec<String>,
+    /// Push every rollout: an external torque per joint (N·m) over the control step at time
+    /// T (s), unseen by the controller; reports push_deflection against the reference's.
+    #[arg(long = "push", value_name = "T:TAU1,TAU2,..", allow_hyphen_values = true)]
+    pub push: Option<String>,
     /// Number of rollouts.
     #[arg(long)]
     pub rollouts: Option<usize>,
@@ -149,7 +164,7 @@ pub struct BatchEvalArgs {
 #[derive(Args)]
 pub struct SimulateArgs {
     /// The system (a preset); without it the system of --config (a described chain included).
-    #[arg(long, value_enum, required_unless_present = "config")]
+    #[arg(long, value_enum, required_unless_present_any = ["config", "set"])]
     pub system: Option<SystemKind>,
     /// Initial state q1,dq1,…,qD,dqD (rad, rad/s).
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true, required = true)]
@@ -166,10 +181,10 @@ pub struct SimulateArgs {
     /// RK4 substeps per step (default: the config's).
     #[arg(long)]
     pub substeps: Option<usize>,
-    /// TOML config merged onto the embedded default: the system (`[system]`, a chain with
-    /// `kind = "chain"` and `links` included), `time.dt` and `time.substeps`.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    /// The system (`[system]`, a chain with `kind = "chain"` and `links` included),
+    /// `time.dt` and `time.substeps`.
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
 }
 
 #[derive(Args)]
@@ -186,9 +201,9 @@ pub struct DemosArgs {
     /// Output CSV (`demo,t,q1,dq1,…,u1,…`), written only when complete.
     #[arg(long)]
     pub out: PathBuf,
-    /// TOML config merged onto the embedded default (system, time grid, via-points, gains).
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    /// System, time grid, via-points, gains, torque noise.
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
 }
 
 #[derive(Args)]
@@ -226,6 +241,13 @@ pub struct ReproduceArgs {
     /// Output directory (default out/reproduce).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Set one key of every preset (repeatable), e.g. `--set demos.torque_noise=0` to measure
+    /// chapter 4 on noise-free demonstrations.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Run only these experiments, comma-separated (e.g. `fig4.9,controls`).
+    #[arg(long, value_delimiter = ',', value_name = "ID,..")]
+    pub only: Vec<String>,
 }
 
 /// Runs one parsed command.

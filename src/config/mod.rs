@@ -7,7 +7,7 @@
 //! presets live with the modules that own them ([`crate::system::Chain`]'s pendulum presets,
 //! [`crate::demo::preset_via_points`], [`crate::demo::tracking_gains`]).
 
-use crate::control::{ClipMode, JointGains, LawKind, PdReference};
+use crate::control::{ClipMode, LawKind, PdReference};
 use crate::demo;
 use crate::limits::{MAX_STEPS, MAX_SUBSTEPS};
 use crate::model::regression::RegressionConfig;
@@ -108,51 +108,6 @@ pub struct LinkConfig {
     pub damping: f64,
 }
 
-/// One gain for every joint, or a list with one value per joint.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum PerJoint {
-    All(f64),
-    Each(Vec<f64>),
-}
-
-impl PerJoint {
-    /// The values for `dof` joints (a single value is repeated).
-    pub fn resolve(&self, dof: usize) -> Vec<f64> {
-        match self {
-            PerJoint::All(v) => vec![*v; dof],
-            PerJoint::Each(v) => v.clone(),
-        }
-    }
-
-    fn check(&self, key: &'static str, dof: usize) -> Result<(), ConfigError> {
-        let v = self.resolve(dof);
-        if v.len() != dof {
-            return Err(invalid(key, format!("need one gain or {dof} (one per joint), got {}", v.len())));
-        }
-        if v.iter().any(|g| !(g.is_finite() && *g >= 0.0)) {
-            return Err(invalid(key, "gains must be >= 0"));
-        }
-        Ok(())
-    }
-}
-
-/// PD gains as written in a config: `u_i = q_i·e_qi + qd_i·e_q̇i`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Gains {
-    /// Proportional gains, N·m/rad.
-    pub q: PerJoint,
-    /// Derivative gains, N·m·s/rad.
-    pub qd: PerJoint,
-}
-
-impl Gains {
-    fn resolve(&self, dof: usize) -> JointGains {
-        JointGains { q: self.q.resolve(dof), qd: self.qd.resolve(dof) }
-    }
-}
-
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SystemConfig {
@@ -201,6 +156,11 @@ pub struct DemoConfig {
     pub via_noise: Option<Vec<f64>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gains: Option<Gains>,
+    /// Standard deviation of the white torque noise added to the tracking signal of the
+    /// demonstrations (recorded in their `u`), per joint as this many rad/s² times the joint's
+    /// effective inertia ([`demo::effective_inertia`]): it excites the demonstrations so that
+    /// `B` can be identified (docs/verdict.md).
+    pub torque_noise: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -227,6 +187,9 @@ pub struct ModelConfig {
     pub prior_var: f64,
     pub pinv_rcond: f64,
     pub position_prior: PositionPrior,
+    /// Multiplier of a learned forward model's `B` (and `1/b_scale` of `B⁺`): 1 is the model
+    /// as learned; 0.5 is the verdict's negative control of a model with a wrong `B`.
+    pub b_scale: f64,
     /// The GP inverse dynamics (`model.kind = "gp"`).
     pub gp: crate::model::gp::GpConfig,
 }
@@ -274,6 +237,12 @@ pub struct ControlConfig {
     pub pd_gain_scale: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pd_gains: Option<Gains>,
+    /// Apply the model-based signal; `false` leaves the PD backup (and the motor noise) alone
+    /// on the robot: the verdict's "PD only" negative control.
+    pub feedforward: bool,
+    /// An external torque pulse, unseen by the controller, to measure compliance (`--push`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub push: Option<Push>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -306,6 +275,7 @@ pub struct Config {
     pub control: ControlConfig,
     pub rollouts: RolloutConfig,
     pub output: OutputConfig,
+    pub verdict: VerdictConfig,
 }
 
 /// Deep-merges `over` onto `base` (tables key by key; anything else replaces).
@@ -531,6 +501,7 @@ impl Config {
         if self.output.dir.is_empty() {
             return Err(invalid("output.dir", "must not be empty"));
         }
+        self.check_verdict_settings()?;
         let system = self.build_system();
         let demo_gains = match &self.demos.gains {
             Some(g) => g.resolve(d),
@@ -567,11 +538,17 @@ impl Config {
     }
 }
 
+mod gains;
 mod overrides;
+mod settings;
 mod valid;
+mod verdict;
 mod via;
+pub use gains::{Gains, PerJoint};
 pub use overrides::Overrides;
+pub use settings::Setting;
 pub use valid::ValidConfig;
+pub use verdict::{Push, VerdictConfig};
 pub use via::ViaPoint;
 
 fn one_line(s: &str) -> String {

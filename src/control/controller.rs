@@ -39,6 +39,8 @@ pub struct Controller<'a, T: Real> {
     max_step: Option<[T; MAX_LINKS]>,
     rng: Rng,
     dt: T,
+    /// Apply the model-based signal ([`ControlSettings::feedforward`]).
+    feedforward: bool,
 }
 
 /// The per-rollout state the controller carries from step to step.
@@ -99,6 +101,7 @@ impl<'a, T: Real> Controller<'a, T> {
             max_step: settings.clip.as_ref().map(|l| per_joint(l, terms.dt)),
             rng,
             dt: T::of(terms.dt),
+            feedforward: settings.feedforward,
         }
     }
 
@@ -232,6 +235,15 @@ impl<'a, T: Real> Controller<'a, T> {
             for j in 0..d {
                 s.u[j] = torque[j] + s.u_pd[j];
             }
+        }
+        if !self.feedforward {
+            // The PD backup and the motor noise alone; `validate` refuses this for the
+            // inverse-dynamics model, whose noise is an acceleration.
+            for j in 0..d {
+                s.u[j] = s.u_pd[j] + eps[j];
+            }
+            s.u_mb = zero;
+            s.u_clipped = zero;
         }
         (s, aim)
     }

@@ -36,6 +36,21 @@ pub struct ControlSettings {
     /// Open-loop torques `u_k` ((T − 1) × D, row-major) applied *instead of* the controller:
     /// no model query, law, noise, PD or clipping (benchmarks of the integration alone).
     pub open_loop: Option<Vec<f64>>,
+    /// Apply the model-based signal `uᶜ_MB`; `false` leaves `u_PD + ε` (the verdict's "PD
+    /// only" negative control: `u_MB` is then reported as zero).
+    pub feedforward: bool,
+    /// An external torque added to the applied signal over one step, unseen by the
+    /// controller (compliance, `control.push`).
+    pub push: Option<PushStep>,
+}
+
+/// An external torque over one control step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PushStep {
+    /// The control step k it is applied over, `[t_k, t_{k+1})`.
+    pub step: usize,
+    /// Torque per joint, N·m (D values).
+    pub torque: Vec<f64>,
 }
 
 impl ControlSettings {

@@ -91,7 +91,14 @@ where
             let (signals, aim) = self.controller.step(k, ru, &y[..n], self.model, &mut local, &mut state);
             transition::add_control_shares(&signals, d, &mut stats);
             let y_prev = y;
-            rk4(s.system, &mut y[..n], &signals.u[..d], terms.dt, s.substeps);
+            let mut applied = signals.u;
+            if let Some(push) = s.control.push.as_ref().filter(|p| p.step == k) {
+                // Unseen by the controller: the observed transition keeps `signals.u`.
+                for (a, tau) in applied[..d].iter_mut().zip(&push.torque) {
+                    *a += T::of(*tau);
+                }
+            }
+            rk4(s.system, &mut y[..n], &applied[..d], terms.dt, s.substeps);
             if observing {
                 let tr = Transition { y: &y_prev[..n], query: &aim.query[..n], u: &signals.u[..d], y_next: &y[..n] };
                 transition::observe(s, &local, &tr, &mut stats, samples.as_deref_mut());

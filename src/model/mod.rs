@@ -164,6 +164,9 @@ pub enum Model {
     Weighted(WeightedModel),
     /// GP inverse dynamics (thesis §4.4; on the GPU engine its controller runs on the host).
     Gp(gp::GpInverseDynamics),
+    /// A forward model whose `B` is multiplied by the factor (`B⁺` divided by it):
+    /// `model.b_scale`, the verdict's negative control of a wrong input matrix.
+    ScaledB(Box<Model>, f64),
 }
 
 impl Model {
@@ -174,12 +177,16 @@ impl Model {
             Model::Global(m) => m.absorb(samples),
             Model::Weighted(m) => m.absorb(samples),
             Model::Gp(m) => m.extend(samples),
+            Model::ScaledB(m, _) => m.absorb(samples),
         }
     }
 
     /// Whether the model is learned from data (and so is compared with the analytic baseline).
     pub fn is_learned(&self) -> bool {
-        !matches!(self, Model::Analytic(_))
+        match self {
+            Model::ScaledB(m, _) => m.is_learned(),
+            m => !matches!(m, Model::Analytic(_)),
+        }
     }
 
     /// Number of stored samples (0 for the analytic model).
@@ -189,6 +196,7 @@ impl Model {
             Model::Global(m) => m.sample_count(),
             Model::Weighted(m) => m.sample_count(),
             Model::Gp(m) => m.sample_count(),
+            Model::ScaledB(m, _) => m.sample_count(),
         }
     }
 }
@@ -201,6 +209,12 @@ impl<T: Real> DynamicsModel<T> for Model {
             Model::Global(m) => m.local_model(y, out),
             Model::Weighted(m) => m.local_model(y, out),
             Model::Gp(m) => m.local_model(y, out),
+            Model::ScaledB(m, scale) => {
+                DynamicsModel::<T>::local_model(&**m, y, out);
+                let (s, n, d) = (T::of(*scale), out.n, out.d);
+                out.b[..n * d].iter_mut().for_each(|b| *b *= s);
+                out.b_pinv[..n * d].iter_mut().for_each(|b| *b = *b / s);
+            }
         }
     }
 
@@ -208,6 +222,7 @@ impl<T: Real> DynamicsModel<T> for Model {
         match self {
             Model::Analytic(_) => Prediction::Instantaneous,
             Model::Global(_) | Model::Weighted(_) | Model::Gp(_) => Prediction::StepAverage,
+            Model::ScaledB(m, _) => DynamicsModel::<T>::prediction(&**m),
         }
     }
 
@@ -217,6 +232,7 @@ impl<T: Real> DynamicsModel<T> for Model {
             Model::Global(m) => m.advance(y, u, local, dt, substeps),
             Model::Weighted(m) => m.advance(y, u, local, dt, substeps),
             Model::Gp(m) => m.advance(y, u, local, dt, substeps),
+            Model::ScaledB(m, _) => m.advance(y, u, local, dt, substeps),
         }
     }
 

@@ -45,10 +45,18 @@ pub struct Summary<'a> {
     /// The reference: the analytic model, discrete law, no PD or clipping, same seed and
     /// initial states (the run's own metrics when it is that configuration).
     pub reference: &'a RunMetrics,
-    /// docs/math.md §9: `diverged_fraction ≤ 0.02` and `dist_error ≤ reference + 0.10`.
+    /// docs/verdict.md: the calibrated test `p_value ≥ verdict.p_min`, `diverged_fraction ≤
+    /// verdict.max_diverged`, `pd_share ≤ verdict.max_pd_share`, `clipped ≤ verdict.max_clipped`.
     pub reproduces: bool,
     /// Why `reproduces` is false (`null` when it is true).
     pub reproduces_reason: Option<String>,
+    /// The same verdict for the exact-model reference (a run that fails where the reference
+    /// also fails says more about the ProMP than about the model).
+    pub reference_reproduces: bool,
+    pub reference_reproduces_reason: Option<String>,
+    /// `push_deflection` over the reference's (`control.push`; < 1: stiffer than the
+    /// exact model without PD).
+    pub push_ratio: Option<f64>,
     /// The thesis-era criterion: `diverged_fraction ≤ 0.02` and `dist_error ≤ baseline + 0.15`.
     pub reproduces_thesis: bool,
     /// Why `reproduces_thesis` is false (`null` when it is true).
@@ -64,7 +72,7 @@ pub struct Summary<'a> {
 
 impl Evaluation {
     pub fn summary(&self) -> Summary<'_> {
-        let (verdict, thesis) = (self.reproduces(), self.reproduces_thesis());
+        let (verdict, thesis, reference) = (self.reproduces(), self.reproduces_thesis(), self.reference_reproduces());
         Summary {
             system: self.config.system.kind.name(),
             model: &self.main.model,
@@ -81,6 +89,9 @@ impl Evaluation {
             reference: self.reference_metrics(),
             reproduces: verdict.reproduces,
             reproduces_reason: verdict.reason,
+            reference_reproduces: reference.reproduces,
+            reference_reproduces_reason: reference.reason,
+            push_ratio: self.push_ratio(),
             reproduces_thesis: thesis.reproduces,
             reproduces_thesis_reason: thesis.reason,
             clip_limits: self.clip_limits.as_deref(),
@@ -127,15 +138,22 @@ impl Evaluation {
         s.push('\n');
         let f = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
         type Row<'a> = (&'static str, &'a dyn Fn(&RunMetrics) -> String);
-        let rows: [Row; 8] = [
+        let rows: [Row; 13] = [
             ("dist_error", &|m| f(m.dist_error)),
+            ("  p_value", &|m| f(m.p_value)),
+            ("  null q95 / q99", &|m| {
+                m.null.map_or("-".into(), |n| format!("{:.3} / {:.3}", n.dist_error.q95, n.dist_error.q99))
+            }),
             ("dist_error_max", &|m| f(m.dist_error_max)),
+            ("corr_error", &|m| f(m.corr_error)),
+            ("  corr p_value", &|m| f(m.corr_p_value)),
             ("diverged_fraction", &|m| format!("{:.4}", m.diverged_fraction)),
             ("pd_share", &|m| f(m.pd_share)),
             ("clipped", &|m| f(m.clipped)),
             ("pred_err_ydot", &|m| f(m.pred_err_ydot)),
             ("pred_err_B", &|m| f(m.pred_err_b)),
             ("pred_err_h", &|m| f(m.pred_err_h)),
+            ("push_deflection", &|m| f(m.push_deflection)),
         ];
         for (name, get) in rows.iter() {
             let _ = write!(s, "{name:<20}");
@@ -161,13 +179,23 @@ impl Evaluation {
             None => "yes".to_string(),
             Some(why) => format!("no ({why})"),
         };
+        let v = &c.verdict;
         let _ = writeln!(
             s,
-            "reproduces (diverged <= {}, dist_error <= reference + {}): {}",
-            crate::metrics::REPRODUCE_MAX_DIVERGED,
-            crate::metrics::REPRODUCE_MARGIN,
+            "reproduces (p >= {}, diverged <= {}, pd_share <= {}, clipped <= {}): {}",
+            v.p_min,
+            v.max_diverged,
+            v.max_pd_share,
+            v.max_clipped,
             say(&self.reproduces())
         );
+        if self.reference.is_some() {
+            let _ = writeln!(s, "  the exact-model reference, same test: {}", say(&self.reference_reproduces()));
+        }
+        if let Some(r) = self.push_ratio() {
+            let _ =
+                writeln!(s, "push_deflection / reference's: {r:.3} (below 1: stiffer than the exact model without PD)");
+        }
         let _ = writeln!(
             s,
             "reproduces_thesis (diverged <= {}, dist_error <= baseline + {}): {}",

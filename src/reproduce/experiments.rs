@@ -22,6 +22,10 @@ pub const PRESETS: &[(&str, &str)] = &[
     ("fig4.9-double-pendulum-gp", include_str!("../../configs/fig4.9-double-pendulum-gp.toml")),
     ("fig4.10-quad-pendulum-gp", include_str!("../../configs/fig4.10-quad-pendulum-gp.toml")),
     ("fig4.10-quad-pendulum-offline", include_str!("../../configs/fig4.10-quad-pendulum-offline.toml")),
+    ("control-pd-only", include_str!("../../configs/control-pd-only.toml")),
+    ("control-linear-double", include_str!("../../configs/control-linear-double.toml")),
+    ("control-linear-quad", include_str!("../../configs/control-linear-quad.toml")),
+    ("control-b-half", include_str!("../../configs/control-b-half.toml")),
 ];
 
 /// One configuration of an experiment: a preset and its label in the report.
@@ -179,11 +183,39 @@ pub const EXPERIMENTS: &[Experiment] = &[
         runs: Runs::DemoSets,
         judge: judge_prediction_errors,
     },
+    Experiment {
+        id: "controls",
+        title: "Negative controls (not in the thesis): models that cannot control the robot",
+        thesis: "(the project's requirement) none of them reproduces: PD only, global LR on the double and the \
+                 quad pendulum, the weighted model with B̂ × 0.5",
+        variants: &[
+            v("PD only", "control-pd-only"),
+            v("global LR, double", "control-linear-double"),
+            v("global LR, quad", "control-linear-quad"),
+            v("weighted, B̂ × 0.5", "control-b-half"),
+        ],
+        figure: FigureKind::Distribution,
+        runs: Runs::Seeds,
+        judge: judge_controls,
+    },
 ];
 
-/// The share of runs meeting the thesis' criterion that counts as reliable (4 of 5).
+/// Every negative control fails on every run: the verdict discriminates.
+fn judge_controls(m: &Measured, arm: Arm) -> (Match, String) {
+    let arms: Vec<&ArmResult> = (0..m.variants.len()).map(|i| arm_of(m, arm, i)).collect();
+    let held: Vec<bool> = arms.iter().map(|a| a.reproduces_count() == 0).collect();
+    let parts: Vec<String> = m
+        .variants
+        .iter()
+        .zip(&arms)
+        .map(|(v, a)| format!("{}: {} (PD share {})", v.variant.label, a.counts(), a.stats.pd_share.short()))
+        .collect();
+    (verdict(&held), parts.join("; "))
+}
+
+/// The share of runs that reproduce (the discriminating verdict) that counts as reliable (4 of 5).
 const RELIABLE: f64 = 0.8;
-/// At most this share of runs meeting the criterion counts as a failure (1 of 5).
+/// At most this share of runs that reproduce counts as a failure (1 of 5).
 const FAILS: f64 = 0.2;
 /// A curve falls when its mean over the last tenth of the batches is below this share of its
 /// mean over the first tenth.
@@ -207,11 +239,8 @@ fn arm_of(m: &Measured, arm: Arm, variant: usize) -> &ArmResult {
 
 fn judge_reproduces(m: &Measured, arm: Arm) -> (Match, String) {
     let a = arm_of(m, arm, 0);
-    let rate = a.thesis_rate();
-    (
-        verdict(&[rate >= RELIABLE]),
-        format!("{} of {} runs meet the thesis' criterion (dist_error {})", a.thesis_count(), a.runs.len(), a.dist()),
-    )
+    let rate = a.rate();
+    (verdict(&[rate >= RELIABLE]), format!("{} (dist_error {})", a.counts(), a.dist()))
 }
 
 fn judge_basis(m: &Measured, arm: Arm) -> (Match, String) {
@@ -258,19 +287,17 @@ pub fn marginal_gap(a: (&[Vec<f64>], &[Vec<f64>]), b: (&[Vec<f64>], &[Vec<f64>])
 
 fn judge_pendulum(m: &Measured, arm: Arm) -> (Match, String) {
     let (few, many) = (arm_of(m, arm, 0), arm_of(m, arm, 1));
-    let unreliable = few.stats.diverged.mean > 0.02 || few.thesis_rate() < RELIABLE;
-    let reliable = many.thesis_rate() >= RELIABLE;
+    let unreliable = few.stats.diverged.mean > 0.02 || few.rate() < RELIABLE;
+    let reliable = many.rate() >= RELIABLE;
     (
         verdict(&[unreliable, reliable]),
         format!(
-            "5 demos: {} diverged, {}/{} meet the criterion; 50 demos: {} diverged, {}/{} (dist_error {} against \
+            "5 demos: {} diverged, {}; 50 demos: {} diverged, {} (dist_error {} against \
              the baseline's {})",
             few.stats.diverged.short(),
-            few.thesis_count(),
-            few.runs.len(),
+            few.counts(),
             many.stats.diverged.short(),
-            many.thesis_count(),
-            many.runs.len(),
+            many.counts(),
             many.dist(),
             many.stats.baseline.short()
         ),
@@ -279,22 +306,20 @@ fn judge_pendulum(m: &Measured, arm: Arm) -> (Match, String) {
 
 fn judge_many_demos(m: &Measured, arm: Arm) -> (Match, String) {
     let (double, quad) = (arm_of(m, arm, 0), arm_of(m, arm, 1));
-    let quad_fails = quad.thesis_rate() <= FAILS;
+    let quad_fails = quad.rate() <= FAILS;
     let double_closer = quad.stats.diverged.mean > double.stats.diverged.mean
         || quad.stats.dist_error.mean.is_nan()
         || double.stats.dist_error.mean < quad.stats.dist_error.mean;
-    let double_short = double.thesis_rate() < 1.0;
+    let double_short = double.rate() < 1.0;
     (
         verdict(&[quad_fails, double_closer, double_short]),
         format!(
-            "double: dist_error {}, {} diverged, {}/{} meet the criterion; quad: {} diverged, {}/{}",
+            "double: dist_error {}, {} diverged, {}; quad: {} diverged, {}",
             double.dist(),
             double.stats.diverged.short(),
-            double.thesis_count(),
-            double.runs.len(),
+            double.counts(),
             quad.stats.diverged.short(),
-            quad.thesis_count(),
-            quad.runs.len()
+            quad.counts()
         ),
     )
 }
@@ -302,17 +327,16 @@ fn judge_many_demos(m: &Measured, arm: Arm) -> (Match, String) {
 fn judge_clipping(m: &Measured, arm: Arm) -> (Match, String) {
     let (pd, clip) = (arm_of(m, arm, 0), arm_of(m, arm, 1));
     let prevents = clip.stats.diverged.mean < pd.stats.diverged.mean;
-    let reproduces = clip.thesis_rate() >= RELIABLE;
+    let reproduces = clip.rate() >= RELIABLE;
     (
         verdict(&[prevents, reproduces]),
         format!(
-            "PD only: {} diverged, dist_error {}; PD + clip: {} diverged, dist_error {}, {}/{} meet the criterion",
+            "PD only: {} diverged, dist_error {}; PD + clip: {} diverged, dist_error {}, {}",
             pd.stats.diverged.short(),
             pd.dist(),
             clip.stats.diverged.short(),
             clip.dist(),
-            clip.thesis_count(),
-            clip.runs.len()
+            clip.counts()
         ),
     )
 }
@@ -342,18 +366,16 @@ fn falls((first, last): (f64, f64)) -> bool {
 
 fn judge_gp(m: &Measured, arm: Arm) -> (Match, String) {
     let (gp, wlr) = (arm_of(m, arm, 0), arm_of(m, arm, 1));
-    let gp_fails = gp.thesis_rate() <= FAILS;
-    let wlr_reproduces = wlr.thesis_rate() >= RELIABLE;
+    let gp_fails = gp.rate() <= FAILS;
+    let wlr_reproduces = wlr.rate() >= RELIABLE;
     (
         verdict(&[gp_fails, wlr_reproduces]),
         format!(
-            "GP: dist_error {}, {}/{} meet the criterion; weighted + PD + clip: {}, {}/{} (PD share {}, clipped {})",
+            "GP: dist_error {}, {}; weighted + PD + clip: {}, {} (PD share {}, clipped {})",
             gp.dist(),
-            gp.thesis_count(),
-            gp.runs.len(),
+            gp.counts(),
             wlr.dist(),
-            wlr.thesis_count(),
-            wlr.runs.len(),
+            wlr.counts(),
             wlr.stats.pd_share.short(),
             wlr.stats.clipped.short()
         ),

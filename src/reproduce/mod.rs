@@ -41,18 +41,22 @@ pub struct Options {
     pub rollouts: usize,
     /// The smoke-test scale: fewer rollouts, sets and a cheaper GP hyperparameter search.
     pub quick: bool,
+    /// `--set KEY=VALUE`s applied to every preset before the arms (e.g. `demos.torque_noise=0`).
+    pub set: Vec<String>,
+    /// Run only these experiments (ids such as `fig4.9`); empty: all of them.
+    pub only: Vec<String>,
 }
 
 impl Options {
     /// The thesis' scale: 200 rollouts, `seeds` seeds, 10 demonstration sets (or `seeds`, if more).
     pub fn full(seeds: u64) -> Self {
-        Self { seeds, curve_sets: seeds.max(10), rollouts: 200, quick: false }
+        Self { seeds, curve_sets: seeds.max(10), rollouts: 200, quick: false, set: Vec::new(), only: Vec::new() }
     }
 
     /// The CI smoke run: 1 seed, 2 demonstration sets, 100 rollouts, and the GP's
     /// hyperparameters searched on 50·d samples from one start, conditioned on at most 500.
     pub fn quick() -> Self {
-        Self { seeds: 1, curve_sets: 2, rollouts: 100, quick: true }
+        Self { seeds: 1, curve_sets: 2, rollouts: 100, quick: true, set: Vec::new(), only: Vec::new() }
     }
 
     /// The seeds an experiment runs.
@@ -87,8 +91,8 @@ pub enum Arm {
     /// The preset as it stands: the continuous-time law, PD towards the conditioned mean path
     /// at a third of the tracking gains, the rate limit on the signal.
     Thesis,
-    /// The embedded default's controller: the discrete law, the shadow PD reference at twice
-    /// the tracking gains, the rate limit on the difference to the shadow's signal.
+    /// The embedded default's controller: the discrete law, the shadow PD reference at the
+    /// tracking gains, the rate limit on the difference to the shadow's signal.
     Best,
 }
 
@@ -168,8 +172,15 @@ impl ArmResult {
         self.runs.iter().filter(|r| r.evaluation.reproduces_thesis().reproduces).count()
     }
 
-    pub fn thesis_rate(&self) -> f64 {
-        self.thesis_count() as f64 / self.runs.len().max(1) as f64
+    /// The share of runs that meet `reproduces`: what "matches the thesis" is judged on.
+    pub fn rate(&self) -> f64 {
+        self.reproduces_count() as f64 / self.runs.len().max(1) as f64
+    }
+
+    /// `k/n reproduce (thesis criterion k'/n)`.
+    pub fn counts(&self) -> String {
+        let n = self.runs.len();
+        format!("{}/{n} reproduce (thesis criterion {}/{n})", self.reproduces_count(), self.thesis_count())
     }
 
     /// `dist_error` as mean ± sd.
@@ -221,9 +232,17 @@ pub struct Reproduction {
 /// Runs every experiment of [`EXPERIMENTS`] at the scale of `options`, writing one line per
 /// run to `log` (progress).
 pub fn reproduce(options: &Options, log: &dyn Fn(&str)) -> Result<Reproduction, Error> {
-    let experiments = EXPERIMENTS;
+    if let Some(bad) = options.only.iter().find(|id| !EXPERIMENTS.iter().any(|e| e.id == id.as_str())) {
+        let ids: Vec<&str> = EXPERIMENTS.iter().map(|e| e.id).collect();
+        return Err(Error::Config(ConfigError::Invalid {
+            key: "--only",
+            reason: format!("no experiment {bad:?} (one of {})", ids.join(", ")),
+        }));
+    }
+    let experiments: Vec<&Experiment> =
+        EXPERIMENTS.iter().filter(|e| options.only.is_empty() || options.only.iter().any(|id| id == e.id)).collect();
     let started = Instant::now();
-    let mut runner = Runner::new(options, experiments)?;
+    let mut runner = Runner::new(options, &experiments)?;
     let mut out = Vec::new();
     for experiment in experiments {
         let before = runner.busy_seconds;
@@ -261,10 +280,12 @@ struct Runner<'a> {
 }
 
 impl<'a> Runner<'a> {
-    fn new(options: &'a Options, experiments: &[Experiment]) -> Result<Self, Error> {
+    fn new(options: &'a Options, experiments: &[&Experiment]) -> Result<Self, Error> {
         let mut presets = HashMap::new();
+        let settings = options.set.iter().map(|s| s.parse()).collect::<Result<Vec<crate::config::Setting>, _>>()?;
         for &(name, text) in experiments::PRESETS {
-            let config = Config::from_toml_str(text).map_err(|e| preset_error(name, e))?;
+            let mut config = Config::from_toml_str(text).map_err(|e| preset_error(name, e))?;
+            config.set(&settings).map_err(|e| preset_error(name, e))?;
             presets.insert(name, config);
         }
         let mut pairs = std::collections::HashSet::new();

@@ -82,8 +82,8 @@ impl Reproduction {
         }
         s.push_str(
             "\nPer variant, mean ± sd over the runs; `reproduces` and the thesis criterion count the runs that meet \
-             them:\n\n| figure | variant | controller | runs | dist_error | diverged | reference | baseline | \
-             pd_share | clipped | reproduces | thesis criterion |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+             them:\n\n| figure | variant | controller | runs | dist_error | p | corr_error | diverged | reference | baseline | \
+             pd_share | clipped | reproduces | thesis criterion |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
         );
         for e in &self.experiments {
             for v in &e.measured.variants {
@@ -91,12 +91,14 @@ impl Reproduction {
                     let st = &a.stats;
                     let _ = writeln!(
                         s,
-                        "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}/{} | {}/{} |",
+                        "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}/{} | {}/{} |",
                         e.experiment.id,
                         v.variant.label,
                         a.arm.name(),
                         a.runs.len(),
                         st.dist_error.short(),
+                        st.p_value.short(),
+                        st.corr_error.short(),
                         st.diverged.short(),
                         st.reference.short(),
                         st.baseline.short(),
@@ -138,11 +140,14 @@ const CONTROLLERS: &str = "Every experiment runs under two controllers, on the s
 fitted models:\n\n- **thesis' controller**: the preset (`configs/<preset>.toml`) as it stands: the continuous-time \
 law, the PD backup towards the conditioned mean path at a third of the tracking gains, the rate limit on the \
 model-based signal: the reproduction proper.\n- **project's controller**: the `batch-eval` \
-default's: the discrete-time law, the PD backup towards a shadow rollout at twice the tracking gains, the rate \
+default's: the discrete-time law, the PD backup towards a shadow rollout at the tracking gains, the rate \
 limit on the difference to the shadow's signal; PD and clipping on or off as in the preset. \"Matches the thesis\" is judged \
-for each: what the thesis' statements become with a better controller.\n\nPer run, \
-`reproduces` means diverged ≤ 0.02 and dist_error ≤ reference + 0.10, the reference being the analytic model \
-under the discrete law without corrections (the best the controller does with an exact model); the thesis \
+for each, on `reproduces`: what the thesis' statements become with a better controller.\n\nPer run, \
+`reproduces` (docs/verdict.md) means: the calibrated distribution test passes (p ≥ 0.01: the share of 500 sets of \
+iid ProMP samples whose dist_error is at least the run's), diverged ≤ 0.02, pd_share ≤ 0.03 and clipped ≤ 0.2 \
+(a PD that tracks a sampled path is not the model reproducing). The `controls` rows are models that cannot \
+control the robot: they must not reproduce. `corr_error` is the mean |ρ_rollouts − ρ_ProMP| of each joint's \
+position over 10 time pairs: no controller here reproduces the correlation across time. The thesis \
 criterion means diverged ≤ 0.02 and dist_error ≤ baseline + 0.15, the baseline being the analytic model under the \
 run's own law (the thesis' blue). Under the continuous law the baseline itself is far off at dt = 10 ms, so the \
 thesis criterion is lenient there.\n";

@@ -43,6 +43,10 @@ impl Stat {
 pub struct ArmStats {
     pub dist_error: Stat,
     pub dist_error_max: Stat,
+    /// The calibrated test's p-value of dist_error (docs/verdict.md).
+    pub p_value: Stat,
+    /// corr_error: the correlation across time the rollouts miss.
+    pub corr_error: Stat,
     pub diverged: Stat,
     /// The thesis' baseline's dist_error (analytic model, the run's law, no corrections).
     pub baseline: Stat,
@@ -64,6 +68,8 @@ impl ArmStats {
         Self {
             dist_error: main(|m| m.dist_error),
             dist_error_max: main(|m| m.dist_error_max),
+            p_value: main(|m| m.p_value),
+            corr_error: main(|m| m.corr_error),
             diverged: main(|m| Some(m.diverged_fraction)),
             baseline: over(&|e| e.baseline_metrics().dist_error),
             reference: over(&|e| e.reference_metrics().dist_error),

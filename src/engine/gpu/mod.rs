@@ -256,6 +256,12 @@ impl Engine for GpuEngine {
                 what: "open-loop torques (bench --controller off)",
             });
         }
+        if !setup.control.feedforward || setup.control.push.is_some() {
+            return Err(EngineError::Unsupported {
+                engine: "the GPU engine",
+                what: "control.feedforward = false or control.push (use --backend cpu)",
+            });
+        }
         if u32::try_from(end).is_err() {
             return Err(EngineError::TooLarge { reason: format!("rollout index {end} exceeds u32") });
         }
@@ -385,6 +391,8 @@ impl Engine for GpuEngine {
             }
         }
         let mut acc = ChunkAccum::new(steps, d);
+        // The device reduces per-time sums only; corr_error needs cross-time sums.
+        acc.cross = None;
         for o in &out.outcomes {
             if o.diverged {
                 acc.diverged += 1;

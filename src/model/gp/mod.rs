@@ -98,8 +98,32 @@ pub struct GpConfig {
     /// Online: re-search the hyperparameters on every k-th [`GpInverseDynamics::extend`]
     /// (0: never; the others only re-condition).
     pub reoptimise_every: usize,
+    /// Which acceleration each demonstrated torque is paired with.
+    pub label: GpLabel,
     /// Box of the hyperparameter search.
     pub bounds: HyperBounds,
+}
+
+/// The acceleration label of a GP sample (`model.gp.label`, docs/math.md §10).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GpLabel {
+    /// `u_k` with `(q̇_{k+1} − q̇_k)/dt`, the step-average acceleration of its own step.
+    #[default]
+    Step,
+    /// `u_k` with `(q̇_{k+2} − q̇_{k+1})/dt`, the acceleration one step later (a literal
+    /// reading of the thesis' `D = {(u_i, [y_i, q̈_{i+1}])}`).
+    Next,
+}
+
+impl GpLabel {
+    /// Steps between a torque and the acceleration it is paired with.
+    pub fn lag(self) -> usize {
+        match self {
+            GpLabel::Step => 0,
+            GpLabel::Next => 1,
+        }
+    }
 }
 
 impl Default for GpConfig {
@@ -110,6 +134,7 @@ impl Default for GpConfig {
             restarts: 2,
             max_iters: 200,
             reoptimise_every: 4,
+            label: GpLabel::Step,
             bounds: HyperBounds::default(),
         }
     }

@@ -19,6 +19,7 @@ fn pendulum_demos(n: usize, seed: u64) -> (Chain, Samples) {
         gains: tracking_gains(&system, 0.01),
         times: &times,
         dt: 0.01,
+        torque_noise: vec![0.0; 1],
         substeps: 10,
     };
     (chain, Demonstrations::generate(&system, &spec, n, Rng::new(seed)).samples())

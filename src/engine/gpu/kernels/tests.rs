@@ -140,6 +140,8 @@ fn rk4_step_matches_cpu_f32() {
         clip_mode: ClipMode::Signal,
         clip: None,
         open_loop: None,
+        feedforward: true,
+        push: None,
     };
     let mut lcg = TestRng::new(7);
     for (name, system) in systems() {
@@ -210,6 +212,8 @@ fn controller_matches_cpu_f32() {
                 clip_mode: ClipMode::Signal,
                 clip: Some(vec![40.0; d]),
                 open_loop: None,
+                feedforward: true,
+                push: None,
             };
             let rng = Rng::new(11);
             let s = kernels::KernelSetup { system: &system, terms: &terms, control: &control, rng, substeps: 10 };

@@ -10,6 +10,9 @@
 
 use serde::Serialize;
 
+pub mod corr;
+pub mod null;
+
 /// Rollouts per accumulation chunk: small enough to balance a few hundred rollouts over the
 /// threads, large enough that per-chunk sums stay cheap.
 pub const CHUNK: usize = 16;
@@ -23,6 +26,7 @@ pub struct StatSums {
     pub clipped: f64,
     /// Controlled steps counted in `pd_share` and `clipped`.
     pub control_steps: u64,
+
     /// Σ ‖(B u + h) − ẏ_obs‖ / ‖ẏ_obs‖.
     pub pred_ydot: f64,
     /// Σ mean|B − B*| / mean|B*|.
@@ -74,17 +78,27 @@ pub struct ChunkAccum {
     pub sum: Vec<f64>,
     /// Σ (q_ki − μ_ki)², T × D row-major.
     pub sumsq: Vec<f64>,
+    /// Σ (q_ai − μ_ai)(q_bi − μ_bi) over the time pairs (a, b) of [`corr::CorrGrid`], pair-major
+    /// (pairs × D); `None` where an engine does not accumulate it (the GPU's device sums).
+    pub cross: Option<Vec<f64>>,
     pub stats: StatSums,
+    dof: usize,
+    /// The steps (a, b) of `cross`'s time pairs.
+    pairs: Vec<(usize, usize)>,
 }
 
 impl ChunkAccum {
     pub fn new(steps: usize, dof: usize) -> Self {
+        let pairs = corr::CorrGrid::new(steps).pairs;
         Self {
             kept: 0,
             diverged: 0,
             sum: vec![0.0; steps * dof],
             sumsq: vec![0.0; steps * dof],
+            cross: Some(vec![0.0; pairs.len() * dof]),
             stats: StatSums::default(),
+            dof,
+            pairs,
         }
     }
 
@@ -100,6 +114,14 @@ impl ChunkAccum {
             *s += x;
             *q += x * x;
         }
+        if let Some(cross) = &mut self.cross {
+            let dof = self.dof;
+            for (p, &(a, b)) in self.pairs.iter().enumerate() {
+                for i in 0..dof {
+                    cross[p * dof + i] += deviations[a * dof + i] * deviations[b * dof + i];
+                }
+            }
+        }
         self.stats.add(stats);
     }
 
@@ -112,6 +134,13 @@ impl ChunkAccum {
         for (a, b) in self.sumsq.iter_mut().zip(&o.sumsq) {
             *a += b;
         }
+        self.cross = match (self.cross.take(), &o.cross) {
+            (Some(mut a), Some(b)) => {
+                a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+                Some(a)
+            }
+            _ => None,
+        };
         self.stats.add(&o.stats);
     }
 }
@@ -184,6 +213,18 @@ pub struct RunMetrics {
     #[serde(rename = "pred_err_B")]
     pub pred_err_b: Option<f64>,
     pub pred_err_h: Option<f64>,
+    /// Mean |ρ_rollouts − ρ_ProMP| of each joint's position over the time pairs of
+    /// [`corr::CorrGrid`]; `None` on the GPU (no cross sums) or with < 3 rollouts kept.
+    pub corr_error: Option<f64>,
+    /// The calibrated test of `dist_error`: the share of null replicates ≥ it.
+    pub p_value: Option<f64>,
+    /// The same for `corr_error`.
+    pub corr_p_value: Option<f64>,
+    /// The null distributions' quantiles (docs/verdict.md).
+    pub null: Option<NullReport>,
+    /// Compliance (`control.push`): mean over rollouts of the peak position deviation from
+    /// the same rollout unpushed, rad.
+    pub push_deflection: Option<f64>,
     /// Reproduced position mean and standard deviation (T × D), for the figure.
     #[serde(skip)]
     pub mean: Vec<Vec<f64>>,
@@ -191,11 +232,42 @@ pub struct RunMetrics {
     pub std: Vec<Vec<f64>>,
 }
 
-/// Largest `diverged_fraction` of a run that reproduces (docs/math.md §9).
+/// The quantiles of the null distributions a run was tested against.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct NullReport {
+    pub replicates: usize,
+    /// Kept rollouts per replicate (the run's).
+    pub rollouts: usize,
+    pub dist_error: Quantiles,
+    pub corr_error: Option<Quantiles>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Quantiles {
+    pub q95: f64,
+    pub q99: f64,
+}
+
+impl RunMetrics {
+    /// Adds the calibrated tests of `dist_error` and `corr_error` against `null`.
+    pub fn attach_null(&mut self, null: &null::NullDistribution, replicates: usize) {
+        let quant = |t: null::NullTest| Quantiles { q95: t.q95, q99: t.q99 };
+        let Some(d) = self.dist_error else { return };
+        let dist = null.test_dist(d);
+        let corr = self.corr_error.and_then(|c| null.test_corr(c));
+        self.p_value = Some(dist.p_value);
+        self.corr_p_value = corr.map(|t| t.p_value);
+        self.null = Some(NullReport {
+            replicates,
+            rollouts: null.rollouts,
+            dist_error: quant(dist),
+            corr_error: corr.map(quant),
+        });
+    }
+}
+
+/// Largest `diverged_fraction` of a run that meets the thesis-era criterion (docs/verdict.md).
 pub const REPRODUCE_MAX_DIVERGED: f64 = 0.02;
-/// Largest excess of `dist_error` over the reference's for a run that `reproduces`
-/// (docs/math.md §9).
-pub const REPRODUCE_MARGIN: f64 = 0.10;
 /// Largest excess of `dist_error` over the baseline's for a run that `reproduces_thesis`
 /// (the thesis-era criterion, docs/math.md §9).
 pub const THESIS_MARGIN: f64 = 0.15;
@@ -213,11 +285,38 @@ impl Verdict {
     }
 }
 
-/// Whether `run` reproduces the learned distribution as well as `yardstick` (named `name`):
+/// `reproduces` (docs/verdict.md): at least 2 rollouts kept, `diverged_fraction ≤
+/// max_diverged`, the calibrated test's `p_value ≥ p_min`, and the correction effort
+/// `pd_share ≤ max_pd_share`, `clipped ≤ max_clipped` (each where the action is on).
+pub fn verdict(run: &RunMetrics, t: &crate::config::VerdictConfig) -> Verdict {
+    let kept = run.rollouts - run.diverged;
+    let (Some(d), Some(p)) = (run.dist_error, run.p_value) else {
+        return Verdict::no(format!("{kept} of {} rollouts kept: no dist_error", run.rollouts));
+    };
+    if run.diverged_fraction > t.max_diverged {
+        return Verdict::no(format!("diverged_fraction {:.3} > {}", run.diverged_fraction, t.max_diverged));
+    }
+    if p < t.p_min {
+        let q99 = run.null.map_or(f64::NAN, |n| n.dist_error.q99);
+        return Verdict::no(format!("dist_error {d:.3}: p = {p:.3} < {} (null q99 {q99:.3})", t.p_min));
+    }
+    if let Some(share) = run.pd_share.filter(|&s| s > t.max_pd_share) {
+        return Verdict::no(format!(
+            "pd_share {share:.3} > {}: the PD backup, not the model, controls",
+            t.max_pd_share
+        ));
+    }
+    if let Some(c) = run.clipped.filter(|&c| c > t.max_clipped) {
+        return Verdict::no(format!("clipped {c:.3} > {}: the rate limit, not the model, controls", t.max_clipped));
+    }
+    Verdict { reproduces: true, reason: None }
+}
+
+/// `reproduces_thesis`: whether `run` reproduces the learned distribution as well as `yardstick` (named `name`):
 /// `diverged_fraction ≤ 0.02` and `dist_error ≤ yardstick.dist_error + margin`. `false` with
 /// a reason when the run kept fewer than two rollouts, or when the yardstick itself diverged
 /// (more than 0.02) or kept fewer than two.
-pub fn verdict(run: &RunMetrics, yardstick: &RunMetrics, margin: f64, name: &str) -> Verdict {
+pub fn thesis_verdict(run: &RunMetrics, yardstick: &RunMetrics, margin: f64, name: &str) -> Verdict {
     let kept = |m: &RunMetrics| m.rollouts - m.diverged;
     if yardstick.diverged_fraction > REPRODUCE_MAX_DIVERGED {
         return Verdict::no(format!(
@@ -241,8 +340,9 @@ pub fn verdict(run: &RunMetrics, yardstick: &RunMetrics, margin: f64, name: &str
 }
 
 /// Metrics from the run totals against the learned position marginals `N(μ_ki, σ_ki²)`
-/// (`mu`, `sigma`: T rows of D).
-pub fn run_metrics(acc: &ChunkAccum, mu: &[Vec<f64>], sigma: &[Vec<f64>]) -> RunMetrics {
+/// (`mu`, `sigma`: T rows of D) and the ProMP's correlations on the run's
+/// [`corr::CorrGrid`] (`promp_corr`); without the null tests ([`RunMetrics::attach_null`]).
+pub fn run_metrics(acc: &ChunkAccum, mu: &[Vec<f64>], sigma: &[Vec<f64>], promp_corr: &[f64]) -> RunMetrics {
     let (steps, dof) = (mu.len(), mu[0].len());
     let n = acc.kept as f64;
     let total = acc.kept + acc.diverged;
@@ -274,6 +374,12 @@ pub fn run_metrics(acc: &ChunkAccum, mu: &[Vec<f64>], sigma: &[Vec<f64>]) -> Run
         pred_err_ydot: acc.stats.pred_ydot_mean(),
         pred_err_b: acc.stats.pred_b_mean(),
         pred_err_h: acc.stats.pred_h_mean(),
+        corr_error: corr::rollout_correlations(acc, &corr::CorrGrid::new(steps), dof)
+            .and_then(|rho| corr::corr_error(&rho, promp_corr)),
+        p_value: None,
+        corr_p_value: None,
+        null: None,
+        push_deflection: None,
         mean,
         std,
     }
@@ -323,7 +429,7 @@ mod tests {
         }
         let mu = vec![vec![1.0]; steps];
         let sigma = vec![vec![0.5]; steps];
-        let m = run_metrics(&acc, &mu, &sigma);
+        let m = run_metrics(&acc, &mu, &sigma, &[]);
         assert!(m.dist_error.unwrap() < 1e-3, "{:?}", m.dist_error);
         assert_eq!(m.diverged_fraction, 0.0);
     }

@@ -213,7 +213,7 @@ impl<T: Real> DynamicsModel<T> for Model {
                 DynamicsModel::<T>::local_model(&**m, y, out);
                 let (s, n, d) = (T::of(*scale), out.n, out.d);
                 out.b[..n * d].iter_mut().for_each(|b| *b *= s);
-                out.b_pinv[..n * d].iter_mut().for_each(|b| *b = *b / s);
+                out.b_pinv[..n * d].iter_mut().for_each(|b| *b /= s);
             }
         }
     }

@@ -16,6 +16,8 @@ pub struct CorrGrid {
     pub steps: Vec<usize>,
     /// Pairs of step indices `(a, b)`, a < b, in lexicographic order.
     pub pairs: Vec<(usize, usize)>,
+    /// The same pairs as positions in `steps`.
+    pub index_pairs: Vec<(usize, usize)>,
 }
 
 impl CorrGrid {
@@ -24,8 +26,9 @@ impl CorrGrid {
         let last = steps.saturating_sub(1) as f64;
         let mut at: Vec<usize> = GRID_FRACTIONS.iter().map(|f| (f * last).round() as usize).collect();
         at.dedup();
-        let pairs = (0..at.len()).flat_map(|i| (i + 1..at.len()).map(move |j| (i, j))).map(|(i, j)| (at[i], at[j]));
-        Self { pairs: pairs.collect(), steps: at }
+        let index_pairs: Vec<(usize, usize)> =
+            (0..at.len()).flat_map(|i| (i + 1..at.len()).map(move |j| (i, j))).collect();
+        Self { pairs: index_pairs.iter().map(|&(i, j)| (at[i], at[j])).collect(), index_pairs, steps: at }
     }
 }
 
@@ -33,8 +36,7 @@ impl CorrGrid {
 /// pairs × D), from `Σ_w` and σ_y (the observation noise adds to the variances only).
 pub fn promp_correlations(promp: &Promp, times: &[f64], grid: &CorrGrid) -> Vec<f64> {
     let (d, m) = (promp.dof, promp.basis.len());
-    let phi: std::collections::HashMap<usize, Vec<f64>> =
-        grid.steps.iter().map(|&k| (k, promp.basis.eval(times[k]).phi)).collect();
+    let phi: Vec<Vec<f64>> = grid.steps.iter().map(|&k| promp.basis.eval(times[k]).phi).collect();
     let noise = promp.obs_noise * promp.obs_noise;
     let cov = |i: usize, a: &[f64], b: &[f64]| -> f64 {
         let block = promp.sigma_w.view((i * m, i * m), (m, m));
@@ -42,9 +44,9 @@ pub fn promp_correlations(promp: &Promp, times: &[f64], grid: &CorrGrid) -> Vec<
         va.dot(&(block * vb))
     };
     let mut out = Vec::with_capacity(grid.pairs.len() * d);
-    for &(a, b) in &grid.pairs {
+    for &(a, b) in &grid.index_pairs {
         for i in 0..d {
-            let (pa, pb) = (&phi[&a], &phi[&b]);
+            let (pa, pb) = (&phi[a], &phi[b]);
             let (vaa, vbb) = (cov(i, pa, pa) + noise, cov(i, pb, pb) + noise);
             out.push(correlation(cov(i, pa, pb), vaa, vbb));
         }
@@ -53,7 +55,7 @@ pub fn promp_correlations(promp: &Promp, times: &[f64], grid: &CorrGrid) -> Vec<
 }
 
 /// `c / √(va·vb)`, 0 where a variance vanishes.
-fn correlation(c: f64, va: f64, vb: f64) -> f64 {
+pub(super) fn correlation(c: f64, va: f64, vb: f64) -> f64 {
     let den = (va * vb).sqrt();
     if den > 0.0 { (c / den).clamp(-1.0, 1.0) } else { 0.0 }
 }

@@ -176,10 +176,8 @@ fn grid_corr_error(
     }
     let xr = &x;
     let col = |gi: usize, i: usize| (0..r_n).map(move |s| xr[(s * g_n + gi) * d + i]);
-    let index = |k: usize| grid.steps.iter().position(|&g| g == k).unwrap_or(0);
     let mut rho = Vec::with_capacity(grid.pairs.len() * d);
-    for &(ka, kb) in &grid.pairs {
-        let (ga, gb) = (index(ka), index(kb));
+    for &(ga, gb) in &grid.index_pairs {
         for i in 0..d {
             let (ma, mb) = (col(ga, i).sum::<f64>() / r_n as f64, col(gb, i).sum::<f64>() / r_n as f64);
             let (mut c, mut va, mut vb) = (0.0, 0.0, 0.0);
@@ -188,8 +186,7 @@ fn grid_corr_error(
                 va += (xa - ma) * (xa - ma);
                 vb += (xb - mb) * (xb - mb);
             }
-            let den = (va * vb).sqrt();
-            rho.push(if den > 0.0 { (c / den).clamp(-1.0, 1.0) } else { 0.0 });
+            rho.push(corr::correlation(c, va, vb));
         }
     }
     corr::corr_error(&rho, spec.promp_corr)

@@ -5,11 +5,12 @@
 use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
 use promp_rollout::config::{Config, ModelKind, SystemKind};
 use promp_rollout::control::{Controller, law};
-use promp_rollout::eval::{Prepared, Silent, batch_eval};
+use promp_rollout::eval::{Engines, Prepared, RunData, Silent};
 use promp_rollout::model::gp::{GpConfig, GpInverseDynamics};
 use promp_rollout::model::{DynamicsModel, LocalModel, Samples, WeightedModel};
 use promp_rollout::rng::Rng;
 use promp_rollout::system::{Chain, Link, System, rk4};
+use promp_rollout::tasks::run;
 use rayon::prelude::*;
 use std::hint::black_box;
 
@@ -119,10 +120,12 @@ fn controller_law(c: &mut Criterion) {
     let mut cfg = Config::embedded();
     cfg.system.kind = SystemKind::QuadPendulum;
     cfg.model.kind = ModelKind::Analytic;
-    let prep = Prepared::new(&cfg).expect("default quad config is valid");
+    let cfg = cfg.validate().expect("the default quad config is valid");
+    let prep = Prepared::new(&cfg, RunData::default()).expect("the default quad config runs");
+    let model = prep.model(&cfg).expect("the analytic model");
     let y = prep.terms.mean(100).to_vec();
     let mut lm = LocalModel::<f64>::new(4);
-    DynamicsModel::<f64>::local_model(&prep.model, &y, &mut lm);
+    DynamicsModel::<f64>::local_model(&model, &y, &mut lm);
     let step = prep.terms.step(100);
     let mut u = [0.0; 4];
     c.bench_function("controller_law_quad", |b| b.iter(|| law::model_based_signal(&step, &lm, black_box(&y), &mut u)));
@@ -133,7 +136,7 @@ fn controller_law(c: &mut Criterion) {
     c.bench_function("controller_step_quad", |b| {
         b.iter(|| {
             let mut state = start;
-            controller.step(100, 7, black_box(&y), &prep.model, &mut lm, &mut state)
+            controller.step(100, 7, black_box(&y), &model, &mut lm, &mut state)
         })
     });
 }
@@ -144,7 +147,7 @@ fn default_batch_eval(c: &mut Criterion) {
     let cfg = Config::embedded();
     let mut g = c.benchmark_group("batch_eval");
     g.sample_size(10);
-    g.bench_function("default", |b| b.iter(|| batch_eval(&cfg, &Silent).expect("default runs")));
+    g.bench_function("default", |b| b.iter(|| run(&cfg, Engines::Configured, &Silent).expect("default runs")));
     g.finish();
 }
 

@@ -10,12 +10,12 @@
 //! rollout stops, and its remaining steps are not counted).
 
 use crate::Error;
-use crate::config::{Config, ModelKind};
+use crate::config::{Config, ModelKind, ValidConfig};
 use crate::control::{ControlSettings, Controller};
 use crate::engine::{BatchRequest, Engine, EngineError};
-use crate::eval::{MakeEngine, Prepared};
+use crate::eval::{MakeEngine, Prepared, RunData};
 use crate::metrics::Moments;
-use crate::model::{DynamicsModel, LocalModel, Prediction};
+use crate::model::{DynamicsModel, LocalModel, Model, Prediction};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::time::Instant;
@@ -23,15 +23,14 @@ use std::time::Instant;
 /// What to measure.
 #[derive(Clone, Debug)]
 pub struct BenchOptions {
-    /// The run's base configuration (system, time grid, demonstrations); `model`, `seed`
-    /// and offline execution are set from the options.
+    /// The run's base configuration (system, time grid, demonstrations, seed); `model` and
+    /// offline execution are set from the options.
     pub config: Config,
     pub model: ModelKind,
     /// Batch sizes (rollouts per run).
     pub rollouts: Vec<usize>,
     /// `false`: only the open-loop integration is timed (the MuJoCo comparison).
     pub controller: bool,
-    pub seed: u64,
 }
 
 /// One measured row.
@@ -102,7 +101,8 @@ struct Timed {
 fn timed_run(
     engine: &mut dyn Engine,
     prep: &Prepared,
-    config: &Config,
+    model: &Model,
+    config: &ValidConfig,
     control: &ControlSettings,
     n: usize,
     record: usize,
@@ -111,7 +111,7 @@ fn timed_run(
     let mut moments = Moments::new(prep.terms.steps, prep.system.dof());
     let req = BatchRequest { first: 0, count: n, record_below: record, collect_samples: false };
     let t0 = Instant::now();
-    let out = engine.run_batch(&setup, &prep.model, &req, &mut moments, &|_| {})?;
+    let out = engine.run_batch(&setup, model, &req, &mut moments, &|_| {})?;
     let wall = t0.elapsed().as_secs_f64();
     let executed = match control.open_loop {
         Some(_) => (n * (prep.terms.steps - 1)) as u64,
@@ -141,12 +141,12 @@ impl DynamicsModel<f64> for FixedModel<'_> {
 /// Seconds per rollout-step of the controller alone (aim, law, clipping, PD with its
 /// reference, noise with its random numbers: [`Controller::step`]), on recorded states with
 /// a fixed local model.
-fn time_controller(prep: &Prepared, config: &Config, trajs: &[crate::engine::Trajectory]) -> f64 {
+fn time_controller(prep: &Prepared, model: &Model, config: &ValidConfig, trajs: &[crate::engine::Trajectory]) -> f64 {
     let (n, d) = (prep.terms.n, prep.terms.n / 2);
     let steps = prep.terms.steps - 1;
     let rng = crate::rng::Rng::new(config.seed);
     let controller = Controller::new(&prep.terms, &prep.control, rng, config.time.substeps);
-    let prediction = DynamicsModel::<f64>::prediction(&prep.model);
+    let prediction = DynamicsModel::<f64>::prediction(model);
     let count = std::sync::atomic::AtomicUsize::new(0);
     let t0 = Instant::now();
     trajs.par_iter().for_each(|t| {
@@ -159,10 +159,10 @@ fn time_controller(prep: &Prepared, config: &Config, trajs: &[crate::engine::Tra
                 break;
             }
             if k == 0 {
-                DynamicsModel::<f64>::local_model(&prep.model, y, &mut fixed);
+                DynamicsModel::<f64>::local_model(model, y, &mut fixed);
             }
-            let model = FixedModel { local: &fixed, prediction };
-            std::hint::black_box(controller.step(k, t.rollout as u32, y, &model, &mut local, &mut state));
+            let fixed_model = FixedModel { local: &fixed, prediction };
+            std::hint::black_box(controller.step(k, t.rollout as u32, y, &fixed_model, &mut local, &mut state));
             count.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         }
     });
@@ -179,15 +179,16 @@ pub fn run(
 ) -> Result<Vec<BenchRow>, Error> {
     let mut config = opts.config.clone();
     config.model.kind = opts.model;
-    config.seed = opts.seed;
     config.rollouts.online = false;
-    let prep = Prepared::new(&config)?;
+    let config = config.validate()?;
+    let prep = Prepared::new(&config, RunData::default())?;
+    let model = &prep.model(&config)?;
     let steps = prep.terms.steps - 1;
     let d = prep.system.dof();
     // Open-loop torques: the signal the controller applied to rollout 0 (CPU reference), so
     // the open-loop rollouts visit the same kind of states as the controlled ones.
     let reference = crate::engine::CpuEngine::<f64>::new(&prep.terms);
-    let recorded = timed_run(&mut { reference }, &prep, &config, &prep.control, 1, 1)?.trajectories;
+    let recorded = timed_run(&mut { reference }, &prep, model, &config, &prep.control, 1, 1)?.trajectories;
     let torques: Vec<f64> = recorded[0].controls.iter().map(|u| if u.is_finite() { *u } else { 0.0 }).collect();
     let open_loop = ControlSettings { open_loop: Some(torques), ..prep.control.clone() };
     let mut rows = Vec::new();
@@ -195,10 +196,10 @@ pub fn run(
         progress(&format!("bench: {backend}, {n} rollouts x {steps} steps …"));
         let (run, query, integration, controller, query_us, controller_us) = if opts.controller {
             let record = n.min(64);
-            let run = timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &prep.control, n, record)?;
+            let run = timed_run(make(&prep.terms)?.as_mut(), &prep, model, &config, &prep.control, n, record)?;
             let trajs = &run.trajectories;
             // Engines without an open-loop mode (the GPU) report the full run only.
-            let integration = match timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &open_loop, n, 0) {
+            let integration = match timed_run(make(&prep.terms)?.as_mut(), &prep, model, &config, &open_loop, n, 0) {
                 Ok(t) => Some(t.wall),
                 Err(Error::Engine(EngineError::Unsupported { .. })) => None,
                 Err(e) => return Err(e),
@@ -209,19 +210,18 @@ pub fn run(
                 .filter(|y| y.iter().all(|v| v.is_finite()))
                 .collect();
             let t0 = Instant::now();
-            states.par_iter().for_each_init(
-                || LocalModel::<f64>::new(d),
-                |lm, y| DynamicsModel::<f64>::local_model(&prep.model, y, lm),
-            );
+            states
+                .par_iter()
+                .for_each_init(|| LocalModel::<f64>::new(d), |lm, y| DynamicsModel::<f64>::local_model(model, y, lm));
             let per_query = t0.elapsed().as_secs_f64() / states.len().max(1) as f64;
-            let per_law = time_controller(&prep, &config, trajs);
+            let per_law = time_controller(&prep, model, &config, trajs);
             // On a device engine the controller (and the analytic model) run in-shader: the
             // CPU-timed estimates would not describe them. Learned models are queried on the host.
             let device = run.transfer.is_some();
             // The shadow PD reference queries the model a second time per step, at the shadow.
             let per_step = if prep.control.has_shadow() { 2.0 } else { 1.0 };
             let executed = run.executed as f64;
-            let queried = !device || prep.model.is_learned();
+            let queried = !device || model.is_learned();
             let query = queried.then_some(per_step * per_query * executed);
             let controller = (!device).then_some(per_law * executed);
             (
@@ -233,7 +233,7 @@ pub fn run(
                 (!device).then_some(per_law * 1e6),
             )
         } else {
-            let run = timed_run(make(&prep.terms)?.as_mut(), &prep, &config, &open_loop, n, 0)?;
+            let run = timed_run(make(&prep.terms)?.as_mut(), &prep, model, &config, &open_loop, n, 0)?;
             let integration = Some(run.wall);
             (run, None, integration, None, None, None)
         };
@@ -254,7 +254,7 @@ pub fn run(
             controller_us,
             transfer_seconds: run.transfer,
             peak_memory_mib: peak_memory_mib(),
-            model_samples: prep.model.sample_count(),
+            model_samples: model.sample_count(),
         });
     }
     Ok(rows)

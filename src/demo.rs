@@ -240,6 +240,12 @@ impl Demonstrations {
         (0..self.steps()).map(|k| c[k.min(c.len() - 1)][i]).collect()
     }
 
+    /// `signal(self, j, i)` of every demonstration j and joint i (N × D series): the
+    /// trajectories a ProMP is fitted to ([`Self::positions`], [`Self::controls`]).
+    pub fn paths(&self, signal: fn(&Self, usize, usize) -> Vec<f64>) -> Vec<Vec<Vec<f64>>> {
+        (0..self.demos.len()).map(|j| (0..self.dof).map(|i| signal(self, j, i)).collect()).collect()
+    }
+
     /// Regression samples `(y_k, u_k) → (y_{k+1} − y_k)/dt` of all demonstrations.
     pub fn samples(&self) -> Samples {
         self.samples_lagged(0)
@@ -268,10 +274,7 @@ impl Demonstrations {
     /// CSV `demo,t,q1,dq1,…,qD,dqD,u1,…,uD`; the last row of a demo has empty `u`.
     pub fn to_csv(&self) -> String {
         let d = self.dof;
-        let mut s = String::from("demo,t");
-        for i in 1..=d {
-            let _ = write!(s, ",q{i},dq{i}");
-        }
+        let mut s = format!("demo,t{}", crate::system::state_columns(d));
         for i in 1..=d {
             let _ = write!(s, ",u{i}");
         }

@@ -3,7 +3,7 @@
 //! models the analytic baseline on the same seed and initial states.
 
 use crate::Error;
-use crate::config::{Backend, Config, ModelKind, ValidConfig};
+use crate::config::{Backend, Config, ModelKind, PrompConfig, ValidConfig};
 use crate::control::{ControlSettings, LawKind, TimeTerms, clip};
 use crate::demo::{DemoSpec, Demonstrations};
 use crate::engine::transition::divergence_bounds;
@@ -11,9 +11,10 @@ use crate::engine::{BatchRequest, CpuEngine, Engine, EngineError, GpuEngine, Rol
 use crate::metrics::{self, Moments, RunMetrics, StatSums, run_metrics};
 use crate::model::gp::GpInverseDynamics;
 use crate::model::{AnalyticModel, GlobalModel, Model, WeightedModel};
-use crate::promp::{Basis, Promp};
+use crate::promp::{Basis, Promp, PrompError};
 use crate::rng::Rng;
 use crate::system::System;
+pub use crate::userdata::RunData;
 use serde::Serialize;
 use std::time::Instant;
 
@@ -138,13 +139,12 @@ pub trait Progress: Sync {
 pub struct Silent;
 impl Progress for Silent {}
 
-/// Learns the ProMP of the demonstrations' positions on the configured basis (centres
-/// uniform on the demonstrations' time span, [`Basis::spanning`]).
-pub fn fit_promp(config: &Config, demos: &Demonstrations) -> Result<Promp, Error> {
-    let basis = Basis::spanning(config.promp.basis, config.promp.width, &demos.times);
-    let trajs: Vec<Vec<Vec<f64>>> =
-        (0..demos.demos.len()).map(|j| (0..demos.dof).map(|i| demos.positions(j, i)).collect()).collect();
-    Ok(Promp::fit(&trajs, &demos.times, basis, config.promp.ridge, config.promp.obs_noise)?)
+/// Learns the ProMP of the demonstrations' positions with `promp`'s basis (`basis` functions
+/// of `width`, centres uniform on the demonstrations' time span, [`Basis::spanning`]), ridge
+/// and observation noise; the one fit of `batch-eval`, `fit` and Python's `fit`.
+pub fn fit_promp(demos: &Demonstrations, promp: &PrompConfig) -> Result<Promp, PrompError> {
+    let basis = Basis::spanning(promp.basis, promp.width, &demos.times);
+    Promp::fit(&demos.paths(Demonstrations::positions), &demos.times, basis, promp.ridge, promp.obs_noise)
 }
 
 /// Generates the configured demonstrations on the configured system.
@@ -166,7 +166,7 @@ pub fn generate_demos(config: &ValidConfig) -> Demonstrations {
 }
 
 /// Builds the configured dynamics model from the demonstrations.
-pub fn build_model(config: &Config, system: &System, demos: &Demonstrations) -> Result<Model, Error> {
+pub fn build_model(config: &ValidConfig, system: &System, demos: &Demonstrations) -> Result<Model, Error> {
     let reg = config.model.regression(config.time.dt);
     let model = match config.model.kind {
         ModelKind::Analytic => Model::Analytic(AnalyticModel::new(system.clone())),
@@ -184,6 +184,15 @@ pub fn build_model(config: &Config, system: &System, demos: &Demonstrations) -> 
 /// Creates the engine of one run from its per-time terms.
 pub type MakeEngine<'a> = &'a dyn Fn(&TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError>;
 
+/// The engines a run executes on.
+#[derive(Clone, Copy)]
+pub enum Engines<'a> {
+    /// The engine of the config's `rollouts.backend` ([`configured_engine`]).
+    Configured,
+    /// Engines made by this function, one per run (model, baseline, reference).
+    With(MakeEngine<'a>),
+}
+
 /// The engine of `rollouts.backend`: `cpu` the f64 CPU engine, `gpu` the GPU engine (a typed
 /// error without an adapter), `auto` the GPU engine on a hardware GPU (discrete or
 /// integrated), else the CPU engine.
@@ -198,25 +207,8 @@ pub fn configured_engine(backend: Backend, terms: &TimeTerms<f64>) -> Result<Box
     }
 }
 
-/// Runs `batch-eval` on the configured engine (validates the config first).
-pub fn batch_eval(config: &Config, progress: &dyn Progress) -> Result<Evaluation, Error> {
-    batch_eval_with(config, &|t| configured_engine(config.rollouts.backend, t), progress)
-}
-
-/// Demonstrations and a ProMP (in `fit`'s format) given in memory for a run.
-#[derive(Clone, Debug, Default)]
-pub struct RunData {
-    pub demos: Option<Demonstrations>,
-    pub promp: Option<crate::promp::PrompJson>,
-}
-
-/// [`batch_eval`] on demonstrations or a ProMP given in memory ([`Prepared::with_data`]).
-pub fn batch_eval_data(config: &Config, data: RunData, progress: &dyn Progress) -> Result<Evaluation, Error> {
-    run_prepared(config, data, &|t| configured_engine(config.rollouts.backend, t), progress)
-}
-
-/// Everything a run needs before the first rollout: the system, demonstrations, the ProMP,
-/// its per-time terms, the controller settings and the dynamics model.
+/// Everything a run needs before the first rollout but the model: the system,
+/// demonstrations, the ProMP, its per-time terms and the controller settings.
 pub struct Prepared {
     pub system: System,
     pub demos: Demonstrations,
@@ -228,31 +220,29 @@ pub struct Prepared {
     /// Divergence bound per joint, `5·max_k σ_ki`.
     pub bounds: Vec<f64>,
     pub control: ControlSettings,
-    pub model: Model,
 }
 
 impl Prepared {
-    /// Validates `config` and builds every piece (the pipeline of the module docs up to the rollouts).
-    pub fn new(config: &Config) -> Result<Self, Error> {
-        Self::with_data(config, RunData::default())
-    }
-
-    /// [`Prepared::new`] with demonstrations or a ProMP given in memory (they take the place
-    /// of `demos.file` and `promp.file`; [`crate::userdata::apply_demos`] and
-    /// [`crate::userdata::apply_promp`] set the config's grid and basis from them).
-    pub fn with_data(config: &Config, data: RunData) -> Result<Self, Error> {
-        let config = &config.validate()?;
+    /// Builds every piece of the pipeline of the module docs up to the rollouts, from the
+    /// demonstrations and ProMP of `data` if given (checked against `config`'s system and
+    /// grid), else generated and fitted. Reads no file: [`crate::tasks::prepare_run`] did.
+    pub fn new(config: &ValidConfig, data: RunData) -> Result<Self, Error> {
         let system = config.system().clone();
-        let demos = match (data.demos, &config.demos.file) {
-            (Some(d), _) => crate::userdata::check_demos(config, d, "the demonstrations")?,
-            (None, Some(path)) => crate::userdata::demos_for_run(config, path)?,
-            (None, None) => generate_demos(config),
+        let demos = match data.demos {
+            Some(d) => {
+                crate::userdata::check_demos(config, d, config.demos.file.as_deref().unwrap_or("the demonstrations"))?
+            }
+            None => generate_demos(config),
         };
         demos.check_finite()?;
-        let mut promp = match (data.promp, &config.promp.file) {
-            (Some(p), _) => crate::userdata::check_promp(config, p, "the ProMP", &demos.times)?,
-            (None, Some(path)) => crate::userdata::promp_for_run(config, path, &demos.times)?,
-            (None, None) => fit_promp(config, &demos)?,
+        let mut promp = match data.promp {
+            Some(p) => crate::userdata::check_promp(
+                config,
+                p,
+                config.promp.file.as_deref().unwrap_or("the ProMP"),
+                &demos.times,
+            )?,
+            None => fit_promp(&demos, &config.promp)?,
         };
         // The run executes, and is measured against, the conditioned distribution.
         for v in &config.promp.via {
@@ -266,14 +256,18 @@ impl Prepared {
         let learned_std: Vec<Vec<f64>> = state_std.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();
         let bounds = divergence_bounds(&learned_std);
         let control = control_settings(config, &demos, &promp)?;
-        let model = build_model(config, &system, &demos)?;
-        Ok(Self { system, demos, promp, terms, learned_mean, learned_std, bounds, control, model })
+        Ok(Self { system, demos, promp, terms, learned_mean, learned_std, bounds, control })
+    }
+
+    /// The configured dynamics model, learned from these demonstrations.
+    pub fn model(&self, config: &ValidConfig) -> Result<Model, Error> {
+        build_model(config, &self.system, &self.demos)
     }
 
     /// The rollout setup shared by every batch of a run with `control`.
     pub fn setup<'a>(
         &'a self,
-        config: &Config,
+        config: &ValidConfig,
         control: &'a ControlSettings,
         measure_prediction: bool,
     ) -> RolloutSetup<'a> {
@@ -293,11 +287,14 @@ impl Prepared {
 /// the PD backup's gains and reference, and the rate limits of clipping (a second ProMP, on the
 /// same basis, of the demonstrations' motor signals, thesis §3.1.4).
 pub fn control_settings(config: &ValidConfig, demos: &Demonstrations, promp: &Promp) -> Result<ControlSettings, Error> {
-    let dof = demos.dof;
     let clip = if config.control.clip {
-        let signals: Vec<Vec<Vec<f64>>> =
-            (0..demos.demos.len()).map(|j| (0..dof).map(|i| demos.controls(j, i)).collect()).collect();
-        let motor = Promp::fit(&signals, &demos.times, promp.basis.clone(), config.promp.ridge, 0.0)?;
+        let motor = Promp::fit(
+            &demos.paths(Demonstrations::controls),
+            &demos.times,
+            promp.basis.clone(),
+            config.promp.ridge,
+            0.0,
+        )?;
         let limits = clip::rate_limits(&motor, &demos.times, config.control.clip_quantile);
         Some(limits.into_iter().map(|l| l * config.control.clip_scale).collect())
     } else {
@@ -318,31 +315,12 @@ pub fn control_settings(config: &ValidConfig, demos: &Demonstrations, promp: &Pr
     })
 }
 
-/// Runs `batch-eval` with engines made by `make` (one per run: model and baseline).
-pub fn batch_eval_with(config: &Config, make: MakeEngine, progress: &dyn Progress) -> Result<Evaluation, Error> {
-    run_prepared(config, RunData::default(), make, progress)
-}
-
-fn run_prepared(
-    config: &Config,
-    data: RunData,
-    make: MakeEngine,
-    progress: &dyn Progress,
-) -> Result<Evaluation, Error> {
-    let started = Instant::now();
-    let mut prep = Prepared::with_data(config, data)?;
-    let mut model = std::mem::replace(&mut prep.model, Model::Analytic(AnalyticModel::new(prep.system.clone())));
-    let mut ev = evaluate(config, &prep, &prep.control, &mut model, make, progress)?;
-    ev.wall_seconds = started.elapsed().as_secs_f64();
-    Ok(ev)
-}
-
 /// Executes `model` under `control` on the prepared run (`prep`, built from a config that
 /// differs from `config` at most in its controller), then the analytic baseline and
 /// reference on the same seed and initial states. The wall time counts from this call.
 /// Offline the model is left as it was; online it absorbs every batch.
 pub fn evaluate(
-    config: &Config,
+    config: &ValidConfig,
     prep: &Prepared,
     control: &ControlSettings,
     model: &mut Model,
@@ -441,7 +419,7 @@ pub fn evaluate(
         run.metrics.attach_null(null, replicates);
     }
     Ok(Evaluation {
-        config: config.clone(),
+        config: config.config().clone(),
         times: prep.demos.times.clone(),
         dof: prep.system.dof(),
         clip_limits: control.clip.clone(),

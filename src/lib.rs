@@ -8,13 +8,15 @@
 //! The library is usable without the CLI:
 //!
 //! ```
-//! use promp_rollout::config::{Config, ModelKind};
-//! use promp_rollout::eval::{batch_eval, Silent};
+//! use promp_rollout::config::{Config, Setting};
+//! use promp_rollout::eval::{Engines, RunData, Silent};
+//! use promp_rollout::tasks;
 //!
 //! let mut config = Config::embedded(); // configs/default.toml
-//! config.model.kind = ModelKind::Analytic;
-//! config.rollouts.n = 20;
-//! let ev = batch_eval(&config, &Silent).unwrap();
+//! let settings: Vec<Setting> = ["model.kind=analytic", "rollouts.n=20"].iter().map(|s| s.parse().unwrap()).collect();
+//! config.set(&settings).unwrap(); // what `--set` does
+//! let (valid, data) = tasks::prepare_run(config, RunData::default()).unwrap();
+//! let ev = tasks::batch_eval(&valid, data, Engines::Configured, &Silent).unwrap();
 //! println!("dist_error {:?}, diverged {}", ev.main.metrics.dist_error, ev.main.metrics.diverged_fraction);
 //! assert!(ev.main.metrics.dist_error.unwrap() > 0.0);
 //! ```
@@ -23,7 +25,7 @@
 //!
 //! | module | what it holds |
 //! |---|---|
-//! | [`config`] | `Config` (TOML, embedded default); `validate()` → [`config::ValidConfig`] |
+//! | [`config`] | `Config` (TOML, embedded default, `--set` settings, the flags' [`config::aliases`]); `validate()` → [`config::ValidConfig`] |
 //! | [`system`] | linear system, planar chain (M(q), bias, presets), RK4 (§1), central-difference linearisation (§9) |
 //! | [`demo`] | via-point splines, PD tracking (gains, via-point presets), demonstration CSV |
 //! | [`promp`] | basis φ, φ̇, φ̈; ridge fit, μ_w, Σ_w; μ_t, Σ_t (§2) |
@@ -38,11 +40,13 @@
 //! | [`limits`] | memory estimates and caps checked before a command starts |
 //! | [`userdata`] | the user's own demonstrations (`--demos-file`) and ProMP (`--promp`) |
 //! | [`reproduce`] | `promp-rollout reproduce`: chapter 4's experiments over seeds, both controllers, the report |
-//! | [`tasks`] | `demos`, `fit`, `simulate` as library calls with the CLI's checks |
+//! | [`tasks`] | the front door: `prepare_run` → `batch_eval` (the one way into a run), `demos`, `fit`, `simulate`, with the CLI's checks |
+//! | [`names`] | the spelling of the config's enums (`FromStr`, `Display`; no clap outside the CLI) |
 //! | [`scalar`] | the `Real` scalar trait the engines are generic over (f32, f64) |
-//! | [`cli`] | the `promp-rollout` commands (`main.rs` only parses and prints errors) |
+//! | `cli` | the `promp-rollout` commands, feature `cli` (default; `main.rs` only parses and prints errors) |
 
 pub mod bench;
+#[cfg(feature = "cli")]
 pub mod cli;
 pub mod config;
 pub mod control;
@@ -52,6 +56,7 @@ pub mod eval;
 pub mod limits;
 pub mod metrics;
 pub mod model;
+pub mod names;
 pub mod promp;
 pub mod report;
 pub mod reproduce;

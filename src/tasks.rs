@@ -1,13 +1,18 @@
-//! The library's one-call tasks behind `demos`, `fit` and `simulate`, shared by the command
-//! line and the Python package: each checks its inputs and resources (memory, step counts)
-//! as the CLI does, with the CLI's messages, then runs.
+//! The library's front door: the one-call tasks behind `batch-eval`, `demos`, `fit` and
+//! `simulate`, shared by the command line, the Python package, `reproduce` and `bench`. Each
+//! checks its inputs and resources (memory, step counts) once, with the CLI's messages, then
+//! runs.
+//!
+//! A run is [`prepare_run`] (the user's files read once, the config validated, the memory
+//! checked) then [`batch_eval`]; [`run`] is both.
 
 use crate::Error;
 use crate::config::{Config, ConfigError, ValidConfig};
 use crate::demo::Demonstrations;
-use crate::eval::OFFLINE_BATCH;
+use crate::eval::{Engines, Evaluation, OFFLINE_BATCH, Prepared, Progress, RunData};
 use crate::limits::{self, MAX_STEPS, MAX_SUBSTEPS, check_memory};
-use crate::promp::{Basis, Promp, PrompError};
+use crate::promp::{Promp, PrompError};
+use std::time::Instant;
 
 /// A bad argument, named by its command-line flag.
 pub fn usage(key: &'static str, reason: &str) -> Error {
@@ -29,23 +34,57 @@ pub fn demonstrations(config: &Config) -> Result<Demonstrations, Error> {
 
 /// The ProMP fitted to `demos` with `promp`'s basis (`basis` functions of `width`, centres
 /// uniform on the demonstrations' own span `[t₀, t_end]` in their absolute times), ridge and
-/// observation noise.
+/// observation noise ([`crate::eval::fit_promp`]), after its memory check.
 pub fn fit(demos: &Demonstrations, promp: &crate::config::PrompConfig) -> Result<Promp, Error> {
     let mut c = Config::embedded();
     c.promp = crate::config::PrompConfig { file: None, via: Vec::new(), ..promp.clone() };
     c.validate()?;
     let (m, t, d) = (promp.basis, demos.times.len(), demos.dof);
     check_memory(format!("a fit with {m} basis functions"), limits::fit_bytes(m, t, d, demos.demos.len()))?;
-    let trajs: Vec<Vec<Vec<f64>>> =
-        (0..demos.demos.len()).map(|j| (0..d).map(|i| demos.positions(j, i)).collect()).collect();
-    let basis = Basis::spanning(m, promp.width, &demos.times);
-    let fitted = Promp::fit(&trajs, &demos.times, basis, promp.ridge, promp.obs_noise)?;
+    let fitted = crate::eval::fit_promp(demos, promp)?;
     fitted.check_finite()?;
     let (mean, std) = fitted.state_marginals(&demos.times);
     if !mean.iter().chain(&std).flatten().all(|v| v.is_finite()) {
         return Err(PrompError::NonFinite { what: "state mean or standard deviation" }.into());
     }
     Ok(fitted)
+}
+
+/// A run's inputs checked once: `data` completed from the files `config` names (read once),
+/// their grid and basis set in the config, the config validated and the whole run's memory
+/// estimate checked. What [`batch_eval`] takes.
+pub fn prepare_run(mut config: Config, data: RunData) -> Result<(ValidConfig, RunData), Error> {
+    let data = data.load(&mut config)?;
+    let valid = config.validate()?;
+    check_memory("this batch-eval", batch_eval_bytes(&valid))?;
+    Ok((valid, data))
+}
+
+/// `batch-eval`: the run of `config` on `data` ([`prepare_run`]'s), then its analytic
+/// baseline and reference, on `engine`; the one way into a run.
+pub fn batch_eval(
+    config: &ValidConfig,
+    data: RunData,
+    engine: Engines,
+    progress: &dyn Progress,
+) -> Result<Evaluation, Error> {
+    let started = Instant::now();
+    let prep = Prepared::new(config, data)?;
+    let mut model = prep.model(config)?;
+    let configured = |t: &_| crate::eval::configured_engine(config.rollouts.backend, t);
+    let make = match engine {
+        Engines::Configured => &configured,
+        Engines::With(make) => make,
+    };
+    let mut ev = crate::eval::evaluate(config, &prep, &prep.control, &mut model, make, progress)?;
+    ev.wall_seconds = started.elapsed().as_secs_f64();
+    Ok(ev)
+}
+
+/// [`prepare_run`] then [`batch_eval`] on `config` alone (no data in memory).
+pub fn run(config: &Config, engine: Engines, progress: &dyn Progress) -> Result<Evaluation, Error> {
+    let (valid, data) = prepare_run(config.clone(), RunData::default())?;
+    batch_eval(&valid, data, engine, progress)
 }
 
 /// How `simulate` steps: `None` keeps the config's `time.dt` and `time.substeps`.

@@ -2,7 +2,7 @@
 //! `demos.file`) and a ProMP written by `fit` (`--promp`, `promp.file`).
 //!
 //! A demonstration CSV defines the run's time grid: `time.dt` is its step, `time.duration`
-//! its span and `demos.n` its number of demos ([`apply_demos_file`]). The run works on
+//! its span and `demos.n` its number of demos ([`RunData::load`]). The run works on
 //! times relative to the CSV's first time `t₀` (`t − t₀ = k·dt`), so a CSV that starts at
 //! any time runs like one that starts at 0; the project's own `demos` output fed back gives
 //! the same numbers bit for bit. A ProMP file's basis centres are shifted by its own first
@@ -29,13 +29,38 @@ fn same_grid(times: &[f64], steps: usize, dt: f64) -> bool {
     times.len() == steps && times.iter().enumerate().all(|(k, t)| ((t - times[0]) - k as f64 * dt).abs() <= 1e-9 * dt)
 }
 
-/// Sets `demos.file`, `demos.n`, `time.dt` and (when the step count differs)
-/// `time.duration` from the CSV at `path`.
-pub fn apply_demos_file(config: &mut Config, path: &str) -> Result<(), Error> {
-    let demos = Demonstrations::read_csv(Path::new(path))?;
-    apply_demos(config, &demos);
-    config.demos.file = Some(path.to_string());
-    Ok(())
+/// Demonstrations and a ProMP (in `fit`'s format) a run takes instead of generating and
+/// fitting them: given in memory (Python), or read from `demos.file` and `promp.file` by
+/// [`RunData::load`], once.
+#[derive(Clone, Debug, Default)]
+pub struct RunData {
+    pub demos: Option<Demonstrations>,
+    pub promp: Option<PrompJson>,
+}
+
+impl RunData {
+    /// Reads the files `config` names that this data does not already hold (data in memory
+    /// takes the place of a file), and sets the config's grid, `demos.n` and basis from them
+    /// ([`apply_demos`], [`apply_promp`]) so that the config echo tells what ran.
+    pub fn load(mut self, config: &mut Config) -> Result<Self, Error> {
+        match (&self.demos, config.demos.file.clone()) {
+            (Some(_), _) => config.demos.file = None,
+            (None, Some(path)) => self.demos = Some(Demonstrations::read_csv(Path::new(&path))?),
+            (None, None) => {}
+        }
+        if let Some(d) = &self.demos {
+            apply_demos(config, d);
+        }
+        match (&self.promp, config.promp.file.clone()) {
+            (Some(_), _) => config.promp.file = None,
+            (None, Some(path)) => self.promp = Some(read_promp_json(&path)?),
+            (None, None) => {}
+        }
+        if let Some(p) = &self.promp {
+            apply_promp(config, p);
+        }
+        Ok(self)
+    }
 }
 
 /// Sets `demos.n`, `time.dt` and (when the step count differs) `time.duration` from the
@@ -47,11 +72,6 @@ pub fn apply_demos(config: &mut Config, demos: &Demonstrations) {
     if config.time.steps() != demos.steps() {
         config.time.duration = (demos.steps() - 1) as f64 * dt;
     }
-}
-
-/// The demonstrations of the CSV at `path` on the run's relative time grid ([`check_demos`]).
-pub fn demos_for_run(config: &ValidConfig, path: &str) -> Result<Demonstrations, Error> {
-    check_demos(config, Demonstrations::read_csv(Path::new(path))?, path)
 }
 
 /// `demos` (named `name` in errors) on the run's relative time grid: checks the system's
@@ -86,14 +106,6 @@ pub fn check_demos(config: &ValidConfig, mut demos: Demonstrations, name: &str) 
     Ok(demos)
 }
 
-/// Sets `promp.file` and the basis settings (`basis`, `width`, `obs_noise`) from the ProMP
-/// JSON at `path`, so the config echo tells what ran.
-pub fn apply_promp_file(config: &mut Config, path: &str) -> Result<(), Error> {
-    apply_promp(config, &read_promp_json(path)?);
-    config.promp.file = Some(path.to_string());
-    Ok(())
-}
-
 /// Sets the basis settings (`basis`, `width`, `obs_noise`) from a ProMP in `fit`'s format.
 pub fn apply_promp(config: &mut Config, json: &PrompJson) {
     config.promp.basis = json.centres.len();
@@ -104,11 +116,6 @@ pub fn apply_promp(config: &mut Config, json: &PrompJson) {
 fn read_promp_json(path: &str) -> Result<PrompJson, Error> {
     let text = std::fs::read_to_string(path).map_err(|e| invalid(path, format!("cannot read: {e}")))?;
     serde_json::from_str(&text).map_err(|e| invalid(path, format!("not a ProMP written by fit: {e}")))
-}
-
-/// The ProMP of the JSON at `path` for a run on `times` ([`check_promp`]).
-pub fn promp_for_run(config: &ValidConfig, path: &str, times: &[f64]) -> Result<Promp, Error> {
-    check_promp(config, read_promp_json(path)?, path, times)
 }
 
 /// The ProMP `json` (in `fit`'s format, named `name` in errors) for a run on `times`

@@ -11,7 +11,8 @@ use promp_rollout::Error;
 use promp_rollout::config::{Config, ModelKind, SystemKind};
 use promp_rollout::control::{ClipMode, LawKind, PdReference, TimeTerms};
 use promp_rollout::engine::{Engine, EngineError};
-use promp_rollout::eval::{Evaluation, Silent, batch_eval_with};
+use promp_rollout::eval::{Engines, Evaluation, Silent};
+use promp_rollout::tasks::run;
 
 type Make = fn(&TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError>;
 
@@ -66,8 +67,8 @@ pub fn rollouts_match_reference_until(
     horizon: usize,
 ) {
     let c = config(system, model, pd_clip);
-    let reference = batch_eval_with(&c, &common::cpu_f64, &Silent).unwrap();
-    let candidate = match batch_eval_with(&c, &make, &Silent) {
+    let reference = run(&c, Engines::With(&common::cpu_f64), &Silent).unwrap();
+    let candidate = match run(&c, Engines::With(&make), &Silent) {
         // GPU engines without an adapter skip, unless CI demands one (PROMP_REQUIRE_GPU=1).
         Err(Error::Engine(EngineError::NoAdapter { reason })) if !common::gpu_required() => {
             eprintln!("skipping {system:?}: no GPU adapter: {reason}");
@@ -94,7 +95,7 @@ fn shadow_config(system: SystemKind, model: ModelKind, clip: bool) -> Config {
 
 /// Runs `c` on the engine of `make`, or `None` (skip) for a GPU engine without an adapter.
 fn run_on(make: Make, c: &Config) -> Option<Evaluation> {
-    match batch_eval_with(c, &make, &Silent) {
+    match run(c, Engines::With(&make), &Silent) {
         Err(Error::Engine(EngineError::NoAdapter { reason })) if !common::gpu_required() => {
             eprintln!("skipping: no GPU adapter: {reason}");
             None
@@ -105,7 +106,7 @@ fn run_on(make: Make, c: &Config) -> Option<Evaluation> {
 
 fn shadow_rollouts_match_reference(make: Make, model: ModelKind, state_tol: f64, horizon: usize) {
     let c = shadow_config(SystemKind::DoublePendulum, model, true);
-    let reference = batch_eval_with(&c, &common::cpu_f64, &Silent).unwrap();
+    let reference = run(&c, Engines::With(&common::cpu_f64), &Silent).unwrap();
     let Some(candidate) = run_on(make, &c) else { return };
     let diff = max_state_difference(&reference, &candidate, horizon);
     eprintln!("shadow {model:?}: max state difference {diff:e}");

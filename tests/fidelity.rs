@@ -6,7 +6,8 @@ mod common;
 
 use promp_rollout::config::{Config, ModelKind, SystemKind};
 use promp_rollout::control::{ClipMode, LawKind, PdReference};
-use promp_rollout::eval::{Silent, batch_eval};
+use promp_rollout::eval::{Engines, Silent};
+use promp_rollout::tasks::run;
 
 fn shadow(system: SystemKind, law: LawKind) -> Config {
     let mut c = common::plain(system, ModelKind::Analytic, 50);
@@ -23,23 +24,23 @@ fn shadow(system: SystemKind, law: LawKind) -> Config {
 fn shadow_reference_is_exact_for_the_exact_model() {
     for system in [SystemKind::Linear, SystemKind::Pendulum, SystemKind::DoublePendulum, SystemKind::QuadPendulum] {
         for law in [LawKind::Continuous, LawKind::Discrete] {
-            let with = batch_eval(&shadow(system, law), &Silent).unwrap();
+            let with = run(&shadow(system, law), Engines::Configured, &Silent).unwrap();
             let mut off = shadow(system, law);
             off.control.pd = false;
-            let without = batch_eval(&off, &Silent).unwrap();
+            let without = run(&off, Engines::Configured, &Silent).unwrap();
             assert_eq!(with.main.trajectories, without.main.trajectories, "{system:?} {law:?}");
             assert_eq!(with.main.metrics.pd_share, Some(0.0), "{system:?} {law:?}");
             // Clipping the difference to the shadow never cuts the exact model either.
             let mut clipped = shadow(system, law);
             clipped.control.clip = true;
             clipped.control.clip_mode = ClipMode::Shadow;
-            let c = batch_eval(&clipped, &Silent).unwrap();
+            let c = run(&clipped, Engines::Configured, &Silent).unwrap();
             assert_eq!(c.main.trajectories, without.main.trajectories, "{system:?} {law:?} clipped");
             assert_eq!(c.main.metrics.clipped, Some(0.0), "{system:?} {law:?}");
             // The thesis' reference does act on the same runs (this comparison can fail).
             let mut thesis = shadow(system, law);
             thesis.control.pd_reference = PdReference::Thesis;
-            let t = batch_eval(&thesis, &Silent).unwrap();
+            let t = run(&thesis, Engines::Configured, &Silent).unwrap();
             assert!(t.main.metrics.pd_share.unwrap() > 0.0, "{system:?} {law:?}");
         }
     }
@@ -55,7 +56,7 @@ fn learned_models_are_queried_at_the_current_state_under_the_discrete_law() {
     let mut c = common::plain(SystemKind::Pendulum, ModelKind::Weighted, 200);
     c.demos.n = 50;
     c.control.law = LawKind::Discrete;
-    let ev = batch_eval(&c, &Silent).unwrap();
+    let ev = run(&c, Engines::Configured, &Silent).unwrap();
     let (m, r) = (&ev.main.metrics, ev.reference_metrics());
     eprintln!("pendulum 50 demos, weighted, discrete: dist_error {:?}, reference {:?}", m.dist_error, r.dist_error);
     assert!(m.dist_error.unwrap() <= r.dist_error.unwrap() + 0.05, "{:?} vs {:?}", m.dist_error, r.dist_error);
@@ -68,7 +69,7 @@ fn learned_models_are_queried_at_the_current_state_under_the_discrete_law() {
 fn verdicts_are_never_null() {
     let mut c = common::plain(SystemKind::DoublePendulum, ModelKind::Weighted, 1);
     c.control.pd = true;
-    let ev = batch_eval(&c, &Silent).unwrap();
+    let ev = run(&c, Engines::Configured, &Silent).unwrap();
     let s = serde_json::to_value(ev.summary()).unwrap();
     for key in ["reproduces", "reproduces_thesis"] {
         assert_eq!(s[key], false, "{key}: {s}");
@@ -88,7 +89,7 @@ fn online_pd_share_falls_with_the_prediction_error() {
     c.rollouts.n = 60;
     c.rollouts.online = true;
     c.output.csv_rollouts = 0;
-    let ev = batch_eval(&c, &Silent).unwrap();
+    let ev = run(&c, Engines::Configured, &Silent).unwrap();
     let curve = &ev.main.curve;
     assert_eq!(curve.len(), 60);
     let pd: Vec<f64> = curve.iter().map(|p| p.pd_share.unwrap()).collect();

@@ -7,7 +7,8 @@ mod common;
 use common::bin;
 use promp_rollout::config::{ModelKind, SystemKind};
 use promp_rollout::control::{LawKind, PdReference};
-use promp_rollout::eval::{Silent, batch_eval};
+use promp_rollout::eval::{Engines, Silent};
+use promp_rollout::tasks::run;
 
 /// Pendulum, 20 demonstrations (the GP conditions on 3000 of their 5980 transitions), 50
 /// rollouts, discrete law, no corrections: the desired accelerations of A.6 mapped through the
@@ -17,7 +18,7 @@ fn gp_with_ample_data_controls_the_pendulum() {
     let mut c = common::plain(SystemKind::Pendulum, ModelKind::Gp, 50);
     c.demos.n = 20;
     c.control.law = LawKind::Discrete;
-    let ev = batch_eval(&c, &Silent).unwrap();
+    let ev = run(&c, Engines::Configured, &Silent).unwrap();
     let (m, r) = (&ev.main.metrics, ev.reference_metrics());
     eprintln!("gp pendulum: dist_error {:?}, reference {:?}", m.dist_error, r.dist_error);
     assert_eq!(m.diverged, 0);
@@ -30,7 +31,7 @@ fn gp_with_ample_data_controls_the_pendulum() {
     // corrects only what the GP gets wrong, a small share of the torque.
     c.control.pd = true;
     c.control.pd_reference = PdReference::Shadow;
-    let ev = batch_eval(&c, &Silent).unwrap();
+    let ev = run(&c, Engines::Configured, &Silent).unwrap();
     let m = &ev.main.metrics;
     eprintln!("gp pendulum + PD: dist_error {:?}, pd_share {:?}", m.dist_error, m.pd_share);
     assert!(m.pd_share.unwrap() > 0.0 && m.pd_share.unwrap() < 0.05, "{:?}", m.pd_share);

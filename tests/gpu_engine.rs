@@ -16,7 +16,8 @@ use common::{bin, cpu_f32, cpu_f64 as cpu, gpu_available};
 use promp_rollout::config::{Config, ModelKind, SystemKind};
 use promp_rollout::control::{LawKind, TimeTerms};
 use promp_rollout::engine::{Engine, EngineError, GpuEngine, gpu};
-use promp_rollout::eval::{Evaluation, Silent, batch_eval_with};
+use promp_rollout::eval::{Engines, Evaluation, RunData, Silent};
+use promp_rollout::tasks::run;
 
 /// The GPU engine; with `rollouts.online` set the test means the per-step host path, which
 /// the analytic model would not otherwise take (online learning needs a learned model).
@@ -55,9 +56,9 @@ fn worst_difference(a: &Evaluation, b: &Evaluation) -> f64 {
 /// CPU f32 mirror's own distance plus `floor` (the mirror measures how much the controlled
 /// dynamics amplify f32 rounding: clipping does so strongly), and metrics within 0.02.
 fn compare(c: &Config, floor: f64) -> (Evaluation, Evaluation) {
-    let a = batch_eval_with(c, &cpu, &Silent).unwrap();
-    let b = batch_eval_with(c, &make(c), &Silent).unwrap();
-    let m = batch_eval_with(c, &cpu_f32, &Silent).unwrap();
+    let a = run(c, Engines::With(&cpu), &Silent).unwrap();
+    let b = run(c, Engines::With(&make(c)), &Silent).unwrap();
+    let m = run(c, Engines::With(&cpu_f32), &Silent).unwrap();
     let (gpu_diff, f32_diff) = (worst_difference(&a, &b), worst_difference(&a, &m));
     eprintln!("{:?}: max state/control difference to f64: GPU {gpu_diff:e}, CPU f32 {f32_diff:e}", c.system.kind);
     assert!(gpu_diff <= 4.0 * f32_diff + floor, "GPU {gpu_diff:e} vs CPU f32 {f32_diff:e}");
@@ -108,9 +109,9 @@ fn host_model_path_matches_reference() {
     c.rollouts.online = true;
     let mut plain = c.clone();
     plain.rollouts.online = false;
-    let b = batch_eval_with(&plain, &make(&c), &Silent).unwrap();
-    let a = batch_eval_with(&plain, &cpu, &Silent).unwrap();
-    let m = batch_eval_with(&plain, &cpu_f32, &Silent).unwrap();
+    let b = run(&plain, Engines::With(&make(&c)), &Silent).unwrap();
+    let a = run(&plain, Engines::With(&cpu), &Silent).unwrap();
+    let m = run(&plain, Engines::With(&cpu_f32), &Silent).unwrap();
     let (gpu_diff, f32_diff) = (worst_difference(&a, &b), worst_difference(&a, &m));
     eprintln!("host path: max difference to f64: GPU {gpu_diff:e}, CPU f32 {f32_diff:e}");
     assert!(gpu_diff <= 4.0 * f32_diff + 1e-4, "GPU {gpu_diff:e} vs CPU f32 {f32_diff:e}");
@@ -192,10 +193,10 @@ fn dispatch_groups_do_not_change_results() {
     c.rollouts.n = 320;
     c.time.duration = 3.0; // with PD + clip on the analytic model, a quarter of the rollouts diverge
     c.output.csv_rollouts = 10;
-    let whole = batch_eval_with(&c, &make(&c), &Silent).unwrap();
-    let split = batch_eval_with(
+    let whole = run(&c, Engines::With(&make(&c)), &Silent).unwrap();
+    let split = run(
         &c,
-        &|t: &TimeTerms<f64>| Ok(Box::new(GpuEngine::new(t)?.with_max_group(64)) as Box<dyn Engine>),
+        Engines::With(&|t: &TimeTerms<f64>| Ok(Box::new(GpuEngine::new(t)?.with_max_group(64)) as Box<dyn Engine>)),
         &Silent,
     )
     .unwrap();
@@ -230,8 +231,8 @@ fn double_buffered_host_path_is_bit_identical() {
     online.rollouts.online = true;
     online.rollouts.online_batch = 130; // the second batch learns from the first's samples
     for c in [offline, online] {
-        let split = batch_eval_with(&c, &engine(true), &Silent).unwrap();
-        let whole = batch_eval_with(&c, &engine(false), &Silent).unwrap();
+        let split = run(&c, Engines::With(&engine(true)), &Silent).unwrap();
+        let whole = run(&c, Engines::With(&engine(false)), &Silent).unwrap();
         assert_eq!(common::numbers(&split), common::numbers(&whole), "online {}", c.rollouts.online);
         assert_eq!(split.main.trajectories.len(), 150);
         assert_eq!(trajectory_bits(&split), trajectory_bits(&whole), "online {}", c.rollouts.online);
@@ -260,8 +261,8 @@ fn global_model_on_the_device_matches_the_host_path() {
     online.rollouts.online = true;
     online.rollouts.online_batch = 75;
     for c in [offline, online] {
-        let device = batch_eval_with(&c, &engine(false), &Silent).unwrap();
-        let host = batch_eval_with(&c, &engine(true), &Silent).unwrap();
+        let device = run(&c, Engines::With(&engine(false)), &Silent).unwrap();
+        let host = run(&c, Engines::With(&engine(true)), &Silent).unwrap();
         let m = &device.main.metrics;
         assert!(m.pred_err_ydot.unwrap() > 0.0 && m.pd_share.unwrap() > 0.0, "{m:?}");
         // (The analytic baseline and reference differ: the host path queries the f32 analytic
@@ -301,9 +302,9 @@ fn gp_on_the_gpu_matches_the_cpu_engines() {
     c.control.law = LawKind::Discrete;
     c.control.pd = true;
     c.control.pd_reference = promp_rollout::control::PdReference::Shadow;
-    let a = batch_eval_with(&c, &cpu, &Silent).unwrap();
-    let b = batch_eval_with(&c, &make(&c), &Silent).unwrap();
-    let m = batch_eval_with(&c, &cpu_f32, &Silent).unwrap();
+    let a = run(&c, Engines::With(&cpu), &Silent).unwrap();
+    let b = run(&c, Engines::With(&make(&c)), &Silent).unwrap();
+    let m = run(&c, Engines::With(&cpu_f32), &Silent).unwrap();
     let (gpu_diff, f32_diff) = (worst_difference(&a, &b), worst_difference(&a, &m));
     eprintln!("gp: max state/control difference to f64: GPU {gpu_diff:e}, CPU f32 {f32_diff:e}");
     assert!(gpu_diff <= 4.0 * f32_diff + 1e-4, "GPU {gpu_diff:e} vs CPU f32 {f32_diff:e}");
@@ -341,13 +342,15 @@ fn models_take_their_paths() {
         if kind == ModelKind::Gp {
             (c.control.clip, c.model.gp.restarts, c.model.gp.max_samples) = (false, 0, 300);
         }
-        let prep = Prepared::new(&c).unwrap();
+        let c = c.validate().unwrap();
+        let prep = Prepared::new(&c, RunData::default()).unwrap();
+        let model = prep.model(&c).unwrap();
         let learned = kind != ModelKind::Analytic;
         let setup = prep.setup(&c, &prep.control, learned);
         let mut engine = GpuEngine::new(&prep.terms).unwrap();
         let req = BatchRequest { first: 0, count: 70, record_below: 3, collect_samples: learned };
         let mut moments = Moments::new(prep.terms.steps, prep.system.dof());
-        let out = engine.run_batch(&setup, &prep.model, &req, &mut moments, &|_| {}).unwrap();
+        let out = engine.run_batch(&setup, &model, &req, &mut moments, &|_| {}).unwrap();
         assert_eq!(engine.model_path(), Some(path), "{kind:?}");
         assert_eq!(out.trajectories.len(), 3);
         assert_eq!(out.samples.is_empty(), !learned, "{kind:?}");

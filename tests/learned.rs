@@ -5,11 +5,12 @@ mod common;
 use promp_rollout::config::{Config, ModelKind, SystemKind};
 use promp_rollout::control::{ClipMode, ControlSettings, JointGains, PdReference, TimeTerms};
 use promp_rollout::engine::{BatchRequest, CpuEngine, Engine, RolloutSetup, Trajectory};
-use promp_rollout::eval::{Silent, batch_eval, build_model, fit_promp, generate_demos};
+use promp_rollout::eval::{Engines, Silent, build_model, fit_promp, generate_demos};
 use promp_rollout::metrics::Moments;
 use promp_rollout::model::{AnalyticModel, GlobalModel, Model};
 use promp_rollout::rng::Rng;
 use promp_rollout::system::System;
+use promp_rollout::tasks::run;
 
 fn base(system: SystemKind, model: ModelKind) -> Config {
     common::plain(system, model, 200)
@@ -58,7 +59,7 @@ fn global_lr_recovers_the_linear_system_from_five_demonstrations() {
 fn global_lr_on_the_linear_system_reproduces() {
     let mut c = base(SystemKind::Linear, ModelKind::Linear);
     c.demos.n = 5;
-    let ev = batch_eval(&c, &Silent).unwrap();
+    let ev = run(&c, Engines::Configured, &Silent).unwrap();
     let (m, b) = (&ev.main.metrics, &ev.baseline.as_ref().unwrap().metrics);
     eprintln!(
         "linear, global LR: dist_error {:?} (baseline {:?}), diverged {}",
@@ -71,7 +72,7 @@ fn global_lr_on_the_linear_system_reproduces() {
     assert!(m.pred_err_ydot.unwrap() < 0.05, "{:?}", m.pred_err_ydot);
     let mut discrete = c.clone();
     discrete.control.law = promp_rollout::control::LawKind::Discrete;
-    let ev = batch_eval(&discrete, &Silent).unwrap();
+    let ev = run(&discrete, Engines::Configured, &Silent).unwrap();
     assert_eq!(ev.reproduces().reason, None);
 }
 
@@ -80,7 +81,7 @@ fn trajectories(c: &Config, control: &ControlSettings, n: usize) -> Vec<Trajecto
     let c = c.validate().unwrap();
     let system = c.system();
     let demos = generate_demos(&c);
-    let promp = fit_promp(&c, &demos).unwrap();
+    let promp = fit_promp(&demos, &c.promp).unwrap();
     let terms = TimeTerms::new(&promp, demos.steps(), c.time.dt).unwrap();
     let model = Model::Analytic(AnalyticModel::new(system.clone()));
     let setup = RolloutSetup {
@@ -144,13 +145,13 @@ fn corrective_actions_make_five_demonstrations_enough_on_the_double_pendulum() {
     for seed in 1..=3 {
         let mut plain = base(SystemKind::DoublePendulum, ModelKind::Weighted);
         plain.seed = seed;
-        let bare = batch_eval(&plain, &Silent).unwrap();
+        let bare = run(&plain, Engines::Configured, &Silent).unwrap();
         // Unreliable alone: more than the verdict's 2 % diverge (measured 12.5–58 %).
         assert!(bare.main.metrics.diverged_fraction > 0.02, "seed {seed}: {}", bare.main.metrics.diverged_fraction);
         let mut corrected = plain.clone();
         corrected.control.pd = true;
         corrected.control.clip = true;
-        let ev = batch_eval(&corrected, &Silent).unwrap();
+        let ev = run(&corrected, Engines::Configured, &Silent).unwrap();
         let m = &ev.main.metrics;
         eprintln!(
             "double-pendulum 5 demos seed {seed}: weighted alone diverged {:.3}; +pd +clip diverged {:.3}, dist_error {:?} (baseline {:?}), pd_share {:?}, clipped {:?}",
@@ -176,7 +177,7 @@ fn online_learning_adds_every_batch_to_the_model() {
     c.rollouts.online = true;
     c.rollouts.online_batch = 10;
     c.rollouts.n = 40;
-    let ev = batch_eval(&c, &Silent).unwrap();
+    let ev = run(&c, Engines::Configured, &Silent).unwrap();
     let curve = &ev.main.curve;
     assert_eq!(curve.len(), 4);
     let offline_samples = c.demos.n * 300;

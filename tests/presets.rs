@@ -10,7 +10,8 @@
 
 use promp_rollout::config::{Config, ModelKind, SystemKind};
 use promp_rollout::control::LawKind;
-use promp_rollout::eval::{Silent, batch_eval};
+use promp_rollout::eval::{Engines, Silent};
+use promp_rollout::tasks::run;
 use serde_json::{Map, Value};
 use std::path::Path;
 
@@ -90,7 +91,7 @@ fn pick(v: &Value, keys: &[&str]) -> Value {
 
 /// The recorded part of one run's summary.
 fn measured(c: &Config) -> Value {
-    let ev = batch_eval(c, &Silent).unwrap();
+    let ev = run(c, Engines::Configured, &Silent).unwrap();
     let s = serde_json::to_value(ev.summary()).unwrap();
     let mut out = Map::new();
     out.insert("main".into(), pick(&s, &RUN_KEYS));

@@ -4,7 +4,8 @@ mod common;
 
 use common::{numbers, plain as config};
 use promp_rollout::config::{Config, ModelKind, SystemKind};
-use promp_rollout::eval::{Silent, batch_eval};
+use promp_rollout::eval::{Engines, Silent};
+use promp_rollout::tasks::run;
 
 fn in_pool<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R {
     rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(f)
@@ -13,21 +14,21 @@ fn in_pool<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R {
 #[test]
 fn same_seed_gives_identical_numbers_for_any_thread_count() {
     let c = Config::embedded();
-    let one = in_pool(1, || batch_eval(&c, &Silent).unwrap());
-    let two = in_pool(2, || batch_eval(&c, &Silent).unwrap());
-    let three = in_pool(3, || batch_eval(&c, &Silent).unwrap());
+    let one = in_pool(1, || run(&c, Engines::Configured, &Silent).unwrap());
+    let two = in_pool(2, || run(&c, Engines::Configured, &Silent).unwrap());
+    let three = in_pool(3, || run(&c, Engines::Configured, &Silent).unwrap());
     assert_eq!(numbers(&one), numbers(&two));
     assert_eq!(numbers(&one), numbers(&three));
     assert_eq!(one.main.trajectories, two.main.trajectories);
     // A different seed changes the numbers (the comparison above can fail).
     let mut other = c.clone();
     other.seed += 1;
-    assert_ne!(numbers(&one)["dist_error"], numbers(&batch_eval(&other, &Silent).unwrap())["dist_error"]);
+    assert_ne!(numbers(&one)["dist_error"], numbers(&run(&other, Engines::Configured, &Silent).unwrap())["dist_error"]);
 }
 
 #[test]
 fn linear_system_with_analytic_model_reproduces() {
-    let ev = batch_eval(&config(SystemKind::Linear, ModelKind::Analytic, 1000), &Silent).unwrap();
+    let ev = run(&config(SystemKind::Linear, ModelKind::Analytic, 1000), Engines::Configured, &Silent).unwrap();
     let m = &ev.main.metrics;
     eprintln!(
         "linear analytic 1000 rollouts: dist_error {:?} max {:?} diverged {}",
@@ -40,7 +41,7 @@ fn linear_system_with_analytic_model_reproduces() {
 
 #[test]
 fn pendulum_with_analytic_model_is_measured() {
-    let ev = batch_eval(&config(SystemKind::Pendulum, ModelKind::Analytic, 1000), &Silent).unwrap();
+    let ev = run(&config(SystemKind::Pendulum, ModelKind::Analytic, 1000), Engines::Configured, &Silent).unwrap();
     let m = &ev.main.metrics;
     eprintln!(
         "pendulum analytic 1000 rollouts: dist_error {:?} max {:?} diverged {}",
@@ -58,8 +59,8 @@ fn smaller_control_step_reproduces_better() {
     let mut fine = coarse.clone();
     fine.time.dt = 0.0025;
     fine.time.substeps = 3;
-    let e_coarse = batch_eval(&coarse, &Silent).unwrap().main.metrics.dist_error.unwrap();
-    let e_fine = batch_eval(&fine, &Silent).unwrap().main.metrics.dist_error.unwrap();
+    let e_coarse = run(&coarse, Engines::Configured, &Silent).unwrap().main.metrics.dist_error.unwrap();
+    let e_fine = run(&fine, Engines::Configured, &Silent).unwrap().main.metrics.dist_error.unwrap();
     eprintln!("pendulum dist_error: dt 0.01 → {e_coarse:.3}, dt 0.0025 → {e_fine:.3}");
     assert!(e_fine < 0.7 * e_coarse);
 }
@@ -71,8 +72,8 @@ fn discrete_law_removes_most_of_the_baseline_error() {
         let continuous = config(system, ModelKind::Analytic, 300);
         let mut discrete = continuous.clone();
         discrete.control.law = LawKind::Discrete;
-        let e_c = batch_eval(&continuous, &Silent).unwrap().main.metrics.dist_error.unwrap();
-        let e_d = batch_eval(&discrete, &Silent).unwrap().main.metrics.dist_error.unwrap();
+        let e_c = run(&continuous, Engines::Configured, &Silent).unwrap().main.metrics.dist_error.unwrap();
+        let e_d = run(&discrete, Engines::Configured, &Silent).unwrap().main.metrics.dist_error.unwrap();
         eprintln!("{system:?}: dist_error continuous {e_c:.3}, discrete {e_d:.3}");
         assert!(e_d < 0.5 * e_c, "{system:?}: {e_d} vs {e_c}");
     }

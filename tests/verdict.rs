@@ -4,8 +4,9 @@
 //! every system gets `reproduces = true` on at least 9 of 10. Also the push measurement.
 
 use promp_rollout::config::{Config, ModelKind, Push, SystemKind};
-use promp_rollout::eval::{Evaluation, Silent, batch_eval};
+use promp_rollout::eval::{Engines, Evaluation, Silent};
 use promp_rollout::reproduce::Arm;
+use promp_rollout::tasks;
 use std::path::Path;
 
 const SEEDS: std::ops::RangeInclusive<u64> = 1..=10;
@@ -13,13 +14,13 @@ const SEEDS: std::ops::RangeInclusive<u64> = 1..=10;
 /// `configs/<name>.toml` under the default controller (the project's arm of `reproduce`).
 fn control(name: &str) -> Config {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("configs/control-{name}.toml"));
-    Arm::Best.config(&Config::from_file(&path).unwrap())
+    Arm::Best.config(&Config::from_file(&path).unwrap()).unwrap().config().clone()
 }
 
 fn run(c: &Config, seed: u64) -> Evaluation {
     let mut c = c.clone();
     c.seed = seed;
-    batch_eval(&c, &Silent).unwrap()
+    tasks::run(&c, Engines::Configured, &Silent).unwrap()
 }
 
 /// Runs a control on every seed; returns the evaluations after checking that none reproduces.
@@ -87,17 +88,17 @@ fn push_deflection_is_measured_against_the_reference() {
     let mut c = Config::embedded();
     c.rollouts.n = 40;
     c.control.push = Some(Push { t: 1.0, torque: vec![5.0, 2.0] });
-    let soft = batch_eval(&c, &Silent).unwrap();
+    let soft = tasks::run(&c, Engines::Configured, &Silent).unwrap();
     c.control.pd_gain_scale = 3.0;
-    let stiff = batch_eval(&c, &Silent).unwrap();
+    let stiff = tasks::run(&c, Engines::Configured, &Silent).unwrap();
     let (rs, rt) = (soft.push_ratio().unwrap(), stiff.push_ratio().unwrap());
     assert!(rs > 0.0 && rt > 0.0 && rt < rs, "ratios soft {rs} stiff {rt}");
     // The reference and the unpushed run are the same with and without a push.
     let mut plain = c.clone();
     plain.control.push = None;
-    let p = batch_eval(&plain, &Silent).unwrap();
+    let p = tasks::run(&plain, Engines::Configured, &Silent).unwrap();
     assert_eq!(p.main.metrics.dist_error, stiff.main.metrics.dist_error);
     assert!(p.main.metrics.push_deflection.is_none());
     c.control.push = Some(Push { t: 1.0, torque: vec![0.0, 0.0] });
-    assert_eq!(batch_eval(&c, &Silent).unwrap().main.metrics.push_deflection, Some(0.0));
+    assert_eq!(tasks::run(&c, Engines::Configured, &Silent).unwrap().main.metrics.push_deflection, Some(0.0));
 }

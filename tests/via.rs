@@ -6,7 +6,8 @@ mod common;
 use nalgebra::{DMatrix, DVector};
 use promp_rollout::config::{ModelKind, SystemKind, ViaPoint};
 use promp_rollout::control::LawKind;
-use promp_rollout::eval::{Prepared, Silent, batch_eval};
+use promp_rollout::eval::{Engines, Prepared, RunData, Silent};
+use promp_rollout::tasks::run;
 
 /// The exact model under the discrete law, 400 rollouts recorded, conditioned at t = 1.5 s on
 /// q = (0.3, −0.2) with std 0.05: the rollouts' positions at t = 1.5 s have the conditioned
@@ -17,10 +18,10 @@ fn rollouts_follow_the_conditioned_marginal_at_the_via_point() {
     let mut c = common::plain(SystemKind::DoublePendulum, ModelKind::Analytic, 400);
     c.control.law = LawKind::Discrete;
     c.output.csv_rollouts = 400;
-    let plain = Prepared::new(&c).unwrap();
+    let plain = Prepared::new(&c.validate().unwrap(), RunData::default()).unwrap();
     let (t, q, std) = (1.5, [0.3, -0.2], 0.05);
     c.promp.via = vec![ViaPoint { t, q: q.to_vec(), std }];
-    let ev = batch_eval(&c, &Silent).unwrap();
+    let ev = run(&c, Engines::Configured, &Silent).unwrap();
     let k = ev.times.iter().position(|&x| (x - t).abs() < 1e-9).unwrap();
 
     // The conditioned marginal of the positions at t from the unconditioned ProMP.

@@ -94,8 +94,15 @@ class Result:
 def demos(system: str, n: int, seed: int = 1, config: Config = None) -> Demos:
     """n demonstrations of system ("linear", "pendulum", "double-pendulum", "quad-pendulum")."""
 
-def fit(demos: Demos, basis: int = 50, width: float = 0.2, ridge: float = 1e-7, obs_noise: float = 1e-3) -> ProMP:
-    """Fits a ProMP to the demonstrations' positions (what `promp-rollout fit` does)."""
+def fit(
+    demos: Demos,
+    basis: Optional[int] = None,
+    width: Optional[float] = None,
+    ridge: Optional[float] = None,
+    obs_noise: Optional[float] = None,
+) -> ProMP:
+    """Fits a ProMP to the demonstrations' positions (what `promp-rollout fit` does); each
+    None takes `[promp]` of configs/default.toml (50, 0.2, 1e-7, 1e-3)."""
 
 def batch_eval(
     config: Config = None,
@@ -103,8 +110,11 @@ def batch_eval(
     promp: Optional[ProMP] = None,
     settings: Optional[Mapping[str, Any]] = None,
     *,
+    # aliases: begin (generated from src/config/aliases.rs)
     system: str = ...,
     n_demos: int = ...,
+    via: Sequence[Union[Tuple[float, Sequence[float]], Tuple[float, Sequence[float], float]]] = ...,
+    push: Tuple[float, Sequence[float]] = ...,
     rollouts: int = ...,
     model: str = ...,
     law: str = ...,
@@ -114,7 +124,7 @@ def batch_eval(
     online_batch: int = ...,
     backend: str = ...,
     seed: int = ...,
-    via: Sequence[Union[Tuple[float, Sequence[float]], Tuple[float, Sequence[float], float]]] = ...,
+    # aliases: end
     **dotted: Any,
 ) -> Result:
     """promp-rollout batch-eval: config a dict shaped like the TOML, a path, or None (the

@@ -43,11 +43,6 @@ pub(crate) fn load_config(config: Option<&Bound<'_, PyAny>>) -> PyResult<Config>
     }
 }
 
-/// A name of the command line (`"pendulum"`, `"weighted"`, `"discrete"`, …) as its enum.
-pub(crate) fn parse_name<T: serde::de::DeserializeOwned>(what: &str, name: &str) -> PyResult<T> {
-    serde_json::from_value(serde_json::Value::String(name.to_string())).map_err(|e| err(format!("{what}: {e}")))
-}
-
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("PrompRolloutError", m.py().get_type::<PrompRolloutError>())?;

@@ -173,12 +173,24 @@ impl ProMP {
 
 /// Fits a ProMP to the positions of `demos`: `basis` Gaussian basis functions of `width` (s²)
 /// with centres uniform on the demonstrations' span, ridge `ridge`, observation noise
-/// `obs_noise` (rad); what `promp-rollout fit` does.
+/// `obs_noise` (rad); each `None` takes `[promp]` of configs/default.toml. What
+/// `promp-rollout fit` does.
 #[pyfunction]
-#[pyo3(signature = (demos, basis=50, width=0.2, ridge=1e-7, obs_noise=1e-3))]
-pub fn fit(py: Python<'_>, demos: &Demos, basis: usize, width: f64, ridge: f64, obs_noise: f64) -> PyResult<ProMP> {
+#[pyo3(signature = (demos, basis=None, width=None, ridge=None, obs_noise=None))]
+pub fn fit(
+    py: Python<'_>,
+    demos: &Demos,
+    basis: Option<usize>,
+    width: Option<f64>,
+    ridge: Option<f64>,
+    obs_noise: Option<f64>,
+) -> PyResult<ProMP> {
     let mut p = Config::embedded().promp;
-    (p.basis, p.width, p.ridge, p.obs_noise) = (basis, width, ridge, obs_noise);
+    p.basis = basis.unwrap_or(p.basis);
+    p.width = width.unwrap_or(p.width);
+    p.ridge = ridge.unwrap_or(p.ridge);
+    p.obs_noise = obs_noise.unwrap_or(p.obs_noise);
+    let ridge = p.ridge;
     let d = &demos.inner;
     let promp = py.detach(|| tasks::fit(d, &p)).map_err(err)?;
     Ok(ProMP { promp, times: d.times.clone(), ridge })

@@ -3,18 +3,25 @@
 use crate::arrays::{array2, array3};
 use crate::demos::Demos;
 use crate::promp::ProMP;
-use crate::{err, load_config, parse_name};
+use crate::{err, load_config};
 use numpy::{PyArray2, PyArray3};
-use promp_rollout::config::{Overrides, Setting, ViaPoint};
-use promp_rollout::eval::{self, Evaluation, RunData, Silent};
-use promp_rollout::limits::check_memory;
-use promp_rollout::{tasks, userdata};
+use promp_rollout::config::{Alias, AliasInput, Setting, aliases};
+use promp_rollout::eval::{Engines, Evaluation, RunData, Silent};
+use promp_rollout::tasks;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
 
-/// The keyword overrides of `batch_eval`, by `batch-eval`'s flag names.
-const OVERRIDES: &str = "system, n_demos, rollouts, model, law, pd, clip, online, online_batch, backend, seed, via";
+/// A Python value as JSON text (what `json.dumps` makes of it); `key` names it in errors.
+fn to_json(key: &str, value: &Bound<'_, PyAny>) -> PyResult<String> {
+    value
+        .py()
+        .import("json")?
+        .getattr("dumps")?
+        .call1((value,))
+        .and_then(|j| j.extract())
+        .map_err(|e| err(format!("{key}: not a JSON-like value ({e})")))
+}
 
 /// `settings` and the dotted keyword arguments (`**{"control.pd_gain_scale": 1.0}`) as
 /// [`Setting`]s, in that order.
@@ -23,63 +30,34 @@ fn settings(settings: Option<&Bound<'_, PyDict>>, kwargs: Option<&Bound<'_, PyDi
     // Every key of `settings`; of the keyword arguments only the dotted ones.
     for (dict, all) in [(settings, true), (kwargs, false)] {
         let Some(dict) = dict else { continue };
-        let dumps = dict.py().import("json")?.getattr("dumps")?;
         for (key, value) in dict.iter() {
             let key: String = key.extract()?;
             if !all && !key.contains('.') {
                 continue;
             }
-            let json: String = dumps
-                .call1((value,))
-                .and_then(|j| j.extract())
-                .map_err(|e| err(format!("{key}: not a JSON-like value ({e})")))?;
-            out.push(Setting::from_json(&key, &json).map_err(err)?);
+            out.push(Setting::from_json(&key, &to_json(&key, &value)?).map_err(err)?);
         }
     }
     Ok(out)
 }
 
-fn overrides(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Overrides> {
-    let mut o = Overrides::default();
-    let Some(kwargs) = kwargs else { return Ok(o) };
+/// The keyword arguments named after the flags ([`promp_rollout::config::ALIASES`]); the
+/// dotted ones are [`settings`].
+fn aliases(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<(&'static Alias, AliasInput)>> {
+    let mut out = Vec::new();
+    let Some(kwargs) = kwargs else { return Ok(out) };
     for (key, value) in kwargs.iter() {
         let key: String = key.extract()?;
         if key.contains('.') {
-            continue; // a dotted setting (see `settings`)
+            continue;
         }
-        let name = |v: &Bound<'_, PyAny>| v.extract::<String>().map_err(|_| err(format!("{key} must be a string")));
-        let bad = |_| err(format!("{key} has the wrong type"));
-        match key.as_str() {
-            "system" => o.system = Some(parse_name("system", &name(&value)?)?),
-            "n_demos" => o.demos = Some(value.extract().map_err(bad)?),
-            "rollouts" => o.rollouts = Some(value.extract().map_err(bad)?),
-            "model" => o.model = Some(parse_name("model", &name(&value)?)?),
-            "law" => o.law = Some(parse_name("law", &name(&value)?)?),
-            "pd" => o.pd = Some(value.extract().map_err(bad)?),
-            "clip" => o.clip = Some(value.extract().map_err(bad)?),
-            "online" => o.online = Some(value.extract().map_err(bad)?),
-            "online_batch" => o.online_batch = Some(value.extract().map_err(bad)?),
-            "backend" => o.backend = Some(parse_name("backend", &name(&value)?)?),
-            "seed" => o.seed = Some(value.extract().map_err(bad)?),
-            "via" => {
-                // A list of (t, q) or (t, q, std).
-                let points: Vec<Bound<'_, PyAny>> = value.extract().map_err(bad)?;
-                for p in points {
-                    let v = if let Ok((t, q, std)) = p.extract::<(f64, Vec<f64>, f64)>() {
-                        ViaPoint { t, q, std }
-                    } else {
-                        let (t, q) = p
-                            .extract::<(f64, Vec<f64>)>()
-                            .map_err(|_| err("via: each via-point is (t, q) or (t, q, std)"))?;
-                        ViaPoint { t, q, std: ViaPoint::DEFAULT_STD }
-                    };
-                    o.via.push(v);
-                }
-            }
-            other => return Err(err(format!("unknown override {other:?}: expected one of {OVERRIDES}"))),
-        }
+        let alias = aliases::by_python(&key).ok_or_else(|| {
+            err(format!("unknown keyword {key:?}: expected one of {}, or a dotted key", aliases::python_keywords()))
+        })?;
+        let json = serde_json::from_str(&to_json(&key, &value)?).map_err(|e| err(format!("{key}: {e}")))?;
+        out.push((alias, AliasInput::Json(json)));
     }
-    Ok(o)
+    Ok(out)
 }
 
 /// What `batch_eval` produced: `summary` (the dict `summary.json` holds), `rollouts`
@@ -135,11 +113,12 @@ impl Result {
 
 /// `promp-rollout batch-eval` from Python: `config` (a dict shaped like the TOML, a path, or
 /// `None` for the embedded default), optionally `demos` (a `Demos`, whose grid sets the run's)
-/// and `promp` (a `ProMP` to execute instead of fitting one), and keyword overrides named
+/// and `promp` (a `ProMP` to execute instead of fitting one), and keyword arguments named
 /// after the flags (system, n_demos, rollouts, model, law, pd, clip, online, online_batch,
-/// backend, seed, via=[(t, q[, std]), …]). Dotted keys of the TOML set any other key, as
-/// `settings={"control.pd_gain_scale": 1.0}` or `**{"demos.torque_noise": 0.0}` (merged after
-/// `config`, before the flag-named overrides, like `--set`). Writes no file (see `Result.write`).
+/// backend, seed, via=[(t, q[, std]), …], push=(t, [tau, …])). Dotted keys of the TOML set
+/// any other key, as `settings={"control.pd_gain_scale": 1.0}` or
+/// `**{"demos.torque_noise": 0.0}` (merged after `config`, before the flag-named keywords,
+/// like `--set`). Writes no file (see `Result.write`).
 #[pyfunction]
 #[pyo3(signature = (config=None, demos=None, promp=None, settings=None, **overrides))]
 pub fn batch_eval(
@@ -152,21 +131,21 @@ pub fn batch_eval(
 ) -> PyResult<Result> {
     let mut c = load_config(config)?;
     c.set(&self::settings(settings, overrides)?).map_err(err)?;
-    c.apply(&self::overrides(overrides)?).map_err(err)?;
-    let mut data = RunData::default();
-    if let Some(d) = demos {
-        userdata::apply_demos(&mut c, &d.inner);
-        data.demos = Some(d.inner.clone());
-    }
-    if let Some(p) = promp {
-        let json = p.json();
-        userdata::apply_promp(&mut c, &json);
-        data.promp = Some(json);
-    }
-    let valid = c.validate().map_err(err)?;
-    check_memory("this batch-eval", tasks::batch_eval_bytes(&valid)).map_err(err)?;
-    let ev = py.detach(|| eval::batch_eval_data(&c, data, &Silent)).map_err(err)?;
+    c.apply_aliases(&self::aliases(overrides)?).map_err(err)?;
+    let data = RunData { demos: demos.map(|d| d.inner.clone()), promp: promp.map(ProMP::json) };
+    let (valid, data) = tasks::prepare_run(c, data).map_err(err)?;
+    let ev = py.detach(|| tasks::batch_eval(&valid, data, Engines::Configured, &Silent)).map_err(err)?;
     Ok(Result { ev })
+}
+
+/// `config` with the preset `system` (by its Python keyword).
+pub(crate) fn with_system(
+    mut c: promp_rollout::config::Config,
+    system: &str,
+) -> PyResult<promp_rollout::config::Config> {
+    let alias = aliases::by_python("system").ok_or_else(|| err("no system alias"))?;
+    c.apply_aliases(&[(alias, AliasInput::Json(system.into()))]).map_err(err)?;
+    Ok(c)
 }
 
 /// The states [steps + 1, 2D] of `system` from `state` (`[q1, dq1, …]`) under the constant
@@ -185,8 +164,7 @@ pub fn simulate<'py>(
     substeps: Option<usize>,
     config: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let mut c = load_config(config)?;
-    c.apply(&Overrides { system: Some(parse_name("system", system)?), ..Default::default() }).map_err(err)?;
+    let c = with_system(load_config(config)?, system)?;
     let n = state.len();
     let spec = tasks::SimulateSpec { state, torque, steps, dt, substeps };
     let (states, _) = py.detach(|| tasks::simulate(&c, &spec)).map_err(err)?;

@@ -1,28 +1,31 @@
 //! The commands of `promp-rollout`: each merges its flags onto the config, checks inputs,
 //! resources and the output location before any work, runs the library and prints.
 
+use super::aliases::AliasSet;
 use super::{
     BatchEvalArgs, BenchArgs, BenchBackend, ConfigArgs, DemosArgs, FitArgs, OnOff, ReproduceArgs, SimulateArgs,
 };
 use crate::Error;
-use crate::config::{Backend, Config, Overrides, Setting, SystemKind};
+use crate::config::{Backend, Config, Setting, SystemKind};
 use crate::control::TimeTerms;
 use crate::demo::Demonstrations;
-use crate::eval::{self, Progress};
+use crate::eval::{self, Engines, Progress, RunData};
 use crate::limits::{self, check_memory};
 use crate::report::{ReportError, check_output_dir, check_output_file, write_atomic};
 use crate::tasks;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 
-/// The config of `--config` (or the embedded default) with the `--set`s merged on.
-fn load(a: &ConfigArgs) -> Result<Config, Error> {
+/// The config of `--config` (or the embedded default) with the `--set`s, then the flags,
+/// merged on.
+fn load<S: AliasSet + Send + Sync>(a: &ConfigArgs<S>) -> Result<Config, Error> {
     let mut c = match &a.config {
         Some(p) => Config::from_file(p)?,
         None => Config::embedded(),
     };
     let sets = a.set.iter().map(|s| s.parse::<Setting>()).collect::<Result<Vec<_>, _>>()?;
     c.set(&sets)?;
+    c.apply_aliases(&a.aliases.given)?;
     Ok(c)
 }
 
@@ -50,47 +53,11 @@ impl Progress for Bar {
 }
 
 pub fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
-    let mut c = load(&a.cfg)?;
-    let on_off = |on: bool, off: bool| {
-        if on {
-            Some(true)
-        } else if off {
-            Some(false)
-        } else {
-            None
-        }
-    };
-    let via = a.via.iter().map(|v| v.parse().map_err(|e: String| usage("--via", &e))).collect::<Result<_, _>>()?;
-    c.apply(&Overrides {
-        system: a.system,
-        demos: a.demos,
-        rollouts: a.rollouts,
-        model: a.model,
-        law: a.law,
-        pd: on_off(a.pd, a.no_pd),
-        clip: on_off(a.clip, a.no_clip),
-        online: a.online.then_some(true),
-        online_batch: a.online_batch,
-        backend: a.backend,
-        seed: a.seed,
-        out: a.out.as_ref().map(|o| o.display().to_string()),
-        via,
-    })?;
-    if let Some(p) = &a.push {
-        c.control.push = Some(p.parse().map_err(|e: String| usage("--push", &e))?);
-    }
-    if let Some(f) = &a.demos_file {
-        crate::userdata::apply_demos_file(&mut c, &f.display().to_string())?;
-    }
-    if let Some(f) = &a.promp {
-        crate::userdata::apply_promp_file(&mut c, &f.display().to_string())?;
-    }
-    let valid = c.validate()?;
-    check_memory("this batch-eval", tasks::batch_eval_bytes(&valid))?;
-    let dir = Path::new(&c.output.dir);
+    let (valid, data) = tasks::prepare_run(load(&a.cfg)?, RunData::default())?;
+    let dir = Path::new(&valid.output.dir);
     check_output_dir(dir)?;
     let bar = Bar(ProgressBar::new(0));
-    let ev = eval::batch_eval(&c, &bar)?;
+    let ev = tasks::batch_eval(&valid, data, Engines::Configured, &bar)?;
     bar.0.finish_and_clear();
     let written = ev.write_outputs(dir)?;
     if a.json {
@@ -103,26 +70,14 @@ pub fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
     Ok(())
 }
 
-/// The config with `--system` applied (a preset replaces a described chain); without
-/// `--system` the config's own system, which needs `--config`.
-fn with_system(mut c: Config, system: Option<SystemKind>, default: Option<SystemKind>) -> Config {
-    if let Some(s) = system.or(default) {
-        c.system.kind = s;
-        c.system.links = None;
-    }
-    c
-}
-
 pub fn simulate(a: SimulateArgs) -> Result<(), Error> {
-    let c = with_system(load(&a.cfg)?, a.system, None);
+    if !a.cfg.aliases.has("system") && a.cfg.config.is_none() && a.cfg.set.is_empty() {
+        return Err(usage("--system", "simulate needs a system: --system, or --config or --set with [system]"));
+    }
+    let c = load(&a.cfg)?;
     let spec = tasks::SimulateSpec { state: a.state, torque: a.torque, steps: a.steps, dt: a.dt, substeps: a.substeps };
     let (states, dt) = tasks::simulate(&c, &spec)?;
-    let d = spec.torque.len();
-    let mut out = String::from("t");
-    for i in 1..=d {
-        out.push_str(&format!(",q{i},dq{i}"));
-    }
-    out.push('\n');
+    let mut out = format!("t{}\n", crate::system::state_columns(spec.torque.len()));
     for (k, y) in states.iter().enumerate() {
         out.push_str(&(k as f64 * dt).to_string());
         for v in y {
@@ -135,11 +90,8 @@ pub fn simulate(a: SimulateArgs) -> Result<(), Error> {
 }
 
 pub fn demos(a: DemosArgs) -> Result<(), Error> {
-    let mut c = with_system(load(&a.cfg)?, a.system, None);
+    let mut c = load(&a.cfg)?;
     c.demos.n = a.n;
-    if let Some(s) = a.seed {
-        c.seed = s;
-    }
     c.validate()?;
     check_output_file(&a.out)?;
     let demos = tasks::demonstrations(&c)?;
@@ -179,8 +131,11 @@ pub fn bench(a: BenchArgs) -> Result<(), Error> {
     if a.rollouts.contains(&0) {
         return Err(usage("--rollouts", "batch sizes must be at least 1"));
     }
-    let default = a.cfg.config.is_none().then_some(SystemKind::QuadPendulum);
-    let config = with_system(load(&a.cfg)?, a.system, default);
+    let mut config = load(&a.cfg)?;
+    if a.cfg.config.is_none() && !a.cfg.aliases.has("system") && !a.cfg.set.iter().any(|s| s.starts_with("system.")) {
+        // bench's own default system: the largest preset.
+        (config.system.kind, config.system.links) = (SystemKind::QuadPendulum, None);
+    }
     let valid = config.validate()?;
     let largest = a.rollouts.iter().copied().max().unwrap_or(1);
     let bytes = limits::rollout_bytes(largest, config.time.steps(), valid.system().dof(), largest.min(64), 0);
@@ -190,7 +145,6 @@ pub fn bench(a: BenchArgs) -> Result<(), Error> {
         model: a.model,
         rollouts: a.rollouts,
         controller: matches!(a.controller, OnOff::On),
-        seed: a.seed,
     };
     // A progress line on stderr per batch size, terminal or not (stdout stays the table or
     // the one JSON object): a run of minutes never stays silent.

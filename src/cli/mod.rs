@@ -1,10 +1,11 @@
 //! The `promp-rollout` command line (README, Command line): argument definitions here, the
 //! commands in [`commands`]. `main.rs` parses, calls [`run`] and prints an error on one line.
 
+pub mod aliases;
 pub mod commands;
 
-use crate::config::{Backend, ModelKind, SystemKind};
-use crate::control::LawKind;
+use crate::config::ModelKind;
+use aliases::{AliasSet, Aliases, RunFlags, SystemFlags, SystemSeedFlags};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 
@@ -56,10 +57,11 @@ pub enum OnOff {
     Off,
 }
 
-/// The configuration of a command: a TOML file and dotted-key settings, merged in that
-/// order onto the embedded default (configs/default.toml).
+/// The configuration of a command: a TOML file, dotted-key settings and the command's
+/// ergonomic flags (aliases of config keys, `S`), merged in that order onto the embedded
+/// default (configs/default.toml).
 #[derive(Args)]
-pub struct ConfigArgs {
+pub struct ConfigArgs<S: AliasSet + Send + Sync + 'static> {
     /// TOML config merged onto the embedded default (configs/default.toml).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -67,27 +69,25 @@ pub struct ConfigArgs {
     /// `--set demos.torque_noise=0` (repeatable; the flags below override both).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    #[command(flatten)]
+    pub aliases: Aliases<S>,
 }
 
 #[derive(Args)]
 pub struct BenchArgs {
     #[command(flatten)]
-    pub cfg: ConfigArgs,
-    /// The system (default: quad-pendulum, or the system of --config).
-    #[arg(long, value_enum)]
-    pub system: Option<SystemKind>,
+    pub cfg: ConfigArgs<SystemSeedFlags>,
     /// Batch sizes, comma-separated.
     #[arg(long, value_delimiter = ',', default_values_t = [200usize, 2000, 20000])]
     pub rollouts: Vec<usize>,
     #[arg(long, value_enum, default_value = "cpu")]
     pub backend: BenchBackend,
-    #[arg(long, value_enum, default_value = "analytic")]
+    /// The model (default analytic; analytic, linear, weighted or gp).
+    #[arg(long, default_value = "analytic")]
     pub model: ModelKind,
     /// `off`: open-loop torques instead of the controller (the integration alone).
     #[arg(long, value_enum, default_value = "on")]
     pub controller: OnOff,
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -96,66 +96,7 @@ pub struct BenchArgs {
 #[derive(Args)]
 pub struct BatchEvalArgs {
     #[command(flatten)]
-    pub cfg: ConfigArgs,
-    /// The system to execute the ProMP on (a preset; other chains via --config).
-    #[arg(long, value_enum)]
-    pub system: Option<SystemKind>,
-    /// Number of demonstrations.
-    #[arg(long, conflicts_with = "demos_file")]
-    pub demos: Option<usize>,
-    /// Demonstrations from a CSV (`demo,t,q1,dq1,…,u1,…`; dq optional, u needed by learned
-    /// models and clipping) instead of generated ones; its time grid sets dt and duration.
-    #[arg(long)]
-    pub demos_file: Option<PathBuf>,
-    /// A ProMP written by `fit` instead of fitting one; its time grid must be the run's.
-    #[arg(long)]
-    pub promp: Option<PathBuf>,
-    /// Condition the ProMP on a via-point before executing it: time T (s), one position per
-    /// joint (rad) and the observation's standard deviation (rad, default 1e-3); repeatable.
-    /// The metrics and the figure compare against the conditioned distribution.
-    #[arg(long = "via", value_name = "T:Q1,Q2,..[:STD]")]
-    pub via: Vec<String>,
-    /// Push every rollout: an external torque per joint (N·m) over the control step at time
-    /// T (s), unseen by the controller; reports push_deflection against the reference's.
-    #[arg(long = "push", value_name = "T:TAU1,TAU2,..", allow_hyphen_values = true)]
-    pub push: Option<String>,
-    /// Number of rollouts.
-    #[arg(long)]
-    pub rollouts: Option<usize>,
-    /// Dynamics model: analytic, global linear regression, or kd-tree weighted linear regression.
-    #[arg(long, value_enum)]
-    pub model: Option<ModelKind>,
-    /// Model-based law: the thesis' continuous-time law, or the discrete-time midpoint law.
-    #[arg(long, value_enum)]
-    pub law: Option<LawKind>,
-    /// PD backup controller on (thesis §3.1.4).
-    #[arg(long, overrides_with = "no_pd")]
-    pub pd: bool,
-    /// PD backup controller off.
-    #[arg(long)]
-    pub no_pd: bool,
-    /// Rate clipping of the model-based signal on (thesis §3.1.4).
-    #[arg(long, overrides_with = "no_clip")]
-    pub clip: bool,
-    /// Rate clipping off.
-    #[arg(long)]
-    pub no_clip: bool,
-    /// Add each batch's observations to the learned model before the next batch.
-    #[arg(long)]
-    pub online: bool,
-    /// Rollouts per online batch (only with --online or `rollouts.online = true`: an error
-    /// otherwise).
-    #[arg(long)]
-    pub online_batch: Option<usize>,
-    /// Rollout engine.
-    #[arg(long, value_enum)]
-    pub backend: Option<Backend>,
-    /// Seed of every random draw (demonstrations, initial states, motor noise).
-    #[arg(long)]
-    pub seed: Option<u64>,
-    /// Output directory (summary.json, rollouts.csv, distribution.svg).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
+    pub cfg: ConfigArgs<RunFlags>,
     /// Print exactly one JSON object (the summary) on stdout instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -163,9 +104,6 @@ pub struct BatchEvalArgs {
 
 #[derive(Args)]
 pub struct SimulateArgs {
-    /// The system (a preset); without it the system of --config (a described chain included).
-    #[arg(long, value_enum, required_unless_present_any = ["config", "set"])]
-    pub system: Option<SystemKind>,
     /// Initial state q1,dq1,…,qD,dqD (rad, rad/s).
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true, required = true)]
     pub state: Vec<f64>,
@@ -181,29 +119,23 @@ pub struct SimulateArgs {
     /// RK4 substeps per step (default: the config's).
     #[arg(long)]
     pub substeps: Option<usize>,
-    /// The system (`[system]`, a chain with `kind = "chain"` and `links` included),
-    /// `time.dt` and `time.substeps`.
+    /// The system (`--system`, or `[system]` of --config: a chain with `kind = "chain"` and
+    /// `links` included), `time.dt` and `time.substeps`.
     #[command(flatten)]
-    pub cfg: ConfigArgs,
+    pub cfg: ConfigArgs<SystemFlags>,
 }
 
 #[derive(Args)]
 pub struct DemosArgs {
-    /// The system (a preset; default: the config's).
-    #[arg(long, value_enum)]
-    pub system: Option<SystemKind>,
     /// Number of demonstrations.
     #[arg(long)]
     pub n: usize,
-    /// Seed of the via-point noise (default: the config's).
-    #[arg(long)]
-    pub seed: Option<u64>,
     /// Output CSV (`demo,t,q1,dq1,…,u1,…`), written only when complete.
     #[arg(long)]
     pub out: PathBuf,
-    /// System, time grid, via-points, gains, torque noise.
+    /// System, time grid, via-points, gains, torque noise, seed.
     #[command(flatten)]
-    pub cfg: ConfigArgs,
+    pub cfg: ConfigArgs<SystemSeedFlags>,
 }
 
 #[derive(Args)]

@@ -33,7 +33,7 @@ fn invalid(key: &'static str, reason: impl Into<String>) -> ConfigError {
 }
 
 /// The simulated system (`system.kind`, `--system`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum SystemKind {
     /// The 2-DoF linear system.
@@ -45,25 +45,26 @@ pub enum SystemKind {
     /// Four rods, 1 kg, 1 m each.
     QuadPendulum,
     /// A user-described chain (`system.links`; config files only).
-    #[value(skip)]
     Chain,
 }
 
+crate::names::names!(SystemKind {
+    Linear => "linear",
+    Pendulum => "pendulum",
+    DoublePendulum => "double-pendulum",
+    QuadPendulum => "quad-pendulum",
+    Chain => "chain",
+});
+
 impl SystemKind {
-    /// The preset's name (`chain` for a described chain: see [`Config::system_label`]).
-    pub fn name(self) -> &'static str {
-        match self {
-            SystemKind::Linear => "linear",
-            SystemKind::Pendulum => "pendulum",
-            SystemKind::DoublePendulum => "double-pendulum",
-            SystemKind::QuadPendulum => "quad-pendulum",
-            SystemKind::Chain => "chain",
-        }
+    /// The presets (every kind but a described chain).
+    pub fn presets() -> impl Iterator<Item = SystemKind> {
+        Self::ALL.iter().copied().filter(|k| *k != SystemKind::Chain)
     }
 }
 
 /// The dynamics model (`model.kind`, `--model`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ModelKind {
     /// The system's own dynamics.
@@ -76,19 +77,15 @@ pub enum ModelKind {
     Gp,
 }
 
-impl ModelKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            ModelKind::Analytic => "analytic",
-            ModelKind::Linear => "linear",
-            ModelKind::Weighted => "weighted",
-            ModelKind::Gp => "gp",
-        }
-    }
-}
+crate::names::names!(ModelKind {
+    Analytic => "analytic",
+    Linear => "linear",
+    Weighted => "weighted",
+    Gp => "gp",
+});
 
 /// The rollout engine (`rollouts.backend`, `--backend`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Backend {
     /// The CPU engine (f64).
@@ -98,6 +95,8 @@ pub enum Backend {
     /// The GPU engine on a hardware GPU, else the CPU engine.
     Auto,
 }
+
+crate::names::names!(Backend { Cpu => "cpu", Gpu => "gpu", Auto => "auto" });
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -304,9 +303,25 @@ impl Config {
 
     /// Parses `text` merged onto the embedded default. Does not validate.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let user: toml::Value = toml::from_str(text).map_err(|e| ConfigError::Parse(one_line(&e.to_string())))?;
+        Self::onto_default(user)
+    }
+
+    /// Parses a JSON object shaped like the TOML (`{"system": {"kind": "pendulum"}, "seed": 3}`)
+    /// merged onto the embedded default. Does not validate. `null` is not a value here.
+    pub fn from_json_str(text: &str) -> Result<Self, ConfigError> {
+        let json: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| ConfigError::Parse(one_line(&e.to_string())))?;
+        if !json.is_object() {
+            return Err(ConfigError::Parse("a config must be a table (a dict) of sections".into()));
+        }
+        Self::onto_default(toml::Value::try_from(json).map_err(|e| ConfigError::Parse(one_line(&e.to_string())))?)
+    }
+
+    /// `user` merged key by key onto the embedded default, unknown keys rejected.
+    fn onto_default(user: toml::Value) -> Result<Self, ConfigError> {
         let mut base: toml::Value =
             toml::from_str(DEFAULT_TOML).map_err(|e| ConfigError::Parse(format!("embedded default: {e}")))?;
-        let user: toml::Value = toml::from_str(text).map_err(|e| ConfigError::Parse(one_line(&e.to_string())))?;
         merge(&mut base, user);
         base.try_into().map_err(|e: toml::de::Error| ConfigError::Parse(one_line(&e.to_string())))
     }
@@ -538,14 +553,14 @@ impl Config {
     }
 }
 
+pub mod aliases;
 mod gains;
-mod overrides;
 mod settings;
 mod valid;
 mod verdict;
 mod via;
+pub use aliases::{ALIASES, Alias, AliasInput, AliasValue};
 pub use gains::{Gains, PerJoint};
-pub use overrides::Overrides;
 pub use settings::Setting;
 pub use valid::ValidConfig;
 pub use verdict::{Push, VerdictConfig};

@@ -60,20 +60,22 @@ impl std::str::FromStr for Setting {
 impl Config {
     /// Merges `settings` in order (a later one wins) onto this configuration, as a TOML file
     /// with those keys would be merged: unknown keys and wrong types are errors naming the key.
+    /// A failed setting changes nothing.
     pub fn set(&mut self, settings: &[Setting]) -> Result<(), ConfigError> {
-        if settings.is_empty() {
-            return Ok(());
-        }
-        let mut tree = toml::Value::try_from(&*self).map_err(|e| ConfigError::Parse(one_line(&e.to_string())))?;
+        let mut c = self.clone();
         for s in settings {
-            merge(&mut tree, s.tree());
-            // Checked one by one so that the error names the setting that broke the tree.
-            let _: Config = tree.clone().try_into().map_err(|e: toml::de::Error| {
-                ConfigError::Parse(format!("--set {}: {}", s.key, one_line(e.message())))
-            })?;
+            // One by one so that the error names the setting that broke the tree.
+            c = c.with(s).map_err(|reason| ConfigError::Parse(format!("--set {}: {reason}", s.key)))?;
         }
-        *self = tree.try_into().map_err(|e: toml::de::Error| ConfigError::Parse(one_line(&e.to_string())))?;
+        *self = c;
         Ok(())
+    }
+
+    /// This configuration with `setting` merged on, or why it cannot be (one line).
+    pub(super) fn with(&self, setting: &Setting) -> Result<Config, String> {
+        let mut tree = toml::Value::try_from(self).map_err(|e| one_line(&e.to_string()))?;
+        merge(&mut tree, setting.tree());
+        tree.try_into().map_err(|e: toml::de::Error| one_line(e.message()))
     }
 }
 

@@ -48,3 +48,13 @@ fn via_points_parse_from_toml_with_a_default_std() {
     c.validate().unwrap();
     assert!(Config::embedded().promp.via.is_empty());
 }
+
+#[test]
+fn json_configs_merge_like_toml() {
+    let j = Config::from_json_str(r#"{"system": {"kind": "pendulum"}, "rollouts": {"n": 50}, "seed": 3}"#).unwrap();
+    let t = Config::from_toml_str("seed = 3\n[system]\nkind = \"pendulum\"\n[rollouts]\nn = 50\n").unwrap();
+    assert_eq!(j, t);
+    for bad in [r#"[1]"#, r#"{"rollouts": {"count": 5}}"#, r#"{"seed": null}"#, "{"] {
+        assert!(Config::from_json_str(bad).is_err(), "{bad}");
+    }
+}

@@ -10,7 +10,7 @@ use crate::scalar::Real;
 use serde::{Deserialize, Serialize};
 
 /// What the rate limit applies to (`control.clip_mode`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ClipMode {
     /// The model-based signal itself (thesis §3.1.4).
@@ -21,6 +21,8 @@ pub enum ClipMode {
     /// reference) the signal itself is clipped.
     Shadow,
 }
+
+crate::names::names!(ClipMode { Signal => "signal", Shadow => "shadow" });
 
 /// Rate limits (units of u per second) per joint, from the motor-signal ProMP.
 ///

@@ -11,7 +11,7 @@ use crate::system::MAX_STATE;
 use serde::{Deserialize, Serialize};
 
 /// The model-based control law (`control.law`, `--law`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum LawKind {
     /// `u_MB = B⁺ (μ̇_k + G_k (y − μ_k) − h)`, the thesis' continuous-time law.
@@ -21,6 +21,8 @@ pub enum LawKind {
     /// [`discrete_signal`]).
     Discrete,
 }
+
+crate::names::names!(LawKind { Continuous => "continuous", Discrete => "discrete" });
 
 /// Writes `u_MB` (D entries) for the state `y` (n = 2D entries).
 #[inline]

@@ -11,7 +11,7 @@ use crate::system::MAX_STATE;
 use serde::{Deserialize, Serialize};
 
 /// What the PD backup pulls the rollout towards (`control.pd_reference`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum PdReference {
     /// The thesis' noise-free conditioned path `μᶜ_{k+1} = μ_{k+1} + H_k (μᶜ_k − μ_k)`,
@@ -23,6 +23,8 @@ pub enum PdReference {
     /// leaves the distribution alone); for a learned model `r − y` is the model's error.
     Shadow,
 }
+
+crate::names::names!(PdReference { Thesis => "thesis", Shadow => "shadow" });
 
 /// PD gains per joint (D entries each): `u_i = q_i·e_qi + qd_i·e_q̇i`.
 #[derive(Clone, Debug, PartialEq, Serialize)]

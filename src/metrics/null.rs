@@ -214,7 +214,7 @@ mod tests {
         c.promp.obs_noise = 0.02; // large enough that the noise terms matter
         let c = c.validate().unwrap();
         let demos = generate_demos(&c);
-        let promp = fit_promp(&c, &demos).unwrap();
+        let promp = fit_promp(&demos, &c.promp).unwrap();
         let times = &demos.times;
         let (mean, std) = promp.state_marginals(times);
         let d = promp.dof;
@@ -267,7 +267,7 @@ mod tests {
     fn null_is_deterministic_and_zero_for_a_degenerate_promp() {
         let c = Config::embedded().validate().unwrap();
         let demos = generate_demos(&c);
-        let mut promp = fit_promp(&c, &demos).unwrap();
+        let mut promp = fit_promp(&demos, &c.promp).unwrap();
         let times = &demos.times;
         let (mean, std) = promp.state_marginals(times);
         let mu: Vec<Vec<f64>> = mean.iter().map(|r| vec![r[0], r[2]]).collect();

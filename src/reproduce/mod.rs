@@ -21,10 +21,9 @@ pub use experiments::{EXPERIMENTS, Experiment, FigureKind, Runs, Variant};
 pub use stats::{ArmStats, CurveStat, CurveStats, Stat};
 
 use crate::Error;
-use crate::config::{Backend, Config, ConfigError, ModelKind};
+use crate::config::{Backend, Config, ConfigError, ModelKind, Setting, ValidConfig};
 use crate::engine::{CpuEngine, Engine};
-use crate::eval::{self, Evaluation, Prepared, Silent};
-use crate::model::{AnalyticModel, Model};
+use crate::eval::{self, Evaluation, Prepared, RunData, Silent};
 use serde::Serialize;
 use std::collections::HashMap;
 use std::rc::Rc;
@@ -106,19 +105,40 @@ impl Arm {
         }
     }
 
-    /// `config` with this arm's controller (its PD and clipping switches kept).
-    pub fn config(self, config: &Config) -> Config {
-        let mut c = config.clone();
-        if self == Arm::Best {
-            let best = Config::embedded().control;
-            c.control.law = best.law;
-            c.control.pd_reference = best.pd_reference;
-            c.control.pd_gain_scale = best.pd_gain_scale;
-            c.control.clip_mode = best.clip_mode;
-            c.control.clip_scale = best.clip_scale;
-            c.control.clip_quantile = best.clip_quantile;
+    /// The controller keys the project's arm takes from the embedded default; the PD and
+    /// clipping switches stay the preset's.
+    pub const BEST_KEYS: [&'static str; 6] = [
+        "control.law",
+        "control.pd_reference",
+        "control.pd_gain_scale",
+        "control.clip_mode",
+        "control.clip_scale",
+        "control.clip_quantile",
+    ];
+
+    /// This arm as settings over a preset: none for the thesis' arm, [`Self::BEST_KEYS`] at
+    /// their embedded-default values for the project's.
+    pub fn settings(self) -> Vec<Setting> {
+        if self == Arm::Thesis {
+            return Vec::new();
         }
-        c
+        // Invariant: the embedded default serialises, and each key names one of its values
+        // (`tests::the_best_arm_changes_the_controller_only`).
+        let default = toml::Value::try_from(Config::embedded()).expect("the default config serialises");
+        Self::BEST_KEYS
+            .iter()
+            .map(|key| {
+                let value = key.split('.').try_fold(&default, |v, part| v.get(part)).expect("a key of the default");
+                Setting { key: key.to_string(), value: value.clone() }
+            })
+            .collect()
+    }
+
+    /// `config` with this arm's settings, validated.
+    pub fn config(self, config: &Config) -> Result<ValidConfig, Error> {
+        let mut c = config.clone();
+        c.set(&self.settings())?;
+        Ok(c.validate()?)
     }
 }
 
@@ -313,18 +333,18 @@ impl<'a> Runner<'a> {
             preset_error(variant.preset, ConfigError::Invalid { key: "preset", reason: "not compiled in".into() })
         })?;
         let thesis = self.options.apply(preset, seed);
-        let mut prep = Prepared::new(&thesis)?;
-        let mut model = std::mem::replace(&mut prep.model, Model::Analytic(AnalyticModel::new(prep.system.clone())));
+        let prep = Prepared::new(&thesis.validate()?, RunData::default())?;
+        let mut model = prep.model(&thesis.validate()?)?;
         let fitted = started.elapsed().as_secs_f64();
         let make = |t: &_| -> Result<Box<dyn Engine>, _> { Ok(Box::new(CpuEngine::<f64>::new(t))) };
         let mut walls = Vec::new();
         for a in Arm::BOTH {
-            let config = a.config(&thesis);
-            let control = eval::control_settings(&config.validate()?, &prep.demos, &prep.promp)?;
+            let config = a.config(&thesis)?;
+            let control = eval::control_settings(&config, &prep.demos, &prep.promp)?;
             let t = Instant::now();
             if a != Arm::Thesis && config.rollouts.online {
                 // The thesis' arm taught the model its rollouts: start again from the demonstrations.
-                model = eval::build_model(&config, &prep.system, &prep.demos)?;
+                model = prep.model(&config)?;
             }
             let evaluation = eval::evaluate(&config, &prep, &control, &mut model, &make, &Silent)?;
             walls.push(t.elapsed().as_secs_f64());
@@ -374,7 +394,7 @@ mod tests {
     fn the_best_arm_changes_the_controller_only() {
         let (_, text) = experiments::PRESETS.iter().find(|p| p.0 == "fig4.5-double-pendulum-pd-clip").unwrap();
         let thesis = Config::from_toml_str(text).unwrap();
-        let best = Arm::Best.config(&thesis);
+        let best = Arm::Best.config(&thesis).unwrap().config().clone();
         let default = Config::embedded();
         assert_eq!(best.control.law, default.control.law);
         assert_eq!(best.control.pd_reference, default.control.pd_reference);
@@ -384,7 +404,7 @@ mod tests {
         let mut same = best.clone();
         same.control = thesis.control.clone();
         assert_eq!(format!("{same:?}"), format!("{thesis:?}"));
-        assert_eq!(format!("{:?}", Arm::Thesis.config(&thesis)), format!("{thesis:?}"));
+        assert_eq!(format!("{:?}", Arm::Thesis.config(&thesis).unwrap().config()), format!("{thesis:?}"));
     }
 
     #[test]

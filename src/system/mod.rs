@@ -17,6 +17,12 @@ use nalgebra::{DMatrix, DVector};
 /// Largest state dimension of the fixed-size hot path.
 pub const MAX_STATE: usize = 2 * MAX_LINKS;
 
+/// The CSV columns of a state `[q1, q̇1, …]` of `dof` joints, `,q1,dq1,…,qD,dqD` (each with
+/// its leading comma, to follow the columns before it): the header of every state CSV.
+pub fn state_columns(dof: usize) -> String {
+    (1..=dof).map(|i| format!(",q{i},dq{i}")).collect()
+}
+
 /// A simulated system. An enum rather than a trait object so that the per-sample path is
 /// generic over the scalar and statically dispatched.
 #[derive(Clone, Debug, PartialEq)]

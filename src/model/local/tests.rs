@@ -413,13 +413,14 @@ fn timing_of_one_weighted_query() {
 #[ignore]
 fn timing_on_the_default_run() {
     use crate::engine::{BatchRequest, CpuEngine, Engine};
-    let cfg = crate::config::Config::embedded();
-    let prep = crate::eval::Prepared::new(&cfg).unwrap();
-    let crate::model::Model::Weighted(model) = &prep.model else { panic!("the default model is weighted") };
+    let cfg = crate::config::Config::embedded().validate().unwrap();
+    let prep = crate::eval::Prepared::new(&cfg, crate::eval::RunData::default()).unwrap();
+    let learned = prep.model(&cfg).unwrap();
+    let crate::model::Model::Weighted(model) = &learned else { panic!("the default model is weighted") };
     let setup = prep.setup(&cfg, &prep.control, false);
     let mut moments = crate::metrics::Moments::new(prep.terms.steps, prep.system.dof());
     let req = BatchRequest { first: 0, count: 32, record_below: 32, collect_samples: false };
-    let out = CpuEngine::<f64>::new(&prep.terms).run_batch(&setup, &prep.model, &req, &mut moments, &|_| {}).unwrap();
+    let out = CpuEngine::<f64>::new(&prep.terms).run_batch(&setup, &learned, &req, &mut moments, &|_| {}).unwrap();
     let states: Vec<[f64; 4]> = out
         .trajectories
         .iter()

@@ -124,7 +124,7 @@ fn terms_of(kind: SystemKind) -> (System, TimeTerms<f64>) {
     c.time.duration = 0.5;
     let c = c.validate().unwrap();
     let demos = generate_demos(&c);
-    let promp = fit_promp(&c, &demos).unwrap();
+    let promp = fit_promp(&demos, &c.promp).unwrap();
     let t = TimeTerms::new(&promp, demos.times.len(), c.time.dt).unwrap();
     (c.system().clone(), t)
 }

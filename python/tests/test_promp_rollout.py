@@ -129,14 +129,26 @@ def test_dotted_settings_merge_like_the_toml():
     assert 0.0 <= by_dict["p_value"] <= 1.0 and by_dict["null"]["replicates"] == 500
 
 
+def test_keywords_are_aliases_of_keys():
+    # Every keyword is one key of the table (src/config/aliases.rs), set like --set.
+    by_keyword = pr.batch_eval(system="pendulum", rollouts=20, pd=False, push=(1.0, [0.5])).summary
+    by_keys = pr.batch_eval(
+        settings={"system.kind": "pendulum", "rollouts.n": 20, "control.pd": False,
+                  "control.push": {"t": 1.0, "torque": [0.5]}}
+    ).summary
+    assert by_keyword["config"] == by_keys["config"]
+    assert by_keyword["push_deflection"] == by_keys["push_deflection"] > 0.0
+
+
 @pytest.mark.parametrize(
     "call, match",
     [
         (lambda: pr.demos("triple-pendulum", 3), "system"),
         (lambda: pr.demos("pendulum", 0), "demos.n"),
         (lambda: pr.batch_eval(rollouts=0), "rollouts.n"),
-        (lambda: pr.batch_eval(colour="red"), "unknown override"),
-        (lambda: pr.batch_eval(online_batch=4), "--online-batch"),
+        (lambda: pr.batch_eval(colour="red"), "unknown keyword \"colour\": expected one of system, n_demos"),
+        (lambda: pr.batch_eval(online_batch=4), "online_batch: only applies to online runs"),
+            (lambda: pr.batch_eval(push=(1.0, "x")), "push: a push is"),
         (lambda: pr.batch_eval({"rollouts": {"count": 3}}), "count"),
         (lambda: pr.batch_eval(config=42), "config must be"),
         (lambda: pr.batch_eval(config="/no/such/file.toml"), "no/such"),

@@ -8,43 +8,26 @@ use std::marker::PhantomData;
 
 /// Which flags of the table a command takes.
 pub trait AliasSet {
-    /// The flags, by [`Alias::flag`].
-    const FLAGS: &'static [&'static str];
+    /// The flags, by [`Alias::flag`]; `None`: every alias of the table.
+    const FLAGS: Option<&'static [&'static str]>;
 }
 
-/// `batch-eval`: every alias.
+/// `batch-eval`: every alias (a new row of the table is a new flag of `batch-eval`).
 pub struct RunFlags;
 impl AliasSet for RunFlags {
-    const FLAGS: &'static [&'static str] = &[
-        "system",
-        "demos",
-        "demos-file",
-        "promp",
-        "via",
-        "push",
-        "rollouts",
-        "model",
-        "law",
-        "pd",
-        "clip",
-        "online",
-        "online-batch",
-        "backend",
-        "seed",
-        "out",
-    ];
+    const FLAGS: Option<&'static [&'static str]> = None;
 }
 
 /// `demos` and `bench`: the system and the seed.
 pub struct SystemSeedFlags;
 impl AliasSet for SystemSeedFlags {
-    const FLAGS: &'static [&'static str] = &["system", "seed"];
+    const FLAGS: Option<&'static [&'static str]> = Some(&["system", "seed"]);
 }
 
 /// `simulate`: the system.
 pub struct SystemFlags;
 impl AliasSet for SystemFlags {
-    const FLAGS: &'static [&'static str] = &["system"];
+    const FLAGS: Option<&'static [&'static str]> = Some(&["system"]);
 }
 
 /// The alias values given on the command line, in table order (a repeated `--via` in the
@@ -62,7 +45,7 @@ impl<S> Aliases<S> {
 }
 
 fn aliases<S: AliasSet>() -> impl Iterator<Item = &'static Alias> {
-    ALIASES.iter().filter(|a| S::FLAGS.contains(&a.flag))
+    ALIASES.iter().filter(|a| S::FLAGS.is_none_or(|flags| flags.contains(&a.flag)))
 }
 
 fn help(a: &Alias) -> String {

@@ -333,8 +333,9 @@ impl<'a> Runner<'a> {
             preset_error(variant.preset, ConfigError::Invalid { key: "preset", reason: "not compiled in".into() })
         })?;
         let thesis = self.options.apply(preset, seed);
-        let prep = Prepared::new(&thesis.validate()?, RunData::default())?;
-        let mut model = prep.model(&thesis.validate()?)?;
+        let valid = thesis.validate()?;
+        let prep = Prepared::new(&valid, RunData::default())?;
+        let mut model = prep.model(&valid)?;
         let fitted = started.elapsed().as_secs_f64();
         let make = |t: &_| -> Result<Box<dyn Engine>, _> { Ok(Box::new(CpuEngine::<f64>::new(t))) };
         let mut walls = Vec::new();

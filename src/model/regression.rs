@@ -12,7 +12,7 @@
 //! The weighted MAP estimate is `θ_r = (σ_r⁻² I + ΦᵀWΦ)⁻¹ (ΦᵀW y_r + σ_r⁻² μ_r)`. All rows of
 //! one group share the matrix, so one Cholesky factorisation per group serves the whole group.
 
-use nalgebra::{Cholesky, DMatrix, SMatrix, SVD};
+use nalgebra::{DMatrix, SMatrix, SVD};
 use serde::{Deserialize, Serialize};
 
 use super::{LocalModel, ModelError, Samples};
@@ -139,46 +139,28 @@ impl NormalEquations {
         }
     }
 
-    /// The MAP parameters `θ` (`n × p`), one factorisation per precision group.
+    /// The MAP parameters `θ` (`n × p`), one factorisation per precision group, by
+    /// [`FixedNormalEquations::solve`] at this `D` (the one algorithm; it replays nalgebra's
+    /// Cholesky, so `θ` is what a nalgebra solve gives, bit for bit).
     ///
     /// Cholesky of `σ⁻² I + ΦᵀWΦ` cannot fail in exact arithmetic once the prior is valid; if
     /// rounding makes it fail anyway (statistics many orders above `σ⁻²`), the same system is
     /// solved by SVD. `NotPositiveDefinite` is returned for an invalid prior or when neither
-    /// yields a finite `θ`.
+    /// yields a finite `θ`; `UnsupportedDof` for `D` outside `1..=MAX_LINKS`.
     pub fn solve(&self, cfg: &RegressionConfig) -> Result<DMatrix<f64>, ModelError> {
-        cfg.validate()?;
-        let (d, n, p) = (self.dof, 2 * self.dof, self.gram.nrows());
-        let mut theta = DMatrix::zeros(n, p);
-        // Group 1: q̈ rows (2i + 1), mean 0; group 0: q̇ rows (2i), prior mean e_{q̇_i}
-        // (+ dt/2 · θ_{q̈_i} with the consistent prior, hence q̈ first).
-        let half_step = 0.5 * cfg.position_prior_step;
-        for (group, var) in [(1usize, cfg.prior_var), (0, cfg.qdot_prior_var)] {
-            let lam = 1.0 / var;
-            let mut rhs = DMatrix::zeros(p, d);
-            for i in 0..d {
-                rhs.column_mut(i).copy_from(&self.moment.column(2 * i + group));
-                if group == 0 {
-                    rhs[(2 * i + 1, i)] += lam;
-                    if half_step > 0.0 {
-                        for c in 0..p {
-                            rhs[(c, i)] += lam * half_step * theta[(2 * i + 1, c)];
-                        }
-                    }
+        let (gram, moment) = (self.gram.as_slice(), self.moment.as_slice());
+        macro_rules! fixed {
+            ($($d:literal, $n:literal, $p:literal);*) => {
+                match self.dof {
+                    $($d => FixedNormalEquations::<$n, $p>::from_columns(gram, moment)
+                        .solve::<$d>(cfg)
+                        .map(|theta| DMatrix::from_column_slice($n, $p, theta.as_slice())),)*
+                    dof => return Err(ModelError::UnsupportedDof { dof, max: MAX_LINKS }),
                 }
-            }
-            let mut m = self.gram.clone();
-            for k in 0..p {
-                m[(k, k)] += lam;
-            }
-            let sol = match Cholesky::new(m.clone()) {
-                Some(chol) => chol.solve(&rhs),
-                None => svd_solve(m, &rhs, lam).ok_or(ModelError::NotPositiveDefinite)?,
             };
-            for i in 0..d {
-                theta.row_mut(2 * i + group).tr_copy_from(&sol.column(i));
-            }
         }
-        if theta.iter().all(|v| v.is_finite()) { Ok(theta) } else { Err(ModelError::NotPositiveDefinite) }
+        fixed!(1, 2, 4; 2, 4, 7; 3, 6, 10; 4, 8, 13; 5, 10, 16; 6, 12, 19; 7, 14, 22; 8, 16, 25)
+            .ok_or(ModelError::NotPositiveDefinite)
     }
 }
 

@@ -1,11 +1,13 @@
-//! The normal equations of [`super::NormalEquations`] on the stack, for the per-query
-//! regression of the weighted model: `N = 2D` outputs, `P = 3D + 1` inputs as const
-//! parameters, so accumulating and solving allocate nothing (except the SVD fallback of a
-//! failed Cholesky factorisation, which rounding alone can cause and which is rare).
+//! The normal equations of [`super::NormalEquations`] on the stack: `N = 2D` outputs,
+//! `P = 3D + 1` inputs as const parameters, so accumulating and solving allocate nothing
+//! (except the SVD fallback of a failed Cholesky factorisation, which rounding alone can
+//! cause and which is rare). The weighted model's per-query regression accumulates here;
+//! [`super::NormalEquations::solve`] (the global model's) copies its sums here to solve.
 //!
-//! Every entry is accumulated and solved by the same floating-point operations in the same
-//! order as [`super::NormalEquations`] (whose Cholesky factorisation and solve, nalgebra's,
-//! are replayed operation by operation here), so both give bit-identical `θ` (tested).
+//! Every entry is accumulated by the same floating-point operations in the same order as
+//! in [`super::NormalEquations`], and solved by nalgebra's Cholesky factorisation and solve
+//! replayed operation by operation, so `θ` is bit-identical to a nalgebra solve of the same
+//! sums (tested), which the recorded presets were computed with.
 
 use nalgebra::{DMatrix, SMatrix};
 
@@ -27,6 +29,12 @@ impl<const N: usize, const P: usize> Default for FixedNormalEquations<N, P> {
 }
 
 impl<const N: usize, const P: usize> FixedNormalEquations<N, P> {
+    /// The sums of a [`super::NormalEquations`] of the same shape: `gram` (`P × P`, lower
+    /// triangle read) and `moment` (`P × N`), column-major.
+    pub fn from_columns(gram: &[f64], moment: &[f64]) -> Self {
+        Self { gram: SMatrix::from_column_slice(gram), moment: SMatrix::from_column_slice(moment) }
+    }
+
     /// Adds one sample `x = [y; u; 1]` (length `P`), target `ẏ` (length `N`), weight `w ≥ 0`.
     #[cfg(test)]
     pub fn add(&mut self, x: &[f64; P], ydot: &[f64; N], w: f64) {
@@ -66,8 +74,8 @@ impl<const N: usize, const P: usize> FixedNormalEquations<N, P> {
         self.moment = moment;
     }
 
-    /// The MAP `θ` (`N × P`) as [`super::NormalEquations::solve`] computes it; `None` where
-    /// that returns an error. `D = N / 2`.
+    /// The MAP `θ` (`N × P`), one factorisation per precision group (the module docs of
+    /// [`super`]); `None` for an invalid prior or a non-finite `θ`. `D = N / 2`.
     pub fn solve<const D: usize>(&self, cfg: &RegressionConfig) -> Option<SMatrix<f64, N, P>> {
         debug_assert_eq!(2 * D, N);
         cfg.validate().ok()?;
@@ -116,8 +124,8 @@ impl<const N: usize, const P: usize> FixedNormalEquations<N, P> {
 }
 
 /// Cholesky factorisation `m = L Lᵀ` in place (`L` in the lower triangle; the upper one is
-/// not read) by exactly the operations, in the same order, of nalgebra's `Cholesky::new`
-/// (which the dynamic [`super::NormalEquations`] uses), so `L` is bit-identical; `false`
+/// not read) by exactly the operations, in the same order, of nalgebra's `Cholesky::new`,
+/// so `L` is bit-identical; `false`
 /// where nalgebra gives `None` (a zero, negative or NaN pivot). Hand-rolled because
 /// nalgebra's generic views cost about three times as much at these sizes.
 fn cholesky<const P: usize>(m: &mut SMatrix<f64, P, P>) -> bool {
@@ -188,11 +196,52 @@ fn nalgebra_dot(a: &[f64], b: &[f64]) -> f64 {
 
 #[cfg(test)]
 mod tests {
-    use super::super::{NormalEquations, test_config};
+    use super::super::{ModelError, NormalEquations, test_config};
     use super::*;
     use crate::rng::TestRng;
+    use nalgebra::Cholesky;
 
-    /// Random statistics, solved by both: the same bits, including the consistent prior
+    /// The MAP `θ` by nalgebra's own Cholesky (the algorithm the solve replays), on the
+    /// statistics of `ne`: the reference of the bit-for-bit test.
+    fn nalgebra_solve<const D: usize, const N: usize, const P: usize>(
+        ne: &FixedNormalEquations<N, P>,
+        cfg: &RegressionConfig,
+    ) -> Result<DMatrix<f64>, ModelError> {
+        cfg.validate()?;
+        let (gram, moment) = (DMatrix::from_column_slice(P, P, ne.gram.as_slice()), ne.moment);
+        let mut theta = DMatrix::zeros(N, P);
+        let half_step = 0.5 * cfg.position_prior_step;
+        for (group, var) in [(1usize, cfg.prior_var), (0, cfg.qdot_prior_var)] {
+            let lam = 1.0 / var;
+            let mut rhs = DMatrix::zeros(P, D);
+            for i in 0..D {
+                rhs.column_mut(i).copy_from(&moment.column(2 * i + group));
+                if group == 0 {
+                    rhs[(2 * i + 1, i)] += lam;
+                    if half_step > 0.0 {
+                        for c in 0..P {
+                            rhs[(c, i)] += lam * half_step * theta[(2 * i + 1, c)];
+                        }
+                    }
+                }
+            }
+            let mut m = gram.clone();
+            for k in 0..P {
+                m[(k, k)] += lam;
+            }
+            let sol = match Cholesky::new(m.clone()) {
+                Some(chol) => chol.solve(&rhs),
+                None => svd_solve(m, &rhs, lam).ok_or(ModelError::NotPositiveDefinite)?,
+            };
+            for i in 0..D {
+                theta.row_mut(2 * i + group).tr_copy_from(&sol.column(i));
+            }
+        }
+        if theta.iter().all(|v| v.is_finite()) { Ok(theta) } else { Err(ModelError::NotPositiveDefinite) }
+    }
+
+    /// Random statistics, solved by the replay, by nalgebra and through the dynamic
+    /// [`NormalEquations`]: the same bits, including the consistent prior
     /// (`position_prior_step > 0`) and a Gram matrix so large that Cholesky fails.
     fn check<const D: usize, const N: usize, const P: usize>(seed: u64) {
         let mut rng = TestRng::new(seed);
@@ -210,18 +259,20 @@ mod tests {
             }
             let cfg =
                 RegressionConfig { position_prior_step: if trial % 2 == 0 { 0.01 } else { 0.0 }, ..test_config(10) };
-            let want = dynamic.solve(&cfg).ok();
+            let want = nalgebra_solve::<D, N, P>(&fixed, &cfg).ok();
             let got = fixed.solve::<D>(&cfg);
+            let through_dynamic = dynamic.solve(&cfg).ok();
             assert_eq!(want.is_some(), got.is_some(), "D = {D}, trial {trial}");
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(want.as_ref().map(|w| bits(w.as_slice())), through_dynamic.map(|t| bits(t.as_slice())));
             if let (Some(w), Some(g)) = (want, got) {
-                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(w.as_slice()), bits(g.as_slice()), "D = {D}, trial {trial}");
             }
         }
     }
 
     #[test]
-    fn fixed_solve_equals_the_dynamic_one_bit_for_bit() {
+    fn fixed_solve_equals_nalgebra_bit_for_bit() {
         check::<1, 2, 4>(1);
         check::<2, 4, 7>(2);
         check::<3, 6, 10>(3);

@@ -21,7 +21,9 @@ use std::time::Instant;
 /// accumulators held open at once (the numbers do not depend on the split).
 pub const OFFLINE_BATCH: usize = 4096;
 
-/// One point of an online learning curve: means over one batch of rollouts.
+/// One point of an online learning curve: the metrics of one batch of rollouts alone
+/// ([`RunMetrics::of_steps`]: those of [`metrics::registry::CURVE`]), which it reads as
+/// (`point.pd_share`).
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct CurvePoint {
     /// Batch index, from 0.
@@ -30,13 +32,15 @@ pub struct CurvePoint {
     pub rollouts_done: usize,
     /// Samples in the model while this batch ran.
     pub model_samples: usize,
-    pub diverged_fraction: f64,
-    pub pred_err_ydot: Option<f64>,
-    #[serde(rename = "pred_err_B")]
-    pub pred_err_b: Option<f64>,
-    pub pred_err_h: Option<f64>,
-    pub pd_share: Option<f64>,
-    pub clipped: Option<f64>,
+    #[serde(flatten)]
+    pub metrics: RunMetrics,
+}
+
+impl std::ops::Deref for CurvePoint {
+    type Target = RunMetrics;
+    fn deref(&self) -> &RunMetrics {
+        &self.metrics
+    }
 }
 
 /// The result of executing one model.
@@ -532,12 +536,7 @@ fn execute(
                 batch: curve.len(),
                 rollouts_done: first + count,
                 model_samples: model.sample_count(),
-                diverged_fraction: diverged as f64 / count as f64,
-                pred_err_ydot: sums.pred_ydot_mean(),
-                pred_err_b: sums.pred_b_mean(),
-                pred_err_h: sums.pred_h_mean(),
-                pd_share: sums.pd_share_mean(),
-                clipped: sums.clipped_mean(),
+                metrics: RunMetrics::of_steps(&sums, count as u64, diverged as u64),
             });
             model.absorb(&out.samples)?;
         }

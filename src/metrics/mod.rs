@@ -12,6 +12,7 @@ use serde::Serialize;
 
 pub mod corr;
 pub mod null;
+pub mod registry;
 
 /// Rollouts per accumulation chunk: small enough to balance a few hundred rollouts over the
 /// threads, large enough that per-chunk sums stay cheap.
@@ -198,7 +199,8 @@ impl Moments {
 }
 
 /// Distribution metrics of one run (docs/math.md §9) plus the reproduced moments for figures.
-#[derive(Clone, Debug, Serialize)]
+/// Each scalar has its row in [`registry::METRICS`].
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RunMetrics {
     /// Mean over steps and joints of `√((m − μ)² + (s − σ)²) / σ̄_i`; `None` if < 2 rollouts kept.
     pub dist_error: Option<f64>,
@@ -249,6 +251,32 @@ pub struct Quantiles {
 }
 
 impl RunMetrics {
+    /// The metrics that the step statistics and the divergence alone give (`stats` summed
+    /// over the steps of `rollouts` rollouts of which `diverged` diverged): a batch's point
+    /// of the learning curve, which has the metrics of [`registry::CURVE`]; the rest is
+    /// `None`, and [`run_metrics`] adds it for a whole run.
+    pub fn of_steps(stats: &StatSums, rollouts: u64, diverged: u64) -> Self {
+        RunMetrics {
+            dist_error: None,
+            dist_error_max: None,
+            diverged_fraction: if rollouts > 0 { diverged as f64 / rollouts as f64 } else { 0.0 },
+            rollouts,
+            diverged,
+            pd_share: stats.pd_share_mean(),
+            clipped: stats.clipped_mean(),
+            pred_err_ydot: stats.pred_ydot_mean(),
+            pred_err_b: stats.pred_b_mean(),
+            pred_err_h: stats.pred_h_mean(),
+            corr_error: None,
+            p_value: None,
+            corr_p_value: None,
+            null: None,
+            push_deflection: None,
+            mean: Vec::new(),
+            std: Vec::new(),
+        }
+    }
+
     /// Adds the calibrated tests of `dist_error` and `corr_error` against `null`.
     pub fn attach_null(&mut self, null: &null::NullDistribution, replicates: usize) {
         let quant = |t: null::NullTest| Quantiles { q95: t.q95, q99: t.q99 };
@@ -366,22 +394,11 @@ pub fn run_metrics(acc: &ChunkAccum, mu: &[Vec<f64>], sigma: &[Vec<f64>], promp_
     RunMetrics {
         dist_error: ok.then(|| err_sum / (steps * dof) as f64),
         dist_error_max: ok.then_some(err_max),
-        diverged_fraction: if total > 0 { acc.diverged as f64 / total as f64 } else { 0.0 },
-        rollouts: total,
-        diverged: acc.diverged,
-        pd_share: acc.stats.pd_share_mean(),
-        clipped: acc.stats.clipped_mean(),
-        pred_err_ydot: acc.stats.pred_ydot_mean(),
-        pred_err_b: acc.stats.pred_b_mean(),
-        pred_err_h: acc.stats.pred_h_mean(),
         corr_error: corr::rollout_correlations(acc, &corr::CorrGrid::new(steps), dof)
             .and_then(|rho| corr::corr_error(&rho, promp_corr)),
-        p_value: None,
-        corr_p_value: None,
-        null: None,
-        push_deflection: None,
         mean,
         std,
+        ..RunMetrics::of_steps(&acc.stats, total, acc.diverged)
     }
 }
 

@@ -140,7 +140,7 @@ impl NormalEquations {
     }
 
     /// The MAP parameters `θ` (`n × p`), one factorisation per precision group, by
-    /// [`FixedNormalEquations::solve`] at this `D` (the one algorithm; it replays nalgebra's
+    /// `FixedNormalEquations::solve` at this `D` (the one algorithm; it replays nalgebra's
     /// Cholesky, so `θ` is what a nalgebra solve gives, bit for bit).
     ///
     /// Cholesky of `σ⁻² I + ΦᵀWΦ` cannot fail in exact arithmetic once the prior is valid; if

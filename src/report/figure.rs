@@ -5,6 +5,7 @@
 
 use super::ReportError;
 use crate::eval::{CurvePoint, Evaluation, Run};
+use crate::metrics::registry::{CLIPPED, Metric, PD_SHARE, PRED_ERR_YDOT};
 use plotters::prelude::*;
 
 pub(crate) const LEARNED: RGBColor = RGBColor(200, 30, 30);
@@ -138,19 +139,20 @@ where
 /// A band's `(rollouts executed, mean, sd)` per batch.
 pub(crate) type Band = Vec<(f64, f64, f64)>;
 
-/// Three panels over batches of one online run: `pred_err_ydot`, `pd_share`, `clipped`.
+/// The panels of a learning curve (thesis figures 4.6, 4.8), in order.
+pub(crate) const CURVE_PANELS: [&Metric; 3] = [&PRED_ERR_YDOT, &PD_SHARE, &CLIPPED];
+
+/// The learning curve's panels (`pred_err_ydot`, `pd_share`, `clipped`) over the batches
+/// of one online run.
 pub fn learning_curve_svg(curve: &[CurvePoint]) -> Result<String, ReportError> {
-    type Series = (&'static str, fn(&CurvePoint) -> Option<f64>);
-    let series: [Series; 3] =
-        [("prediction error of ẏ", |p| p.pred_err_ydot), ("PD share", |p| p.pd_share), ("clipped", |p| p.clipped)];
-    let panels = series
+    let panels = CURVE_PANELS
         .iter()
-        .map(|&(name, get)| {
+        .map(|m| {
             let pts: Band = curve
                 .iter()
-                .filter_map(|p| get(p).filter(|v| v.is_finite()).map(|v| (p.rollouts_done as f64, v, 0.0)))
+                .filter_map(|p| (m.get)(&p.metrics).filter(|v| v.is_finite()).map(|v| (p.rollouts_done as f64, v, 0.0)))
                 .collect();
-            Panel { title: name.to_string(), series: vec![("per batch".to_string(), MODEL, pts)] }
+            Panel { title: m.title.to_string(), series: vec![("per batch".to_string(), MODEL, pts)] }
         })
         .collect();
     bands_svg(&[panels], (400, 360))

@@ -8,6 +8,7 @@ pub mod figure;
 
 use crate::eval::{Evaluation, Run};
 use crate::metrics::RunMetrics;
+use crate::metrics::registry::{CURVE, METRICS};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -137,44 +138,31 @@ impl Evaluation {
         }
         s.push('\n');
         let f = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
-        type Row<'a> = (&'static str, &'a dyn Fn(&RunMetrics) -> String);
-        let rows: [Row; 13] = [
-            ("dist_error", &|m| f(m.dist_error)),
-            ("  p_value", &|m| f(m.p_value)),
-            ("  null q95 / q99", &|m| {
-                m.null.map_or("-".into(), |n| format!("{:.3} / {:.3}", n.dist_error.q95, n.dist_error.q99))
-            }),
-            ("dist_error_max", &|m| f(m.dist_error_max)),
-            ("corr_error", &|m| f(m.corr_error)),
-            ("  corr p_value", &|m| f(m.corr_p_value)),
-            ("diverged_fraction", &|m| format!("{:.4}", m.diverged_fraction)),
-            ("pd_share", &|m| f(m.pd_share)),
-            ("clipped", &|m| f(m.clipped)),
-            ("pred_err_ydot", &|m| f(m.pred_err_ydot)),
-            ("pred_err_B", &|m| f(m.pred_err_b)),
-            ("pred_err_h", &|m| f(m.pred_err_h)),
-            ("push_deflection", &|m| f(m.push_deflection)),
-        ];
-        for (name, get) in rows.iter() {
-            let _ = write!(s, "{name:<20}");
+        let row = |s: &mut String, label: &str, cell: &dyn Fn(&Run) -> String| {
+            let _ = write!(s, "{label:<20}");
             for r in &runs {
-                // The baseline runs without PD and clipping; an action that is off has no share.
-                let main = std::ptr::eq(*r, &self.main);
-                let off = match *name {
-                    "pd_share" => !(main && c.control.pd),
-                    "clipped" => !(main && c.control.clip),
-                    _ => false,
-                };
-                let cell = if off { OFF.to_string() } else { get(&r.metrics) };
-                let _ = write!(s, "{cell:>22}");
+                let _ = write!(s, "{:>22}", cell(r));
             }
             s.push('\n');
+        };
+        for m in METRICS {
+            row(&mut s, m.label, &|r| {
+                // The baseline runs without PD and clipping; an action that is off has no share.
+                let main = std::ptr::eq(r, &self.main);
+                if m.needs.on(main && c.control.pd, main && c.control.clip) {
+                    f((m.get)(&r.metrics))
+                } else {
+                    OFF.into()
+                }
+            });
+            if let Some(null) = m.null {
+                row(&mut s, "  null q95 / q99", &|r| {
+                    let q = r.metrics.null.as_ref().and_then(null);
+                    q.map_or("-".into(), |q| format!("{:.3} / {:.3}", q.q95, q.q99))
+                });
+            }
         }
-        let _ = write!(s, "{:<20}", "wall_seconds");
-        for r in &runs {
-            let _ = write!(s, "{:>22}", format!("{:.3}", r.wall_seconds));
-        }
-        s.push('\n');
+        row(&mut s, "wall_seconds", &|r| format!("{:.3}", r.wall_seconds));
         let say = |v: &crate::metrics::Verdict| match &v.reason {
             None => "yes".to_string(),
             Some(why) => format!("no ({why})"),
@@ -242,26 +230,21 @@ impl Evaluation {
         s
     }
 
-    /// `learning_curve.csv` (online runs).
+    /// `learning_curve.csv` (online runs): `batch,rollouts_done,model_samples` and the
+    /// metrics of [`CURVE`] (empty where a batch has no value).
     pub fn curve_csv(&self) -> String {
-        let mut s = String::from(
-            "batch,rollouts_done,model_samples,diverged_fraction,pred_err_ydot,pred_err_B,pred_err_h,pd_share,clipped\n",
-        );
-        let o = |v: Option<f64>| v.map_or(String::new(), |x| x.to_string());
+        let mut s = String::from("batch,rollouts_done,model_samples");
+        CURVE.iter().for_each(|m| {
+            s.push(',');
+            s.push_str(m.name);
+        });
+        s.push('\n');
         for p in &self.main.curve {
-            let _ = writeln!(
-                s,
-                "{},{},{},{},{},{},{},{},{}",
-                p.batch,
-                p.rollouts_done,
-                p.model_samples,
-                p.diverged_fraction,
-                o(p.pred_err_ydot),
-                o(p.pred_err_b),
-                o(p.pred_err_h),
-                o(p.pd_share),
-                o(p.clipped)
-            );
+            let _ = write!(s, "{},{},{}", p.batch, p.rollouts_done, p.model_samples);
+            for m in CURVE {
+                let _ = write!(s, ",{}", (m.get)(&p.metrics).map_or(String::new(), |x| x.to_string()));
+            }
+            s.push('\n');
         }
         s
     }
@@ -328,7 +311,7 @@ pub fn write_staged<N: AsRef<Path>>(dir: &Path, files: &[(N, String)]) -> Result
     Ok(written)
 }
 
-/// What the table prints for `pd_share` and `clipped` when the action is off.
+/// What the table prints for a metric whose action is off (`pd_share`, `clipped`).
 pub const OFF: &str = "–";
 
 /// The files of every `batch-eval` run.

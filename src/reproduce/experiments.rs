@@ -5,6 +5,9 @@
 //! configs/<preset>.toml` runs the same experiment alone under the thesis' controller.
 
 use super::{Arm, ArmResult, Match, Measured};
+use crate::metrics::registry::{
+    CLIPPED, DIST_ERROR, DIVERGED_FRACTION, PD_SHARE, PRED_ERR_B, PRED_ERR_H, PRED_ERR_YDOT,
+};
 
 /// The presets the experiments run, by name (`configs/<name>.toml`).
 pub const PRESETS: &[(&str, &str)] = &[
@@ -208,7 +211,7 @@ fn judge_controls(m: &Measured, arm: Arm) -> (Match, String) {
         .variants
         .iter()
         .zip(&arms)
-        .map(|(v, a)| format!("{}: {} (PD share {})", v.variant.label, a.counts(), a.stats.pd_share.short()))
+        .map(|(v, a)| format!("{}: {} (PD share {})", v.variant.label, a.counts(), a.stats.get(&PD_SHARE).short()))
         .collect();
     (verdict(&held), parts.join("; "))
 }
@@ -256,7 +259,7 @@ fn judge_basis(m: &Measured, arm: Arm) -> (Match, String) {
         })
         .collect();
     let gap = gaps.iter().sum::<f64>() / gaps.len().max(1) as f64;
-    let (da, db) = (a.stats.dist_error.mean, b.stats.dist_error.mean);
+    let (da, db) = (a.stats.get(&DIST_ERROR).mean, b.stats.get(&DIST_ERROR).mean);
     let same = gap < 0.05;
     let differs = (da - db).abs() > 0.05;
     (
@@ -287,16 +290,16 @@ pub fn marginal_gap(a: (&[Vec<f64>], &[Vec<f64>]), b: (&[Vec<f64>], &[Vec<f64>])
 
 fn judge_pendulum(m: &Measured, arm: Arm) -> (Match, String) {
     let (few, many) = (arm_of(m, arm, 0), arm_of(m, arm, 1));
-    let unreliable = few.stats.diverged.mean > 0.02 || few.rate() < RELIABLE;
+    let unreliable = few.stats.get(&DIVERGED_FRACTION).mean > 0.02 || few.rate() < RELIABLE;
     let reliable = many.rate() >= RELIABLE;
     (
         verdict(&[unreliable, reliable]),
         format!(
             "5 demos: {} diverged, {}; 50 demos: {} diverged, {} (dist_error {} against \
              the baseline's {})",
-            few.stats.diverged.short(),
+            few.stats.get(&DIVERGED_FRACTION).short(),
             few.counts(),
-            many.stats.diverged.short(),
+            many.stats.get(&DIVERGED_FRACTION).short(),
             many.counts(),
             many.dist(),
             many.stats.baseline.short()
@@ -307,18 +310,18 @@ fn judge_pendulum(m: &Measured, arm: Arm) -> (Match, String) {
 fn judge_many_demos(m: &Measured, arm: Arm) -> (Match, String) {
     let (double, quad) = (arm_of(m, arm, 0), arm_of(m, arm, 1));
     let quad_fails = quad.rate() <= FAILS;
-    let double_closer = quad.stats.diverged.mean > double.stats.diverged.mean
-        || quad.stats.dist_error.mean.is_nan()
-        || double.stats.dist_error.mean < quad.stats.dist_error.mean;
+    let double_closer = quad.stats.get(&DIVERGED_FRACTION).mean > double.stats.get(&DIVERGED_FRACTION).mean
+        || quad.stats.get(&DIST_ERROR).mean.is_nan()
+        || double.stats.get(&DIST_ERROR).mean < quad.stats.get(&DIST_ERROR).mean;
     let double_short = double.rate() < 1.0;
     (
         verdict(&[quad_fails, double_closer, double_short]),
         format!(
             "double: dist_error {}, {} diverged, {}; quad: {} diverged, {}",
             double.dist(),
-            double.stats.diverged.short(),
+            double.stats.get(&DIVERGED_FRACTION).short(),
             double.counts(),
-            quad.stats.diverged.short(),
+            quad.stats.get(&DIVERGED_FRACTION).short(),
             quad.counts()
         ),
     )
@@ -326,15 +329,15 @@ fn judge_many_demos(m: &Measured, arm: Arm) -> (Match, String) {
 
 fn judge_clipping(m: &Measured, arm: Arm) -> (Match, String) {
     let (pd, clip) = (arm_of(m, arm, 0), arm_of(m, arm, 1));
-    let prevents = clip.stats.diverged.mean < pd.stats.diverged.mean;
+    let prevents = clip.stats.get(&DIVERGED_FRACTION).mean < pd.stats.get(&DIVERGED_FRACTION).mean;
     let reproduces = clip.rate() >= RELIABLE;
     (
         verdict(&[prevents, reproduces]),
         format!(
             "PD only: {} diverged, dist_error {}; PD + clip: {} diverged, dist_error {}, {}",
-            pd.stats.diverged.short(),
+            pd.stats.get(&DIVERGED_FRACTION).short(),
             pd.dist(),
-            clip.stats.diverged.short(),
+            clip.stats.get(&DIVERGED_FRACTION).short(),
             clip.dist(),
             clip.counts()
         ),
@@ -344,7 +347,7 @@ fn judge_clipping(m: &Measured, arm: Arm) -> (Match, String) {
 fn judge_learning(m: &Measured, arm: Arm) -> (Match, String) {
     let a = arm_of(m, arm, 0);
     let c = &a.curve;
-    let (ydot, pd, clip) = (c.falls(|p| p.ydot), c.falls(|p| p.pd_share), c.falls(|p| p.clipped));
+    let (ydot, pd, clip) = (c.falls(&PRED_ERR_YDOT), c.falls(&PD_SHARE), c.falls(&CLIPPED));
     let show = |r: Option<(f64, f64)>| r.map_or("–".to_string(), |(f, l)| format!("{f:.4} → {l:.4}"));
     (
         verdict(&[ydot.is_some_and(falls), pd.is_some_and(falls), clip.is_some_and(falls)]),
@@ -354,8 +357,8 @@ fn judge_learning(m: &Measured, arm: Arm) -> (Match, String) {
             show(ydot),
             show(pd),
             show(clip),
-            a.stats.pd_share.short(),
-            a.stats.clipped.short()
+            a.stats.get(&PD_SHARE).short(),
+            a.stats.get(&CLIPPED).short()
         ),
     )
 }
@@ -376,8 +379,8 @@ fn judge_gp(m: &Measured, arm: Arm) -> (Match, String) {
             gp.counts(),
             wlr.dist(),
             wlr.counts(),
-            wlr.stats.pd_share.short(),
-            wlr.stats.clipped.short()
+            wlr.stats.get(&PD_SHARE).short(),
+            wlr.stats.get(&CLIPPED).short()
         ),
     )
 }
@@ -387,7 +390,7 @@ fn judge_prediction_errors(m: &Measured, arm: Arm) -> (Match, String) {
     let mut why = Vec::new();
     for (i, label) in ["double", "quad"].into_iter().enumerate() {
         let c = &arm_of(m, arm, i).curve;
-        let (y, b, h) = (c.falls(|p| p.ydot), c.falls(|p| p.b), c.falls(|p| p.h));
+        let (y, b, h) = (c.falls(&PRED_ERR_YDOT), c.falls(&PRED_ERR_B), c.falls(&PRED_ERR_H));
         held.push(y.is_some_and(falls));
         // "flat or slightly rising": not falling by more than a tenth.
         held.push(b.is_some_and(|(f, l)| l >= 0.9 * f) && h.is_some_and(|(f, l)| l >= 0.9 * f));

@@ -2,18 +2,16 @@
 //! variant and controller, the first seed's run (learned red, analytic blue, learned model
 //! green); the learning curves are mean ± sd bands over the demonstration sets.
 
-use super::{ArmResult, CurveStat, ExperimentResult, FigureKind, Stat};
+use super::{ArmResult, ExperimentResult, FigureKind};
+use crate::metrics::registry::{Metric, PRED_ERR_B, PRED_ERR_H, PRED_ERR_YDOT};
 use crate::report::ReportError;
-use crate::report::figure::{ANALYTIC, Band, MODEL, Panel, bands_svg, distribution_grid_svg};
+use crate::report::figure::{ANALYTIC, Band, CURVE_PANELS, MODEL, Panel, bands_svg, distribution_grid_svg};
 use plotters::prelude::*;
 
 /// The thesis' cyan of figure 5.1's ẏ error.
 const CYAN: RGBColor = RGBColor(0, 170, 190);
 /// The project's controller where both arms share a panel.
 const BEST: RGBColor = RGBColor(150, 60, 170);
-
-/// What a band shows of a curve's batch.
-type Get = fn(&CurveStat) -> Stat;
 
 /// The figure of one experiment.
 pub fn svg(result: &ExperimentResult) -> Result<String, ReportError> {
@@ -33,16 +31,14 @@ pub fn svg(result: &ExperimentResult) -> Result<String, ReportError> {
         }
         FigureKind::LearningCurve => {
             let arms: Vec<(&ArmResult, RGBColor)> = vec![(&variants[0].thesis, MODEL), (&variants[0].best, BEST)];
-            let panels: [(&str, Get); 3] =
-                [("prediction error of ẏ", |p| p.ydot), ("PD share", |p| p.pd_share), ("clipped", |p| p.clipped)];
             let rows: Vec<Vec<Panel>> = vec![
-                panels
+                CURVE_PANELS
                     .iter()
-                    .map(|&(title, get)| Panel {
-                        title: title.to_string(),
+                    .map(|m| Panel {
+                        title: m.title.to_string(),
                         series: arms
                             .iter()
-                            .map(|&(a, c)| (format!("{} (mean ± sd)", a.arm.name()), c, band(a, get)))
+                            .map(|&(a, c)| (format!("{} (mean ± sd)", a.arm.name()), c, band(a, m)))
                             .collect(),
                     })
                     .collect(),
@@ -56,14 +52,11 @@ pub fn svg(result: &ExperimentResult) -> Result<String, ReportError> {
                     .iter()
                     .map(|v| {
                         let a = if arm == super::Arm::Thesis { &v.thesis } else { &v.best };
-                        let s: [(&str, RGBColor, Get); 3] =
-                            [("ẏ", CYAN, |p| p.ydot), ("B", ANALYTIC, |p| p.b), ("h", MODEL, |p| p.h)];
+                        let s: [(&str, RGBColor, &Metric); 3] =
+                            [("ẏ", CYAN, &PRED_ERR_YDOT), ("B", ANALYTIC, &PRED_ERR_B), ("h", MODEL, &PRED_ERR_H)];
                         Panel {
                             title: format!("{}, {}", v.variant.label, a.arm.name()),
-                            series: s
-                                .iter()
-                                .map(|&(n, c, get)| (format!("{n} (mean ± sd)"), c, band(a, get)))
-                                .collect(),
+                            series: s.iter().map(|&(n, c, m)| (format!("{n} (mean ± sd)"), c, band(a, m))).collect(),
                         }
                     })
                     .collect();
@@ -74,12 +67,12 @@ pub fn svg(result: &ExperimentResult) -> Result<String, ReportError> {
     }
 }
 
-/// `(rollouts executed, mean, sd)` per batch.
-fn band(arm: &ArmResult, get: Get) -> Band {
+/// `(rollouts executed, mean, sd)` of metric `m` per batch.
+fn band(arm: &ArmResult, m: &Metric) -> Band {
     arm.curve
         .points
         .iter()
-        .map(|p| (p.rollouts_done as f64, get(p)))
+        .map(|p| (p.rollouts_done as f64, p.metrics.get(m)))
         .filter(|(_, s)| s.n > 0)
         .map(|(x, s)| (x, s.mean, s.sd))
         .collect()

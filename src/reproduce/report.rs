@@ -1,6 +1,10 @@
 //! `report.md`, `report.json` and the figures of a [`Reproduction`].
 
 use super::{Arm, ArmResult, ArmStats, CurveStats, ExperimentResult, Match, Options, Reproduction, figures};
+use crate::metrics::registry::{
+    CLIPPED, CORR_ERROR, DIST_ERROR, DIST_ERROR_MAX, DIVERGED_FRACTION, P_VALUE, PD_SHARE, PRED_ERR_B, PRED_ERR_H,
+    PRED_ERR_YDOT,
+};
 use crate::report::{ReportError, check_output_dir, write_staged};
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -82,33 +86,21 @@ impl Reproduction {
         }
         s.push_str(
             "\nPer variant, mean ± sd over the runs; `reproduces` and the thesis criterion count the runs that meet \
-             them:\n\n| figure | variant | controller | runs | dist_error | p | corr_error | diverged | reference | baseline | \
-             pd_share | clipped | reproduces | thesis criterion |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+             them:\n\n",
         );
+        header(&mut s, &["figure", "variant", "controller", "runs"], &SUMMARY);
         for e in &self.experiments {
             for v in &e.measured.variants {
                 for a in v.arms() {
-                    let st = &a.stats;
-                    let _ = writeln!(
+                    let _ = write!(
                         s,
-                        "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}/{} | {}/{} |",
+                        "| {} | {} | {} | {} |",
                         e.experiment.id,
                         v.variant.label,
                         a.arm.name(),
-                        a.runs.len(),
-                        st.dist_error.short(),
-                        st.p_value.short(),
-                        st.corr_error.short(),
-                        st.diverged.short(),
-                        st.reference.short(),
-                        st.baseline.short(),
-                        st.pd_share.short(),
-                        st.clipped.short(),
-                        a.reproduces_count(),
-                        a.runs.len(),
-                        a.thesis_count(),
                         a.runs.len()
                     );
+                    cells(&mut s, a, &SUMMARY);
                 }
             }
         }
@@ -158,37 +150,61 @@ fn section(s: &mut String, e: &ExperimentResult) {
     let _ = writeln!(s, "Thesis: {}.\n", x.thesis);
     let _ = writeln!(s, "Matches the thesis, thesis' controller: **{}**: {}.\n", e.matches.word(), e.why);
     let _ = writeln!(s, "Matches the thesis, project's controller: **{}**: {}.\n", e.matches_best.word(), e.why_best);
-    s.push_str(
-        "| variant | preset | controller | runs | dist_error | dist_error max | diverged | pd_share | clipped | \
-         pred_err ẏ / B / h | reproduces | thesis criterion | wall s |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
-    );
+    header(s, &["variant", "preset", "controller", "runs"], &SECTION);
     for v in &e.measured.variants {
         for a in v.arms() {
-            let st = &a.stats;
-            let _ = writeln!(
-                s,
-                "| {} | `{}` | {} | {} | {} | {} | {} | {} | {} | {} / {} / {} | {}/{} | {}/{} | {:.1} |",
-                v.variant.label,
-                v.variant.preset,
-                a.arm.name(),
-                a.runs.len(),
-                st.dist_error.short(),
-                st.dist_error_max.short(),
-                st.diverged.short(),
-                st.pd_share.short(),
-                st.clipped.short(),
-                st.pred_err_ydot.short(),
-                st.pred_err_b.short(),
-                st.pred_err_h.short(),
-                a.reproduces_count(),
-                a.runs.len(),
-                a.thesis_count(),
-                a.runs.len(),
-                st.wall_seconds.mean
-            );
+            let _ = write!(s, "| {} | `{}` | {} | {} |", v.variant.label, v.variant.preset, a.arm.name(), a.runs.len());
+            cells(s, a, &SECTION);
         }
     }
     let _ = writeln!(s, "\n![{}]({})", x.id, figure_name(x.id));
+}
+
+/// A column of report.md's tables over one controller's runs: its heading and its cell.
+type Column = (&'static str, fn(&ArmResult) -> String);
+
+/// The summary table's columns after the run's.
+const SUMMARY: [Column; 10] = [
+    ("dist_error", |a| a.stats.get(&DIST_ERROR).short()),
+    ("p", |a| a.stats.get(&P_VALUE).short()),
+    ("corr_error", |a| a.stats.get(&CORR_ERROR).short()),
+    ("diverged", |a| a.stats.get(&DIVERGED_FRACTION).short()),
+    ("reference", |a| a.stats.reference.short()),
+    ("baseline", |a| a.stats.baseline.short()),
+    ("pd_share", |a| a.stats.get(&PD_SHARE).short()),
+    ("clipped", |a| a.stats.get(&CLIPPED).short()),
+    ("reproduces", |a| format!("{}/{}", a.reproduces_count(), a.runs.len())),
+    ("thesis criterion", |a| format!("{}/{}", a.thesis_count(), a.runs.len())),
+];
+
+/// An experiment's table's columns after the run's.
+const SECTION: [Column; 9] = [
+    ("dist_error", |a| a.stats.get(&DIST_ERROR).short()),
+    ("dist_error max", |a| a.stats.get(&DIST_ERROR_MAX).short()),
+    ("diverged", |a| a.stats.get(&DIVERGED_FRACTION).short()),
+    ("pd_share", |a| a.stats.get(&PD_SHARE).short()),
+    ("clipped", |a| a.stats.get(&CLIPPED).short()),
+    ("pred_err ẏ / B / h", |a| {
+        let errs = [&PRED_ERR_YDOT, &PRED_ERR_B, &PRED_ERR_H].map(|m| a.stats.get(m).short());
+        errs.join(" / ")
+    }),
+    ("reproduces", |a| format!("{}/{}", a.reproduces_count(), a.runs.len())),
+    ("thesis criterion", |a| format!("{}/{}", a.thesis_count(), a.runs.len())),
+    ("wall s", |a| format!("{:.1}", a.stats.wall_seconds.mean)),
+];
+
+/// A table's heading row and separator: the `first` headings, then the columns'.
+fn header(s: &mut String, first: &[&str], columns: &[Column]) {
+    let headings: Vec<&str> = first.iter().copied().chain(columns.iter().map(|c| c.0)).collect();
+    let _ = writeln!(s, "| {} |\n|{}", headings.join(" | "), "---|".repeat(headings.len()));
+}
+
+/// The rest of a row whose first cells are written: the columns' cells of `arm`.
+fn cells(s: &mut String, arm: &ArmResult, columns: &[Column]) {
+    for (_, cell) in columns {
+        let _ = write!(s, " {} |", cell(arm));
+    }
+    s.push('\n');
 }
 
 #[derive(Serialize)]

@@ -37,13 +37,6 @@ pub struct CurvePoint {
     pub metrics: RunMetrics,
 }
 
-impl std::ops::Deref for CurvePoint {
-    type Target = RunMetrics;
-    fn deref(&self) -> &RunMetrics {
-        &self.metrics
-    }
-}
-
 /// The result of executing one model.
 #[derive(Clone)]
 pub struct Run {

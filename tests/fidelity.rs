@@ -92,8 +92,8 @@ fn online_pd_share_falls_with_the_prediction_error() {
     let ev = run(&c, Engines::Configured, &Silent).unwrap();
     let curve = &ev.main.curve;
     assert_eq!(curve.len(), 60);
-    let pd: Vec<f64> = curve.iter().map(|p| p.pd_share.unwrap()).collect();
-    let err: Vec<f64> = curve.iter().map(|p| p.pred_err_ydot.unwrap()).collect();
+    let pd: Vec<f64> = curve.iter().map(|p| p.metrics.pd_share.unwrap()).collect();
+    let err: Vec<f64> = curve.iter().map(|p| p.metrics.pred_err_ydot.unwrap()).collect();
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     let (pd_first, pd_last) = (mean(&pd[..10]), mean(&pd[50..]));
     let (err_first, err_last) = (mean(&err[..10]), mean(&err[50..]));

@@ -188,7 +188,7 @@ fn online_learning_adds_every_batch_to_the_model() {
         assert!(added > 0 && added <= 3000, "{added}");
     }
     // Learning from executed rollouts lowers the prediction error (thesis figure 4.6).
-    let (first, last) = (curve[0].pred_err_ydot.unwrap(), curve[3].pred_err_ydot.unwrap());
+    let (first, last) = (curve[0].metrics.pred_err_ydot.unwrap(), curve[3].metrics.pred_err_ydot.unwrap());
     eprintln!("online pred_err_ydot: batch 0 {first:.3} → batch 3 {last:.3}");
     assert!(last < first);
 }

@@ -205,7 +205,7 @@ impl ArmResult {
 
     /// `dist_error` as mean ± sd.
     pub fn dist(&self) -> String {
-        self.stats.dist_error.short()
+        self.stats.metrics.get(&crate::metrics::registry::DIST_ERROR).short()
     }
 }
 

@@ -2,7 +2,7 @@
 //! learning curves batch by batch (the thesis' figures 4.6, 4.8 and 5.1 average ten runs).
 
 use crate::eval::Evaluation;
-use crate::metrics::registry::{CURVE, DIST_ERROR, METRICS, Metric};
+use crate::metrics::registry::{CURVE, METRICS, Metric};
 use serde::Serialize;
 use serde::ser::{SerializeMap, Serializer};
 
@@ -76,9 +76,6 @@ pub struct ArmStats {
     /// clipping over the runs with it on).
     #[serde(flatten)]
     pub metrics: MetricStats,
-    /// `metrics`' `dist_error` again, for `ArmResult::dist` (in the JSON once).
-    #[serde(skip)]
-    pub dist_error: Stat,
     /// The thesis' baseline's dist_error (analytic model, the run's law, no corrections).
     pub baseline: Stat,
     /// The exact-model reference's dist_error (analytic model, discrete law, no corrections).
@@ -93,7 +90,6 @@ impl ArmStats {
             over(&|e| m.value(&e.main.metrics, e.config.control.pd, e.config.control.clip))
         });
         Self {
-            dist_error: metrics.get(&DIST_ERROR),
             metrics,
             baseline: over(&|e| e.baseline_metrics().dist_error),
             reference: over(&|e| e.reference_metrics().dist_error),
@@ -179,6 +175,6 @@ mod tests {
         assert_eq!(c.falls(&PRED_ERR_YDOT), Some((19.5, 1.5)));
         assert_eq!(CurveStats { points: vec![point(1.0)] }.falls(&PRED_ERR_YDOT), None);
         // A batch has no dist_error.
-        assert_eq!(c.points[0].metrics.get(&DIST_ERROR).n, 0);
+        assert_eq!(c.points[0].metrics.get(&crate::metrics::registry::DIST_ERROR).n, 0);
     }
 }

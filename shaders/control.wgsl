@@ -118,7 +118,7 @@ fn uploaded_local(base: u32, lm: ptr<function, Local>) {
     }
 }
 
-// The global linear model (MODEL_SRC = 2) at `q`, from the block at the start of `model`
+// The global linear model (MODEL_GLOBAL_LINEAR) at `q`, from the block at the start of `model`
 // (mirrors `GlobalModel::device_block`: B⁺ (D × N), A (N × N), c (N), B (N × D), row-major):
 // B⁺ constant, h = c + A q summed in that order as the f32 `GlobalModel::local_model` does;
 // a non-finite h becomes 0.
@@ -145,11 +145,11 @@ fn global_local(q: array<f32, 16>, lm: ptr<function, Local>) {
 // The local model at `q`: computed in-shader (analytic, global linear) or uploaded by the
 // host per slot. `lm` must be zero-initialised (only the model's entries are written).
 fn local_at(q: array<f32, 16>, slot: u32, lm: ptr<function, Local>) {
-    if MODEL_SRC == 0u {
+    if MODEL_SRC == MODEL_ANALYTIC {
         analytic_local(q, lm);
         return;
     }
-    if MODEL_SRC == 2u {
+    if MODEL_SRC == MODEL_GLOBAL_LINEAR {
         global_local(q, lm);
         return;
     }
@@ -159,11 +159,11 @@ fn local_at(q: array<f32, 16>, slot: u32, lm: ptr<function, Local>) {
 // The local model at the shadow state's query point `q`, and for host models its B
 // (row-major N × D, `b`; only the learned shadow step needs it).
 fn shadow_local_at(q: array<f32, 16>, slot: u32, lm: ptr<function, Local>, b: ptr<function, array<f32, 128>>) {
-    if MODEL_SRC == 0u {
+    if MODEL_SRC == MODEL_ANALYTIC {
         analytic_local(q, lm);
         return;
     }
-    if MODEL_SRC == 2u {
+    if MODEL_SRC == MODEL_GLOBAL_LINEAR {
         global_local(q, lm);
         let base = N * D + N * N + N;
         for (var i = 0u; i < N * D; i++) {
@@ -282,7 +282,7 @@ fn aim(k: u32, y: array<f32, 16>) -> Aim {
     // The global linear model is learned from forward differences: it predicts the step
     // average from y itself (`Prediction::StepAverage`); the analytic model is queried at
     // the mid-step point. (Host-path models are queried where the host's `aim` says.)
-    if MODEL_SRC == 2u {
+    if MODEL_SRC == MODEL_GLOBAL_LINEAR {
         a.query = y;
         return a;
     }
@@ -383,7 +383,7 @@ fn advance_shadow(k: u32, slot: u32, r: array<f32, 16>, xi: array<f32, 16>) -> S
     for (var j = 0u; j < D; j++) {
         u[j] = u[j] + eps[j];
     }
-    if MODEL_SRC == 0u {
+    if MODEL_SRC == MODEL_ANALYTIC {
         out.r = rk4(r, u);
     } else {
         out.r = advance_by_local(r, u, &lm, &b);

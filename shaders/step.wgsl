@@ -8,14 +8,22 @@
 // runs barrier shaders as coroutines with small stacks, which the large private arrays of
 // the chain dynamics overflowed (observed as silently truncated dispatches).
 
-// Pipeline-overridable: degrees of freedom, system (0 linear, 1 chain), model source
-// (0 analytic in-shader, 1 uploaded per slot by the host, 2 the global linear model from
-// one block the host uploads per batch, 3 the signals of the host's controller per slot:
-// the GP inverse dynamics, whose torque map follows the law).
+// Pipeline-overridable: degrees of freedom, system (0 linear, 1 chain), model source (one of
+// the MODEL_* constants below).
 override D: u32 = 2u;
 override SYS: u32 = 0u;
-override MODEL_SRC: u32 = 0u;
+override MODEL_SRC: u32 = MODEL_ANALYTIC;
 override N: u32 = 2u * D;
+
+// The values of MODEL_SRC: the discriminants of `ModelPath` (src/engine/gpu/path.rs; the
+// layout test compares them). The analytic model in-shader; local models uploaded per slot
+// by the host; the global linear model from one block the host uploads per batch; the
+// signals of the host's controller per slot (the GP inverse dynamics, whose torque map
+// follows the law).
+const MODEL_ANALYTIC: u32 = 0u;
+const MODEL_HOST: u32 = 1u;
+const MODEL_GLOBAL_LINEAR: u32 = 2u;
+const MODEL_HOST_CONTROLLER: u32 = 3u;
 
 
 const WG: u32 = 64u;
@@ -87,8 +95,8 @@ struct Params {
 @group(0) @binding(5) var<storage, read_write> status: array<u32>;
 // Per group of 64 slots, step and joint: Σ (q − μ), then Σ (q − μ)² (2D floats per step).
 @group(0) @binding(6) var<storage, read_write> partials: array<f32>;
-// Scratch: learned local models per slot (MODEL_SRC = 1) or the global model's block
-// (MODEL_SRC = 2) from offset 0; per-step
+// Scratch: learned local models per slot (MODEL_HOST) or the global model's block
+// (MODEL_GLOBAL_LINEAR) from offset 0; per-step
 // deviations from `params.dev_off`, at ((k − k0) · cap + slot) · D + i.
 @group(0) @binding(7) var<storage, read_write> model: array<f32>;
 // Trajectories of slots < nrec: states T × N, then controls (T − 1) × D.
@@ -141,7 +149,7 @@ fn init(@builtin(global_invocation_id) gid: vec3<u32>) {
     status[2u * slot + 1u] = 0u;
 }
 
-// The signals the host's controller computed for `slot` (MODEL_SRC = 3): u, u_MB, uᶜ_MB
+// The signals the host's controller computed for `slot` (MODEL_HOST_CONTROLLER): u, u_MB, uᶜ_MB
 // and u_PD, D each, at the start of the slot's upload (`HostModel::control`). The controller's
 // state then lives on the host; the slot's copy in `roll` stays as `init` left it.
 fn host_signals(slot: u32) -> ControlOut {
@@ -218,7 +226,7 @@ fn advance(slot: u32, k: u32) -> array<f32, 8> {
         state.prev_clipped[j] = roll[base + 2u * N + j];
     }
     var c: ControlOut;
-    if MODEL_SRC == 3u {
+    if MODEL_SRC == MODEL_HOST_CONTROLLER {
         c = host_signals(slot);
     } else {
         c = control(k, ids[slot], slot, y, &state);

@@ -327,14 +327,15 @@ fn models_take_their_paths() {
     if !gpu_available("models_take_their_paths") {
         return;
     }
+    use gpu::ModelPath;
     use promp_rollout::engine::BatchRequest;
     use promp_rollout::eval::Prepared;
     use promp_rollout::metrics::Moments;
     for (kind, path) in [
-        (ModelKind::Analytic, "analytic in-shader"),
-        (ModelKind::Linear, "global linear in-shader"),
-        (ModelKind::Weighted, "host"),
-        (ModelKind::Gp, "host controller"),
+        (ModelKind::Analytic, ModelPath::AnalyticInShader),
+        (ModelKind::Linear, ModelPath::GlobalLinearInShader),
+        (ModelKind::Weighted, ModelPath::HostModel),
+        (ModelKind::Gp, ModelPath::HostController),
     ] {
         let mut c = Config::embedded();
         c.model.kind = kind;

@@ -13,12 +13,13 @@
 //! 5. motor noise `ε = B⁺ L_k ξ`, `ξ` from the `ControlNoise` stream of (rollout, k);
 //! 6. `u = uᶜ_MB + u_PD + ε`; the per-rollout state advances (reference, previous clipped
 //!    signal; with the shadow reference, the shadow rollout by one model step).
-//! 7. Only for an inverse-dynamics model (the GP of thesis A.6, not in the shader: on the
-//!    GPU engine the host runs this controller): `uᶜ_MB + ε` is a desired acceleration, and the applied torque is
+//! 7. Only for an inverse-dynamics model ([`Signal::Acceleration`]: the GP of thesis A.6, not
+//!    in the shader: on the GPU engine the host runs this controller): `uᶜ_MB + ε` is a
+//!    desired acceleration, and the applied torque is
 //!    `u = g(y, uᶜ_MB + ε) + u_PD`, with `u_MB` reported as the torque `g(y, u_MB)`.
 
 use super::{ControlSettings, LawKind, PdReference, StepTerms, TimeTerms, clip, law, pd};
-use crate::model::{DynamicsModel, LocalModel, Prediction};
+use crate::model::{DynamicsModel, LocalModel, Prediction, Signal};
 use crate::rng::{Rng, Stream};
 use crate::scalar::Real;
 use crate::system::{MAX_LINKS, MAX_STATE};
@@ -222,12 +223,13 @@ impl<'a, T: Real> Controller<'a, T> {
         for j in 0..d {
             s.u[j] = s.u_clipped[j] + s.u_pd[j] + eps[j];
         }
-        let mut acc = [T::zero(); MAX_LINKS];
-        for j in 0..d {
-            acc[j] = s.u_clipped[j] + eps[j];
-        }
-        let mut torque = [T::zero(); MAX_LINKS];
-        if model.inverse_dynamics(&y[..n], &acc[..d], &mut torque[..d]) {
+        if model.signal() == Signal::Acceleration {
+            let mut acc = [T::zero(); MAX_LINKS];
+            for j in 0..d {
+                acc[j] = s.u_clipped[j] + eps[j];
+            }
+            let mut torque = [T::zero(); MAX_LINKS];
+            model.inverse_dynamics(&y[..n], &acc[..d], &mut torque[..d]);
             let mut mb = [T::zero(); MAX_LINKS];
             model.inverse_dynamics(&y[..n], &s.u_mb[..d], &mut mb[..d]);
             s.u_mb = mb;

@@ -9,7 +9,7 @@ use nalgebra::DMatrix;
 
 use super::regression::{
     NormalEquations, RegressionConfig, check_dof, check_samples, convert_local_model, fill_input_and_drift, input_dim,
-    regression_input, robust_pinv, state_is_finite,
+    regression_input, robust_pinv,
 };
 use super::{DynamicsModel, LocalModel, ModelError, Samples};
 use crate::scalar::Real;
@@ -109,19 +109,14 @@ impl GlobalModel {
 }
 
 impl<T: Real> DynamicsModel<T> for GlobalModel {
-    /// `B`, `B⁺` constant, `h = A y + c`. A non-finite `y` (or one of the wrong length) gives
-    /// the all-zero local model.
+    /// `B`, `B⁺` constant, `h = A y + c` at a finite `y` of length 2D (any other state is
+    /// answered by [`Model`](super::Model)'s dispatch with the all-zero local model).
     ///
     /// `h = c + Σ_k A_ik y_k` is summed in `T`, from `A` and `c` rounded once to `T`: in f64
     /// this is the regression's own `h`; in f32 it is what the shader computes on the GPU
     /// (the f32 instantiation mirrors it operation by operation).
     fn local_model(&self, y: &[T], out: &mut LocalModel<T>) {
         let n = 2 * self.dof;
-        debug_assert_eq!(y.len(), n, "state dimension");
-        if y.len() != n || !state_is_finite(y) {
-            *out = LocalModel::new(self.dof);
-            return;
-        }
         convert_local_model(&self.constant, out);
         let d = self.dof;
         let mut finite = true;
@@ -147,6 +142,7 @@ impl<T: Real> DynamicsModel<T> for GlobalModel {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::Model;
     use crate::model::regression::test_config;
     use crate::rng::TestRng;
     use crate::system::{LinearSystem, System, rk4};
@@ -258,8 +254,12 @@ mod tests {
         for k in 0..4 {
             assert!((lm64.h[k] - lm32.h[k] as f64).abs() < 1e-5 * lm64.h[k].abs().max(1.0));
         }
-        model.local_model(&[f64::NAN, 0.0, 0.0, 0.0], &mut lm64);
-        assert!(lm64.b.iter().chain(&lm64.b_pinv).chain(&lm64.h).all(|&v| v == 0.0));
+        // Through the model dispatch, which guards the state: non-finite or of the wrong length.
+        let guarded = Model::Global(model);
+        for y in [&[f64::NAN, 0.0, 0.0, 0.0][..], &[0.0; 5]] {
+            DynamicsModel::<f64>::local_model(&guarded, y, &mut lm64);
+            assert!(lm64.b.iter().chain(&lm64.b_pinv).chain(&lm64.h).all(|&v| v == 0.0), "{y:?}");
+        }
         // No samples: the prior mean, B = 0 so B⁺ = 0.
         let empty = GlobalModel::fit(2, &Samples::new(2), &cfg).unwrap();
         empty.local_model(&y, &mut lm64);

@@ -422,16 +422,11 @@ fn distance(a: &[f64], b: &[f64]) -> f64 {
 }
 
 impl<T: Real> DynamicsModel<T> for WeightedModel {
-    /// `B`, robust `B⁺` and `h = A y + c` of the local regression at `y`. A non-finite `y`,
-    /// one of the wrong length or a regression without a finite solution give the all-zero
-    /// local model (so only the PD backup acts).
+    /// `B`, robust `B⁺` and `h = A y + c` of the local regression at a finite `y` of length
+    /// 2D (any other state is answered by [`Model`](super::Model)'s dispatch with the
+    /// all-zero local model). A regression without a finite solution gives the all-zero local
+    /// model too (so only the PD backup acts).
     fn local_model(&self, y: &[T], out: &mut LocalModel<T>) {
-        let n = 2 * self.dof;
-        debug_assert_eq!(y.len(), n, "state dimension");
-        if y.len() != n || !state_is_finite(y) {
-            *out = LocalModel::new(self.dof);
-            return;
-        }
         let y64 = state_to_f64(y);
         SCRATCH.with(|cell| {
             // The f64 model is scratch too: every entry `convert_local_model` reads is

@@ -18,6 +18,7 @@ pub use samples::{SampleRef, Samples};
 
 use crate::scalar::Real;
 use crate::system::{MAX_LINKS, MAX_STATE};
+use regression::state_is_finite;
 
 /// `B`, `B⁺` and `h` at one state. Fixed capacity so the per-sample path never allocates;
 /// only the leading `n × d` (resp. `d × n`, `n`) entries are meaningful.
@@ -125,14 +126,40 @@ pub trait DynamicsModel<T: Real>: Sync {
         advance_by_local_model(y, u, local, dt);
     }
 
-    /// For an inverse-dynamics model (the GP of thesis A.6), whose local model is kinematic so
-    /// that the controller's signal is a desired acceleration `qdd` (D): writes the torque
-    /// `u = g(y, qdd)` and returns `true`. Forward models, whose signal is the torque, keep the
-    /// default: `false`, `u` untouched.
-    fn inverse_dynamics(&self, y: &[T], qdd: &[T], u: &mut [T]) -> bool {
-        let _ = (y, qdd, u);
-        false
+    /// What the controller's signal is (see [`Signal`]); forward models keep the default.
+    fn signal(&self) -> Signal {
+        Signal::Torque
     }
+
+    /// For a model whose [`Self::signal`] is [`Signal::Acceleration`] (the GP of thesis A.6):
+    /// writes the torque `u = g(y, qdd)` that realises the desired acceleration `qdd` (D) at
+    /// `y`. The controller calls it only for such a model; forward models keep the default,
+    /// which leaves `u` untouched.
+    fn inverse_dynamics(&self, y: &[T], qdd: &[T], u: &mut [T]) {
+        let _ = (y, qdd, u);
+    }
+}
+
+/// What the controller's signal `u` is, as the model maps it to the system's torque.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Signal {
+    /// A forward model predicts the accelerations from the torque, `ẏ = B u + h`: the signal
+    /// is the torque itself.
+    Torque,
+    /// An inverse model (the GP of thesis A.6) outputs the torque for a desired acceleration:
+    /// its local model is kinematic, the signal a desired acceleration, and
+    /// [`DynamicsModel::inverse_dynamics`] gives the torque.
+    Acceleration,
+}
+
+/// A model's local model in closed form, for an engine that evaluates it without querying
+/// the model state by state (the GPU engine's shaders).
+#[derive(Clone, Copy, Debug)]
+pub enum ClosedForm<'a> {
+    /// The simulated system's own dynamics (the analytic model).
+    System,
+    /// Constant `B` and `B⁺`, `h = A y + c`: the global linear model's parameters.
+    Linear(&'a GlobalModel),
 }
 
 /// One step `dt` of `ẏ = B u + h` (`local`): `q̇_{k+1} = q̇_k + dt·q̈`,
@@ -189,6 +216,43 @@ impl Model {
         }
     }
 
+    /// What the controller's signal is: the torque, except for the GP inverse dynamics.
+    pub fn signal(&self) -> Signal {
+        match self {
+            Model::Analytic(_) | Model::Global(_) | Model::Weighted(_) => Signal::Torque,
+            Model::Gp(_) => Signal::Acceleration,
+            Model::ScaledB(m, _) => m.signal(),
+        }
+    }
+
+    /// Whether the model is a forward one ([`Signal::Torque`]): its `ẏ ≈ B u + h` predicts
+    /// the transitions, so its prediction errors are defined (not for the GP, whose local
+    /// model is the kinematic one of A.6).
+    pub fn is_forward(&self) -> bool {
+        self.signal() == Signal::Torque
+    }
+
+    /// The model's local model in closed form, where it has one (`None`: only by querying).
+    /// A scaled `B` has none: the scaling is applied to the queried local model.
+    pub fn closed_form(&self) -> Option<ClosedForm<'_>> {
+        match self {
+            Model::Analytic(_) => Some(ClosedForm::System),
+            Model::Global(m) => Some(ClosedForm::Linear(m)),
+            Model::Weighted(_) | Model::Gp(_) | Model::ScaledB(..) => None,
+        }
+    }
+
+    /// Degrees of freedom `D` of the model's states.
+    pub fn dof(&self) -> usize {
+        match self {
+            Model::Analytic(m) => m.system().dof(),
+            Model::Global(m) => m.dof(),
+            Model::Weighted(m) => m.dof(),
+            Model::Gp(m) => m.dof(),
+            Model::ScaledB(m, _) => m.dof(),
+        }
+    }
+
     /// Number of stored samples (0 for the analytic model).
     pub fn sample_count(&self) -> usize {
         match self {
@@ -202,19 +266,26 @@ impl Model {
 }
 
 impl<T: Real> DynamicsModel<T> for Model {
+    /// The local model at `y`. A learned model answers a non-finite `y`, or one of the wrong
+    /// length, with the all-zero local model (so only the PD backup acts; the state itself
+    /// stays non-finite, so the divergence remains visible), checked here once for all of
+    /// them: their own `local_model`s assume a finite state of length 2D. The analytic model
+    /// is the system's own dynamics and answers every state as the system does.
     #[inline]
     fn local_model(&self, y: &[T], out: &mut LocalModel<T>) {
         match self {
             Model::Analytic(m) => m.local_model(y, out),
-            Model::Global(m) => m.local_model(y, out),
-            Model::Weighted(m) => m.local_model(y, out),
-            Model::Gp(m) => m.local_model(y, out),
+            // Guarded by the recursion (zeros stay zeros under the scaling).
             Model::ScaledB(m, scale) => {
                 DynamicsModel::<T>::local_model(&**m, y, out);
                 let (s, n, d) = (T::of(*scale), out.n, out.d);
                 out.b[..n * d].iter_mut().for_each(|b| *b *= s);
                 out.b_pinv[..n * d].iter_mut().for_each(|b| *b /= s);
             }
+            learned if y.len() != 2 * learned.dof() || !state_is_finite(y) => *out = LocalModel::new(learned.dof()),
+            Model::Global(m) => m.local_model(y, out),
+            Model::Weighted(m) => m.local_model(y, out),
+            Model::Gp(m) => m.local_model(y, out),
         }
     }
 
@@ -236,10 +307,16 @@ impl<T: Real> DynamicsModel<T> for Model {
         }
     }
 
-    fn inverse_dynamics(&self, y: &[T], qdd: &[T], u: &mut [T]) -> bool {
+    fn signal(&self) -> Signal {
+        Model::signal(self)
+    }
+
+    fn inverse_dynamics(&self, y: &[T], qdd: &[T], u: &mut [T]) {
         match self {
             Model::Gp(m) => m.inverse_dynamics(y, qdd, u),
-            _ => false,
+            Model::ScaledB(m, _) => DynamicsModel::<T>::inverse_dynamics(&**m, y, qdd, u),
+            // Forward models: the signal is the torque (never called).
+            Model::Analytic(_) | Model::Global(_) | Model::Weighted(_) => {}
         }
     }
 }

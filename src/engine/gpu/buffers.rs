@@ -41,10 +41,11 @@ pub fn model_stride(n: usize, d: usize, shadow: bool) -> usize {
     if shadow { 3 * n * d + 2 * n } else { n * d + n }
 }
 
-/// Per-slot floats of the scratch (`model`) buffer: the uploaded local models (host path),
+/// Per-slot floats of the scratch (`model`) buffer: the uploaded local models or signals
+/// (`host`: a per-step host path, [`ModelPath::is_host`](super::path::ModelPath::is_host)),
 /// then the deviations of one dispatch's steps.
-pub fn scratch_stride(n: usize, d: usize, host_model: bool, shadow: bool) -> usize {
-    if host_model { model_stride(n, d, shadow) + d } else { STEPS_PER_DISPATCH * d }
+pub fn scratch_stride(n: usize, d: usize, host: bool, shadow: bool) -> usize {
+    if host { model_stride(n, d, shadow) + d } else { STEPS_PER_DISPATCH * d }
 }
 
 /// Packs the per-time terms into one buffer: μ, μ̇, gains, conditionals, noise, initial

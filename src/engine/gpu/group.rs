@@ -48,7 +48,7 @@ pub(super) fn run_group(job: &GroupJob) -> Result<GroupOut, EngineError> {
     let g = Dispatcher::new(job);
     job.ctx.queue.write_buffer(&job.run.ids, 0, bytemuck::cast_slice(job.ids));
     job.ctx.queue.write_buffer(&job.run.params, 0, &pack_params(&g.params(), job.run.params_stride as usize));
-    let Stepped { slots, samples, pred } = if job.run.shape.host_model {
+    let Stepped { slots, samples, pred } = if job.run.shape.path.is_host() {
         host_steps(&g)?
     } else {
         let entries: Vec<usize> = (0..=g.ranges.len()).collect();
@@ -122,7 +122,7 @@ impl<'a> Dispatcher<'a> {
     fn new(job: &'a GroupJob<'a>) -> Self {
         let steps = job.terms.steps;
         let count = job.ids.len();
-        let ranges = if job.run.shape.host_model {
+        let ranges = if job.run.shape.path.is_host() {
             (0..steps).map(|k| (k, k + 1)).collect()
         } else {
             (0..steps).step_by(STEPS_PER_DISPATCH).map(|k| (k, (k + STEPS_PER_DISPATCH).min(steps))).collect()
@@ -141,7 +141,7 @@ impl<'a> Dispatcher<'a> {
         let cap = self.job.run.shape.cap;
         let shape = &self.job.run.shape;
         let dev_off =
-            if shape.host_model { cap * buffers::model_stride(n, d, shape.shadow) } else { shape.global_block };
+            if shape.path.is_host() { cap * buffers::model_stride(n, d, shape.shadow) } else { shape.global_block };
         std::iter::once(&(0, 0))
             .chain(&self.ranges)
             .map(|&(k0, k1)| Params {

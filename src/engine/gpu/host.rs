@@ -7,6 +7,7 @@
 use super::super::RolloutSetup;
 use super::super::transition::{self, Transition};
 use super::buffers::{self, SlotState};
+use super::path::ModelPath;
 use crate::control::{ControlState, Controller};
 use crate::metrics::StatSums;
 use crate::model::{DynamicsModel, LocalModel, Model, Samples};
@@ -22,9 +23,9 @@ pub(super) struct HostInputs<'a> {
     pub controller: &'a Controller<'a, f32>,
     /// Collect learning samples.
     pub collect: bool,
-    /// Run the whole controller on the host and upload its signals (`MODEL_SRC = 3`: the GP
-    /// inverse dynamics, whose torque map follows the law).
-    pub host_control: bool,
+    /// The run's path: with [`ModelPath::HostController`] the host runs the whole controller
+    /// and uploads its signals; otherwise it uploads the local models.
+    pub path: ModelPath,
 }
 
 /// A slot's local model and the point it was queried at, for the current step.
@@ -86,7 +87,7 @@ pub(super) struct HostModel<'a> {
     /// The rollout of each slot.
     ids: &'a [u32],
     queried: Vec<Queried>,
-    /// Per slot, the controller's state when the host runs it (`host_control`).
+    /// Per slot, the controller's state when the host runs it ([`ModelPath::HostController`]).
     states: Vec<ControlState<f32>>,
     /// Per slot: B⁺ (d × n) and h (n), the layout of the `model` buffer.
     upload: Vec<f32>,
@@ -105,7 +106,7 @@ impl<'a> HostModel<'a> {
         Self {
             inputs,
             ids,
-            states: if inputs.host_control { vec![start; count] } else { Vec::new() },
+            states: if inputs.path == ModelPath::HostController { vec![start; count] } else { Vec::new() },
             queried: vec![Queried { local: LocalModel::new(d), at: [0.0; MAX_STATE] }; count],
             upload: vec![0f32; count * buffers::model_stride(n, d, inputs.controller.has_shadow())],
             samples: vec![Samples::new(d); count],
@@ -118,7 +119,7 @@ impl<'a> HostModel<'a> {
     /// the uploads of every slot (zeros for the others) in the layout of
     /// [`buffers::model_stride`].
     pub fn query(&mut self, k: usize, cur: &SlotState) -> &[f32] {
-        if self.inputs.host_control {
+        if self.inputs.path == ModelPath::HostController {
             return self.control(k, cur);
         }
         let HostInputs { model, controller, .. } = self.inputs;

@@ -11,6 +11,7 @@ use super::super::EngineError;
 use super::buffers;
 use super::device::GpuContext;
 use super::layout::{Params, Setup, SetupInput};
+use super::path::ModelPath;
 use super::pipelines::{SystemCode, Variant};
 use crate::control::{ControlSettings, ControlSignals, ControlState, TimeTerms};
 use crate::model::AnalyticModel;
@@ -108,7 +109,12 @@ pub fn rng_blocks(ctx: &GpuContext, items: &[[u32; 6]]) -> Result<RngBlocks, Eng
     let ids: Vec<u32> = items.iter().flatten().copied().collect();
     let setup = Setup::zeroed();
     let io = TestIo {
-        variant: Variant { entry: "test_rng", dof: 2, system: SystemCode::Linear, model_source: 0 },
+        variant: Variant {
+            entry: "test_rng",
+            dof: 2,
+            system: SystemCode::Linear,
+            model_path: ModelPath::AnalyticInShader,
+        },
         setup: &setup,
         terms: &[],
         ids: &ids,
@@ -153,7 +159,7 @@ fn setup_and_terms(s: &KernelSetup) -> (Setup, Vec<f32>) {
 }
 
 fn variant(entry: &'static str, system: &System) -> Variant {
-    Variant { entry, dof: system.dof() as u32, system: SystemCode::of(system), model_source: 0 }
+    Variant { entry, dof: system.dof() as u32, system: SystemCode::of(system), model_path: ModelPath::AnalyticInShader }
 }
 
 /// One control step of RK4 (`s.substeps` substeps of `s.terms.dt / substeps`) from each

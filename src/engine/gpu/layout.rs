@@ -191,6 +191,7 @@ impl Setup {
 
 #[cfg(test)]
 mod tests {
+    use super::super::path::ModelPath;
     use super::super::pipelines::{Shader, source};
     use super::{Params, Setup};
     use bytemuck::Zeroable;
@@ -235,11 +236,16 @@ mod tests {
         }
     }
 
+    /// naga's parse of the composed engine shader.
+    fn engine_module() -> naga::Module {
+        let src = source(Shader::Engine);
+        naga::front::wgsl::parse_str(&src).unwrap_or_else(|e| panic!("{}", e.emit_to_string(&src)))
+    }
+
     /// The members of the WGSL struct `name` and its size, as naga's [`naga::proc::Layouter`]
     /// lays out the composed engine shader.
     fn wgsl_struct(name: &str) -> (Vec<Member>, u32) {
-        let src = source(Shader::Engine);
-        let module = naga::front::wgsl::parse_str(&src).unwrap_or_else(|e| panic!("{}", e.emit_to_string(&src)));
+        let module = engine_module();
         let mut layouter = naga::proc::Layouter::default();
         layouter.update(module.to_ctx()).expect("layout");
         let (handle, ty) =
@@ -307,6 +313,46 @@ mod tests {
             pd_gain_qd,
         });
         assert_mirrors("Setup", rust, size_of::<Setup>());
+    }
+
+    /// The WGSL constant of each [`ModelPath`] (a new variant fails to compile here).
+    fn wgsl_constant(path: ModelPath) -> &'static str {
+        match path {
+            ModelPath::AnalyticInShader => "MODEL_ANALYTIC",
+            ModelPath::HostModel => "MODEL_HOST",
+            ModelPath::GlobalLinearInShader => "MODEL_GLOBAL_LINEAR",
+            ModelPath::HostController => "MODEL_HOST_CONTROLLER",
+        }
+    }
+
+    /// The shader's `MODEL_*` constants are the discriminants of [`ModelPath`], and there is
+    /// no other.
+    #[test]
+    fn model_paths_mirror_the_shader() {
+        let module = engine_module();
+        let mut wgsl: Vec<(String, u32)> = module
+            .constants
+            .iter()
+            .filter_map(|(_, c)| {
+                let name = c.name.as_deref().filter(|n| n.starts_with("MODEL_"))?;
+                let naga::Expression::Literal(naga::Literal::U32(v)) = module.global_expressions[c.init] else {
+                    panic!("{name} is not a u32 literal");
+                };
+                Some((name.to_string(), v))
+            })
+            .collect();
+        let all = [
+            ModelPath::AnalyticInShader,
+            ModelPath::HostModel,
+            ModelPath::GlobalLinearInShader,
+            ModelPath::HostController,
+        ];
+        let mut rust: Vec<(String, u32)> = all.iter().map(|&p| (wgsl_constant(p).to_string(), p as u32)).collect();
+        wgsl.sort();
+        rust.sort();
+        assert_eq!(wgsl, rust, "WGSL MODEL_* constants vs ModelPath");
+        let over = module.overrides.iter().find(|(_, o)| o.name.as_deref() == Some("MODEL_SRC"));
+        assert!(over.is_some(), "MODEL_SRC is an override of the shader");
     }
 
     #[test]

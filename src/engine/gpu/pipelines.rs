@@ -3,11 +3,12 @@
 //! The WGSL source is the concatenation of one file per concern (no copied code between
 //! them): `rng`, `chain`, `linear`, `control`, `step` (bindings and entry points); the unit
 //! tests add `test` (the kernel-test entry points). Pipelines are specialised by overridable
-//! constants (degrees of freedom, system, model source) and cached per device in a
+//! constants (degrees of freedom, system, [`ModelPath`]) and cached per device in a
 //! [`PipelineCache`], which the device's context owns.
 
 use super::super::EngineError;
 use super::error::scoped;
+use super::path::ModelPath;
 use crate::system::System;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -71,8 +72,8 @@ pub struct Variant {
     /// that test and engine pipelines stay distinct per system.
     pub dof: u32,
     pub system: SystemCode,
-    /// 0 analytic in-shader, 1 uploaded by the host.
-    pub model_source: u32,
+    /// Where the model is evaluated: the value of `MODEL_SRC`.
+    pub model_path: ModelPath,
 }
 
 impl Variant {
@@ -165,7 +166,8 @@ impl PipelineCache {
         }
         let module = self.module(device, v.shader())?;
         let layout = self.layout(device)?;
-        let constants = [("D", v.dof as f64), ("SYS", v.system as u32 as f64), ("MODEL_SRC", v.model_source as f64)];
+        let constants =
+            [("D", v.dof as f64), ("SYS", v.system as u32 as f64), ("MODEL_SRC", v.model_path as u32 as f64)];
         let p = scoped(device, v.entry, || {
             device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(v.entry),

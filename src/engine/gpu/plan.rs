@@ -4,20 +4,19 @@
 
 use super::super::EngineError;
 use super::buffers::{self, WG};
+use super::path::ModelPath;
 use super::pipelines;
 use crate::control::TimeTerms;
 
 /// What a run asks for.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Want {
-    /// The per-step host-model path (a larger scratch buffer per slot).
-    pub host_model: bool,
-    /// On the host path, the host runs the whole controller and uploads the signals (the GP
-    /// inverse dynamics, `MODEL_SRC = 3`).
-    pub host_control: bool,
+    /// Where the model is evaluated.
+    pub path: ModelPath,
     /// The shadow PD reference (a second uploaded local model per slot on the host path).
     pub shadow: bool,
-    /// Floats of the global linear model's block the device evaluates (0: none).
+    /// Floats of the global linear model's block the device evaluates: non-zero exactly on
+    /// [`ModelPath::GlobalLinearInShader`].
     pub global_block: usize,
     /// Recorded trajectories.
     pub rec: usize,
@@ -60,7 +59,8 @@ pub(super) fn capacity(lim: &wgpu::Limits, t: &TimeTerms<f32>, want: Want) -> Re
         return Err(too(format!("the global model's {block} bytes do not fit the adapter's {bind}-byte bindings")));
     }
     let mut cap = (bind / (4 * buffers::roll_stride(n, d) as u64)) as usize;
-    cap = cap.min(((bind - block) / (4 * buffers::scratch_stride(n, d, want.host_model, want.shadow) as u64)) as usize);
+    cap = cap
+        .min(((bind - block) / (4 * buffers::scratch_stride(n, d, want.path.is_host(), want.shadow) as u64)) as usize);
     cap = cap.min((bind / per_wg) as usize * WG);
     cap = cap.min(lim.max_compute_workgroups_per_dimension as usize * WG).min(want.max_group);
     cap -= cap % WG;

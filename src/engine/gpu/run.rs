@@ -5,6 +5,7 @@ use super::super::{EngineError, RolloutSetup};
 use super::buffers::{self, WG};
 use super::device::GpuContext;
 use super::layout::{Setup, SetupInput};
+use super::path::ModelPath;
 use super::pipelines::{SystemCode, Variant};
 use crate::control::TimeTerms;
 use crate::model::AnalyticModel;
@@ -17,31 +18,13 @@ pub(super) struct Shape {
     pub cap: usize,
     /// Recorded trajectories.
     pub rec_cap: usize,
-    /// The per-step host-model path.
-    pub host_model: bool,
-    /// On the host path, the signals come from the host's controller (the GP).
-    pub host_control: bool,
+    /// Where the model is evaluated (the pipelines' `MODEL_SRC`).
+    pub path: ModelPath,
     /// The shadow PD reference.
     pub shadow: bool,
-    /// Floats of the global linear model's block at the start of `model` (0: none; the
-    /// shader then evaluates that model, `MODEL_SRC = 2`).
+    /// Floats of the global linear model's block at the start of `model`: non-zero exactly on
+    /// [`ModelPath::GlobalLinearInShader`].
     pub global_block: usize,
-}
-
-impl Shape {
-    /// The shader's `MODEL_SRC`: 0 analytic in-shader, 1 uploaded per slot by the host, 2 the
-    /// global linear model's block, 3 the signals of the host's controller per slot.
-    pub fn model_source(&self) -> u32 {
-        if self.host_control {
-            3
-        } else if self.host_model {
-            1
-        } else if self.global_block > 0 {
-            2
-        } else {
-            0
-        }
-    }
 }
 
 /// Buffers, pipelines and bind group of one run.
@@ -71,12 +54,8 @@ impl RunState {
     /// `shape` and uploads the setup constants and the terms `t`.
     pub fn new(ctx: &GpuContext, t: &TimeTerms<f32>, setup: &RolloutSetup, shape: Shape) -> Result<Self, EngineError> {
         let (n, d, steps) = (t.n, t.n / 2, t.steps);
-        let variant = |entry| Variant {
-            entry,
-            dof: d as u32,
-            system: SystemCode::of(setup.system),
-            model_source: shape.model_source(),
-        };
+        let variant =
+            |entry| Variant { entry, dof: d as u32, system: SystemCode::of(setup.system), model_path: shape.path };
         let init = ctx.pipeline(variant("init"))?;
         let steps_pipe = ctx.pipeline(variant("steps"))?;
         let reduce = ctx.pipeline(variant("reduce"))?;
@@ -112,7 +91,8 @@ impl RunState {
         let roll_bytes = 4 * cap * buffers::roll_stride(n, d) as u64;
         let part_bytes = 4 * (cap / WG as u64) * (steps * 2 * d) as u64;
         let model_bytes = 4
-            * (cap * buffers::scratch_stride(n, d, shape.host_model, shape.shadow) as u64 + shape.global_block as u64);
+            * (cap * buffers::scratch_stride(n, d, shape.path.is_host(), shape.shadow) as u64
+                + shape.global_block as u64);
         let traj_bytes = 4 * shape.rec_cap as u64 * buffers::traj_stride(steps, n, d) as u64;
         let ids = buffers::storage(ctx, "ids", 4 * cap, none);
         let roll = buffers::storage(ctx, "roll", roll_bytes, none);

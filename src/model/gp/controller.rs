@@ -3,23 +3,22 @@
 //! The ProMP controller computes a *desired joint acceleration* instead of a torque: its local
 //! model is the kinematic one of A.6, `B'` selecting the `q̈` rows (`B'_{2i+1, i} = 1`, so
 //! `B'⁺ = B'ᵀ`) and `h' = [q̇_i; 0]`, so that `u_MB` and the motor noise `B'⁺ L ξ` are
-//! accelerations. [`DynamicsModel::inverse_dynamics`] then maps `(y, q̈_des)` to the torque
-//! through the GPs. The kinematic model also steps the PD backup's shadow rollout: the shadow
-//! moves with the commanded accelerations (the plan the inverse model is asked to realise).
+//! accelerations ([`Signal::Acceleration`]). [`DynamicsModel::inverse_dynamics`] then maps
+//! `(y, q̈_des)` to the torque through the GPs. The kinematic model also steps the PD
+//! backup's shadow rollout: the shadow moves with the commanded accelerations (the plan the
+//! inverse model is asked to realise).
 
 use super::GpInverseDynamics;
-use crate::model::{DynamicsModel, LocalModel, Prediction};
+use crate::model::{DynamicsModel, LocalModel, Prediction, Signal};
 use crate::scalar::Real;
 use crate::system::{MAX_LINKS, MAX_STATE};
 
 impl<T: Real> DynamicsModel<T> for GpInverseDynamics {
-    /// The A.6 matrices at `y`; a non-finite `y` gives the all-zero local model.
+    /// The A.6 matrices at a finite `y` of length 2D (any other state is answered by
+    /// [`Model`](crate::model::Model)'s dispatch with the all-zero local model).
     fn local_model(&self, y: &[T], out: &mut LocalModel<T>) {
         let (d, n) = (self.dof(), 2 * self.dof());
         *out = LocalModel::new(d);
-        if y.len() != n || !y.iter().all(|v| v.to_f64().is_finite()) {
-            return;
-        }
         for i in 0..d {
             out.b[(2 * i + 1) * d + i] = T::one();
             out.b_pinv[i * n + 2 * i + 1] = T::one();
@@ -33,7 +32,12 @@ impl<T: Real> DynamicsModel<T> for GpInverseDynamics {
         Prediction::StepAverage
     }
 
-    fn inverse_dynamics(&self, y: &[T], qdd: &[T], u: &mut [T]) -> bool {
+    /// The controller's signal is a desired acceleration.
+    fn signal(&self) -> Signal {
+        Signal::Acceleration
+    }
+
+    fn inverse_dynamics(&self, y: &[T], qdd: &[T], u: &mut [T]) {
         let d = self.dof();
         // On the stack: this runs twice per rollout-step.
         let mut y64 = [0.0; MAX_STATE];
@@ -49,6 +53,5 @@ impl<T: Real> DynamicsModel<T> for GpInverseDynamics {
         for (u, o) in u.iter_mut().zip(&out[..d]) {
             *u = T::of(*o);
         }
-        true
     }
 }

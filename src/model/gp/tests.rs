@@ -3,7 +3,7 @@
 use super::inverse::offer;
 use super::*;
 use crate::demo::{DemoSpec, Demonstrations, preset_via_points, tracking_gains};
-use crate::model::{ModelError, Samples};
+use crate::model::{DynamicsModel, LocalModel, Model, ModelError, Samples, Signal};
 use crate::rng::{PhiloxRng, Rng, TestRng};
 use crate::system::{Chain, System};
 
@@ -201,4 +201,27 @@ fn the_reservoir_is_uniform() {
     assert!((early as f64 - 100.0).abs() < 25.0, "{early} of the first half kept");
     // The inputs follow their targets: x = [y; q̈] with y[0] = u here.
     assert!(xs.chunks_exact(3).zip(&us).all(|(x, u)| x[0] == *u));
+}
+
+/// Through the model dispatch, the GP's signal is an acceleration (a forward model's the
+/// torque), and a non-finite state or one of the wrong length gives the all-zero local model.
+#[test]
+fn the_dispatch_guards_the_state_and_names_the_signal() {
+    let (_, samples) = exact_samples(40, &mut TestRng::new(8));
+    let cfg = GpConfig { restarts: 0, ..GpConfig::default() };
+    let model = Model::Gp(GpInverseDynamics::fit(1, &samples, &cfg, 2).unwrap());
+    assert_eq!((model.signal(), DynamicsModel::<f32>::signal(&model)), (Signal::Acceleration, Signal::Acceleration));
+    assert!(!model.is_forward() && model.closed_form().is_none());
+    let mut lm = LocalModel::<f64>::new(1);
+    DynamicsModel::<f64>::local_model(&model, &[0.3, -0.2], &mut lm);
+    assert_eq!((lm.b[1], lm.b_pinv[1], lm.h[0]), (1.0, 1.0, -0.2), "the kinematic model of A.6");
+    for y in [&[f64::NAN, 0.0][..], &[0.0; 3]] {
+        DynamicsModel::<f64>::local_model(&model, y, &mut lm);
+        assert!(lm.b.iter().chain(&lm.b_pinv).chain(&lm.h).all(|&v| v == 0.0), "{y:?}");
+    }
+    let forward = Model::ScaledB(
+        Box::new(Model::Analytic(crate::model::AnalyticModel::new(System::Chain(Chain::pendulum(9.81))))),
+        2.0,
+    );
+    assert!(forward.is_forward() && forward.closed_form().is_none());
 }

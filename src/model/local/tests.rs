@@ -1,6 +1,7 @@
 //! Unit tests of the weighted model (split from `local.rs` to keep files short).
 
 use super::*;
+use crate::model::Model;
 use crate::model::regression::test_config;
 use crate::rng::TestRng;
 
@@ -344,10 +345,15 @@ fn fit_errors_and_degenerate_queries() {
     assert_eq!(model.sample_count(), 30, "failed absorb adds nothing");
     assert_eq!(model.absorb(&Samples::default()), Ok(()));
     assert_eq!(model.sample_count(), 30);
-    let mut lm = LocalModel::<f64>::new(2);
-    model.local_model(&[f64::INFINITY, 0.0, 0.0, 0.0], &mut lm);
-    assert!(lm.b.iter().chain(&lm.b_pinv).chain(&lm.h).all(|&v| v == 0.0));
     assert!(model.neighbour_weights(&[f64::NAN, 0.0, 0.0, 0.0]).is_empty());
+    // Through the model dispatch, which guards the state: non-finite or of the wrong length.
+    let model = Model::Weighted(model);
+    let mut lm = LocalModel::<f64>::new(2);
+    for y in [&[f64::INFINITY, 0.0, 0.0, 0.0][..], &[0.0; 3]] {
+        lm.h[0] = 1.0;
+        DynamicsModel::<f64>::local_model(&model, y, &mut lm);
+        assert!(lm.b.iter().chain(&lm.b_pinv).chain(&lm.h).all(|&v| v == 0.0), "{y:?}");
+    }
     // All samples at one state: every weight 1 (infinite bandwidth), still a finite model.
     let mut same = samples.clone();
     (0..same.len()).for_each(|j| same.get_mut(j).0.copy_from_slice(&[0.1, 0.2, 0.3, 0.4]));

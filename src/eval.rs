@@ -347,7 +347,7 @@ pub fn evaluate(
     };
     // The GP's local model is the kinematic one of A.6 and its signal an acceleration, so
     // the prediction errors of `ẏ ≈ B u + h` do not apply to it.
-    let measure = learned && !matches!(model, Model::Gp(_));
+    let measure = learned && model.is_forward();
     let mut main = execute(&prep.setup(config, control, measure), make, model, &plan, &target, progress)?;
 
     // The analytic model on the same seed and initial states, offline, without PD or clipping:

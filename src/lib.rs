@@ -31,9 +31,9 @@
 //! | [`promp`] | basis φ, φ̇, φ̈; ridge fit, μ_w, Σ_w; μ_t, Σ_t (§2) |
 //! | [`model`] | `DynamicsModel` trait, `Samples`, analytic / global LR / kd-tree weighted LR (§6), GP inverse dynamics (§10) |
 //! | [`control`] | per-time terms (§3); [`control::Controller`], the per-rollout step: law and noise (§4, §5), PD backup (§7), rate clipping (§8) |
-//! | [`engine`] | batched rollouts: the CPU engine (generic over f32/f64), the wgpu GPU engine (f32, `shaders/*.wgsl`); `engine/transition.rs`: divergence, shares, prediction errors and samples, once for both |
+//! | [`engine`] | batched rollouts: the CPU engine (generic over f32/f64), the wgpu GPU engine (f32, `shaders/*.wgsl`, its `ModelPath`s); `engine/transition.rs`: divergence, shares, prediction errors and samples, once for both |
 //! | [`rng`] | counter-based Philox RNG shared with the shaders (§1); `PhiloxRng` for rand's distributions |
-//! | [`metrics`] | `dist_error`, `diverged_fraction`, `pd_share`, `clipped`, prediction errors, `reproduces` (§9); `metrics::null` (the calibrated test), `metrics::corr` (`corr_error`) |
+//! | [`metrics`] | `dist_error`, `diverged_fraction`, `pd_share`, `clipped`, prediction errors, `reproduces` (§9); `metrics::null` (the calibrated test), `metrics::corr` (`corr_error`), `metrics::registry` (the one metric table every output iterates) |
 //! | [`eval`] | the `batch-eval` pipeline |
 //! | [`report`] | table, `summary.json`, `rollouts.csv`, SVG figures |
 //! | [`bench`](mod@bench) | `promp-rollout bench`: throughput and its split |

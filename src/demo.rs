@@ -298,7 +298,7 @@ impl Demonstrations {
     }
 
     pub fn read_csv(path: &Path) -> Result<Self, DemoError> {
-        let text = std::fs::read_to_string(path)
+        let text = crate::files::read_text(path)
             .map_err(|e| DemoError::Read { path: path.display().to_string(), reason: e.to_string() })?;
         Self::parse_csv(&text)
     }

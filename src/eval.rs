@@ -127,9 +127,19 @@ impl Evaluation {
 }
 
 /// Progress sink: called with the total number of rollouts to run, then per finished rollout.
+/// A sink can also stop the run: [`Progress::cancelled`] is asked before every batch.
 pub trait Progress: Sync {
     fn start(&self, _total: u64) {}
     fn inc(&self, _n: u64) {}
+    /// Whether the caller asked the run to stop; the run then ends with [`Error::Cancelled`].
+    fn cancelled(&self) -> bool {
+        false
+    }
+    /// Most rollouts per offline batch, so that [`Progress::cancelled`] is asked often enough
+    /// (`None`: [`OFFLINE_BATCH`]). The numbers do not depend on it (module `metrics`).
+    fn max_batch(&self) -> Option<usize> {
+        None
+    }
 }
 
 /// No progress reporting.
@@ -494,8 +504,12 @@ fn execute(
     let mut trajectories = Vec::new();
     let mut curve = Vec::new();
     let tick = |k: u64| progress.inc(k);
+    let batch = if online { batch } else { progress.max_batch().map_or(batch, |m| batch.min(m.max(1))) };
     let mut first = 0;
     while first < n {
+        if progress.cancelled() {
+            return Err(Error::Cancelled);
+        }
         let count = batch.min(n - first);
         let req = BatchRequest { first, count, record_below: record, collect_samples: online };
         let out = engine.run_batch(setup, model, &req, &mut moments, &tick)?;

@@ -36,6 +36,7 @@
 //! | [`metrics`] | `dist_error`, `diverged_fraction`, `pd_share`, `clipped`, prediction errors, `reproduces` (§9); `metrics::null` (the calibrated test), `metrics::corr` (`corr_error`), `metrics::registry` (the one metric table every output iterates) |
 //! | [`eval`] | the `batch-eval` pipeline |
 //! | [`report`] | table, `summary.json`, `rollouts.csv`, SVG figures |
+//! | [`files`] | inputs (`-` is stdin) and outputs written all or nothing, through links, never over a device or an input |
 //! | [`bench`](mod@bench) | `promp-rollout bench`: throughput and its split |
 //! | [`limits`] | memory estimates and caps checked before a command starts |
 //! | [`userdata`] | the user's own demonstrations (`--demos-file`) and ProMP (`--promp`) |
@@ -53,6 +54,7 @@ pub mod control;
 pub mod demo;
 pub mod engine;
 pub mod eval;
+pub mod files;
 pub mod limits;
 pub mod metrics;
 pub mod model;
@@ -87,4 +89,7 @@ pub enum Error {
     Simulate(#[from] system::SimulateError),
     #[error(transparent)]
     UserData(#[from] userdata::UserDataError),
+    /// The caller stopped the run ([`eval::Progress::cancelled`]); nothing was written.
+    #[error("interrupted")]
+    Cancelled,
 }

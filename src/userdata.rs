@@ -114,7 +114,7 @@ pub fn apply_promp(config: &mut Config, json: &PrompJson) {
 }
 
 fn read_promp_json(path: &str) -> Result<PrompJson, Error> {
-    let text = std::fs::read_to_string(path).map_err(|e| invalid(path, format!("cannot read: {e}")))?;
+    let text = crate::files::read_text(Path::new(path)).map_err(|e| invalid(path, format!("cannot read: {e}")))?;
     serde_json::from_str(&text).map_err(|e| invalid(path, format!("not a ProMP written by fit: {e}")))
 }
 

@@ -3,24 +3,9 @@
 
 mod common;
 
-use common::{bin, tmp};
+use common::{assert_bad_input, bin, run, tmp};
 use std::path::Path;
 use std::process::Output;
-
-fn run(args: &[&str]) -> Output {
-    bin().args(args).output().unwrap()
-}
-
-/// Exit code 2, nothing on stdout, exactly one line on stderr that mentions `needle`.
-fn assert_bad_input(out: &Output, needle: &str) {
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
-    let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
-    assert!(!stderr.contains("panicked"), "{stderr}");
-    assert!(stderr.to_lowercase().contains(&needle.to_lowercase()), "expected {needle:?} in {stderr}");
-    assert!(lines.len() == 1 || stderr.contains("Usage"), "more than one line: {stderr}");
-    assert!(out.stdout.is_empty(), "stdout: {}", String::from_utf8_lossy(&out.stdout));
-}
 
 fn no_outputs(dir: &Path) {
     for f in ["summary.json", "rollouts.csv", "distribution.svg"] {
@@ -231,8 +216,11 @@ fn unknown_config_key_is_rejected() {
 fn singular_covariance_is_rejected() {
     let dir = tmp("singular");
     let cfg = dir.join("c.toml");
-    // One demonstration and no observation noise: Σ_t = 0.
-    std::fs::write(&cfg, "[demos]\nn = 1\n[promp]\nobs_noise = 0.0\n[model]\nkind = \"analytic\"\n").unwrap();
+    // Two identical demonstrations (no via-point or torque noise) and no observation noise:
+    // Σ_t = 0.
+    let text = "[demos]\nn = 2\nvia_noise = [0.0, 0.0, 0.0, 0.0, 0.0]\ntorque_noise = 0.0\n[promp]\nobs_noise = 0.0\n\
+                [model]\nkind = \"analytic\"\n";
+    std::fs::write(&cfg, text).unwrap();
     assert_bad_input(
         &run(&["batch-eval", "--config", cfg.to_str().unwrap(), "--out", dir.join("o").to_str().unwrap()]),
         "singular",
@@ -279,11 +267,11 @@ fn non_finite_results_are_errors() {
     let ev = run(&["batch-eval", "--config", &cfg, "--model", "analytic", "--out", out.to_str().unwrap()]);
     assert_bad_input(&ev, "not finite");
     assert!(!String::from_utf8_lossy(&ev.stderr).contains("obs_noise"));
-    no_outputs(&out);
+    assert!(!out.exists(), "a failed run creates no output directory");
     let big =
         write(&dir, "big.csv", "demo,t,q1,dq1,u1\n0,0,1e308,0,1\n0,0.01,-1e308,0,\n1,0,-1e308,0,1\n1,0.01,1e308,0,\n");
     let json = dir.join("p.json");
-    assert_bad_input(&run(&["fit", "--demos", &big, "--out", json.to_str().unwrap()]), "not finite");
+    assert_bad_input(&run(&["fit", "--demos", &big, "--basis", "2", "--out", json.to_str().unwrap()]), "not finite");
     assert!(!json.exists());
 }
 

@@ -6,6 +6,6 @@ stochastic controller in batches of rollouts, with the same numbers as the comma
 :class:`PrompRolloutError` with the command line's one-line message.
 """
 
-from ._native import Demos, ProMP, PrompRolloutError, Result, batch_eval, demos, fit, simulate
+from ._native import Demos, ProMP, PrompRolloutError, Result, __version__, batch_eval, demos, fit, simulate
 
-__all__ = ["Demos", "ProMP", "PrompRolloutError", "Result", "batch_eval", "demos", "fit", "simulate"]
+__all__ = ["Demos", "ProMP", "PrompRolloutError", "Result", "__version__", "batch_eval", "demos", "fit", "simulate"]

@@ -10,6 +10,8 @@ import numpy.typing as npt
 ArrayLike = npt.ArrayLike
 Config = Union[None, Mapping[str, Any], str, PathLike]
 
+__version__: str
+
 class PrompRolloutError(ValueError):
     """A bad input or a failed run; the message is the command line's one-line error."""
 

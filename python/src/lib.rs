@@ -46,6 +46,8 @@ pub(crate) fn load_config(config: Option<&Bound<'_, PyAny>>) -> PyResult<Config>
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("PrompRolloutError", m.py().get_type::<PrompRolloutError>())?;
+    // The extension crate's version (python/Cargo.toml), equal to pyproject.toml's (tested).
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<demos::Demos>()?;
     m.add_class::<promp::ProMP>()?;
     m.add_class::<run::Result>()?;

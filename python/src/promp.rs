@@ -96,9 +96,15 @@ impl ProMP {
     /// `n` position trajectories [n, T, D] on `t`, of weights drawn from `N(μ_w, Σ_w)` (without
     /// the observation noise); the same `seed` gives the same samples.
     #[pyo3(signature = (n, seed=1))]
-    fn sample(&self, py: Python<'_>, n: usize, seed: u64) -> Py<PyArray3<f64>> {
+    fn sample(&self, py: Python<'_>, n: usize, seed: u64) -> PyResult<Py<PyArray3<f64>>> {
+        if n == 0 {
+            return Err(err("sample: n must be at least 1"));
+        }
+        // The nested rows and the array they are copied into.
+        let bytes = 2.0 * 8.0 * n as f64 * self.times.len() as f64 * self.promp.dof as f64;
+        promp_rollout::limits::check_memory(format!("sample({n})"), bytes).map_err(err)?;
         let s = py.detach(|| self.promp.sample(&self.times, n, Rng::new(seed)));
-        array3(py, &s, self.promp.dof).unbind()
+        Ok(array3(py, &s, self.promp.dof).unbind())
     }
 
     /// The ProMP conditioned on observing the positions `q` (D values) at time `t` with noise
@@ -107,6 +113,10 @@ impl ProMP {
     fn condition(&self, t: f64, q: Vec<f64>, std: f64) -> PyResult<ProMP> {
         if !(t.is_finite() && q.iter().all(|v| v.is_finite()) && std.is_finite() && std >= 0.0) {
             return Err(err("t and q must be finite and std >= 0"));
+        }
+        let (t0, t1) = (self.times[0], self.times[self.times.len() - 1]);
+        if !(t0..=t1).contains(&t) {
+            return Err(err(format!("condition: t = {t} is outside the ProMP's time grid [{t0}, {t1}]")));
         }
         let promp = self.promp.condition(t, &q, std).map_err(err)?;
         Ok(ProMP { promp, ..self.clone() })

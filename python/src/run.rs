@@ -6,11 +6,12 @@ use crate::promp::ProMP;
 use crate::{err, load_config};
 use numpy::{PyArray2, PyArray3};
 use promp_rollout::config::{Alias, AliasInput, Setting, aliases};
-use promp_rollout::eval::{Engines, Evaluation, RunData, Silent};
+use promp_rollout::eval::{Engines, Evaluation, Progress, RunData};
 use promp_rollout::tasks;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// A Python value as JSON text (what `json.dumps` makes of it); `key` names it in errors.
 fn to_json(key: &str, value: &Bound<'_, PyAny>) -> PyResult<String> {
@@ -134,8 +135,50 @@ pub fn batch_eval(
     c.apply_aliases(&self::aliases(overrides)?).map_err(err)?;
     let data = RunData { demos: demos.map(|d| d.inner.clone()), promp: promp.map(ProMP::json) };
     let (valid, data) = tasks::prepare_run(c, data).map_err(err)?;
-    let ev = py.detach(|| tasks::batch_eval(&valid, data, Engines::Configured, &Silent)).map_err(err)?;
+    let ev = interruptible(py, |progress| tasks::batch_eval(&valid, data, Engines::Configured, progress))?;
     Ok(Result { ev })
+}
+
+/// Rollouts per batch of an interruptible run: a batch of the quad pendulum's default
+/// controller takes about a second on two cores, so Ctrl-C is answered within about that.
+const INTERRUPTIBLE_BATCH: usize = 512;
+
+/// Stops a run when Python's Ctrl-C arrives.
+struct Interrupt(AtomicBool);
+
+impl Progress for Interrupt {
+    fn cancelled(&self) -> bool {
+        self.0.load(Ordering::Relaxed)
+    }
+    fn max_batch(&self) -> Option<usize> {
+        Some(INTERRUPTIBLE_BATCH)
+    }
+}
+
+/// Runs `work` on a worker thread while this (the interpreter's) thread checks for signals
+/// every 50 ms with the GIL released in between: Ctrl-C stops the run at its next batch and
+/// raises KeyboardInterrupt here. A notebook's "interrupt kernel" works the same way.
+fn interruptible<T: Send>(
+    py: Python<'_>,
+    work: impl FnOnce(&dyn Progress) -> std::result::Result<T, promp_rollout::Error> + Send,
+) -> PyResult<T> {
+    let interrupt = Interrupt(AtomicBool::new(false));
+    std::thread::scope(|s| {
+        let flag = &interrupt;
+        let worker = s.spawn(move || work(flag));
+        while !worker.is_finished() {
+            if let Err(e) = py.check_signals() {
+                interrupt.0.store(true, Ordering::Relaxed);
+                let _ = py.detach(|| worker.join());
+                return Err(e);
+            }
+            py.detach(|| std::thread::sleep(std::time::Duration::from_millis(50)));
+        }
+        match worker.join() {
+            Ok(result) => result.map_err(err),
+            Err(_) => Err(err("the run panicked (a bug: please report it)")),
+        }
+    })
 }
 
 /// `config` with the preset `system` (by its Python keyword).

@@ -165,6 +165,10 @@ def test_keywords_are_aliases_of_keys():
         (lambda: pr.fit(pr.demos("pendulum", 2)).condition(1.0, [0.1, 0.2]), "one per joint"),
         (lambda: pr.fit(pr.demos("pendulum", 2)).condition(1.0, [0.1], -1.0), "std"),
         (lambda: pr.ProMP.from_json("{}"), "fit"),
+        (lambda: pr.fit(pr.demos("pendulum", 2)).sample(0), "at least 1"),
+        (lambda: pr.fit(pr.demos("pendulum", 2)).sample(10**12), "memory"),
+        (lambda: pr.fit(pr.demos("pendulum", 2)).condition(10.0, [0.1]), "outside"),
+        (lambda: pr.fit(pr.demos("pendulum", 1)), "at least 2 demonstrations"),
     ],
 )
 def test_bad_arguments_raise_the_cli_message(call, match):
@@ -178,3 +182,34 @@ def test_wrong_types_raise_type_errors():
         pr.demos("pendulum", "three")
     with pytest.raises(TypeError):
         pr.fit("not demos")
+
+
+def test_version_is_the_package_s():
+    import importlib.metadata
+
+    assert pr.__version__ == importlib.metadata.version("promp-rollout")
+
+
+def test_ctrl_c_raises_keyboard_interrupt_promptly():
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    code = (
+        "import promp_rollout as pr\n"
+        "print('ready', flush=True)\n"
+        "try:\n"
+        "    pr.batch_eval(system='quad-pendulum', rollouts=20000, model='analytic')\n"
+        "    print('finished', flush=True)\n"
+        "except KeyboardInterrupt:\n"
+        "    print('interrupted', flush=True)\n"
+    )
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "ready"
+    time.sleep(1.5)  # into the rollouts (about a minute of them)
+    sent = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    out, _ = p.communicate(timeout=60)
+    assert out.strip() == "interrupted"
+    assert time.monotonic() - sent < 2.0

@@ -56,6 +56,17 @@ pub fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
     let (valid, data) = tasks::prepare_run(load(&a.cfg)?, RunData::default())?;
     let dir = Path::new(&valid.output.dir);
     check_output_dir(dir)?;
+    let inputs: Vec<&Path> = [
+        a.cfg.config.as_deref(),
+        valid.demos.file.as_deref().map(Path::new),
+        valid.promp.file.as_deref().map(Path::new),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    for name in crate::report::OUTPUT_FILES.iter().chain(crate::report::CURVE_FILES.iter()) {
+        crate::files::check_not_an_input(&dir.join(name), &inputs, "--out")?;
+    }
     let bar = Bar(ProgressBar::new(0));
     let ev = tasks::batch_eval(&valid, data, Engines::Configured, &bar)?;
     bar.0.finish_and_clear();
@@ -96,7 +107,8 @@ pub fn demos(a: DemosArgs) -> Result<(), Error> {
     check_output_file(&a.out)?;
     let demos = tasks::demonstrations(&c)?;
     write_atomic(&a.out, demos.to_csv().as_bytes())?;
-    eprintln!("wrote {} demonstrations of {} to {}", a.n, c.system_label(), a.out.display());
+    let to = if crate::files::is_stdio(&a.out) { "stdout".to_string() } else { a.out.display().to_string() };
+    eprintln!("wrote {} demonstrations of {} to {to}", a.n, c.system_label());
     Ok(())
 }
 
@@ -118,6 +130,7 @@ pub fn fit(a: FitArgs) -> Result<(), Error> {
     c.promp = p.clone();
     c.validate()?;
     check_output_file(&a.out)?;
+    crate::files::check_not_an_input(&a.out, &[&a.demos], "--out")?;
     let demos = Demonstrations::read_csv(&a.demos)?;
     let promp = tasks::fit(&demos, &p)?;
     let (m, d) = (p.basis, demos.dof);

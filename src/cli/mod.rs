@@ -62,7 +62,7 @@ pub enum OnOff {
 /// default (configs/default.toml).
 #[derive(Args)]
 pub struct ConfigArgs<S: AliasSet + Send + Sync + 'static> {
-    /// TOML config merged onto the embedded default (configs/default.toml).
+    /// TOML config merged onto the embedded default (configs/default.toml); `-`: stdin.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Set one key of the TOML after --config, e.g. `--set control.pd_gain_scale=1.0` or
@@ -130,7 +130,7 @@ pub struct DemosArgs {
     /// Number of demonstrations.
     #[arg(long)]
     pub n: usize,
-    /// Output CSV (`demo,t,q1,dq1,…,u1,…`), written only when complete.
+    /// Output CSV (`demo,t,q1,dq1,…,u1,…`), written only when complete; `-`: stdout.
     #[arg(long)]
     pub out: PathBuf,
     /// System, time grid, via-points, gains, torque noise, seed.
@@ -140,7 +140,7 @@ pub struct DemosArgs {
 
 #[derive(Args)]
 pub struct FitArgs {
-    /// Demonstration CSV (`demo,t,q1,dq1,…,u1,…`).
+    /// Demonstration CSV (`demo,t,q1,dq1,…,u1,…`); `-`: stdin.
     #[arg(long)]
     pub demos: PathBuf,
     /// Number of basis functions M.
@@ -155,7 +155,8 @@ pub struct FitArgs {
     /// Observation noise σ_y.
     #[arg(long)]
     pub obs_noise: Option<f64>,
-    /// Output JSON (basis, μ_w, Σ_w, per-step state mean and std), written only when complete.
+    /// Output JSON (basis, μ_w, Σ_w, per-step state mean and std), written only when complete;
+    /// `-`: stdout.
     #[arg(long)]
     pub out: PathBuf,
 }

@@ -83,7 +83,7 @@ pub const ALIASES: &[Alias] = &[
         value_name: "CSV",
         conflicts: &[],
         help: "Demonstrations from a CSV (`demo,t,q1,dq1,…,u1,…`; dq optional, u needed by learned models and \
-               clipping) instead of generated ones; its time grid sets dt and duration",
+               clipping) instead of generated ones; its time grid sets dt and duration; `-`: stdin",
     },
     Alias {
         flag: "promp",
@@ -92,7 +92,7 @@ pub const ALIASES: &[Alias] = &[
         value: AliasValue::Text,
         value_name: "JSON",
         conflicts: &[],
-        help: "A ProMP written by `fit` instead of fitting one; its time grid must be the run's",
+        help: "A ProMP written by `fit` instead of fitting one; its time grid must be the run's; `-`: stdin",
     },
     Alias {
         flag: "via",

@@ -326,9 +326,9 @@ impl Config {
         base.try_into().map_err(|e: toml::de::Error| ConfigError::Parse(one_line(&e.to_string())))
     }
 
-    /// Reads a TOML file merged onto the embedded default. Does not validate.
+    /// Reads a TOML file (`-`: stdin) merged onto the embedded default. Does not validate.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path)
+        let text = crate::files::read_text(path)
             .map_err(|e| ConfigError::Read { path: path.display().to_string(), reason: e.to_string() })?;
         Self::from_toml_str(&text).map_err(|e| match e {
             ConfigError::Parse(m) => ConfigError::Parse(format!("{}: {m}", path.display())),

@@ -254,7 +254,8 @@ mod tests {
     #[test]
     fn zero_observation_noise_with_few_demos_is_a_typed_error() {
         let times: Vec<f64> = (0..51).map(|k| k as f64 * 0.02).collect();
-        let one = vec![vec![times.iter().map(|t| t.sin()).collect::<Vec<_>>()]];
+        // Two identical demonstrations: Σ_w = 0.
+        let one = vec![vec![times.iter().map(|t| t.sin()).collect::<Vec<_>>()]; 2];
         let p = Promp::fit(&one, &times, Basis::uniform(10, 0.02, 1.0), 1e-7, 0.0).unwrap();
         assert_eq!(TimeTerms::new(&p, times.len(), 0.02).unwrap_err(), PrompError::SingularCovariance { step: 0 });
     }

@@ -31,8 +31,14 @@ pub enum PrompError {
     ViaPointJoints { expected: usize, got: usize },
     #[error("not a ProMP in fit's format: {reason}")]
     Json { reason: String },
-    #[error("need at least one demonstration")]
-    NoDemonstrations,
+    #[error(
+        "a ProMP needs at least 2 demonstrations to learn its covariance Σ_w, got {n}: add demonstrations (demos.n)"
+    )]
+    TooFewDemonstrations { n: usize },
+    #[error("promp.basis = {basis} basis functions on {steps} time steps cannot be fitted: use at most {steps}")]
+    TooManyBasisFunctions { basis: usize, steps: usize },
+    #[error("the ProMP's {what}: it cannot describe a distribution ({fix})")]
+    Degenerate { what: &'static str, fix: &'static str },
     #[error("the fitted ProMP's {what} is not finite: the demonstrations' values are too large")]
     NonFinite { what: &'static str },
 }
@@ -65,9 +71,14 @@ impl Promp {
         ridge: f64,
         obs_noise: f64,
     ) -> Result<Self, PrompError> {
-        let first = trajectories.first().ok_or(PrompError::NoDemonstrations)?;
-        let dof = first.len();
+        if trajectories.len() < 2 {
+            return Err(PrompError::TooFewDemonstrations { n: trajectories.len() });
+        }
+        let dof = trajectories[0].len();
         let m = basis.len();
+        if m > times.len() {
+            return Err(PrompError::TooManyBasisFunctions { basis: m, steps: times.len() });
+        }
         let phi = DMatrix::from_fn(times.len(), m, |k, l| basis.eval(times[k]).phi[l]);
         let solver = fit::RidgeFit::new(phi, ridge)?;
         let weights: Vec<DVector<f64>> = trajectories
@@ -85,6 +96,40 @@ impl Promp {
     }
 
     /// An error naming the first non-finite part of the fit (`μ_w`, `Σ_w`).
+    /// Refuses a ProMP that describes no distribution (one given as JSON): all basis centres
+    /// equal (every basis function the same), or `Σ_w` not symmetric, not positive
+    /// semi-definite, or zero (relative tolerance 1e-9 of its largest entry).
+    pub fn check_distribution(&self) -> Result<(), PrompError> {
+        let c = &self.basis.centres;
+        if c.iter().all(|&x| x == c[0]) {
+            return Err(PrompError::Degenerate {
+                what: "basis centres are all equal",
+                fix: "fit it again, or give distinct centres",
+            });
+        }
+        let s = &self.sigma_w;
+        let scale = s.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
+        if scale == 0.0 {
+            return Err(PrompError::Degenerate {
+                what: "weight covariance Σ_w is zero",
+                fix: "fit it on at least 2 demonstrations that differ",
+            });
+        }
+        let tol = 1e-9 * scale;
+        if (0..s.nrows()).any(|i| (0..i).any(|j| (s[(i, j)] - s[(j, i)]).abs() > tol)) {
+            return Err(PrompError::Degenerate {
+                what: "weight covariance Σ_w is not symmetric", fix: "Σ_w = Σ_wᵀ"
+            });
+        }
+        if s.clone().symmetric_eigenvalues().iter().any(|&e| e < -tol * s.nrows() as f64) {
+            return Err(PrompError::Degenerate {
+                what: "weight covariance Σ_w has a negative eigenvalue",
+                fix: "it must be positive semi-definite",
+            });
+        }
+        Ok(())
+    }
+
     pub fn check_finite(&self) -> Result<(), PrompError> {
         if !self.mu_w.iter().all(|v| v.is_finite()) {
             return Err(PrompError::NonFinite { what: "mean weight vector μ_w" });

@@ -83,6 +83,7 @@ impl Promp {
             obs_noise: json.obs_noise,
         };
         promp.check_finite()?;
+        promp.check_distribution()?;
         Ok(promp)
     }
 }

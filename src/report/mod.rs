@@ -1,8 +1,7 @@
 //! Output of `batch-eval`: the stdout table, `summary.json`, `rollouts.csv`, SVG figures
 //! and, online, the learning curve (CSV + SVG).
 //!
-//! Files are written to `name.tmp` and renamed into place, so an interrupted or failed run
-//! never leaves a half-written file under the final name.
+//! Files are written all or nothing, never over what is not a plain file ([`crate::files`]).
 
 pub mod figure;
 
@@ -199,10 +198,7 @@ impl Evaluation {
     /// (u empty on the last step; NaN after a divergence).
     pub fn rollouts_csv(&self) -> String {
         let d = self.dof;
-        let mut s = String::from("model,rollout,t");
-        for i in 1..=d {
-            let _ = write!(s, ",q{i},dq{i}");
-        }
+        let mut s = format!("model,rollout,t{}", crate::system::state_columns(d));
         for i in 1..=d {
             let _ = write!(s, ",u{i}");
         }
@@ -282,35 +278,6 @@ impl Evaluation {
     }
 }
 
-/// Writes `(name, text)` files into `dir`, all or nothing: each under a `.tmp` name first,
-/// renamed into place once every one is written; returns the paths written.
-pub fn write_staged<N: AsRef<Path>>(dir: &Path, files: &[(N, String)]) -> Result<Vec<PathBuf>, ReportError> {
-    let mut staged: Vec<(PathBuf, PathBuf)> = Vec::new();
-    for (name, text) in files {
-        let path = dir.join(name);
-        let tmp = tmp_path(&path);
-        if let Err(e) = std::fs::write(&tmp, text.as_bytes()) {
-            let _ = std::fs::remove_file(&tmp);
-            staged.iter().for_each(|(t, _)| {
-                let _ = std::fs::remove_file(t);
-            });
-            return Err(ReportError::Write { path: path.display().to_string(), reason: e.to_string() });
-        }
-        staged.push((tmp, path));
-    }
-    let mut written = Vec::new();
-    for (i, (tmp, path)) in staged.iter().enumerate() {
-        if let Err(e) = std::fs::rename(tmp, path) {
-            staged[i..].iter().for_each(|(t, _)| {
-                let _ = std::fs::remove_file(t);
-            });
-            return Err(ReportError::Write { path: path.display().to_string(), reason: e.to_string() });
-        }
-        written.push(path.clone());
-    }
-    Ok(written)
-}
-
 /// What the table prints for a metric whose action is off (`pd_share`, `clipped`).
 pub const OFF: &str = "–";
 
@@ -319,63 +286,11 @@ pub const OUTPUT_FILES: [&str; 3] = ["summary.json", "rollouts.csv", "distributi
 /// The files of an online run.
 pub const CURVE_FILES: [&str; 2] = ["learning_curve.csv", "learning_curve.svg"];
 
-fn tmp_path(path: &Path) -> PathBuf {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    PathBuf::from(tmp)
-}
+pub use crate::files::{check_output_file, write_atomic, write_staged};
 
-fn write_error(path: &Path, reason: impl Into<String>) -> ReportError {
-    ReportError::Write { path: path.display().to_string(), reason: reason.into() }
-}
-
-/// Checks, before a run starts, that `batch-eval` can write its files into `dir`: creates
-/// `dir` if needed, refuses a `dir` that is a file or an output name (the learning-curve
-/// names included) that is not a plain file, and probes that `dir` is writable.
+/// Checks, before a run starts, that `batch-eval` can write its files into `dir`
+/// ([`crate::files::check_output_dir`] with every output name, the learning curve's included).
 pub fn check_output_dir(dir: &Path) -> Result<(), ReportError> {
-    if dir.exists() && !dir.is_dir() {
-        return Err(write_error(dir, "exists and is not a directory"));
-    }
-    std::fs::create_dir_all(dir).map_err(|e| write_error(dir, e.to_string()))?;
-    for name in OUTPUT_FILES.iter().chain(CURVE_FILES.iter()) {
-        let path = dir.join(name);
-        if path.exists() && !path.is_file() {
-            return Err(write_error(&path, "exists and is not a plain file"));
-        }
-    }
-    probe(&dir.join(".promp-rollout-probe"))
-}
-
-/// Checks, before a command starts, that it can write the file `path`: not a directory, in
-/// an existing directory that is writable.
-pub fn check_output_file(path: &Path) -> Result<(), ReportError> {
-    if path.is_dir() {
-        return Err(write_error(path, "is a directory"));
-    }
-    let parent = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    if !parent.is_dir() {
-        return Err(write_error(path, format!("directory {} does not exist", parent.display())));
-    }
-    probe(&tmp_path(path))
-}
-
-/// Creates and removes `path` (a name no output uses).
-fn probe(path: &Path) -> Result<(), ReportError> {
-    std::fs::write(path, b"").map_err(|e| write_error(path.parent().unwrap_or(path), e.to_string()))?;
-    let _ = std::fs::remove_file(path);
-    Ok(())
-}
-
-/// Writes `bytes` to `path.tmp` then renames it to `path`.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
-    let err = |e: std::io::Error| ReportError::Write { path: path.display().to_string(), reason: e.to_string() };
-    let tmp = tmp_path(path);
-    std::fs::write(&tmp, bytes).map_err(err)?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        err(e)
-    })
+    let names: Vec<&str> = OUTPUT_FILES.iter().chain(CURVE_FILES.iter()).copied().collect();
+    crate::files::check_output_dir(dir, &names)
 }

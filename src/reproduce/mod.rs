@@ -29,6 +29,10 @@ use std::collections::HashMap;
 use std::rc::Rc;
 use std::time::Instant;
 
+/// Most seeds (and demonstration sets) per experiment: the full chapter at this count is
+/// about 16 000 runs, days on one machine.
+pub const MAX_SEEDS: u64 = 1000;
+
 /// How much to run.
 #[derive(Clone, Debug, Serialize)]
 pub struct Options {
@@ -259,10 +263,17 @@ pub fn reproduce(options: &Options, log: &dyn Fn(&str)) -> Result<Reproduction, 
             reason: format!("no experiment {bad:?} (one of {})", ids.join(", ")),
         }));
     }
+    if options.seeds > MAX_SEEDS || options.curve_sets > MAX_SEEDS {
+        return Err(Error::Config(ConfigError::Invalid {
+            key: "--seeds",
+            reason: format!("at most {MAX_SEEDS} (each seed is one run per preset, seconds to minutes each)"),
+        }));
+    }
     let experiments: Vec<&Experiment> =
         EXPERIMENTS.iter().filter(|e| options.only.is_empty() || options.only.iter().any(|id| id == e.id)).collect();
     let started = Instant::now();
     let mut runner = Runner::new(options, &experiments)?;
+    log(&format!("reproduce: {} runs (preset × seed, each under both controllers)", runner.total));
     let mut out = Vec::new();
     for experiment in experiments {
         let before = runner.busy_seconds;

@@ -8,7 +8,7 @@ use promp_rollout::control::{ClipMode, LawKind, PdReference, TimeTerms};
 use promp_rollout::engine::{CpuEngine, Engine, EngineError, GpuEngine, gpu};
 use promp_rollout::eval::Evaluation;
 use std::path::PathBuf;
-use std::process::Command;
+use std::process::{Command, Output};
 
 /// The `promp-rollout` binary of this build (with a valid `XDG_RUNTIME_DIR`, which the
 /// Vulkan loader wants).
@@ -16,6 +16,22 @@ pub fn bin() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_promp-rollout"));
     c.env("XDG_RUNTIME_DIR", std::env::temp_dir());
     c
+}
+
+/// The binary run on `args`.
+pub fn run(args: &[&str]) -> Output {
+    bin().args(args).output().unwrap()
+}
+
+/// Exit code 2, nothing on stdout, exactly one line on stderr that mentions `needle`.
+pub fn assert_bad_input(out: &Output, needle: &str) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
+    let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(stderr.to_lowercase().contains(&needle.to_lowercase()), "expected {needle:?} in {stderr}");
+    assert!(lines.len() == 1 || stderr.contains("Usage"), "more than one line: {stderr}");
+    assert!(out.stdout.is_empty(), "stdout: {}", String::from_utf8_lossy(&out.stdout));
 }
 
 /// A fresh, empty scratch directory for one test.

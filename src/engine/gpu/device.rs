@@ -2,8 +2,8 @@
 //!
 //! The adapter honours `WGPU_BACKEND` (through
 //! [`wgpu::InstanceDescriptor::new_without_display_handle_from_env`]) and `WGPU_ADAPTER_NAME`
-//! (through [`wgpu::util::initialize_adapter_from_env_or_default`]). The device requests the
-//! adapter's own limits (wgpu's defaults are lower than what large batches need); every size
+//! (matched here as wgpu's `initialize_adapter_from_env_or_default` would, without its
+//! panic). The device requests the adapter's own limits (wgpu's defaults are lower than what large batches need); every size
 //! is checked against them before a buffer is created. One device per process is shared by
 //! all engines (cheap to reuse, and it keeps the compiled pipelines in one cache).
 
@@ -102,10 +102,33 @@ pub fn context() -> Result<Arc<GpuContext>, EngineError> {
     Ok(ctx)
 }
 
+/// The adapter `WGPU_ADAPTER_NAME` names (a case-insensitive part of its name), else the
+/// default one. wgpu's own `initialize_adapter_from_env` panics when the name matches
+/// nothing; here that is a typed error listing the adapters there are.
+async fn adapter(instance: &wgpu::Instance) -> Result<wgpu::Adapter, EngineError> {
+    if let Ok(wanted) = std::env::var("WGPU_ADAPTER_NAME") {
+        let adapters = instance.enumerate_adapters(wgpu::Backends::all()).await;
+        let names: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
+        return adapters
+            .into_iter()
+            .find(|a| a.get_info().name.to_lowercase().contains(&wanted.to_lowercase()))
+            .ok_or_else(|| EngineError::NoAdapter {
+                reason: format!(
+                    "WGPU_ADAPTER_NAME={wanted:?} matches none of the adapters ({})",
+                    if names.is_empty() { "none found".to_string() } else { names.join(", ") }
+                ),
+            });
+    }
+    let options = wgpu::RequestAdapterOptions {
+        power_preference: wgpu::PowerPreference::from_env().unwrap_or_default(),
+        ..Default::default()
+    };
+    instance.request_adapter(&options).await.map_err(|e| EngineError::NoAdapter { reason: e.to_string() })
+}
+
 fn open() -> Result<GpuContext, EngineError> {
     let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-    let adapter = pollster::block_on(wgpu::util::initialize_adapter_from_env_or_default(&instance, None))
-        .map_err(|e| EngineError::NoAdapter { reason: e.to_string() })?;
+    let adapter = pollster::block_on(adapter(&instance))?;
     let info = adapter.get_info();
     let limits = adapter.limits();
     let desc = wgpu::DeviceDescriptor {

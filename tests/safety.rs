@@ -1,0 +1,115 @@
+//! Safe for a lab (issue 22): outputs never destroy data (devices, links, inputs), `-` is
+//! stdin and stdout, and degenerate inputs are refused with one line and exit code 2.
+
+mod common;
+
+use common::{assert_bad_input, bin, run, tmp};
+
+#[test]
+fn outputs_never_replace_a_device_a_link_or_an_input() {
+    let dir = tmp("safety-out");
+    let fast = ["batch-eval", "--system", "linear", "--model", "analytic", "--rollouts", "10"];
+    let demos = dir.join("d.csv");
+    let d = demos.to_str().unwrap();
+    assert!(run(&["demos", "--system", "pendulum", "--n", "2", "--out", d]).status.success());
+    let before = std::fs::read(&demos).unwrap();
+    assert_bad_input(&run(&["fit", "--demos", d, "--out", d]), "would overwrite the input");
+    let link = dir.join("link.csv");
+    std::os::unix::fs::symlink(&demos, &link).unwrap();
+    assert_bad_input(&run(&["fit", "--demos", d, "--out", link.to_str().unwrap()]), "would overwrite the input");
+    assert_eq!(std::fs::read(&demos).unwrap(), before, "the demonstrations are untouched");
+    let (json_link, json) = (dir.join("p-link.json"), dir.join("p.json"));
+    std::os::unix::fs::symlink("p.json", &json_link).unwrap(); // dangling until written through
+    assert!(run(&["fit", "--demos", d, "--out", json_link.to_str().unwrap()]).status.success());
+    assert!(std::fs::symlink_metadata(&json_link).unwrap().file_type().is_symlink(), "the link stays a link");
+    let by_file = std::fs::read_to_string(&json).unwrap();
+    let stdout = bin().args(["fit", "--demos", "-", "--out", "-"]).stdin(std::fs::File::open(&demos).unwrap()).output();
+    assert_eq!(String::from_utf8(stdout.unwrap().stdout).unwrap(), by_file, "stdin to stdout, the same JSON");
+    let devices = dir.join("dev");
+    std::fs::create_dir_all(&devices).unwrap();
+    std::os::unix::fs::symlink("/dev/null", devices.join("summary.json")).unwrap();
+    assert_bad_input(&run(&[&fast[..], &["--out", devices.to_str().unwrap()]].concat()), "not a plain file");
+    assert_bad_input(&run(&["demos", "--n", "2", "--out", "/dev/null"]), "not a plain file");
+    let looped = dir.join("loop");
+    std::os::unix::fs::symlink(&looped, &looped).unwrap();
+    assert_bad_input(&run(&["demos", "--n", "2", "--out", looped.to_str().unwrap()]), "loop");
+    let ran = dir.join("ran");
+    std::fs::create_dir_all(&ran).unwrap();
+    std::fs::copy(&demos, ran.join("rollouts.csv")).unwrap();
+    let own = ran.join("rollouts.csv");
+    let args = ["--demos-file", own.to_str().unwrap(), "--out", ran.to_str().unwrap()];
+    let pendulum = ["batch-eval", "--system", "pendulum", "--model", "analytic", "--rollouts", "10"];
+    assert_bad_input(&run(&[&pendulum[..], &args[..]].concat()), "overwrite the input");
+}
+
+#[test]
+fn degenerate_promps_are_refused() {
+    let dir = tmp("safety-promp");
+    let csv = dir.join("d.csv");
+    let d = csv.to_str().unwrap();
+    assert!(run(&["demos", "--system", "pendulum", "--n", "3", "--out", d]).status.success());
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let one: String =
+        text.lines().filter(|l| !l.starts_with("1,") && !l.starts_with("2,")).map(|l| format!("{l}\n")).collect();
+    let one_csv = dir.join("one.csv");
+    std::fs::write(&one_csv, one).unwrap();
+    let base = ["batch-eval", "--system", "pendulum", "--model", "analytic", "--no-clip", "--rollouts", "10"];
+    let out = dir.join("o");
+    let o = out.to_str().unwrap();
+    assert_bad_input(
+        &run(&[&base[..], &["--demos-file", one_csv.to_str().unwrap(), "--out", o]].concat()),
+        "at least 2 demonstrations",
+    );
+    assert_bad_input(&run(&["fit", "--demos", one_csv.to_str().unwrap(), "--out", "-"]), "at least 2 demonstrations");
+    assert_bad_input(&run(&["fit", "--demos", d, "--basis", "400", "--out", "-"]), "use at most 301");
+    let json = dir.join("p.json");
+    assert!(run(&["fit", "--demos", d, "--out", json.to_str().unwrap()]).status.success());
+    let fitted: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let edited = |name: &str, edit: &dyn Fn(&mut serde_json::Value)| {
+        let mut v = fitted.clone();
+        edit(&mut v);
+        let path = dir.join(name);
+        std::fs::write(&path, v.to_string()).unwrap();
+        run(&[&base[..], &["--demos-file", d, "--promp", path.to_str().unwrap(), "--out", o]].concat())
+    };
+    let zero = |v: &mut serde_json::Value| {
+        for row in v["sigma_w"].as_array_mut().unwrap() {
+            row.as_array_mut().unwrap().iter_mut().for_each(|x| *x = 0.0.into());
+        }
+    };
+    assert_bad_input(&edited("zero.json", &zero), "Σ_w is zero");
+    let negate = |v: &mut serde_json::Value| {
+        for row in v["sigma_w"].as_array_mut().unwrap() {
+            row.as_array_mut().unwrap().iter_mut().for_each(|x| *x = (-x.as_f64().unwrap()).into());
+        }
+    };
+    assert_bad_input(&edited("negated.json", &negate), "negative eigenvalue");
+    let asymmetric = |v: &mut serde_json::Value| v["sigma_w"][0][1] = 1.0.into();
+    assert_bad_input(&edited("asymmetric.json", &asymmetric), "not symmetric");
+    let centres = |v: &mut serde_json::Value| {
+        v["centres"].as_array_mut().unwrap().iter_mut().for_each(|c| *c = 1.0.into());
+    };
+    assert_bad_input(&edited("centres.json", &centres), "centres are all equal");
+    assert!(!out.exists(), "no run created its output directory");
+}
+
+#[test]
+fn huge_requests_are_refused_before_any_work() {
+    let dir = tmp("safety-huge");
+    let out = dir.join("r");
+    let o = out.to_str().unwrap();
+    for seeds in ["18446744073709551615", "1001"] {
+        assert_bad_input(&run(&["reproduce", "--seeds", seeds, "--out", o]), "at most 1000");
+    }
+    assert!(!out.exists(), "a refused reproduce creates no directory");
+}
+
+#[test]
+fn an_adapter_name_that_matches_nothing_is_an_error_not_a_panic() {
+    let dir = tmp("safety-adapter");
+    let out = dir.join("o");
+    let args = ["batch-eval", "--backend", "gpu", "--rollouts", "10", "--out", out.to_str().unwrap()];
+    let r = bin().args(args).env("WGPU_ADAPTER_NAME", "no-such-adapter-anywhere").output().unwrap();
+    assert_bad_input(&r, "matches none of the adapters");
+    assert!(!out.exists());
+}

@@ -140,8 +140,8 @@ pub fn batch_eval(
 }
 
 /// Rollouts per batch of an interruptible run: a batch of the quad pendulum's default
-/// controller takes about a second on two cores, so Ctrl-C is answered within about that.
-const INTERRUPTIBLE_BATCH: usize = 512;
+/// controller takes about 0.3 s on two cores, so Ctrl-C is answered within about that.
+const INTERRUPTIBLE_BATCH: usize = 128;
 
 /// Stops a run when Python's Ctrl-C arrives.
 struct Interrupt(AtomicBool);

@@ -314,6 +314,8 @@ impl Demonstrations {
     /// ends, like `numpy.gradient`). The `u` columns are optional: without them the demos
     /// have no motor signals ([`Demonstrations::has_controls`]).
     pub fn parse_csv(text: &str) -> Result<Self, DemoError> {
+        // A byte-order mark (spreadsheets write one) is not part of the header.
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
         let (_, header) = lines.next().ok_or(DemoError::Empty)?;
         let cols: Vec<&str> = header.split(',').map(str::trim).collect();
@@ -382,6 +384,10 @@ impl Demonstrations {
         let grid = times[0].clone();
         if grid.len() < 2 {
             return Err(fmt(2, "a demo needs at least 2 time steps".into()));
+        }
+        if grid.len() > crate::limits::MAX_STEPS {
+            let max = crate::limits::MAX_STEPS;
+            return Err(fmt(2, format!("a demo of {} time steps is more than the {max} a run may have", grid.len())));
         }
         let dt = grid[1] - grid[0];
         if dt.is_nan() || dt <= 0.0 || grid.windows(2).any(|w| ((w[1] - w[0]) - dt).abs() > 1e-9 * dt.max(1.0)) {

@@ -7,7 +7,7 @@
 //! checked) then [`batch_eval`]; [`run`] is both.
 
 use crate::Error;
-use crate::config::{Config, ConfigError, ValidConfig};
+use crate::config::{Backend, Config, ConfigError, ValidConfig};
 use crate::demo::Demonstrations;
 use crate::eval::{Engines, Evaluation, OFFLINE_BATCH, Prepared, Progress, RunData};
 use crate::limits::{self, MAX_STEPS, MAX_SUBSTEPS, check_memory};
@@ -71,7 +71,10 @@ pub fn batch_eval(
     let started = Instant::now();
     let prep = Prepared::new(config, data)?;
     let mut model = prep.model(config)?;
-    let configured = |t: &_| crate::eval::configured_engine(config.rollouts.backend, t);
+    // `auto` runs what only the CPU engine can (a push, PD only) on the CPU.
+    let cpu_only = config.control.push.is_some() || !config.control.feedforward;
+    let backend = if cpu_only { Backend::Cpu } else { config.rollouts.backend };
+    let configured = |t: &_| crate::eval::configured_engine(backend, t);
     let make = match engine {
         Engines::Configured => &configured,
         Engines::With(make) => make,

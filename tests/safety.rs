@@ -113,3 +113,21 @@ fn an_adapter_name_that_matches_nothing_is_an_error_not_a_panic() {
     assert_bad_input(&r, "matches none of the adapters");
     assert!(!out.exists());
 }
+
+#[test]
+fn user_csvs_keep_the_step_limit_and_may_start_with_a_bom() {
+    let dir = tmp("safety-csv");
+    let csv = dir.join("d.csv");
+    assert!(run(&["demos", "--system", "pendulum", "--n", "2", "--out", csv.to_str().unwrap()]).status.success());
+    let bom = dir.join("bom.csv");
+    std::fs::write(&bom, format!("\u{feff}{}", std::fs::read_to_string(&csv).unwrap())).unwrap();
+    let fitted = run(&["fit", "--demos", bom.to_str().unwrap(), "--out", "-"]);
+    assert!(fitted.status.success(), "{}", String::from_utf8_lossy(&fitted.stderr));
+    let mut long = String::from("demo,t,q1\n");
+    for k in 0..=1_000_000 {
+        long.push_str(&format!("0,{k},0\n"));
+    }
+    let big = dir.join("long.csv");
+    std::fs::write(&big, long).unwrap();
+    assert_bad_input(&run(&["fit", "--demos", big.to_str().unwrap(), "--out", "-"]), "more than the 1000000");
+}

@@ -14,7 +14,9 @@ use crate::limits::{self, check_memory};
 use crate::report::{ReportError, check_output_dir, check_output_file, write_atomic};
 use crate::tasks;
 use indicatif::{ProgressBar, ProgressStyle};
+use std::io::IsTerminal as _;
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
 /// The config of `--config` (or the embedded default) with the `--set`s, then the flags,
 /// merged on.
@@ -36,19 +38,46 @@ fn json<T: serde::Serialize>(v: &T, pretty: bool) -> Result<String, Error> {
     Ok(text.map_err(|e| ReportError::Json(e.to_string()))?)
 }
 
-/// Progress bar on stderr; indicatif hides it when stderr is not a terminal.
-struct Bar(ProgressBar);
+/// Progress on stderr: indicatif's bar on a terminal; elsewhere (a log, a batch job) a line
+/// every [`PLAIN_EVERY`], so that a long run is never silent.
+struct Bar {
+    bar: ProgressBar,
+    /// Off a terminal: (start, last line, rollouts done, total).
+    plain: Option<std::sync::Mutex<(Instant, Instant, u64, u64)>>,
+}
+
+/// How often a run off a terminal reports.
+const PLAIN_EVERY: Duration = Duration::from_secs(10);
+
+impl Bar {
+    fn new() -> Self {
+        let plain =
+            (!std::io::stderr().is_terminal()).then(|| std::sync::Mutex::new((Instant::now(), Instant::now(), 0, 0)));
+        Self { bar: ProgressBar::new(0), plain }
+    }
+}
 
 impl Progress for Bar {
     fn start(&self, total: u64) {
-        self.0.set_length(total);
-        self.0.set_style(
+        self.bar.set_length(total);
+        self.bar.set_style(
             ProgressStyle::with_template("{spinner} rollouts {bar:40} {pos}/{len} [{elapsed_precise}, eta {eta}]")
                 .unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
+        if let Some(p) = &self.plain {
+            p.lock().unwrap_or_else(|e| e.into_inner()).3 = total;
+        }
     }
     fn inc(&self, n: u64) {
-        self.0.inc(n);
+        self.bar.inc(n);
+        if let Some(p) = &self.plain {
+            let mut p = p.lock().unwrap_or_else(|e| e.into_inner());
+            p.2 += n;
+            if p.1.elapsed() >= PLAIN_EVERY {
+                p.1 = Instant::now();
+                eprintln!("rollouts {}/{} ({:.0} s)", p.2, p.3, p.0.elapsed().as_secs_f64());
+            }
+        }
     }
 }
 
@@ -67,9 +96,9 @@ pub fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
     for name in crate::report::OUTPUT_FILES.iter().chain(crate::report::CURVE_FILES.iter()) {
         crate::files::check_not_an_input(&dir.join(name), &inputs, "--out")?;
     }
-    let bar = Bar(ProgressBar::new(0));
+    let bar = Bar::new();
     let ev = tasks::batch_eval(&valid, data, Engines::Configured, &bar)?;
-    bar.0.finish_and_clear();
+    bar.bar.finish_and_clear();
     let written = ev.write_outputs(dir)?;
     if a.json {
         println!("{}", json(&ev.summary(), false)?);

@@ -506,7 +506,7 @@ impl Config {
             if self.control.clip {
                 return Err(invalid(
                     "control.clip",
-                    "not available with model.kind = \"gp\": the rate limit is a torque, the GP controller's signal an acceleration (--no-clip)",
+                    "not available with model.kind = \"gp\": the rate limit is a torque, the GP controller's signal an acceleration (turn it off: --no-clip, or --set control.clip=false)",
                 ));
             }
         }

@@ -120,6 +120,13 @@ impl Config {
                 ));
             }
         }
+        // Refused here, before any work, rather than by the GPU engine after the main run.
+        if self.rollouts.backend == super::Backend::Gpu && (self.control.push.is_some() || !self.control.feedforward) {
+            return Err(invalid(
+                "rollouts.backend",
+                "the GPU engine does not run control.push or control.feedforward = false: use --backend cpu (or auto)",
+            ));
+        }
         Ok(())
     }
 }

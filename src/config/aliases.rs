@@ -243,7 +243,8 @@ impl Alias {
         ConfigError::Parse(format!("{}: {reason}", self.label(input)))
     }
 
-    /// The value as a config value (a via-point list and a push excepted: see [`Config::apply_aliases`]).
+    /// The value as a config value. Via-points and a push are parsed by [`Self::via`] and
+    /// [`Self::push`] instead (they append to a list, or build a table).
     fn toml(&self, input: &AliasInput) -> Result<toml::Value, ConfigError> {
         use AliasInput::{Json, Text};
         Ok(match (self.value, input) {
@@ -278,7 +279,9 @@ impl Alias {
             (AliasValue::Switch { .. }, Json(j)) => {
                 toml::Value::Boolean(j.as_bool().ok_or_else(|| self.bad(input, "must be True or False"))?)
             }
-            (AliasValue::Via | AliasValue::Push, _) => unreachable!("handled by Config::apply_aliases"),
+            (AliasValue::Via | AliasValue::Push, _) => {
+                return Err(self.bad(input, "is a via-point or a push, not a single value"));
+            }
         })
     }
 

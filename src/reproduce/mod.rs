@@ -29,8 +29,9 @@ use std::collections::HashMap;
 use std::rc::Rc;
 use std::time::Instant;
 
-/// Most seeds (and demonstration sets) per experiment: the full chapter at this count is
-/// about 16 000 runs, days on one machine.
+/// Most seeds (and demonstration sets) per experiment. The full chapter took 2362 s at 5
+/// seeds on 2 cores (docs/chapter4/report.md), so this count is some 5 days there: beyond it
+/// a request is a typo, not a plan.
 pub const MAX_SEEDS: u64 = 1000;
 
 /// How much to run.

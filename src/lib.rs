@@ -41,6 +41,7 @@
 //! | [`limits`] | memory estimates and caps checked before a command starts |
 //! | [`userdata`] | the user's own demonstrations (`--demos-file`) and ProMP (`--promp`) |
 //! | [`reproduce`] | `promp-rollout reproduce`: chapter 4's experiments over seeds, both controllers, the report |
+//! | [`sweep`] | `promp-rollout sweep`: grid files, `runs.jsonl` (run ids, resume, shards, collect), `results.csv`, `sweep.svg` |
 //! | [`tasks`] | the front door: `prepare_run` → `batch_eval` (the one way into a run), `demos`, `fit`, `simulate`, with the CLI's checks |
 //! | [`names`] | the spelling of the config's enums (`FromStr`, `Display`; no clap outside the CLI) |
 //! | [`scalar`] | the `Real` scalar trait the engines are generic over (f32, f64) |
@@ -64,6 +65,7 @@ pub mod report;
 pub mod reproduce;
 pub mod rng;
 pub mod scalar;
+pub mod sweep;
 pub mod system;
 pub mod tasks;
 pub mod userdata;
@@ -89,6 +91,8 @@ pub enum Error {
     Simulate(#[from] system::SimulateError),
     #[error(transparent)]
     UserData(#[from] userdata::UserDataError),
+    #[error(transparent)]
+    Sweep(#[from] sweep::SweepError),
     /// The caller stopped the run ([`eval::Progress::cancelled`]); nothing was written.
     #[error("interrupted")]
     Cancelled,

@@ -3,6 +3,7 @@
 
 pub mod aliases;
 pub mod commands;
+pub mod sweep;
 
 use crate::config::ModelKind;
 use aliases::{AliasSet, Aliases, RunFlags, SystemFlags, SystemSeedFlags};
@@ -42,6 +43,9 @@ pub enum Command {
     /// under the thesis' and the project's controller; writes report.md, report.json and
     /// one SVG per figure.
     Reproduce(ReproduceArgs),
+    /// Run many batch-evals from a grid file of dotted settings (docs/sweep.md): runs.jsonl
+    /// (one line per run, resumable), results.csv and sweep.svg.
+    Sweep(sweep::SweepArgs),
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -192,6 +196,7 @@ pub fn run(cli: Cli) -> Result<(), crate::Error> {
         Command::Fit(a) => commands::fit(a),
         Command::Bench(a) => commands::bench(a),
         Command::Reproduce(a) => commands::reproduce(a),
+        Command::Sweep(a) => sweep::sweep(a),
     }
 }
 

@@ -1,0 +1,191 @@
+//! `promp-rollout sweep`: the arguments and the command ([`crate::sweep`] does the work).
+
+use crate::Error;
+use crate::sweep::{self, Existing, Grid, Plan, Row, Shard, SweepOptions, SweepProgress, show_point};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::io::IsTerminal as _;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+#[derive(Args)]
+pub struct SweepArgs {
+    /// The grid file (TOML: optional `base`, `[set]`, `[grid]`, `[[zip]]`; docs/sweep.md).
+    pub grid: PathBuf,
+    /// Output directory: runs.jsonl, results.csv, sweep.svg [default: out/<grid file's name>].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Runs at a time, sharing the --threads pool [default: the pool's threads].
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Run only every N-th point, starting at the I-th (1-based I/N, e.g. a SLURM array's
+    /// task of N); merge the shards' directories with --collect.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<Shard>,
+    /// Continue the sweep in --out: skip the runs its runs.jsonl already holds.
+    #[arg(long, conflicts_with = "force")]
+    pub resume: bool,
+    /// Start the sweep in --out over: empty its runs.jsonl first.
+    #[arg(long)]
+    pub force: bool,
+    /// With --resume, run again the points whose last run failed.
+    #[arg(long)]
+    pub retry_failed: bool,
+    /// Expand, resolve and validate every point, print them and the run count, run nothing.
+    #[arg(long)]
+    pub dry_run: bool,
+    /// Merge the runs.jsonl of these directories (shards, machines) into --out, then write
+    /// results.csv and sweep.svg; runs nothing.
+    #[arg(long, num_args = 1.., value_name = "DIR", conflicts_with_all = ["shard", "resume", "force", "dry_run"])]
+    pub collect: Vec<PathBuf>,
+}
+
+/// Progress on stderr: indicatif's bar on a terminal, elsewhere a line every 10 s; both say
+/// done / failed / total and the time left.
+struct Bar {
+    bar: ProgressBar,
+    state: Mutex<State>,
+    plain: bool,
+}
+
+struct State {
+    started: Instant,
+    last: Instant,
+    done: usize,
+    failed: usize,
+    todo: usize,
+    skipped: usize,
+}
+
+impl Bar {
+    fn new() -> Self {
+        let now = Instant::now();
+        let state = State { started: now, last: now, done: 0, failed: 0, todo: 0, skipped: 0 };
+        Self { bar: ProgressBar::new(0), state: Mutex::new(state), plain: !std::io::stderr().is_terminal() }
+    }
+}
+
+impl SweepProgress for Bar {
+    fn start(&self, todo: usize, skipped: usize, total: usize) {
+        eprintln!("sweep: {total} runs, {skipped} already in runs.jsonl, {todo} to run");
+        let mut s = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        (s.todo, s.skipped) = (todo, skipped);
+        self.bar.set_length(todo as u64);
+        self.bar.set_style(
+            ProgressStyle::with_template("{spinner} runs {bar:40} {pos}/{len} {msg} [{elapsed_precise}, eta {eta}]")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+    }
+
+    fn finished(&self, row: &Row) {
+        let mut s = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        s.done += 1;
+        s.failed += usize::from(!row.ok());
+        if s.failed > 0 {
+            self.bar.set_message(format!("({} failed)", s.failed));
+        }
+        self.bar.inc(1);
+        if self.plain && (s.last.elapsed() >= Duration::from_secs(10) || s.done == s.todo) {
+            s.last = Instant::now();
+            let elapsed = s.started.elapsed().as_secs_f64();
+            let eta = elapsed / s.done as f64 * (s.todo - s.done) as f64;
+            eprintln!(
+                "runs {}/{} done, {} failed ({:.0} s, about {:.0} s left)",
+                s.done + s.skipped,
+                s.todo + s.skipped,
+                s.failed,
+                elapsed,
+                eta
+            );
+        }
+    }
+}
+
+fn out_dir(a: &SweepArgs) -> PathBuf {
+    a.out.clone().unwrap_or_else(|| {
+        let stem = a.grid.file_stem().map_or_else(|| "sweep".into(), |s| s.to_string_lossy().into_owned());
+        Path::new("out").join(stem)
+    })
+}
+
+pub fn sweep(a: SweepArgs) -> Result<(), Error> {
+    let grid = Grid::from_file(&a.grid)?;
+    let plan = Plan::new(grid, None)?;
+    let dir = out_dir(&a);
+    let jobs = a.jobs.unwrap_or_else(rayon::current_num_threads);
+    if jobs == 0 {
+        return Err(super::commands::usage("--jobs", "must be at least 1"));
+    }
+    let mib = plan.run_bytes / 1048576.0;
+    if a.dry_run {
+        for p in &plan.points {
+            let mine = a.shard.is_none_or(|s| s.contains(p.index));
+            println!(
+                "{:>6} {} {}{}",
+                p.index,
+                p.run_id,
+                show_point(&p.point),
+                if mine { "" } else { " (other shard)" }
+            );
+        }
+        let shard = a.shard.map_or(String::new(), |s| {
+            let n = plan.points.iter().filter(|p| s.contains(p.index)).count();
+            format!(", {n} in shard {}/{}", s.index, s.count)
+        });
+        println!("{} runs{shard}; each needs up to about {mib:.0} MiB, {jobs} at a time", plan.points.len());
+        return Ok(());
+    }
+    let names = [sweep::RUNS_FILE, sweep::results::RESULTS_CSV, sweep::results::SWEEP_SVG];
+    crate::files::check_output_dir(&dir, &names)?;
+    let inputs: Vec<&Path> = [Some(a.grid.as_path()), plan.grid.base.as_deref()].into_iter().flatten().collect();
+    for name in names {
+        crate::files::check_not_an_input(&dir.join(name), &inputs, "--out")?;
+    }
+    if !a.collect.is_empty() {
+        let c = sweep::collect(&plan, &a.collect, &dir)?;
+        println!(
+            "collected {} of {} runs ({} failed, {} missing) from {} directories into {}",
+            c.found,
+            plan.points.len(),
+            c.failed,
+            c.missing,
+            a.collect.len(),
+            dir.display()
+        );
+        return Ok(());
+    }
+    let existing = match (a.resume, a.force) {
+        (true, _) => Existing::Resume,
+        (_, true) => Existing::Restart,
+        _ => Existing::Refuse,
+    };
+    if a.retry_failed && !a.resume {
+        return Err(super::commands::usage("--retry-failed", "only applies with --resume"));
+    }
+    let options = SweepOptions { jobs, shard: a.shard, existing, retry_failed: a.retry_failed };
+    let bar = Bar::new();
+    if bar.plain {
+        bar.bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let started = Instant::now();
+    let outcome = sweep::run(&plan, &dir, &options, &bar)?;
+    bar.bar.finish_and_clear();
+    let shard = a.shard.map_or(String::new(), |s| format!(" (shard {}/{})", s.index, s.count));
+    println!(
+        "sweep{shard}: {} runs, {} run now ({} failed), {} already done; {:.1} s; wrote {}",
+        outcome.total,
+        outcome.ran,
+        outcome.failed,
+        outcome.skipped,
+        started.elapsed().as_secs_f64(),
+        names.map(|n| dir.join(n).display().to_string()).join(", ")
+    );
+    if outcome.failed > 0 {
+        eprintln!(
+            "warning: {} runs failed: their errors are in results.csv (--resume --retry-failed runs them again)",
+            outcome.failed
+        );
+    }
+    Ok(())
+}

@@ -35,7 +35,7 @@ pub enum SweepError {
     Exists { path: String, rows: usize },
     #[error("{path} is being written by another sweep")]
     Busy { path: String },
-    #[error("--shard {0}: expected I/N with 1 <= I <= N (e.g. 2/4)")]
+    #[error("expected I/N with 1 <= I <= N (e.g. 2/4), got {0}")]
     Shard(String),
 }
 
@@ -397,3 +397,6 @@ pub fn collect(plan: &Plan, from: &[PathBuf], out: &Path) -> Result<Collected, E
     results::write(plan, out, None)?;
     Ok(Collected { found, failed, missing: plan.points.len() - found })
 }
+
+#[cfg(test)]
+mod tests;

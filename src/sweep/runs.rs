@@ -189,7 +189,7 @@ mod tests {
     fn the_id_is_the_resolved_config_and_the_version() {
         let c = Config::embedded();
         // Golden: a change here changes every recorded sweep's ids, say so in the CHANGELOG.
-        assert_eq!(run_id(&c), run_id(&Config::embedded()));
+        assert_eq!(run_id(&c), "ccbf13b64af567ca");
         assert_eq!(run_id(&c).len(), 16);
         let mut moved = c.clone();
         moved.output.dir = "elsewhere".into();

@@ -25,7 +25,7 @@ pub const OFFLINE_BATCH: usize = 4096;
 /// One point of an online learning curve: the metrics of one batch of rollouts alone
 /// ([`RunMetrics::of_steps`]: those of [`metrics::registry::CURVE`]), which it reads as
 /// (`point.pd_share`).
-#[derive(Clone, Debug, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize, PartialEq)]
 pub struct CurvePoint {
     /// Batch index, from 0.
     pub batch: usize,

@@ -52,3 +52,66 @@ fn quick_reproduction_runs_every_experiment_and_draws_every_figure() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `v` without wall times (the only thing a machine's load changes).
+fn without_walls(mut v: Value) -> Value {
+    fn strip(v: &mut Value) {
+        match v {
+            Value::Object(m) => {
+                m.retain(|k, _| !k.ends_with("wall_seconds"));
+                m.values_mut().for_each(strip);
+            }
+            Value::Array(a) => a.iter_mut().for_each(strip),
+            _ => {}
+        }
+    }
+    strip(&mut v);
+    v
+}
+
+fn reproduce(dir: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_promp-rollout"))
+        .args(["reproduce", "--quick", "--only", "fig4.2,fig4.3", "--out"])
+        .arg(dir)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{extra:?}: {}", String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+/// The report of one machine, of shards collected, and of a resumed run are one report.
+#[test]
+fn shards_collected_and_a_resumed_run_write_the_same_report() {
+    let root = std::env::temp_dir().join(format!("promp-reproduce-shards-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let one = root.join("one");
+    reproduce(&one, &[]);
+    let (a, b, merged) = (root.join("a"), root.join("b"), root.join("merged"));
+    reproduce(&a, &["--shard", "1/2"]);
+    reproduce(&b, &["--shard", "2/2"]);
+    assert!(!a.join("report.md").exists(), "a shard writes no report");
+    let (a_s, b_s) = (a.display().to_string(), b.display().to_string());
+    reproduce(&merged, &["--collect", &a_s, &b_s]);
+    let json = |d: &std::path::Path| -> Value {
+        without_walls(serde_json::from_str(&std::fs::read_to_string(d.join("report.json")).unwrap()).unwrap())
+    };
+    assert_eq!(json(&merged), json(&one), "shards collected: the one-machine report");
+    for e in ["fig4.2", "fig4.3"] {
+        let svg = |d: &std::path::Path| std::fs::read_to_string(d.join(format!("{e}.svg"))).unwrap();
+        assert_eq!(svg(&merged), svg(&one), "{e}.svg");
+    }
+    // Without --resume the checkpoints are not overwritten; with it nothing runs again.
+    let refused = Command::new(env!("CARGO_BIN_EXE_promp-rollout"))
+        .args(["reproduce", "--quick", "--only", "fig4.2,fig4.3", "--out"])
+        .arg(&one)
+        .output()
+        .unwrap();
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("--resume"));
+    let resumed = reproduce(&one, &["--resume"]);
+    let stderr = String::from_utf8_lossy(&resumed.stderr);
+    assert_eq!(stderr.lines().filter(|l| l.contains("from runs.jsonl")).count(), 3, "{stderr}");
+    assert_eq!(json(&one), json(&merged));
+    let _ = std::fs::remove_dir_all(&root);
+}

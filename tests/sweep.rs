@@ -194,3 +194,16 @@ fn a_run_that_fails_is_an_error_row_and_the_sweep_goes_on() {
     assert!(String::from_utf8_lossy(&o.stdout).contains("1 run now (1 failed), 1 already done"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_example_grids_plan() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/sweeps");
+    let mut n = 0;
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        let o = run(&["sweep", path.to_str().unwrap(), "--dry-run"]);
+        assert!(o.status.success(), "{}: {}", path.display(), String::from_utf8_lossy(&o.stderr));
+        n += 1;
+    }
+    assert!(n >= 1);
+}

@@ -217,7 +217,7 @@ pub fn bench(a: BenchArgs) -> Result<(), Error> {
 }
 
 pub fn reproduce(a: ReproduceArgs) -> Result<(), Error> {
-    use crate::reproduce::{Options, reproduce};
+    use crate::reproduce::{Checkpoints, Options, Part, checkpoint::CHECKPOINTS, reproduce_part};
     let mut options = if a.quick { Options::quick() } else { Options::full(5) };
     if let Some(n) = a.seeds {
         if n == 0 {
@@ -228,10 +228,21 @@ pub fn reproduce(a: ReproduceArgs) -> Result<(), Error> {
     }
     options.set = a.set;
     options.only = a.only;
+    options.check()?;
     let dir = a.out.unwrap_or_else(|| PathBuf::from("out/reproduce"));
     check_output_dir(&dir)?;
     let log = |line: &str| eprintln!("{line}");
-    let result = reproduce(&options, &log)?;
+    let (checkpoints, part) = if a.collect.is_empty() {
+        let part = a.shard.map_or(Part::All, Part::Shard);
+        (Checkpoints::default().open(&dir, a.resume, a.force)?, part)
+    } else {
+        (Checkpoints::read(&a.collect)?, Part::Collected)
+    };
+    let Some(result) = reproduce_part(&options, checkpoints, part, &log)? else {
+        let s = a.shard.map_or(String::new(), |s| format!("shard {}/{}", s.index, s.count));
+        println!("{s}: wrote {}; merge the shards with reproduce --collect DIR...", dir.join(CHECKPOINTS).display());
+        return Ok(());
+    };
     let written = result.write(&dir)?;
     println!("| figure | matches the thesis: thesis' controller | project's controller | why (thesis' controller) |");
     println!("|---|---|---|---|");

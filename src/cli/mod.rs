@@ -185,6 +185,21 @@ pub struct ReproduceArgs {
     /// Run only these experiments, comma-separated (e.g. `fig4.9,controls`).
     #[arg(long, value_delimiter = ',', value_name = "ID,..")]
     pub only: Vec<String>,
+    /// Continue the chapter in --out: take the runs its runs.jsonl holds (each (preset,
+    /// seed) is appended there as it finishes), run the rest.
+    #[arg(long, conflicts_with = "force")]
+    pub resume: bool,
+    /// Start over: empty --out's runs.jsonl first.
+    #[arg(long)]
+    pub force: bool,
+    /// Run only every N-th (preset, seed) pair, from the I-th (1-based I/N), into --out's
+    /// runs.jsonl, and no report; then `reproduce --collect` the shards' directories.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<crate::sweep::Shard>,
+    /// Write the report of the runs in these directories' runs.jsonl (shards, machines,
+    /// with the same --seeds/--quick/--set/--only); runs nothing.
+    #[arg(long, num_args = 1.., value_name = "DIR", conflicts_with_all = ["shard", "resume", "force"])]
+    pub collect: Vec<PathBuf>,
 }
 
 /// Runs one parsed command.

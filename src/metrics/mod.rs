@@ -200,7 +200,7 @@ impl Moments {
 
 /// Distribution metrics of one run (docs/math.md §9) plus the reproduced moments for figures.
 /// Each scalar has its row in [`registry::METRICS`].
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
 pub struct RunMetrics {
     /// Mean over steps and joints of `√((m − μ)² + (s − σ)²) / σ̄_i`; `None` if < 2 rollouts kept.
     pub dist_error: Option<f64>,
@@ -235,7 +235,7 @@ pub struct RunMetrics {
 }
 
 /// The quantiles of the null distributions a run was tested against.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, serde::Deserialize)]
 pub struct NullReport {
     pub replicates: usize,
     /// Kept rollouts per replicate (the run's).
@@ -244,7 +244,7 @@ pub struct NullReport {
     pub corr_error: Option<Quantiles>,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, serde::Deserialize)]
 pub struct Quantiles {
     pub q95: f64,
     pub q99: f64,

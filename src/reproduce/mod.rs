@@ -12,11 +12,13 @@
 //! reproduction, the best arm shows what the thesis' statements become with a better
 //! controller.
 
+pub mod checkpoint;
 pub mod experiments;
 mod figures;
 mod report;
 mod stats;
 
+pub use checkpoint::{Checkpoints, PairRow, SavedEvaluation};
 pub use experiments::{EXPERIMENTS, Experiment, FigureKind, Runs, Variant};
 pub use stats::{ArmStats, CurveStat, CurveStats, Stat};
 
@@ -69,6 +71,25 @@ impl Options {
             Runs::Seeds => self.seeds,
             Runs::DemoSets => self.curve_sets,
         }
+    }
+
+    /// Refuses an unknown `--only` id, more than [`MAX_SEEDS`] seeds, or a `--set` that no
+    /// preset takes, before any work.
+    pub fn check(&self) -> Result<(), Error> {
+        if let Some(bad) = self.only.iter().find(|id| !EXPERIMENTS.iter().any(|e| e.id == id.as_str())) {
+            let ids: Vec<&str> = EXPERIMENTS.iter().map(|e| e.id).collect();
+            return Err(Error::Config(ConfigError::Invalid {
+                key: "--only",
+                reason: format!("no experiment {bad:?} (one of {})", ids.join(", ")),
+            }));
+        }
+        if self.seeds > MAX_SEEDS || self.curve_sets > MAX_SEEDS {
+            return Err(Error::Config(ConfigError::Invalid {
+                key: "--seeds",
+                reason: format!("at most {MAX_SEEDS} (each seed is one run per preset, seconds to minutes each)"),
+            }));
+        }
+        Runner::presets(self).map(|_| ())
     }
 
     /// The preset with this scale applied: seed, rollouts, no CSV, the CPU engine.
@@ -254,27 +275,50 @@ pub struct Reproduction {
     pub wall_seconds: f64,
 }
 
+/// Which runs of the chapter a call makes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Part {
+    /// Every run that the checkpoints do not hold, then the report.
+    All,
+    /// Only the (preset, seed) pairs of this shard (in the order experiments first use
+    /// them), into the checkpoints; no report.
+    Shard(crate::sweep::Shard),
+    /// None: the report of the pairs the checkpoints hold (`--collect`); a missing pair is
+    /// an error.
+    Collected,
+}
+
 /// Runs every experiment of [`EXPERIMENTS`] at the scale of `options`, writing one line per
 /// run to `log` (progress).
 pub fn reproduce(options: &Options, log: &dyn Fn(&str)) -> Result<Reproduction, Error> {
-    if let Some(bad) = options.only.iter().find(|id| !EXPERIMENTS.iter().any(|e| e.id == id.as_str())) {
-        let ids: Vec<&str> = EXPERIMENTS.iter().map(|e| e.id).collect();
-        return Err(Error::Config(ConfigError::Invalid {
-            key: "--only",
-            reason: format!("no experiment {bad:?} (one of {})", ids.join(", ")),
-        }));
-    }
-    if options.seeds > MAX_SEEDS || options.curve_sets > MAX_SEEDS {
-        return Err(Error::Config(ConfigError::Invalid {
-            key: "--seeds",
-            reason: format!("at most {MAX_SEEDS} (each seed is one run per preset, seconds to minutes each)"),
-        }));
-    }
+    // Invariant: `Part::All` always ends with the report.
+    Ok(reproduce_part(options, Checkpoints::default(), Part::All, log)?.expect("the whole chapter has a report"))
+}
+
+/// [`reproduce`] with `checkpoints` (pairs already run are taken from them, new ones are
+/// appended to them as they finish) and only `part` of the runs; the report unless `part`
+/// is a shard.
+pub fn reproduce_part(
+    options: &Options,
+    checkpoints: Checkpoints,
+    part: Part,
+    log: &dyn Fn(&str),
+) -> Result<Option<Reproduction>, Error> {
+    options.check()?;
     let experiments: Vec<&Experiment> =
         EXPERIMENTS.iter().filter(|e| options.only.is_empty() || options.only.iter().any(|id| id == e.id)).collect();
     let started = Instant::now();
-    let mut runner = Runner::new(options, &experiments)?;
+    let mut runner = Runner::new(options, &experiments, checkpoints, part != Part::Collected)?;
     log(&format!("reproduce: {} runs (preset × seed, each under both controllers)", runner.total));
+    if let Part::Shard(shard) = part {
+        let pairs = runner.pairs.clone();
+        let mine: Vec<_> = pairs.iter().enumerate().filter(|(i, _)| shard.contains(*i)).collect();
+        log(&format!("shard {}/{}: {} of them", shard.index, shard.count, mine.len()));
+        for (_, &(experiment, variant, seed)) in mine {
+            runner.run(experiment, variant, Arm::Thesis, seed, log)?;
+        }
+        return Ok(None);
+    }
     let mut out = Vec::new();
     for experiment in experiments {
         let before = runner.busy_seconds;
@@ -299,7 +343,8 @@ pub fn reproduce(options: &Options, log: &dyn Fn(&str)) -> Result<Reproduction, 
         let wall_seconds = runner.busy_seconds - before;
         out.push(ExperimentResult { experiment, measured, matches, why, matches_best, why_best, wall_seconds });
     }
-    Ok(Reproduction { options: options.clone(), experiments: out, wall_seconds: started.elapsed().as_secs_f64() })
+    let wall_seconds = if part == Part::Collected { runner.busy_seconds } else { started.elapsed().as_secs_f64() };
+    Ok(Some(Reproduction { options: options.clone(), experiments: out, wall_seconds }))
 }
 
 /// Runs (preset, seed) pairs on demand, both arms at once, and keeps them for reuse.
@@ -307,12 +352,41 @@ struct Runner<'a> {
     options: &'a Options,
     presets: HashMap<&'static str, Config>,
     done: HashMap<(&'static str, u64, Arm), Rc<SeedRun>>,
+    /// Every pair, in the order the experiments first use it (what shards split).
+    pairs: Vec<(&'static Experiment, Variant, u64)>,
     total: usize,
+    /// Seconds of the runs made (or, restored, made when they were checkpointed).
     busy_seconds: f64,
+    checkpoints: Checkpoints,
+    /// Whether a pair that no checkpoint holds may be run (not when collecting).
+    may_run: bool,
 }
 
 impl<'a> Runner<'a> {
-    fn new(options: &'a Options, experiments: &[&Experiment]) -> Result<Self, Error> {
+    fn new(
+        options: &'a Options,
+        experiments: &[&'static Experiment],
+        checkpoints: Checkpoints,
+        may_run: bool,
+    ) -> Result<Self, Error> {
+        let presets = Self::presets(options)?;
+        let mut seen = std::collections::HashSet::new();
+        let mut pairs = Vec::new();
+        for &e in experiments {
+            for &v in e.variants {
+                for s in options.seeds_of(e.runs) {
+                    if seen.insert((v.preset, s)) {
+                        pairs.push((e, v, s));
+                    }
+                }
+            }
+        }
+        let total = pairs.len();
+        Ok(Self { options, presets, done: HashMap::new(), pairs, total, busy_seconds: 0.0, checkpoints, may_run })
+    }
+
+    /// Every preset with `options.set` merged on.
+    fn presets(options: &Options) -> Result<HashMap<&'static str, Config>, Error> {
         let mut presets = HashMap::new();
         let settings = options.set.iter().map(|s| s.parse()).collect::<Result<Vec<crate::config::Setting>, _>>()?;
         for &(name, text) in experiments::PRESETS {
@@ -320,13 +394,7 @@ impl<'a> Runner<'a> {
             config.set(&settings).map_err(|e| preset_error(name, e))?;
             presets.insert(name, config);
         }
-        let mut pairs = std::collections::HashSet::new();
-        for e in experiments {
-            for v in e.variants {
-                pairs.extend(options.seeds_of(e.runs).map(|s| (v.preset, s)));
-            }
-        }
-        Ok(Self { options, presets, done: HashMap::new(), total: pairs.len(), busy_seconds: 0.0 })
+        Ok(presets)
     }
 
     fn run(
@@ -345,6 +413,29 @@ impl<'a> Runner<'a> {
             preset_error(variant.preset, ConfigError::Invalid { key: "preset", reason: "not compiled in".into() })
         })?;
         let thesis = self.options.apply(preset, seed);
+        let key = crate::sweep::run_id(&thesis);
+        if let Some(row) = self.checkpoints.take(&key) {
+            self.busy_seconds += row.seconds.iter().sum::<f64>();
+            for (a, saved) in [(Arm::Thesis, row.thesis), (Arm::Best, row.best)] {
+                self.done.insert((variant.preset, seed, a), Rc::new(SeedRun { seed, evaluation: saved.restore() }));
+            }
+            log(&format!(
+                "[{:>3}/{}] {:<8} {:<32} seed {:>2}: from runs.jsonl",
+                self.done.len() / 2,
+                self.total,
+                experiment.id,
+                variant.preset,
+                seed
+            ));
+            return Ok(self.done[&(variant.preset, seed, arm)].clone());
+        }
+        if !self.may_run {
+            return Err(crate::sweep::SweepError::Read {
+                path: format!("{} seed {seed}", variant.preset),
+                reason: "no collected directory holds this run (a shard not run, or another scale or --set)".into(),
+            }
+            .into());
+        }
         let valid = thesis.validate()?;
         let prep = Prepared::new(&valid, RunData::default())?;
         let mut model = prep.model(&valid)?;
@@ -364,6 +455,20 @@ impl<'a> Runner<'a> {
             self.done.insert((variant.preset, seed, a), Rc::new(SeedRun { seed, evaluation }));
         }
         self.busy_seconds += started.elapsed().as_secs_f64();
+        if self.checkpoints.is_writing() {
+            // The figures draw the single rollouts of seed 1 only.
+            let saved = |a| SavedEvaluation::of(&self.done[&(variant.preset, seed, a)].evaluation, seed == 1);
+            self.checkpoints.append(&PairRow {
+                key,
+                preset: variant.preset.to_string(),
+                seed,
+                seconds: [fitted, walls[0], walls[1]],
+                thesis: saved(Arm::Thesis),
+                best: saved(Arm::Best),
+                host: crate::sweep::runs::host(),
+                version: env!("CARGO_PKG_VERSION").into(),
+            })?;
+        }
         log(&format!(
             "[{:>3}/{}] {:<8} {:<32} seed {:>2}: model {:.1} s, thesis' controller {:.1} s, project's {:.1} s",
             self.done.len() / 2,

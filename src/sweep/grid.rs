@@ -179,7 +179,7 @@ impl Grid {
     }
 
     /// How many points the grid has (1 without axes: the base with `[set]`).
-    pub fn len(&self) -> Result<usize, SweepError> {
+    pub fn point_count(&self) -> Result<usize, SweepError> {
         self.axes
             .iter()
             .try_fold(1usize, |n, a| n.checked_mul(a.rows.len()))
@@ -189,7 +189,7 @@ impl Grid {
 
     /// Every point, first axis slowest.
     pub fn points(&self) -> Result<Vec<Point>, SweepError> {
-        let n = self.len()?;
+        let n = self.point_count()?;
         let mut out = Vec::with_capacity(n);
         for mut i in 0..n {
             let mut point = Vec::new();
@@ -227,7 +227,7 @@ mod tests {
              [[zip]]\n\"control.pd\" = [true, false]\ncontrol.clip = [true, false]\n",
         )
         .unwrap();
-        assert_eq!(g.len().unwrap(), 12);
+        assert_eq!(g.point_count().unwrap(), 12);
         assert_eq!(g.varied_keys(), ["demos.n", "seed", "control.pd", "control.clip"]);
         assert_eq!(g.set[0].key, "rollouts.n");
         let p = g.points().unwrap();
@@ -247,7 +247,7 @@ mod tests {
     #[test]
     fn no_axes_is_one_point() {
         let g = grid("[set]\nseed = 3\n").unwrap();
-        assert_eq!(g.len().unwrap(), 1);
+        assert_eq!(g.point_count().unwrap(), 1);
         assert_eq!(g.points().unwrap(), vec![Vec::new()]);
     }
 

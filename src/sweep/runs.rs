@@ -95,49 +95,57 @@ fn io(path: &Path, e: impl std::fmt::Display) -> SweepError {
 /// The rows of `dir/runs.jsonl` (none when it does not exist), and whether its last line
 /// was cut off. A line that does not parse anywhere but last is an error naming it.
 pub fn read(dir: &Path) -> Result<(Vec<Row>, bool), SweepError> {
-    let path = dir.join(RUNS_FILE);
-    let text = match std::fs::read_to_string(&path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((Vec::new(), false)),
-        Err(e) => return Err(io(&path, e)),
-    };
-    parse(&text, &path)
+    read_lines(&dir.join(RUNS_FILE))
 }
 
-fn parse(text: &str, path: &Path) -> Result<(Vec<Row>, bool), SweepError> {
+/// The JSON lines of `path` as `T`s (none when it does not exist), and whether its last
+/// line was cut off (ignored); a bad line anywhere else is an error naming it. The reader
+/// of every append-only log ([`RunLog`]): a sweep's rows, `reproduce`'s checkpoints.
+pub fn read_lines<T: serde::de::DeserializeOwned>(path: &Path) -> Result<(Vec<T>, bool), SweepError> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((Vec::new(), false)),
+        Err(e) => return Err(io(path, e)),
+    };
     let mut rows = Vec::new();
     let lines: Vec<&str> = text.split_inclusive('\n').collect();
     for (i, line) in lines.iter().enumerate() {
-        let last = i + 1 == lines.len();
         if line.trim().is_empty() {
             continue;
         }
-        match serde_json::from_str::<Row>(line) {
-            Ok(row) if line.ends_with('\n') => rows.push(row),
-            // A whole last line without its newline: written, but cut before the flush ended.
-            _ if last && !line.ends_with('\n') => return Ok((rows, true)),
-            Ok(_) => unreachable!("a line that is not last ends with a newline"),
-            Err(e) => {
-                return Err(io(path, format!("line {}: {} (not a run of a sweep)", i + 1, e)));
-            }
+        // A last line without its newline was cut before its write ended: ignored.
+        if i + 1 == lines.len() && !line.ends_with('\n') {
+            return Ok((rows, true));
+        }
+        match serde_json::from_str::<T>(line) {
+            Ok(row) => rows.push(row),
+            Err(e) => return Err(io(path, format!("line {}: {} (not a line this log holds)", i + 1, e))),
         }
     }
     Ok((rows, false))
 }
 
-/// The open `runs.jsonl` of a sweep, appended to as runs finish; holds an exclusive lock so
-/// that two sweeps never write one directory.
+/// An open append-only log (a sweep's `runs.jsonl`, `reproduce`'s checkpoints), appended to
+/// as runs finish; holds an exclusive lock so that two processes never write one file.
 pub struct RunLog {
     file: std::sync::Mutex<std::fs::File>,
     path: PathBuf,
 }
 
 impl RunLog {
-    /// Opens (creating `dir` and the file) for appending; `truncate` starts it empty. A cut
-    /// last line is removed first, so that the next line starts on a line of its own.
+    /// Opens `dir/runs.jsonl` ([`RunLog::open_file`]).
     pub fn open(dir: &Path, truncate: bool) -> Result<Self, SweepError> {
-        std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
-        let path = dir.join(RUNS_FILE);
+        Self::open_file(&dir.join(RUNS_FILE), truncate)
+    }
+
+    /// Opens (creating its directory and the file) `path` for appending; `truncate` starts
+    /// it empty. A cut last line is removed first, so that the next line starts on a line of
+    /// its own.
+    pub fn open_file(path: &Path, truncate: bool) -> Result<Self, SweepError> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+        }
+        let path = path.to_path_buf();
         let file =
             std::fs::OpenOptions::new().read(true).append(true).create(true).open(&path).map_err(|e| io(&path, e))?;
         if let Err(e) = file.try_lock() {

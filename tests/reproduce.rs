@@ -115,3 +115,32 @@ fn shards_collected_and_a_resumed_run_write_the_same_report() {
     assert_eq!(json(&one), json(&merged));
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// What a remote worker does: one pair by index, its line appended by the caller, then the
+/// report of the lines, as `--collect` writes it.
+#[test]
+fn pairs_run_one_by_one_collect_into_the_report() {
+    use promp_rollout::reproduce::{Checkpoints, Options, Part, pairs, reproduce_part, run_pair};
+    let mut options = Options::quick();
+    options.only = vec!["fig4.2".into()];
+    let specs = pairs(&options).unwrap();
+    assert_eq!(specs.len(), 1);
+    assert_eq!((specs[0].preset, specs[0].seed, specs[0].experiment), ("fig4.2-linear", 1, "fig4.2"));
+    let line = run_pair(&options, 0).unwrap();
+    assert!(line.ends_with('\n') && line.matches('\n').count() == 1);
+    let row: Value = serde_json::from_str(&line).unwrap();
+    assert_eq!(row["key"], specs[0].key.as_str());
+    let dir = std::env::temp_dir().join(format!("promp-reproduce-pairs-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("runs.jsonl"), &line).unwrap();
+    let collected = Checkpoints::read(std::slice::from_ref(&dir)).unwrap();
+    let report = reproduce_part(&options, collected, Part::Collected, &|_| {}).unwrap().unwrap();
+    assert_eq!(report.experiments.len(), 1);
+    let direct = promp_rollout::reproduce::reproduce(&options, &|_| {}).unwrap();
+    assert_eq!(
+        without_walls(serde_json::from_str(&report.json().unwrap()).unwrap()),
+        without_walls(serde_json::from_str(&direct.json().unwrap()).unwrap())
+    );
+    assert!(run_pair(&options, 1).is_err(), "no second pair");
+    let _ = std::fs::remove_dir_all(&dir);
+}

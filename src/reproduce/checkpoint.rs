@@ -185,6 +185,8 @@ pub struct PairRow {
 pub struct Checkpoints {
     saved: HashMap<String, PairRow>,
     log: Option<RunLog>,
+    /// The lines of the pairs run, kept in memory ([`Checkpoints::in_memory`]).
+    lines: Option<Vec<String>>,
 }
 
 impl Checkpoints {
@@ -203,7 +205,7 @@ impl Checkpoints {
             let (rows, _) = crate::sweep::runs::read_lines::<PairRow>(&path)?;
             saved.extend(rows.into_iter().map(|r| (r.key.clone(), r)));
         }
-        Ok(Self { saved, log: None })
+        Ok(Self { saved, log: None, lines: None })
     }
 
     /// Appends new pairs to `dir/runs.jsonl` from now on. Its pairs are kept when `resume`;
@@ -226,18 +228,32 @@ impl Checkpoints {
         self.saved.remove(key)
     }
 
-    /// Appends `row` to the file (when one is open).
-    pub fn append(&self, row: &PairRow) -> Result<(), Error> {
+    /// Checkpoints that keep the lines of the pairs run in memory (a remote worker's, which
+    /// returns them to the process that writes the file).
+    pub fn in_memory() -> Self {
+        Self { lines: Some(Vec::new()), ..Self::default() }
+    }
+
+    /// The lines kept by [`Checkpoints::in_memory`], taken out.
+    pub fn take_lines(&mut self) -> Vec<String> {
+        self.lines.as_mut().map(std::mem::take).unwrap_or_default()
+    }
+
+    /// Appends `row` to the file (when one is open) and to the lines in memory (when kept).
+    pub fn append(&mut self, row: &PairRow) -> Result<(), Error> {
+        let mut line = serde_json::to_string(row).map_err(|e| crate::report::ReportError::Json(e.to_string()))?;
+        line.push('\n');
         if let Some(log) = &self.log {
-            let mut line = serde_json::to_string(row).map_err(|e| crate::report::ReportError::Json(e.to_string()))?;
-            line.push('\n');
             log.append_line(&line)?;
+        }
+        if let Some(lines) = &mut self.lines {
+            lines.push(line);
         }
         Ok(())
     }
 
     /// Whether new pairs are kept anywhere.
     pub fn is_writing(&self) -> bool {
-        self.log.is_some()
+        self.log.is_some() || self.lines.is_some()
     }
 }

@@ -37,7 +37,7 @@ use std::time::Instant;
 pub const MAX_SEEDS: u64 = 1000;
 
 /// How much to run.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct Options {
     /// Seeds 1..=seeds per experiment (the thesis' figures are single runs; 5 gives mean ± sd).
     pub seeds: u64,
@@ -305,8 +305,7 @@ pub fn reproduce_part(
     log: &dyn Fn(&str),
 ) -> Result<Option<Reproduction>, Error> {
     options.check()?;
-    let experiments: Vec<&Experiment> =
-        EXPERIMENTS.iter().filter(|e| options.only.is_empty() || options.only.iter().any(|id| id == e.id)).collect();
+    let experiments = selected(options);
     let started = Instant::now();
     let mut runner = Runner::new(options, &experiments, checkpoints, part != Part::Collected)?;
     log(&format!("reproduce: {} runs (preset × seed, each under both controllers)", runner.total));
@@ -345,6 +344,58 @@ pub fn reproduce_part(
     }
     let wall_seconds = if part == Part::Collected { runner.busy_seconds } else { started.elapsed().as_secs_f64() };
     Ok(Some(Reproduction { options: options.clone(), experiments: out, wall_seconds }))
+}
+
+/// One (preset, seed) pair of a chapter: what a shard or a remote worker runs.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct PairSpec {
+    /// Its place in [`pairs`]' order.
+    pub index: usize,
+    /// The experiment that first uses it.
+    pub experiment: &'static str,
+    pub preset: &'static str,
+    pub seed: u64,
+    /// The run id its checkpoint line is known by ([`PairRow::key`]).
+    pub key: String,
+}
+
+/// Every (preset, seed) pair `options` runs, in the order experiments first use them (the
+/// order `--shard` splits).
+pub fn pairs(options: &Options) -> Result<Vec<PairSpec>, Error> {
+    options.check()?;
+    let experiments = selected(options);
+    let runner = Runner::new(options, &experiments, Checkpoints::default(), false)?;
+    Ok(runner
+        .pairs
+        .iter()
+        .enumerate()
+        .map(|(index, &(e, v, seed))| PairSpec {
+            index,
+            experiment: e.id,
+            preset: v.preset,
+            seed,
+            key: crate::sweep::run_id(&options.apply(&runner.presets[v.preset], seed)),
+        })
+        .collect())
+}
+
+/// Runs pair `index` of [`pairs`] (both arms) and returns its checkpoint line (one JSON line
+/// with its newline): a remote worker's share of a chapter, appended by the caller to the
+/// `runs.jsonl` that `--collect` reads.
+pub fn run_pair(options: &Options, index: usize) -> Result<String, Error> {
+    options.check()?;
+    let experiments = selected(options);
+    let mut runner = Runner::new(options, &experiments, Checkpoints::in_memory(), true)?;
+    let &(e, v, seed) = runner.pairs.get(index).ok_or_else(|| {
+        Error::Config(ConfigError::Invalid { key: "pair", reason: format!("no pair {index} in this chapter") })
+    })?;
+    runner.run(e, v, Arm::Thesis, seed, &|_| {})?;
+    Ok(runner.checkpoints.take_lines().concat())
+}
+
+/// The experiments of `options.only` (all when empty).
+fn selected(options: &Options) -> Vec<&'static Experiment> {
+    EXPERIMENTS.iter().filter(|e| options.only.is_empty() || options.only.iter().any(|id| id == e.id)).collect()
 }
 
 /// Runs (preset, seed) pairs on demand, both arms at once, and keeps them for reuse.

@@ -119,7 +119,9 @@ impl Evaluation {
     pub fn rollout_steps_per_second(&self) -> f64 {
         let steps = (self.times.len() - 1) as f64;
         let runs = [Some(&self.main), self.baseline.as_ref(), self.plain.as_ref(), self.reference.as_ref()];
-        let runs = runs.into_iter().flatten();
+        // A run reported under two names (the reference that is the baseline) has no time of
+        // its own and counts once.
+        let runs = runs.into_iter().flatten().filter(|r| r.wall_seconds > 0.0);
         let (work, secs) =
             runs.fold((0.0, 0.0), |(w, s), r| (w + r.metrics.rollouts as f64 * steps, s + r.wall_seconds));
         if secs > 0.0 { work / secs } else { 0.0 }
@@ -339,7 +341,14 @@ pub fn evaluate(
     let n = config.rollouts.n;
     let corrected = control.pd.is_some() || control.clip.is_some();
     let is_reference = !learned && !corrected && control.law == LawKind::Discrete;
-    let runs = 1 + usize::from(learned || corrected) + usize::from(!is_reference);
+    let push_rollouts = if control.push.is_some() { n.min(PUSH_ROLLOUTS) } else { 0 };
+    // Under the discrete law the baseline (analytic, the run's law, no corrections) is the
+    // reference's configuration: the same seed and initial states give the same run, so it
+    // runs once and is reported under both names; unless a push needs the reference's first
+    // rollouts, which the baseline records only for a learned model.
+    let reference_is_baseline =
+        (learned || corrected) && control.law == LawKind::Discrete && (learned || push_rollouts == 0);
+    let runs = 1 + usize::from(learned || corrected) + usize::from(!is_reference && !reference_is_baseline);
     progress.start((runs * n) as u64);
     let grid = metrics::corr::CorrGrid::new(prep.terms.steps);
     let promp_corr = metrics::corr::promp_correlations(&prep.promp, &prep.demos.times, &grid);
@@ -347,7 +356,6 @@ pub fn evaluate(
     // The push is measured against the same rollouts unpushed: every run below is unpushed.
     let pushed_control = control;
     let control = &ControlSettings { push: None, ..control.clone() };
-    let push_rollouts = if pushed_control.push.is_some() { n.min(PUSH_ROLLOUTS) } else { 0 };
     let plan = RunPlan {
         name: config.model.kind.name(),
         rollouts: n,
@@ -381,8 +389,17 @@ pub fn evaluate(
     } else {
         None
     };
+    let mut reference = match &thesis_baseline {
+        Some(b) if reference_is_baseline => Some(Run {
+            trajectories: b.trajectories.iter().take(push_rollouts).cloned().collect(),
+            // Not run again: no time of its own (rollout_steps_per_second counts it once).
+            wall_seconds: 0.0,
+            ..b.clone()
+        }),
+        _ if is_reference => None,
+        _ => Some(analytic_run(LawKind::Discrete, push_rollouts)?),
+    };
     let (mut baseline, mut plain) = if learned { (thesis_baseline, None) } else { (None, thesis_baseline) };
-    let mut reference = if is_reference { None } else { Some(analytic_run(LawKind::Discrete, push_rollouts)?) };
     if let Some(push) = &pushed_control.push {
         // The same first rollouts pushed, offline (validate refuses a push online), for the
         // run and for the reference.

@@ -180,6 +180,11 @@ pub fn run(
     let mut config = opts.config.clone();
     config.model.kind = opts.model;
     config.rollouts.online = false;
+    if opts.model == crate::config::ModelKind::Gp {
+        // The rate limit is a torque and the GP's signal an acceleration: bench times the
+        // GP's controller without it (the configuration batch-eval accepts).
+        config.control.clip = false;
+    }
     let config = config.validate()?;
     let prep = Prepared::new(&config, RunData::default())?;
     let model = &prep.model(&config)?;

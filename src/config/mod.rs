@@ -28,6 +28,12 @@ pub enum ConfigError {
     Invalid { key: &'static str, reason: String },
 }
 
+/// The largest via-point position accepted (rad; m on the linear system): 160 turns of a
+/// joint, far beyond any movement, and far below where the spline or the Gaussian
+/// conditioning would overflow (a via-point at 1e308 made them non-finite and the message
+/// blamed the system).
+pub const MAX_POSITION: f64 = 1e3;
+
 fn invalid(key: &'static str, reason: impl Into<String>) -> ConfigError {
     ConfigError::Invalid { key, reason: reason.into() }
 }
@@ -434,6 +440,12 @@ impl Config {
         if via.iter().flatten().any(|v| !v.is_finite()) {
             return Err(invalid("demos.via_points", "must be finite"));
         }
+        if let Some(v) = via.iter().flatten().find(|v| v.abs() > MAX_POSITION) {
+            return Err(invalid(
+                "demos.via_points",
+                format!("{v} is not a position to track (at most ±{MAX_POSITION:e} rad, or m on the linear system)"),
+            ));
+        }
         if noise.len() != via.len() {
             return Err(invalid(
                 "demos.via_noise",
@@ -467,10 +479,10 @@ impl Config {
                     format!("via-point {}: t = {} is outside [0, {}]", i + 1, v.t, self.time.duration),
                 ));
             }
-            if v.q.len() != dof || !v.q.iter().all(|x| x.is_finite()) {
+            if v.q.len() != dof || !v.q.iter().all(|x| x.is_finite() && x.abs() <= MAX_POSITION) {
                 return Err(invalid(
                     "promp.via",
-                    format!("via-point {}: needs {dof} finite positions, got {:?}", i + 1, v.q),
+                    format!("via-point {}: needs {dof} positions within ±{MAX_POSITION:e}, got {:?}", i + 1, v.q),
                 ));
             }
             if !(v.std.is_finite() && v.std >= 0.0) {

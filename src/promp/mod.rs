@@ -27,6 +27,8 @@ pub enum PrompError {
         "cannot condition the ProMP on the via-point at t = {t}: the positions there do not vary; give it a std > 0"
     )]
     SingularConditioning { t: f64 },
+    #[error("conditioning on the via-point at t = {t} s gives a ProMP that is not finite: its positions are too large")]
+    ViaPointTooLarge { t: f64 },
     #[error("a via-point needs {expected} positions (one per joint), got {got}")]
     ViaPointJoints { expected: usize, got: usize },
     #[error("not a ProMP in fit's format: {reason}")]

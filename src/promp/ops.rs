@@ -31,7 +31,8 @@ impl Promp {
         let mut sigma_w = &self.sigma_w - &gain * cross.transpose();
         sigma_w = (&sigma_w + sigma_w.transpose()) * 0.5;
         let out = Promp { mu_w, sigma_w, ..self.clone() };
-        out.check_finite()?;
+        // A finite ProMP turned non-finite by this via-point: its values are the cause.
+        out.check_finite().map_err(|_| PrompError::ViaPointTooLarge { t })?;
         Ok(out)
     }
 }

@@ -43,9 +43,10 @@ pub struct Grid {
 /// The settings that make one point of a grid: its varied keys and values, in axis order.
 pub type Point = Vec<(String, toml::Value)>;
 
-/// Most points of one grid: each point is a whole batch-eval, so beyond this a grid is a
-/// typo (a product that multiplied by mistake), not a plan.
-pub const MAX_POINTS: usize = 1_000_000;
+/// Most points of one grid: each point is a whole batch-eval (about a second on 2 cores), so
+/// beyond this a grid is a typo (a product that multiplied by mistake), not a plan. Planning
+/// takes some 60 µs a point (10 000 points in 0.56 s), so even this many fail in seconds.
+pub const MAX_POINTS: usize = 100_000;
 
 fn bad(reason: impl Into<String>) -> SweepError {
     SweepError::Grid(reason.into())

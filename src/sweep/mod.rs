@@ -220,6 +220,11 @@ pub trait SweepProgress: Sync {
     fn cancelled(&self) -> bool {
         false
     }
+    /// Most rollouts per offline batch of a run, so that [`SweepProgress::cancelled`] is
+    /// asked often enough ([`Progress::max_batch`]; the numbers do not depend on it).
+    fn max_batch(&self) -> Option<usize> {
+        None
+    }
 }
 
 /// No progress reporting.
@@ -231,6 +236,9 @@ struct RunProgress<'a>(&'a dyn SweepProgress);
 impl Progress for RunProgress<'_> {
     fn cancelled(&self) -> bool {
         self.0.cancelled()
+    }
+    fn max_batch(&self) -> Option<usize> {
+        self.0.max_batch()
     }
 }
 

@@ -22,6 +22,8 @@ class Demos:
     def from_arrays(t: ArrayLike, q: ArrayLike, dq: Optional[ArrayLike] = None, u: Optional[ArrayLike] = None) -> "Demos":
         """t [T] (uniform, T >= 2), q [N, T, D]; dq [N, T, D] (default: central differences of q);
         u [N, T-1, D] (needed by learned models and clipping)."""
+    def __reduce__(self) -> Tuple[Any, ...]:
+        """Pickles as Demos.from_arrays(t, q, dq, u)."""
     @property
     def t(self) -> np.ndarray:
         """Times [T], s."""
@@ -66,6 +68,8 @@ class ProMP:
     @staticmethod
     def from_json(text: str) -> "ProMP":
         """A ProMP from fit's JSON."""
+    def __reduce__(self) -> Tuple[Any, ...]:
+        """Pickles as ProMP.from_json(to_json()) (exact)."""
     @property
     def t(self) -> np.ndarray:
         """Times [T] of its grid, s."""
@@ -91,7 +95,9 @@ class Result:
     def controls(self) -> np.ndarray:
         """Applied signals [R, T-1, D] of the same rollouts."""
     def write(self, out: Union[str, PathLike]) -> list:
-        """Writes batch-eval's files into out; returns their paths."""
+        """Writes batch-eval's files into out; returns their paths (not after unpickling)."""
+    def __reduce__(self) -> Tuple[Any, ...]:
+        """Pickles as its summary JSON, rollouts and controls."""
 
 def demos(system: str, n: int, seed: int = 1, config: Config = None) -> Demos:
     """n demonstrations of system ("linear", "pendulum", "double-pendulum", "quad-pendulum")."""
@@ -111,6 +117,7 @@ def batch_eval(
     demos: Optional[Demos] = None,
     promp: Optional[ProMP] = None,
     settings: Optional[Mapping[str, Any]] = None,
+    threads: Optional[int] = None,
     *,
     # aliases: begin (generated from src/config/aliases.rs)
     system: str = ...,
@@ -131,7 +138,9 @@ def batch_eval(
 ) -> Result:
     """promp-rollout batch-eval: config a dict shaped like the TOML, a path, or None (the
     embedded default); `settings` and dotted keyword arguments (`**{"control.pd_gain_scale": 1.0}`)
-    set single TOML keys like `--set`; keyword overrides named after the flags. Writes no file."""
+    set single TOML keys like `--set`; keyword overrides named after the flags; `threads` runs it
+    in a rayon pool of its own (None: the global pool; the numbers do not depend on it). Writes
+    no file."""
 
 def simulate(
     system: str,
@@ -143,3 +152,38 @@ def simulate(
     config: Config = None,
 ) -> np.ndarray:
     """States [steps + 1, 2D] under a constant torque (what `promp-rollout simulate` prints)."""
+
+class SweepPlan:
+    """A grid's points, expanded, resolved and validated (promp-rollout sweep's plan)."""
+
+    def __init__(self, grid: Union[str, PathLike, Mapping[str, Any]], base: Config = None) -> None: ...
+    @property
+    def default_out(self) -> str: ...
+    @property
+    def run_ids(self) -> list: ...
+    @property
+    def keys(self) -> list: ...
+    def __len__(self) -> int: ...
+    def todo(self, out: Union[str, PathLike], resume: bool = True, retry_failed: bool = False) -> Tuple[list, int]:
+        """The planned points' JSON that out/runs.jsonl lacks, and how many it holds."""
+    def run_local(
+        self,
+        out: Union[str, PathLike],
+        resume: bool = True,
+        retry_failed: bool = False,
+        jobs: Optional[int] = None,
+        progress: Any = None,
+    ) -> Tuple[int, int, int, int]:
+        """The local sweep; (total, skipped, ran, failed)."""
+    def open_log(self, out: Union[str, PathLike], resume: bool = True) -> "SweepLog": ...
+    def write_results(self, out: Union[str, PathLike]) -> None: ...
+    def error_row(self, point: str, message: str) -> str: ...
+
+class SweepLog:
+    """A sweep's runs.jsonl, open for the rows workers return."""
+
+    def append(self, line: str) -> Tuple[str, bool]: ...
+    def close(self) -> None: ...
+
+def run_point(point: str, threads: Optional[int] = None) -> str:
+    """Runs one planned point (SweepPlan.todo's JSON); its runs.jsonl line."""

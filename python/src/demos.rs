@@ -6,6 +6,7 @@ use numpy::{AllowTypeChange, PyArray1, PyArray3, PyArrayLike1, PyArrayLike3};
 use promp_rollout::demo::Demonstrations;
 use promp_rollout::tasks;
 use pyo3::prelude::*;
+use pyo3::types::PyTuple;
 
 /// Demonstrations on one time grid: `t` [T], `q` and `dq` [N, T, D], `u` [N, T − 1, D] (or
 /// `None` when they were given without motor signals).
@@ -75,6 +76,15 @@ impl Demos {
 
     fn __len__(&self) -> usize {
         self.inner.demos.len()
+    }
+
+    /// Pickling: `Demos.from_arrays(t, q, dq, u)` (exactly these demonstrations again).
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let this = slf.borrow();
+        let from_arrays = py.get_type::<Self>().getattr("from_arrays")?;
+        let args = (this.t(py), this.q(py), this.dq(py), this.u(py)).into_pyobject(py)?;
+        PyTuple::new(py, [from_arrays.into_any(), args.into_any()])
     }
 
     fn __repr__(&self) -> String {

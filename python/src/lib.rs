@@ -5,8 +5,11 @@
 
 mod arrays;
 mod demos;
+mod interrupt;
 mod promp;
+mod result;
 mod run;
+mod sweep;
 
 use promp_rollout::config::Config;
 use pyo3::exceptions::PyValueError;
@@ -50,10 +53,13 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<demos::Demos>()?;
     m.add_class::<promp::ProMP>()?;
-    m.add_class::<run::Result>()?;
+    m.add_class::<result::Result>()?;
+    m.add_class::<sweep::SweepPlan>()?;
+    m.add_class::<sweep::SweepLog>()?;
     m.add_function(wrap_pyfunction!(demos::demos, m)?)?;
     m.add_function(wrap_pyfunction!(promp::fit, m)?)?;
     m.add_function(wrap_pyfunction!(run::batch_eval, m)?)?;
     m.add_function(wrap_pyfunction!(run::simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep::run_point, m)?)?;
     Ok(())
 }

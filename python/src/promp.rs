@@ -11,6 +11,7 @@ use promp_rollout::promp::{Promp, PrompJson};
 use promp_rollout::rng::Rng;
 use promp_rollout::tasks;
 use pyo3::prelude::*;
+use pyo3::types::PyTuple;
 
 /// A ProMP over the positions of D joints: `N(μ_w, Σ_w)` over basis weights, on the time
 /// grid `t` of the demonstrations it was fitted to.
@@ -137,6 +138,14 @@ impl ProMP {
             return Err(err("not a ProMP written by fit: times is empty"));
         }
         Ok(ProMP { promp, times: json.times, ridge: json.ridge })
+    }
+
+    /// Pickling: `ProMP.from_json(to_json())` (fit's JSON keeps every number exactly).
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let from_json = py.get_type::<Self>().getattr("from_json")?;
+        let args = (slf.borrow().to_json()?,).into_pyobject(py)?;
+        PyTuple::new(py, [from_json.into_any(), args.into_any()])
     }
 
     /// Times [T] of the grid it was fitted on, s.

@@ -1,17 +1,17 @@
-//! `batch_eval()`, its `Result`, and `simulate()`.
+//! `batch_eval()` and `simulate()`.
 
-use crate::arrays::{array2, array3};
+use crate::arrays::array2;
 use crate::demos::Demos;
+use crate::interrupt::{Pool, interruptible};
 use crate::promp::ProMP;
+use crate::result::Result;
 use crate::{err, load_config};
-use numpy::{PyArray2, PyArray3};
+use numpy::PyArray2;
 use promp_rollout::config::{Alias, AliasInput, Setting, aliases};
-use promp_rollout::eval::{Engines, Evaluation, Progress, RunData};
+use promp_rollout::eval::{Engines, RunData};
 use promp_rollout::tasks;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 /// A Python value as JSON text (what `json.dumps` makes of it); `key` names it in errors.
 fn to_json(key: &str, value: &Bound<'_, PyAny>) -> PyResult<String> {
@@ -61,57 +61,6 @@ fn aliases(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<(&'static Alias, 
     Ok(out)
 }
 
-/// What `batch_eval` produced: `summary` (the dict `summary.json` holds), `rollouts`
-/// [R, T, 2D] (states `[q1, dq1, …]`) and `controls` [R, T − 1, D] of the first R =
-/// `output.csv_rollouts` rollouts (NaN after a rollout diverged).
-#[pyclass(module = "promp_rollout", name = "Result")]
-pub struct Result {
-    ev: Evaluation,
-}
-
-#[pymethods]
-impl Result {
-    /// The run's `summary.json` as a dict.
-    #[getter]
-    fn summary(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
-        let text = self.ev.summary_json().map_err(err)?;
-        Ok(py.import("json")?.call_method1("loads", (text,))?.unbind())
-    }
-
-    /// States [R, T, 2D] of the recorded rollouts.
-    #[getter]
-    fn rollouts(&self, py: Python<'_>) -> Py<PyArray3<f64>> {
-        let n = 2 * self.ev.dof;
-        let v: Vec<Vec<Vec<f64>>> =
-            self.ev.main.trajectories.iter().map(|t| t.states.chunks(n).map(<[f64]>::to_vec).collect()).collect();
-        array3(py, &v, n).unbind()
-    }
-
-    /// Applied signals [R, T − 1, D] of the recorded rollouts.
-    #[getter]
-    fn controls(&self, py: Python<'_>) -> Py<PyArray3<f64>> {
-        let d = self.ev.dof;
-        let v: Vec<Vec<Vec<f64>>> =
-            self.ev.main.trajectories.iter().map(|t| t.controls.chunks(d).map(<[f64]>::to_vec).collect()).collect();
-        array3(py, &v, d).unbind()
-    }
-
-    /// Writes what `batch-eval` writes (summary.json, rollouts.csv, distribution.svg, …) into
-    /// `out` (created if needed); returns the paths.
-    fn write(&self, out: PathBuf) -> PyResult<Vec<PathBuf>> {
-        self.ev.write_outputs(&out).map_err(err)
-    }
-
-    fn __repr__(&self) -> String {
-        let m = &self.ev.main.metrics;
-        let dist = m.dist_error.map_or("None".to_string(), |v| format!("{v:.4}"));
-        format!(
-            "Result(model={:?}, rollouts={}, dist_error={dist}, diverged_fraction={})",
-            self.ev.main.model, m.rollouts, m.diverged_fraction
-        )
-    }
-}
-
 /// `promp-rollout batch-eval` from Python: `config` (a dict shaped like the TOML, a path, or
 /// `None` for the embedded default), optionally `demos` (a `Demos`, whose grid sets the run's)
 /// and `promp` (a `ProMP` to execute instead of fitting one), and keyword arguments named
@@ -119,15 +68,18 @@ impl Result {
 /// backend, seed, via=[(t, q[, std]), …], push=(t, [tau, …])). Dotted keys of the TOML set
 /// any other key, as `settings={"control.pd_gain_scale": 1.0}` or
 /// `**{"demos.torque_noise": 0.0}` (merged after `config`, before the flag-named keywords,
-/// like `--set`). Writes no file (see `Result.write`).
+/// like `--set`). `threads` runs it in a pool of its own of that many threads (`None`: the
+/// global pool); the numbers do not depend on it. Writes no file (see `Result.write`).
 #[pyfunction]
-#[pyo3(signature = (config=None, demos=None, promp=None, settings=None, **overrides))]
+#[pyo3(signature = (config=None, demos=None, promp=None, settings=None, threads=None, **overrides))]
+#[allow(clippy::too_many_arguments)] // the Python signature
 pub fn batch_eval(
     py: Python<'_>,
     config: Option<&Bound<'_, PyAny>>,
     demos: Option<&Demos>,
     promp: Option<&ProMP>,
     settings: Option<&Bound<'_, PyDict>>,
+    threads: Option<usize>,
     overrides: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<Result> {
     let mut c = load_config(config)?;
@@ -135,50 +87,10 @@ pub fn batch_eval(
     c.apply_aliases(&self::aliases(overrides)?).map_err(err)?;
     let data = RunData { demos: demos.map(|d| d.inner.clone()), promp: promp.map(ProMP::json) };
     let (valid, data) = tasks::prepare_run(c, data).map_err(err)?;
-    let ev = interruptible(py, |progress| tasks::batch_eval(&valid, data, Engines::Configured, progress))?;
-    Ok(Result { ev })
-}
-
-/// Rollouts per batch of an interruptible run: a batch of the quad pendulum's default
-/// controller takes about 0.3 s on two cores, so Ctrl-C is answered within about that.
-const INTERRUPTIBLE_BATCH: usize = 128;
-
-/// Stops a run when Python's Ctrl-C arrives.
-struct Interrupt(AtomicBool);
-
-impl Progress for Interrupt {
-    fn cancelled(&self) -> bool {
-        self.0.load(Ordering::Relaxed)
-    }
-    fn max_batch(&self) -> Option<usize> {
-        Some(INTERRUPTIBLE_BATCH)
-    }
-}
-
-/// Runs `work` on a worker thread while this (the interpreter's) thread checks for signals
-/// every 50 ms with the GIL released in between: Ctrl-C stops the run at its next batch and
-/// raises KeyboardInterrupt here. A notebook's "interrupt kernel" works the same way.
-fn interruptible<T: Send>(
-    py: Python<'_>,
-    work: impl FnOnce(&dyn Progress) -> std::result::Result<T, promp_rollout::Error> + Send,
-) -> PyResult<T> {
-    let interrupt = Interrupt(AtomicBool::new(false));
-    std::thread::scope(|s| {
-        let flag = &interrupt;
-        let worker = s.spawn(move || work(flag));
-        while !worker.is_finished() {
-            if let Err(e) = py.check_signals() {
-                interrupt.0.store(true, Ordering::Relaxed);
-                let _ = py.detach(|| worker.join());
-                return Err(e);
-            }
-            py.detach(|| std::thread::sleep(std::time::Duration::from_millis(50)));
-        }
-        match worker.join() {
-            Ok(result) => result.map_err(err),
-            Err(_) => Err(err("the run panicked (a bug: please report it)")),
-        }
-    })
+    let pool = Pool::new(threads)?;
+    let ev =
+        interruptible(py, None, |watch| pool.install(|| tasks::batch_eval(&valid, data, Engines::Configured, watch)))?;
+    Ok(Result::new(ev))
 }
 
 /// `config` with the preset `system` (by its Python keyword).

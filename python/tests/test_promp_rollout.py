@@ -213,3 +213,45 @@ def test_ctrl_c_raises_keyboard_interrupt_promptly():
     out, _ = p.communicate(timeout=60)
     assert out.strip() == "interrupted"
     assert time.monotonic() - sent < 2.0
+
+
+def test_threads_do_not_change_the_numbers():
+    run = {"system": "pendulum", "rollouts": 30, "settings": {"time.duration": 1.0}}
+    a, b = pr.batch_eval(threads=1, **run), pr.batch_eval(threads=2, **run)
+    sa, sb = a.summary, b.summary
+    for s in (sa, sb):
+        s.pop("wall_seconds"), s.pop("rollout_steps_per_second")
+    assert sa == sb
+    np.testing.assert_array_equal(a.rollouts, b.rollouts)
+    np.testing.assert_array_equal(a.controls, b.controls)
+    with pytest.raises(pr.PrompRolloutError, match="threads must be at least 1"):
+        pr.batch_eval(threads=0, **run)
+
+
+def test_demos_promps_and_results_pickle():
+    import pickle
+
+    d = pr.demos("pendulum", 3, seed=2, config={"time": {"duration": 1.0}})
+    back = pickle.loads(pickle.dumps(d))
+    assert isinstance(back, pr.Demos) and len(back) == 3
+    for name in ("t", "q", "dq", "u"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(d, name))
+    without_u = pickle.loads(pickle.dumps(pr.Demos.from_arrays(d.t, d.q)))
+    assert without_u.u is None
+    p = pr.fit(d)
+    for x in (p, p.condition(0.5, [0.3], 0.01)):
+        y = pickle.loads(pickle.dumps(x))
+        np.testing.assert_array_equal(y.mu_w, x.mu_w)
+        np.testing.assert_array_equal(y.sigma_w, x.sigma_w)
+        np.testing.assert_array_equal(y.t, x.t)
+        assert y.to_json() == x.to_json()
+    r = pr.batch_eval(system="pendulum", rollouts=20, settings={"time.duration": 1.0})
+    s = pickle.loads(pickle.dumps(r))
+    assert s.summary == r.summary
+    np.testing.assert_array_equal(s.rollouts, r.rollouts)
+    np.testing.assert_array_equal(s.controls, r.controls)
+    assert pickle.loads(pickle.dumps(s)).summary == r.summary
+    assert "unpickled" in repr(s) and repr(s).startswith(repr(r)[:-1])
+    with pytest.raises(pr.PrompRolloutError, match="unpickled"):
+        s.write("never-written")
+    assert not pathlib.Path("never-written").exists()

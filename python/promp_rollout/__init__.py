@@ -7,5 +7,17 @@ stochastic controller in batches of rollouts, with the same numbers as the comma
 """
 
 from ._native import Demos, ProMP, PrompRolloutError, Result, __version__, batch_eval, demos, fit, simulate
+from ._sweep import sweep
 
-__all__ = ["Demos", "ProMP", "PrompRolloutError", "Result", "__version__", "batch_eval", "demos", "fit", "simulate"]
+__all__ = [
+    "Demos",
+    "ProMP",
+    "PrompRolloutError",
+    "Result",
+    "__version__",
+    "batch_eval",
+    "demos",
+    "fit",
+    "simulate",
+    "sweep",
+]

@@ -1,0 +1,265 @@
+"""``promp_rollout.sweep``: a grid of ``batch_eval`` runs on this machine (the Rust sweep of
+``promp-rollout sweep``), on a Ray cluster, or on any executor; docs/python.md "Sweeps".
+
+Every backend reads and writes the same ``runs.jsonl`` as the command line, one line per
+finished run, appended as runs finish: a sweep started by one resumes under another.
+"""
+
+import collections
+import concurrent.futures as cf
+import math
+import os
+import pathlib
+import sys
+import time
+
+from . import _native
+from ._progress import Bar
+
+RAY_VERSION = "2.61.0"
+# A task runs points until about this long: Ray's per-task overhead (1-2 ms, docs) stays
+# under 1 %, and the last tasks are still short enough to balance the nodes.
+TASK_SECONDS = 0.5
+# The in-flight window: tasks queued per free slot, so that a slot finds its next task ready.
+TASKS_PER_SLOT = 2
+
+
+def _pandas():
+    try:
+        import pandas
+    except ImportError as e:
+        raise ImportError(
+            "promp_rollout.sweep returns a pandas DataFrame: pip install pandas "
+            "(or pip install 'promp-rollout[ray]' for Ray, pandas and pyarrow)"
+        ) from e
+    return pandas
+
+
+def sweep(
+    grid,
+    *,
+    base=None,
+    out=None,
+    backend="local",
+    address=None,
+    threads_per_run=1,
+    resume=True,
+    retry_failed=False,
+    jobs=None,
+    progress=True,
+):
+    """Runs every point of ``grid`` that ``out/runs.jsonl`` does not hold yet; returns
+    ``results.csv`` as a pandas DataFrame (and writes ``results.parquet`` beside it when
+    pyarrow is installed).
+
+    grid: a grid TOML file's path, or a dict shaped like one (``{"set": {...}, "grid":
+    {...}, "zip": [{...}]}``). base: None (the grid's ``base``, else the embedded default), a
+    config TOML's path, or a config dict. out: the sweep directory (default ``out/<grid
+    file's stem>``, ``out/sweep`` for a dict, as the CLI). backend: ``"local"`` (this machine,
+    ``jobs`` runs at a time in rayon's pool), ``"ray"`` (tasks on the Ray cluster at
+    ``address``: None or ``"local"`` starts a private one; an initialised Ray is used as it is)
+    or an executor (anything with ``submit``, e.g. ``ProcessPoolExecutor``). threads_per_run:
+    the threads of each Ray or executor run (a Ray task's ``num_cpus``). resume: skip the runs
+    ``runs.jsonl`` holds (False: empty it and start over, the CLI's ``--force``); retry_failed:
+    run its error rows again. progress: a progress line on stderr.
+    """
+    pd = _pandas()
+    if isinstance(threads_per_run, bool) or not isinstance(threads_per_run, int) or threads_per_run < 1:
+        raise ValueError(f"threads_per_run must be a whole number >= 1, got {threads_per_run!r}")
+    is_ray = isinstance(backend, str) and backend == "ray"
+    if address is not None and not is_ray:
+        raise ValueError("address applies to backend='ray' only")
+    plan = _native.SweepPlan(grid, base)
+    out = pathlib.Path(plan.default_out if out is None else out)
+    todo, skipped = plan.todo(out, resume, retry_failed)
+    if progress:
+        print(f"sweep: {len(plan)} runs, {skipped} already in runs.jsonl, {len(todo)} to run", file=sys.stderr)
+    bar = Bar("sweep", "runs", enabled=progress)
+    if isinstance(backend, str) and backend == "local":
+        try:
+            plan.run_local(out, resume, retry_failed, jobs, bar)
+        finally:
+            bar.close()
+    elif is_ray:
+        _on_ray(plan, out, todo, resume, address, threads_per_run, bar)
+    elif callable(getattr(backend, "submit", None)):
+        slots = getattr(backend, "_max_workers", None) or os.cpu_count() or 1
+        _drive(plan, out, todo, resume, _ExecutorPool(backend, threads_per_run), slots, bar)
+    else:
+        raise ValueError(f"backend must be 'local', 'ray' or an executor (with submit), got {backend!r}")
+    return _frame(pd, out)
+
+
+def _frame(pd, out):
+    """results.csv as a DataFrame; results.parquet beside it when pyarrow is importable."""
+    frame = pd.read_csv(out / "results.csv", dtype={"run_id": str, "status": str, "error": str})
+    frame["error"] = frame["error"].fillna("")
+    parquet = out / "results.parquet"
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        parquet.unlink(missing_ok=True)  # never a stale one beside a newer results.csv
+        return frame
+    staged = out / "results.parquet.tmp"
+    frame.to_parquet(staged, index=False)
+    os.replace(staged, parquet)
+    return frame
+
+
+def _run_chunk(points, threads):
+    """What a Ray task or an executor runs: the ``runs.jsonl`` lines of ``points`` (planned
+    points' JSON) and the seconds they took."""
+    started = time.perf_counter()
+    lines = [_native.run_point(p, threads) for p in points]
+    return lines, time.perf_counter() - started
+
+
+def _on_ray(plan, out, todo, resume, address, threads, bar):
+    try:
+        import ray
+    except ImportError as e:
+        raise ImportError(
+            f"backend='ray' needs Ray: pip install 'promp-rollout[ray]' (ray[default]=={RAY_VERSION}, pandas, pyarrow)"
+        ) from e
+    if not todo:
+        # Nothing to run: no cluster to start.
+        _drive(plan, out, todo, resume, None, 1, bar)
+        return
+    owned = not ray.is_initialized()
+    if owned:
+        ray.init(
+            address=address or "local",
+            include_dashboard=False,
+            runtime_env={"env_vars": {"RAYON_NUM_THREADS": str(threads)}},
+        )
+    try:
+        nodes = [n for n in ray.nodes() if n.get("Alive")]
+        widest = max((n.get("Resources", {}).get("CPU", 0) for n in nodes), default=0)
+        if widest < threads:
+            raise ValueError(f"threads_per_run={threads}, but the widest node of the Ray cluster has {widest:g} CPUs")
+        slots = max(1, int(ray.cluster_resources().get("CPU", 1)) // threads)
+        _drive(plan, out, todo, resume, _RayPool(ray, threads), slots, bar)
+    finally:
+        if owned:
+            ray.shutdown()
+
+
+class _RayPool:
+    name = "Ray"
+
+    def __init__(self, ray, threads):
+        self.ray, self.threads = ray, threads
+        self.task = ray.remote(num_cpus=threads, max_retries=3)(_run_chunk)
+
+    def submit(self, chunk):
+        return self.task.remote(chunk, self.threads)
+
+    def ready(self, handles, timeout):
+        done, _ = self.ray.wait(handles, num_returns=1, timeout=timeout)
+        return done
+
+    def result(self, handle):
+        return self.ray.get(handle)
+
+    def cancel(self, handles):
+        for h in handles:
+            try:
+                self.ray.cancel(h)
+            except Exception:  # already finished, or the cluster is gone
+                pass
+
+
+class _ExecutorPool:
+    def __init__(self, executor, threads):
+        self.executor, self.threads = executor, threads
+        self.name = type(executor).__name__
+
+    def submit(self, chunk):
+        return self.executor.submit(_run_chunk, chunk, self.threads)
+
+    def ready(self, handles, timeout):
+        if all(isinstance(h, cf.Future) for h in handles):
+            done, _ = cf.wait(handles, timeout=timeout, return_when=cf.FIRST_COMPLETED)
+            return list(done)
+        # Futures of another kind (Dask's, submitit's jobs): poll their done().
+        deadline = time.monotonic() + timeout
+        while True:
+            done = [h for h in handles if h.done()]
+            if done or time.monotonic() >= deadline:
+                return done
+            time.sleep(0.02)
+
+    def result(self, handle):
+        return handle.result()
+
+    def cancel(self, handles):
+        for h in handles:
+            h.cancel()
+
+
+def _describe(e):
+    """An exception that stood for a run's result, as one line."""
+    cause = getattr(e, "cause", None)  # Ray's RayTaskError wraps the worker's exception
+    inner = cause if isinstance(cause, BaseException) else e
+    text = " ".join(str(inner).split()) or "no message"
+    if len(text) > 400:
+        text = text[:400] + "..."
+    return f"{type(inner).__name__}: {text}"
+
+
+def _chunk_size(per_run, remaining, slots):
+    """Points per task: until a task takes about TASK_SECONDS at the mean run time seen so
+    far (one point while none is known), but at most an equal share of what remains among
+    TASKS_PER_SLOT tasks per slot, so that the last tasks spread over every slot."""
+    if per_run is None:
+        return 1
+    want = math.ceil(TASK_SECONDS / max(per_run, 1e-6))
+    share = max(1, remaining // (TASKS_PER_SLOT * slots))
+    return max(1, min(want, share))
+
+
+def _drive(plan, out, todo, resume, pool, slots, bar):
+    """Runs ``todo`` on ``pool`` with at most TASKS_PER_SLOT × ``slots`` tasks in flight,
+    appending each row to runs.jsonl as its task comes back (in completion order); a task
+    that fails is split into single points, and a single point whose task fails (an
+    exhausted retry, a crashed worker) gets an error row. Then results.csv and sweep.svg."""
+    log = plan.open_log(out, resume)
+    queue = collections.deque(todo)
+    alone = collections.deque()  # points of failed tasks, to run one per task
+    pending = {}
+    done = failed = 0
+    ran = seconds = 0.0
+    bar.update(0, len(todo), 0)
+    try:
+        while queue or alone or pending:
+            while (queue or alone) and len(pending) < TASKS_PER_SLOT * slots:
+                if alone:
+                    chunk = [alone.popleft()]
+                else:
+                    n = _chunk_size(seconds / ran if ran else None, len(queue), slots)
+                    chunk = [queue.popleft() for _ in range(min(n, len(queue)))]
+                pending[pool.submit(chunk)] = chunk
+            for handle in pool.ready(list(pending), 0.5):
+                chunk = pending.pop(handle)
+                try:
+                    lines, took = pool.result(handle)
+                except Exception as e:
+                    if len(chunk) > 1:
+                        alone.extend(chunk)
+                        continue
+                    lines = [plan.error_row(chunk[0], f"the run did not come back from {pool.name}: {_describe(e)}")]
+                else:
+                    ran, seconds = ran + len(lines), seconds + took
+                for line in lines:
+                    _, ok = log.append(line)
+                    done += 1
+                    failed += not ok
+            bar.update(done, len(todo), failed)
+    except BaseException:
+        if pool is not None:
+            pool.cancel(list(pending))
+        raise
+    finally:
+        log.close()
+        bar.close()
+    plan.write_results(out)

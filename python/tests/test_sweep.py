@@ -304,6 +304,32 @@ def test_ray_error_rows_and_resume(ray, tmp_path, local):
         ray.shutdown()
 
 
+def test_ctrl_c_stops_a_ray_sweep_and_shuts_its_ray_down(ray, tmp_path):
+    import signal
+
+    grid = {"set": SET, "grid": {"seed": list(range(1, 201))}}
+    out = tmp_path / "k"
+    code = (
+        "import sys, ray, promp_rollout as pr\n"
+        "try:\n"
+        f"    pr.sweep({grid!r}, out=sys.argv[1], backend='ray', address='local', progress=False)\n"
+        "    print('finished', flush=True)\n"
+        "except KeyboardInterrupt:\n"
+        "    print('interrupted', ray.is_initialized(), flush=True)\n"
+    )
+    p = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                         text=True)
+    deadline = time.monotonic() + 120
+    while not ((out / "runs.jsonl").is_file() and (out / "runs.jsonl").read_text().count("\n") >= 3):
+        assert time.monotonic() < deadline and p.poll() is None
+        time.sleep(0.02)
+    sent = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    stdout, _ = p.communicate(timeout=60)
+    assert stdout.strip() == "interrupted False" and time.monotonic() - sent < 10.0
+    assert 3 <= len(rows(out)) < 200
+
+
 def free_port():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -67,15 +67,18 @@ def sweep(
     if isinstance(threads_per_run, bool) or not isinstance(threads_per_run, int) or threads_per_run < 1:
         raise ValueError(f"threads_per_run must be a whole number >= 1, got {threads_per_run!r}")
     is_ray = isinstance(backend, str) and backend == "ray"
+    is_local = isinstance(backend, str) and backend == "local"
     if address is not None and not is_ray:
         raise ValueError("address applies to backend='ray' only")
+    if jobs is not None and not is_local:
+        raise ValueError("jobs applies to backend='local' only (Ray and executors run as many as they have slots)")
     plan = _native.SweepPlan(grid, base)
     out = pathlib.Path(plan.default_out if out is None else out)
     todo, skipped = plan.todo(out, resume, retry_failed)
     if progress:
         print(f"sweep: {len(plan)} runs, {skipped} already in runs.jsonl, {len(todo)} to run", file=sys.stderr)
     bar = Bar("sweep", "runs", enabled=progress)
-    if isinstance(backend, str) and backend == "local":
+    if is_local:
         try:
             plan.run_local(out, resume, retry_failed, jobs, bar)
         finally:

@@ -151,9 +151,21 @@ def test_base_configs_and_bad_grids(tmp_path):
         pr.sweep(GRID, out=tmp_path / "c", backend="slurm")
     with pytest.raises(ValueError, match="address applies"):
         pr.sweep(GRID, out=tmp_path / "c", address="local")
+    with pytest.raises(ValueError, match="jobs applies"):
+        pr.sweep(GRID, out=tmp_path / "c", backend="ray", jobs=2)
     with pytest.raises(ValueError, match="threads_per_run"):
         pr.sweep(GRID, out=tmp_path / "c", threads_per_run=0)
     assert not (tmp_path / "c").exists()
+
+
+def test_without_pandas_or_ray_the_error_says_what_to_install(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)
+    with pytest.raises(ImportError, match=r"pip install 'promp-rollout\[ray\]'"):
+        pr.sweep(GRID, out=tmp_path / "r", backend="ray", progress=False)
+    monkeypatch.setitem(sys.modules, "pandas", None)
+    with pytest.raises(ImportError, match="pip install pandas"):
+        pr.sweep(GRID, out=tmp_path / "p", progress=False)
+    assert not (tmp_path / "p").exists()
 
 
 def test_executors_give_the_local_numbers(tmp_path, local):

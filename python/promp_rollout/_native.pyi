@@ -9,6 +9,10 @@ import numpy.typing as npt
 
 ArrayLike = npt.ArrayLike
 Config = Union[None, Mapping[str, Any], str, PathLike]
+# A preset's name, a dict shaped like the [system] table (a described chain:
+# {"kind": "chain", "links": [{"mass": 1.0, "length": 0.5, "damping": 0.0}, ...]}), or None
+# (the config's own system).
+System = Union[None, str, Mapping[str, Any]]
 
 __version__: str
 
@@ -99,8 +103,9 @@ class Result:
     def __reduce__(self) -> Tuple[Any, ...]:
         """Pickles as its summary JSON, rollouts and controls."""
 
-def demos(system: str, n: int, seed: int = 1, config: Config = None) -> Demos:
-    """n demonstrations of system ("linear", "pendulum", "double-pendulum", "quad-pendulum")."""
+def demos(system: System, n: int, seed: int = 1, config: Config = None) -> Demos:
+    """n demonstrations of system ("linear", "pendulum", "double-pendulum", "quad-pendulum", or
+    a described chain as a dict)."""
 
 def fit(
     demos: Demos,
@@ -118,6 +123,7 @@ def batch_eval(
     promp: Optional[ProMP] = None,
     settings: Optional[Mapping[str, Any]] = None,
     threads: Optional[int] = None,
+    progress: bool = True,
     *,
     # aliases: begin (generated from src/config/aliases.rs)
     system: str = ...,
@@ -139,11 +145,12 @@ def batch_eval(
     """promp-rollout batch-eval: config a dict shaped like the TOML, a path, or None (the
     embedded default); `settings` and dotted keyword arguments (`**{"control.pd_gain_scale": 1.0}`)
     set single TOML keys like `--set`; keyword overrides named after the flags; `threads` runs it
-    in a rayon pool of its own (None: the global pool; the numbers do not depend on it). Writes
-    no file."""
+    in a rayon pool of its own (None: the global pool; the numbers do not depend on it);
+    `progress`: a line on stderr for a run that takes a while. `system` may also be a dict
+    shaped like the [system] table (a described chain). Writes no file."""
 
 def simulate(
-    system: str,
+    system: System,
     state: Sequence[float],
     torque: Sequence[float],
     steps: int,

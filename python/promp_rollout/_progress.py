@@ -4,6 +4,10 @@ import sys
 import time
 
 _WIDTH = 24
+# Off a terminal (a log, CI, a notebook): a line every this many seconds.
+PLAIN_EVERY = 10.0
+# On a terminal: redrawn at most this often.
+TTY_EVERY = 0.1
 
 
 def _clock(seconds):
@@ -16,13 +20,15 @@ def _clock(seconds):
 class Bar:
     """``label: 12/40 runs |######        | 30% (1 failed) [00:03<00:07]`` on stderr.
 
-    On a terminal the line is redrawn in place at most ten times a second; elsewhere (a log
-    file, CI, a notebook) a line is printed every 10 s and once at the end. ``update(done,
+    On a terminal the line is redrawn in place (from ``delay`` seconds on, so that a short
+    call draws nothing); elsewhere a line is printed every PLAIN_EVERY seconds. ``close()``
+    prints the last counts (unless ``final`` is false and nothing was shown). ``update(done,
     total, failed)`` is what the native calls and the sweep backends call.
     """
 
-    def __init__(self, label, unit, enabled=True, stream=None):
+    def __init__(self, label, unit, enabled=True, stream=None, delay=0.0, final=True):
         self.label, self.unit, self.enabled = label, unit, enabled
+        self.delay, self.final = delay, final
         self.stream = stream if stream is not None else sys.stderr
         try:
             self.tty = bool(self.stream.isatty())
@@ -36,11 +42,10 @@ class Bar:
     def line(self):
         done, total, failed = self.counts
         elapsed = time.monotonic() - self.started
-        frac = done / total if total else 0.0
+        frac = min(done / total, 1.0) if total else 0.0
         fill = int(round(frac * _WIDTH))
         bar = "#" * fill + " " * (_WIDTH - fill)
-        left = elapsed / done * (total - done) if done else None
-        eta = _clock(left) if left is not None else "?"
+        eta = _clock(elapsed / done * (total - done)) if done else "?"
         failed = f" ({failed} failed)" if failed else ""
         return f"{self.label}: {done}/{total} {self.unit} |{bar}| {frac:4.0%}{failed} [{_clock(elapsed)}<{eta}]"
 
@@ -49,27 +54,24 @@ class Bar:
             return
         self.counts = (int(done), int(total), int(failed))
         now = time.monotonic()
-        every = 0.1 if self.tty else 10.0
-        if self.shown_at is None and not self.tty:
-            self.shown_at = now  # the first plain line after 10 s, not at 0/N
-            return
-        if self.shown_at is None or now - self.shown_at >= every or (done >= total and self.tty):
+        if self.tty:
+            due = self.shown_at is None or now - self.shown_at >= TTY_EVERY or done >= total
+            if now - self.started >= self.delay and due:
+                self._show(now)
+        elif now - (self.shown_at if self.shown_at is not None else self.started) >= PLAIN_EVERY:
             self._show(now)
 
     def _show(self, now):
         self.shown_at, self.shown = now, self.counts
         text = self.line()
-        if self.tty:
-            self.stream.write("\r" + text + "\x1b[K")
-        else:
-            self.stream.write(text + "\n")
+        self.stream.write("\r" + text + "\x1b[K" if self.tty else text + "\n")
         self.stream.flush()
 
     def close(self):
-        """The last line (a newline after the terminal's line)."""
+        """The last counts, then a newline after the terminal's line."""
         if not self.enabled:
             return
-        if self.shown != self.counts and self.counts[1]:
+        if self.shown != self.counts and self.counts[1] and (self.final or self.shown is not None):
             self._show(time.monotonic())
         if self.tty and self.shown is not None:
             self.stream.write("\n")

@@ -29,6 +29,16 @@ pub(crate) fn err(e: impl std::fmt::Display) -> PyErr {
     PrompRolloutError::new_err(e.to_string())
 }
 
+/// `value` as JSON text (`promp_rollout._json.dumps`: NumPy scalars and arrays as the numbers
+/// and lists they hold; NaN and infinities refused); `what` names the value in errors.
+pub(crate) fn json_text(what: &str, value: &Bound<'_, PyAny>) -> PyResult<String> {
+    let py = value.py();
+    match py.import("promp_rollout._json")?.call_method1("dumps", (value,)) {
+        Ok(text) => text.extract(),
+        Err(e) => Err(err(format!("{what}: not a JSON-like value ({})", e.value(py)))),
+    }
+}
+
 /// A config argument: `None` (the embedded default), a dict shaped like the TOML, or a path
 /// to a TOML file; both merge onto the embedded default.
 pub(crate) fn load_config(config: Option<&Bound<'_, PyAny>>) -> PyResult<Config> {
@@ -36,9 +46,9 @@ pub(crate) fn load_config(config: Option<&Bound<'_, PyAny>>) -> PyResult<Config>
     if obj.is_none() {
         return Ok(Config::embedded());
     }
-    if let Ok(dict) = obj.cast::<PyDict>() {
-        let json = obj.py().import("json")?.call_method1("dumps", (dict,))?;
-        return Config::from_json_str(&json.extract::<String>()?).map_err(err);
+    if obj.cast::<PyDict>().is_ok() {
+        let json = json_text("config", obj)?;
+        return Config::from_json_str(&json).map_err(err);
     }
     match obj.extract::<PathBuf>() {
         Ok(path) => Config::from_file(&path).map_err(err),

@@ -5,7 +5,7 @@ use crate::arrays::{array2, array3};
 use crate::demos::Demos;
 use crate::err;
 use numpy::ndarray::Array3;
-use numpy::{AllowTypeChange, PyArray1, PyArray2, PyArray3, PyArrayLike1};
+use numpy::{PyArray1, PyArray2, PyArray3};
 use promp_rollout::config::{Config, ViaPoint};
 use promp_rollout::promp::{Promp, PrompJson};
 use promp_rollout::rng::Rng;
@@ -33,9 +33,15 @@ fn times(t: &Bound<'_, PyAny>) -> PyResult<Times> {
     if let Ok(x) = t.extract::<f64>() {
         return Ok(Times::One(x));
     }
-    let a: PyArrayLike1<'_, f64, AllowTypeChange> =
-        t.extract().map_err(|_| err("t must be a number or a 1-D array of times"))?;
-    let v = a.as_array().to_vec();
+    let v = crate::arrays::floats("t", t, 1, "[len(t)]")
+        .map_err(|e| {
+            err(format!("t must be a number or {}", e.value(t.py()).to_string().trim_start_matches("t must be ")))
+        })?
+        .array
+        .as_array()
+        .iter()
+        .copied()
+        .collect::<Vec<f64>>();
     if !v.iter().all(|x| x.is_finite()) {
         return Err(err("t must be finite"));
     }

@@ -7,21 +7,15 @@ use crate::promp::ProMP;
 use crate::result::Result;
 use crate::{err, load_config};
 use numpy::PyArray2;
-use promp_rollout::config::{Alias, AliasInput, Setting, aliases};
+use promp_rollout::config::{Alias, AliasInput, Config, Setting, aliases};
 use promp_rollout::eval::{Engines, RunData};
 use promp_rollout::tasks;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-/// A Python value as JSON text (what `json.dumps` makes of it); `key` names it in errors.
+/// A Python value as JSON text ([`crate::json_text`]); `key` names it in errors.
 fn to_json(key: &str, value: &Bound<'_, PyAny>) -> PyResult<String> {
-    value
-        .py()
-        .import("json")?
-        .getattr("dumps")?
-        .call1((value,))
-        .and_then(|j| j.extract())
-        .map_err(|e| err(format!("{key}: not a JSON-like value ({e})")))
+    crate::json_text(key, value)
 }
 
 /// `settings` and the dotted keyword arguments (`**{"control.pd_gain_scale": 1.0}`) as
@@ -49,7 +43,7 @@ fn aliases(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<(&'static Alias, 
     let Some(kwargs) = kwargs else { return Ok(out) };
     for (key, value) in kwargs.iter() {
         let key: String = key.extract()?;
-        if key.contains('.') {
+        if key.contains('.') || (key == "system" && value.cast::<PyDict>().is_ok()) {
             continue;
         }
         let alias = aliases::by_python(&key).ok_or_else(|| {
@@ -69,9 +63,10 @@ fn aliases(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<(&'static Alias, 
 /// any other key, as `settings={"control.pd_gain_scale": 1.0}` or
 /// `**{"demos.torque_noise": 0.0}` (merged after `config`, before the flag-named keywords,
 /// like `--set`). `threads` runs it in a pool of its own of that many threads (`None`: the
-/// global pool); the numbers do not depend on it. Writes no file (see `Result.write`).
+/// global pool); the numbers do not depend on it. `progress`: a line on stderr for a run that
+/// takes a while (`False`: none). Writes no file (see `Result.write`).
 #[pyfunction]
-#[pyo3(signature = (config=None, demos=None, promp=None, settings=None, threads=None, **overrides))]
+#[pyo3(signature = (config=None, demos=None, promp=None, settings=None, threads=None, progress=true, **overrides))]
 #[allow(clippy::too_many_arguments)] // the Python signature
 pub fn batch_eval(
     py: Python<'_>,
@@ -80,27 +75,59 @@ pub fn batch_eval(
     promp: Option<&ProMP>,
     settings: Option<&Bound<'_, PyDict>>,
     threads: Option<usize>,
+    progress: bool,
     overrides: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<Result> {
     let mut c = load_config(config)?;
     c.set(&self::settings(settings, overrides)?).map_err(err)?;
+    if let Some(table) = system_table(overrides)? {
+        c = with_system(c, Some(&table))?;
+    }
     c.apply_aliases(&self::aliases(overrides)?).map_err(err)?;
     let data = RunData { demos: demos.map(|d| d.inner.clone()), promp: promp.map(ProMP::json) };
     let (valid, data) = tasks::prepare_run(c, data).map_err(err)?;
     let pool = Pool::new(threads)?;
-    let ev =
-        interruptible(py, None, |watch| pool.install(|| tasks::batch_eval(&valid, data, Engines::Configured, watch)))?;
-    Ok(Result::new(ev))
+    // Rollouts done of the run's total (its baseline and reference runs included, as the CLI
+    // counts them); drawn after 0.5 s on a terminal, every 10 s elsewhere.
+    let kwargs = PyDict::new(py);
+    kwargs.set_item("enabled", progress)?;
+    kwargs.set_item("delay", 0.5)?;
+    kwargs.set_item("final", false)?;
+    let bar = py.import("promp_rollout._progress")?.getattr("Bar")?.call(("batch_eval", "rollouts"), Some(&kwargs))?;
+    let ev = interruptible(py, Some(&bar), |watch| {
+        pool.install(|| tasks::batch_eval(&valid, data, Engines::Configured, watch))
+    });
+    bar.call_method0("close")?;
+    Ok(Result::new(ev?))
 }
 
-/// `config` with the preset `system` (by its Python keyword).
-pub(crate) fn with_system(
-    mut c: promp_rollout::config::Config,
-    system: &str,
-) -> PyResult<promp_rollout::config::Config> {
+/// `config` with `system`: a preset's name (by its Python keyword, `"pendulum"`), a dict
+/// shaped like the `[system]` table (a described chain: `{"kind": "chain", "links": [{"mass":
+/// 1.0, "length": 0.5, "damping": 0.0}, …]}`), merged like `system.KEY` settings, or `None`
+/// (the config's own system).
+pub(crate) fn with_system(mut c: Config, system: Option<&Bound<'_, PyAny>>) -> PyResult<Config> {
+    let Some(system) = system.filter(|s| !s.is_none()) else { return Ok(c) };
+    if let Ok(table) = system.cast::<PyDict>() {
+        let mut set = Vec::new();
+        for (key, value) in table.iter() {
+            let key = format!("system.{}", key.extract::<String>()?);
+            set.push(Setting::from_json(&key, &to_json(&key, &value)?).map_err(err)?);
+        }
+        c.set(&set).map_err(err)?;
+        return Ok(c);
+    }
+    let name: String = system.extract().map_err(|_| {
+        err("system must be a preset's name, a dict shaped like the [system] table (a described chain), or None")
+    })?;
     let alias = aliases::by_python("system").ok_or_else(|| err("no system alias"))?;
-    c.apply_aliases(&[(alias, AliasInput::Json(system.into()))]).map_err(err)?;
+    c.apply_aliases(&[(alias, AliasInput::Json(name.into()))]).map_err(err)?;
     Ok(c)
+}
+
+/// The `system` keyword of `batch_eval` when it is a `[system]` table (a preset's name is an alias).
+fn system_table<'py>(kwargs: Option<&Bound<'py, PyDict>>) -> PyResult<Option<Bound<'py, PyAny>>> {
+    let Some(kwargs) = kwargs else { return Ok(None) };
+    Ok(kwargs.get_item("system")?.filter(|s| s.cast::<PyDict>().is_ok()))
 }
 
 /// The states [steps + 1, 2D] of `system` from `state` (`[q1, dq1, …]`) under the constant
@@ -111,7 +138,7 @@ pub(crate) fn with_system(
 #[allow(clippy::too_many_arguments)] // the Python signature
 pub fn simulate<'py>(
     py: Python<'py>,
-    system: &str,
+    system: Option<&Bound<'py, PyAny>>,
     state: Vec<f64>,
     torque: Vec<f64>,
     steps: usize,

@@ -52,7 +52,7 @@ impl SweepPlan {
     fn new(py: Python<'_>, grid: &Bound<'_, PyAny>, base: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
         let mut inputs = Vec::new();
         let (grid, default_out) = if grid.cast::<PyDict>().is_ok() {
-            let text: String = py.import("json")?.call_method1("dumps", (grid,))?.extract()?;
+            let text = crate::json_text("grid", grid)?;
             (Grid::from_json_str(&text, Path::new(".")).map_err(err)?, Path::new("out").join("sweep"))
         } else {
             let path: PathBuf = grid.extract().map_err(|_| {

@@ -255,3 +255,95 @@ def test_demos_promps_and_results_pickle():
     with pytest.raises(pr.PrompRolloutError, match="unpickled"):
         s.write("never-written")
     assert not pathlib.Path("never-written").exists()
+
+
+def test_numpy_scalars_and_narrow_dtypes_are_converted():
+    plain = pr.batch_eval({"rollouts": {"n": 20}, "time": {"duration": 0.5}}, system="linear", seed=3,
+                          settings={"control.pd_gain_scale": 0.5}).summary
+    numpy = pr.batch_eval({"rollouts": {"n": np.int64(20)}, "time": {"duration": np.float32(0.5)}}, system="linear",
+                          seed=np.int64(3), settings={"control.pd_gain_scale": np.float64(0.5)}).summary
+    assert numpy["config"] == plain["config"] and numpy["dist_error"] == plain["dist_error"]
+    via = pr.batch_eval(system="linear", rollouts=5, settings={"time.duration": 0.5},
+                        via=[(np.float32(0.25), np.array([0.5, 0.25], np.float32))]).summary
+    assert via["config"]["promp"]["via"][0]["q"] == [0.5, 0.25]
+    # float32 times: the uniform grid they round (they were refused as not uniformly spaced).
+    d = pr.demos("pendulum", np.int64(3), seed=np.int64(7), config={"time": {"duration": 1.0}})
+    narrow = pr.Demos.from_arrays(d.t.astype(np.float32), d.q, d.dq, d.u.astype(np.float32))
+    np.testing.assert_array_equal(narrow.t, d.t)
+    assert narrow.t.dtype == np.float64 and narrow.u.dtype == np.float64
+    again = pr.Demos.from_arrays(np.arange(101) * 0.01, d.q.astype(np.float32), d.dq, d.u)
+    np.testing.assert_array_equal(again.q, d.q.astype(np.float32).astype(np.float64))
+    assert pr.Demos.from_arrays(np.arange(4), np.zeros((2, 4, 1))).t.tolist() == [0.0, 1.0, 2.0, 3.0]
+    p = pr.fit(d)
+    np.testing.assert_array_equal(p.mean(np.float32(0.5)), p.mean(float(np.float32(0.5))))
+    assert p.mean(d.t.astype(np.float32)).shape == (101, 1)
+    y = pr.simulate("pendulum", np.array([0.5, 0.0], np.float32), np.zeros(1, np.float32), np.int64(4),
+                    dt=np.float32(0.5))
+    np.testing.assert_array_equal(y, pr.simulate("pendulum", [0.5, 0.0], [0.0], 4, dt=0.5))
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: pr.Demos.from_arrays(np.array([0, 0.1, 0.3], np.float32), np.zeros((1, 3, 1))),
+         r"float32 of shape \(3,\) times are up to 5.000e-2 s off"),
+        (lambda: pr.Demos.from_arrays(np.arange(5), np.zeros((5, 1))),
+         r"3-D array \[N, T, D\] of numbers, got float64 of shape \(5, 1\)"),
+        (lambda: pr.Demos.from_arrays(np.arange(2), np.array([[["a"], ["b"]]])), r"got str32 of shape \(1, 2, 1\)"),
+        (lambda: pr.Demos.from_arrays(np.arange(2), [[[1.0], [2.0]], [[1.0]]]), "inhomogeneous"),
+        (lambda: pr.Demos.from_arrays([0.0, 1.0, 5.0], np.zeros((1, 3, 1))),
+         r"given: t float64 of shape \(3,\), q float64"),
+        (lambda: pr.fit(pr.demos("pendulum", 2)).mean(np.zeros((2, 2))),
+         r"t must be a number or a 1-D array .* \(2, 2\)"),
+        (lambda: pr.batch_eval({"rollouts": {"n": object()}}), "config: not a JSON-like value .*'object'"),
+        (lambda: pr.batch_eval(settings={"time.duration": float("nan")}), "time.duration: .*NaN"),
+        (lambda: pr.sweep({"grid": {"seed": [np.int64(1), object()]}}), "grid: not a JSON-like value"),
+    ],
+)
+def test_refused_arrays_and_values_say_what_they_were(call, match):
+    with pytest.raises(pr.PrompRolloutError, match=match) as e:
+        call()
+    assert "\n" not in str(e.value)
+
+
+CHAIN = {"kind": "chain", "links": [{"mass": 1.0, "length": 0.5}, {"mass": 0.5, "length": 0.4, "damping": 0.1}]}
+
+
+def test_a_described_chain_runs_in_demos_simulate_and_batch_eval(tmp_path):
+    short = {"time": {"duration": 1.0}}
+    d = pr.demos(CHAIN, 2, config=short)
+    np.testing.assert_array_equal(d.q, pr.demos(None, 2, config={**short, "system": CHAIN}).q)
+    assert d.q.shape == (2, 101, 2)
+    y = pr.simulate(CHAIN, [0.1, 0.0, 0.0, 0.0], [0.0, 0.0], 3)
+    toml = tmp_path / "chain.toml"
+    toml.write_text('[system]\nkind = "chain"\nlinks = [{ mass = 1.0, length = 0.5 }, '
+                    "{ mass = 0.5, length = 0.4, damping = 0.1 }]\n")
+    out = subprocess.run([cli(), "simulate", "--config", str(toml), "--state", "0.1,0,0,0", "--torque", "0,0",
+                          "--steps", "3"], check=True, capture_output=True, text=True).stdout
+    want = np.array([[float(v) for v in line.split(",")[1:]] for line in out.splitlines()[1:]])
+    np.testing.assert_array_equal(y, want)
+    by_keyword = pr.batch_eval(system=CHAIN, rollouts=10, settings={"time.duration": 1.0}).summary
+    by_config = pr.batch_eval({"system": CHAIN, "rollouts": {"n": 10}, "time": {"duration": 1.0}}).summary
+    assert by_keyword["config"] == by_config["config"] and by_keyword["dist_error"] == by_config["dist_error"]
+    # A preset's name still replaces the config's system.
+    assert pr.simulate("pendulum", [0.1, 0.0], [0.0], 2, config={"system": CHAIN}).shape == (3, 2)
+    for system, match in (({"kind": "chain"}, "needs a list of links"), ({"colour": "red"}, "unknown field `colour`"),
+                          (3, "system must be a preset's name")):
+        with pytest.raises(pr.PrompRolloutError, match=match):
+            pr.simulate(system, [0.1, 0.0], [0.0], 2)
+
+
+def test_batch_eval_draws_a_progress_line_on_stderr(monkeypatch, capsys):
+    import promp_rollout._progress as progress
+
+    run = {"system": "pendulum", "rollouts": 200}
+    pr.batch_eval(**run)
+    assert capsys.readouterr().err == "", "a short run off a terminal prints nothing"
+    monkeypatch.setattr(progress, "PLAIN_EVERY", 0.0)
+    pr.batch_eval(**run)
+    lines = capsys.readouterr().err.splitlines()
+    assert lines and all(line.startswith("batch_eval: ") and " rollouts |" in line for line in lines)
+    # 600: the run, its baseline and its reference (as the CLI counts them).
+    assert lines[-1].startswith("batch_eval: 600/600 rollouts |" + "#" * 24 + "| 100%")
+    pr.batch_eval(progress=False, **run)
+    assert capsys.readouterr().err == ""

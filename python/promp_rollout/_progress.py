@@ -53,6 +53,8 @@ class Bar:
         if not self.enabled:
             return
         self.counts = (int(done), int(total), int(failed))
+        if not total:
+            return  # not started
         now = time.monotonic()
         if self.tty:
             due = self.shown_at is None or now - self.shown_at >= TTY_EVERY or done >= total

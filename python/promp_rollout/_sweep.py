@@ -70,6 +70,8 @@ def sweep(
     is_local = isinstance(backend, str) and backend == "local"
     if address is not None and not is_ray:
         raise ValueError("address applies to backend='ray' only")
+    if threads_per_run != 1 and is_local:
+        raise ValueError("threads_per_run applies to Ray and executors (the local sweep runs jobs at a time in one pool)")
     if jobs is not None and not is_local:
         raise ValueError("jobs applies to backend='local' only (Ray and executors run as many as they have slots)")
     plan = _native.SweepPlan(grid, base)

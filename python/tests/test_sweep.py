@@ -151,6 +151,8 @@ def test_base_configs_and_bad_grids(tmp_path):
         pr.sweep(GRID, out=tmp_path / "c", backend="slurm")
     with pytest.raises(ValueError, match="address applies"):
         pr.sweep(GRID, out=tmp_path / "c", address="local")
+    with pytest.raises(ValueError, match="threads_per_run applies"):
+        pr.sweep(GRID, out=tmp_path / "c", threads_per_run=2)
     with pytest.raises(ValueError, match="jobs applies"):
         pr.sweep(GRID, out=tmp_path / "c", backend="ray", jobs=2)
     with pytest.raises(ValueError, match="threads_per_run"):
@@ -299,7 +301,8 @@ def test_ray_error_rows_and_resume(ray, tmp_path, local):
         # demos.n = 1 passes validation and fails in the fit; demos.n = 5 is the default.
         grid = {"set": SET, "grid": {"demos.n": [1, 5], "model.kind": ["analytic", "weighted"], "seed": [1, 2]}}
         out = tmp_path / "re"
-        frame = pr.sweep(grid, out=out, backend="ray", progress=False)
+        # Two threads a run: one task at a time on the 2 CPUs, the same numbers.
+        frame = pr.sweep(grid, out=out, backend="ray", threads_per_run=2, progress=False)
         assert ray.is_initialized(), "a Ray initialised before the call is left running"
         assert len(frame) == 8 and len(rows(out)) == 8
         bad, good = frame.iloc[:4], frame.iloc[4:].reset_index(drop=True)

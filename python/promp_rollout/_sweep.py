@@ -8,6 +8,7 @@ finished run, appended as runs finish: a sweep started by one resumes under anot
 import collections
 import concurrent.futures as cf
 import math
+import operator
 import os
 import pathlib
 import sys
@@ -64,10 +65,18 @@ def sweep(
     run its error rows again. progress: a progress line on stderr.
     """
     pd = _pandas()
-    if isinstance(threads_per_run, bool) or not isinstance(threads_per_run, int) or threads_per_run < 1:
+    try:
+        threads = operator.index(threads_per_run)  # an int, np.int64, ...
+    except TypeError:
+        threads = 0
+    if isinstance(threads_per_run, bool) or threads < 1:
         raise ValueError(f"threads_per_run must be a whole number >= 1, got {threads_per_run!r}")
+    threads_per_run = threads
     is_ray = isinstance(backend, str) and backend == "ray"
     is_local = isinstance(backend, str) and backend == "local"
+    is_executor = not isinstance(backend, str) and callable(getattr(backend, "submit", None))
+    if not (is_ray or is_local or is_executor):
+        raise ValueError(f"backend must be 'local', 'ray' or an executor (with submit), got {backend!r}")
     if address is not None and not is_ray:
         raise ValueError("address applies to backend='ray' only")
     if threads_per_run != 1 and is_local:
@@ -87,11 +96,9 @@ def sweep(
             bar.close()
     elif is_ray:
         _on_ray(plan, out, todo, resume, address, threads_per_run, bar)
-    elif callable(getattr(backend, "submit", None)):
+    else:
         slots = getattr(backend, "_max_workers", None) or os.cpu_count() or 1
         _drive(plan, out, todo, resume, _ExecutorPool(backend, threads_per_run), slots, bar)
-    else:
-        raise ValueError(f"backend must be 'local', 'ray' or an executor (with submit), got {backend!r}")
     return _frame(pd, out)
 
 

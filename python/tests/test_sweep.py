@@ -13,6 +13,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 import promp_rollout as pr
@@ -149,6 +150,8 @@ def test_base_configs_and_bad_grids(tmp_path):
         pr.sweep(3, out=tmp_path / "c")
     with pytest.raises(ValueError, match="backend must be"):
         pr.sweep(GRID, out=tmp_path / "c", backend="slurm")
+    with pytest.raises(ValueError, match="backend must be"):
+        pr.sweep(GRID, out=tmp_path / "c", backend=None)
     with pytest.raises(ValueError, match="address applies"):
         pr.sweep(GRID, out=tmp_path / "c", address="local")
     with pytest.raises(ValueError, match="threads_per_run applies"):
@@ -174,7 +177,8 @@ def test_executors_give_the_local_numbers(tmp_path, local):
     with cf.ProcessPoolExecutor(2) as ex:
         same_results(pr.sweep(GRID, out=tmp_path / "p", backend=ex, progress=False), local[1])
     with cf.ThreadPoolExecutor(2) as ex:
-        same_results(pr.sweep(GRID, out=tmp_path / "t", backend=ex, progress=False), local[1])
+        threads = np.int64(2)  # NumPy scalars are whole numbers too
+        same_results(pr.sweep(GRID, out=tmp_path / "t", backend=ex, threads_per_run=threads, progress=False), local[1])
     for out in ("p", "t"):
         assert len(rows(tmp_path / out)) == 4
 

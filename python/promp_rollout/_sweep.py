@@ -97,9 +97,23 @@ def sweep(
     elif is_ray:
         _on_ray(plan, out, todo, resume, address, threads_per_run, bar)
     else:
-        slots = getattr(backend, "_max_workers", None) or os.cpu_count() or 1
-        _drive(plan, out, todo, resume, _ExecutorPool(backend, threads_per_run), slots, bar)
+        _drive(plan, out, todo, resume, _ExecutorPool(backend, threads_per_run), _slots(backend), bar)
     return _frame(pd, out)
+
+
+def _slots(executor):
+    """Runs an executor runs at a time: concurrent.futures' ``_max_workers``, the threads of a
+    Dask ``Client``'s workers (``nthreads()``), else this machine's cores."""
+    workers = getattr(executor, "_max_workers", None)
+    if isinstance(workers, int) and workers > 0:
+        return workers
+    nthreads = getattr(executor, "nthreads", None)
+    if callable(nthreads):
+        try:
+            return max(1, sum(nthreads().values()))
+        except (AttributeError, TypeError, ValueError):
+            pass
+    return os.cpu_count() or 1
 
 
 def _frame(pd, out):

@@ -234,7 +234,13 @@ def test_a_run_that_never_comes_back_is_an_error_row(tmp_path, local):
 
 
 def test_chunks_grow_with_short_runs():
-    from promp_rollout._sweep import _chunk_size
+    from promp_rollout._sweep import _chunk_size, _slots
+
+    class Dask:  # what a Dask Client says of its workers
+        def nthreads(self):
+            return {"tcp://a:1": 4, "tcp://b:1": 8}
+
+    assert _slots(cf.ThreadPoolExecutor(3)) == 3 and _slots(Dask()) == 12 and _slots(object()) == os.cpu_count()
 
     assert _chunk_size(None, 1000, 2) == 1
     assert _chunk_size(0.01, 1000, 2) == 50  # 0.5 s a task

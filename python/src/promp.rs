@@ -5,12 +5,13 @@ use crate::arrays::{array2, array3};
 use crate::demos::Demos;
 use crate::err;
 use numpy::ndarray::Array3;
-use numpy::{AllowTypeChange, PyArray1, PyArray2, PyArray3, PyArrayLike1};
+use numpy::{PyArray1, PyArray2, PyArray3};
 use promp_rollout::config::{Config, ViaPoint};
 use promp_rollout::promp::{Promp, PrompJson};
 use promp_rollout::rng::Rng;
 use promp_rollout::tasks;
 use pyo3::prelude::*;
+use pyo3::types::PyTuple;
 
 /// A ProMP over the positions of D joints: `N(μ_w, Σ_w)` over basis weights, on the time
 /// grid `t` of the demonstrations it was fitted to.
@@ -32,9 +33,15 @@ fn times(t: &Bound<'_, PyAny>) -> PyResult<Times> {
     if let Ok(x) = t.extract::<f64>() {
         return Ok(Times::One(x));
     }
-    let a: PyArrayLike1<'_, f64, AllowTypeChange> =
-        t.extract().map_err(|_| err("t must be a number or a 1-D array of times"))?;
-    let v = a.as_array().to_vec();
+    let v = crate::arrays::floats("t", t, 1, "[len(t)]")
+        .map_err(|e| {
+            err(format!("t must be a number or {}", e.value(t.py()).to_string().trim_start_matches("t must be ")))
+        })?
+        .array
+        .as_array()
+        .iter()
+        .copied()
+        .collect::<Vec<f64>>();
     if !v.iter().all(|x| x.is_finite()) {
         return Err(err("t must be finite"));
     }
@@ -137,6 +144,14 @@ impl ProMP {
             return Err(err("not a ProMP written by fit: times is empty"));
         }
         Ok(ProMP { promp, times: json.times, ridge: json.ridge })
+    }
+
+    /// Pickling: `ProMP.from_json(to_json())` (fit's JSON keeps every number exactly).
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let from_json = py.get_type::<Self>().getattr("from_json")?;
+        let args = (slf.borrow().to_json()?,).into_pyobject(py)?;
+        PyTuple::new(py, [from_json.into_any(), args.into_any()])
     }
 
     /// Times [T] of the grid it was fitted on, s.

@@ -55,6 +55,9 @@ impl SweepProgress for Watch {
     fn cancelled(&self) -> bool {
         self.stop.load(Ordering::Relaxed)
     }
+    fn max_batch(&self) -> Option<usize> {
+        Some(INTERRUPTIBLE_BATCH)
+    }
 }
 
 /// Runs `work` on a worker thread while this (the interpreter's) thread checks for signals

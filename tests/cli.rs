@@ -409,8 +409,12 @@ fn help_required_flags_and_ignored_options() {
             .chain(["--out", dir.to_str().unwrap()])
             .collect::<Vec<_>>());
     let table = String::from_utf8(out.stdout).unwrap();
-    let row = table.lines().find(|l| l.starts_with("pd_share")).unwrap();
-    assert!(row.trim_end().ends_with('–'), "{row}");
+    // One sign for "does not apply": an action that is off and a metric a run has none of.
+    for metric in ["pd_share", "pred_err_B"] {
+        let row = table.lines().find(|l| l.starts_with(metric)).unwrap();
+        assert!(row.trim_end().ends_with(" -"), "{row}");
+    }
+    assert!(!table.contains('–'), "{table}");
 }
 
 #[test]

@@ -175,8 +175,7 @@ pub fn bench(a: BenchArgs) -> Result<(), Error> {
     }
     let mut config = load(&a.cfg)?;
     if a.cfg.config.is_none() && !a.cfg.aliases.has("system") && !a.cfg.set.iter().any(|s| s.starts_with("system.")) {
-        // bench's own default system: the largest preset.
-        (config.system.kind, config.system.links) = (SystemKind::QuadPendulum, None);
+        (config.system.kind, config.system.links) = (BENCH_SYSTEM, None);
     }
     let valid = config.validate()?;
     let largest = a.rollouts.iter().copied().max().unwrap_or(1);
@@ -209,6 +208,10 @@ pub fn bench(a: BenchArgs) -> Result<(), Error> {
             opts.config.system_label(),
             opts.model.name(),
             if opts.controller { "on" } else { "off" },
+/// `bench`'s own default system (without `--system`, `--config` or a `--set system.…`): the
+/// largest preset, where the time per step matters most.
+pub const BENCH_SYSTEM: SystemKind = SystemKind::QuadPendulum;
+
             report.threads
         );
         print!("{}", report.table());

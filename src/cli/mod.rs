@@ -3,9 +3,11 @@
 
 pub mod aliases;
 pub mod commands;
+#[cfg(test)]
+mod tests;
 
 use crate::config::ModelKind;
-use aliases::{AliasSet, Aliases, RunFlags, SystemFlags, SystemSeedFlags};
+use aliases::{AliasSet, Aliases, BenchFlags, RunFlags, SystemFlags, SystemSeedFlags};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 
@@ -76,13 +78,16 @@ pub struct ConfigArgs<S: AliasSet + Send + Sync + 'static> {
 #[derive(Args)]
 pub struct BenchArgs {
     #[command(flatten)]
-    pub cfg: ConfigArgs<SystemSeedFlags>,
-    /// Batch sizes, comma-separated.
-    #[arg(long, value_delimiter = ',', default_values_t = [200usize, 2000, 20000])]
+    pub cfg: ConfigArgs<BenchFlags>,
+    /// Batch sizes to time, comma-separated (bench's own option, not `rollouts.n`)
+    /// [default: 200,2000,20000].
+    #[arg(long, value_delimiter = ',', default_values_t = [200usize, 2000, 20000], hide_default_value = true)]
     pub rollouts: Vec<usize>,
+    /// Engines to time: cpu (f64, rayon), gpu (wgpu, f32; an error without an adapter) or both.
     #[arg(long, value_enum, default_value = "cpu")]
     pub backend: BenchBackend,
-    /// The model (default analytic; analytic, linear, weighted or gp).
+    /// Dynamics model the controller queries: analytic, linear, weighted or gp (bench's own
+    /// option, not `model.kind`: the learned ones are fitted to the config's demonstrations).
     #[arg(long, default_value = "analytic")]
     pub model: ModelKind,
     /// `off`: open-loop torques instead of the controller (the integration alone).
@@ -143,17 +148,17 @@ pub struct FitArgs {
     /// Demonstration CSV (`demo,t,q1,dq1,…,u1,…`); `-`: stdin.
     #[arg(long)]
     pub demos: PathBuf,
-    /// Number of basis functions M.
-    #[arg(long)]
+    /// Number of basis functions M (`promp.basis` of the embedded default).
+    #[arg(long, help = aliases::with_default("Number of basis functions M [promp.basis]", "promp.basis"))]
     pub basis: Option<usize>,
     /// Basis width h (s²).
-    #[arg(long)]
+    #[arg(long, help = aliases::with_default("Basis width h, s² [promp.width]", "promp.width"))]
     pub width: Option<f64>,
     /// Ridge λ.
-    #[arg(long)]
+    #[arg(long, help = aliases::with_default("Ridge λ of the fit [promp.ridge]", "promp.ridge"))]
     pub ridge: Option<f64>,
     /// Observation noise σ_y.
-    #[arg(long)]
+    #[arg(long, help = aliases::with_default("Observation noise σ_y, rad [promp.obs_noise]", "promp.obs_noise"))]
     pub obs_noise: Option<f64>,
     /// Output JSON (basis, μ_w, Σ_w, per-step state mean and std), written only when complete;
     /// `-`: stdout.
@@ -168,7 +173,7 @@ pub struct ReproduceArgs {
     #[arg(long)]
     pub seeds: Option<u64>,
     /// The smoke-test scale: 100 rollouts per run, 1 seed, 2 demonstration sets, a cheaper
-    /// GP hyperparameter search (a few minutes instead of about half an hour).
+    /// GP hyperparameter search (measured on 2 cores: 18–54 s, the full run 19–22 min).
     #[arg(long)]
     pub quick: bool,
     /// Output directory (default out/reproduce).

@@ -131,8 +131,8 @@ pub const ALIASES: &[Alias] = &[
         value: AliasValue::Name(|| names(ModelKind::ALL, ModelKind::name)),
         value_name: "MODEL",
         conflicts: &[],
-        help: "Dynamics model: analytic, global linear regression, kd-tree weighted linear regression, or GP \
-               inverse dynamics",
+        help: "Dynamics model: analytic (the exact model), linear (global linear regression), weighted (kd-tree \
+               weighted linear regression) or gp (GP inverse dynamics, thesis §4.4; clipping does not apply)",
     },
     Alias {
         flag: "law",
@@ -141,7 +141,9 @@ pub const ALIASES: &[Alias] = &[
         value: AliasValue::Name(|| names(LawKind::ALL, LawKind::name)),
         value_name: "LAW",
         conflicts: &[],
-        help: "Model-based law: the thesis' continuous-time law, or the discrete-time midpoint law",
+        help: "Model-based law: continuous (the thesis' law, the model queried at the current state) or discrete \
+               (the held signal aimed at the ProMP's conditional next-state mean; the analytic model is queried \
+               at the mid-step point, learned models at the current state)",
     },
     Alias {
         flag: "pd",

@@ -33,7 +33,11 @@ pub struct Summary<'a> {
     pub adapter: Option<String>,
     pub seed: u64,
     pub demos: usize,
+    /// Control steps of `time.dt` per rollout (300 by default), as `bench` counts them.
     pub steps: usize,
+    /// Time points per rollout, t = 0 included: `steps + 1` (the rows of a rollout in
+    /// `rollouts.csv`).
+    pub time_points: usize,
     pub pd: bool,
     pub clip: bool,
     pub online: bool,
@@ -80,7 +84,8 @@ impl Evaluation {
             adapter: self.main.adapter.clone(),
             seed: self.config.seed,
             demos: self.config.demos.n,
-            steps: self.times.len(),
+            steps: self.times.len() - 1,
+            time_points: self.times.len(),
             pd: self.config.control.pd,
             clip: self.config.control.clip,
             online: self.config.rollouts.online,
@@ -117,7 +122,7 @@ impl Evaluation {
             c.system_label(),
             c.demos.n,
             c.rollouts.n,
-            self.times.len(),
+            self.times.len() - 1,
             self.main.model,
             if c.control.pd { " +pd" } else { "" },
             if c.control.clip { " +clip" } else { "" },
@@ -136,7 +141,7 @@ impl Evaluation {
             let _ = write!(s, "{label:>22}");
         }
         s.push('\n');
-        let f = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
+        let f = |v: Option<f64>| v.map_or(OFF.to_string(), |x| format!("{x:.4}"));
         let row = |s: &mut String, label: &str, cell: &dyn Fn(&Run) -> String| {
             let _ = write!(s, "{label:<20}");
             for r in &runs {
@@ -157,7 +162,7 @@ impl Evaluation {
             if let Some(null) = m.null {
                 row(&mut s, "  null q95 / q99", &|r| {
                     let q = r.metrics.null.as_ref().and_then(null);
-                    q.map_or("-".into(), |q| format!("{:.3} / {:.3}", q.q95, q.q99))
+                    q.map_or(OFF.into(), |q| format!("{:.3} / {:.3}", q.q95, q.q99))
                 });
             }
         }
@@ -278,8 +283,10 @@ impl Evaluation {
     }
 }
 
-/// What the table prints for a metric whose action is off (`pd_share`, `clipped`).
-pub const OFF: &str = "–";
+/// What the table prints where a value does not apply: a metric whose action is off
+/// (`pd_share`, `clipped`), or one the run has none of (`pred_err_B` of the analytic model).
+/// One sign for both (ASCII, so that a terminal without the font and `grep` agree).
+pub const OFF: &str = "-";
 
 /// The files of every `batch-eval` run.
 pub const OUTPUT_FILES: [&str; 3] = ["summary.json", "rollouts.csv", "distribution.svg"];

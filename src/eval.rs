@@ -9,8 +9,8 @@ use crate::demo::{DemoSpec, Demonstrations};
 use crate::engine::transition::divergence_bounds;
 use crate::engine::{BatchRequest, CpuEngine, Engine, EngineError, GpuEngine, RolloutSetup, Trajectory};
 use crate::metrics::{self, Moments, RunMetrics, StatSums, run_metrics};
-use crate::model::gp::GpInverseDynamics;
-use crate::model::{AnalyticModel, GlobalModel, Model, WeightedModel};
+use crate::model::gp::{GpError, GpInverseDynamics, SearchProgress, SearchWatch};
+use crate::model::{AnalyticModel, GlobalModel, Model, ModelError, WeightedModel};
 use crate::promp::{Basis, Promp, PrompError};
 use crate::rng::Rng;
 use crate::system::System;
@@ -77,7 +77,14 @@ pub struct Evaluation {
     pub clip_limits: Option<Vec<f64>>,
     pub clamped_steps: usize,
     pub most_negative_eig: f64,
+    /// The whole run, s: what came before the rollouts ([`Self::fit_seconds`]), every run's
+    /// rollouts and the null distributions.
     pub wall_seconds: f64,
+    /// What came before the first rollout, s: the demonstrations, the ProMP fit, the per-time
+    /// terms and learning the model (the GP's hyperparameter search); 0 for [`evaluate`]
+    /// alone, which starts at the rollouts, and for `reproduce`'s second arm where it runs
+    /// the model learned for the first.
+    pub fit_seconds: f64,
 }
 
 impl Evaluation {
@@ -126,11 +133,20 @@ impl Evaluation {
     }
 }
 
-/// Progress sink: called with the total number of rollouts to run, then per finished rollout.
-/// A sink can also stop the run: [`Progress::cancelled`] is asked before every batch.
+/// Progress sink: told of the phases before the rollouts (the GP's hyperparameter search),
+/// then called with the total number of rollouts to run, then per finished rollout. A sink can
+/// also stop the run: [`Progress::cancelled`] is asked before every batch and, in the GP's
+/// search, before every likelihood evaluation.
 pub trait Progress: Sync {
+    /// The rollouts start (and any phase before them has ended): `total` rollouts in all.
     fn start(&self, _total: u64) {}
     fn inc(&self, _n: u64) {}
+    /// A phase before the rollouts, called as it advances: `name` has done `done` of `total`
+    /// units of its work, which `detail` names first and then says more about, on one line
+    /// (`{done}/{total} {detail}` reads as a sentence). The GP's search reports [`GP_SEARCH`],
+    /// its finished L-BFGS starts, the likelihood evaluations and the best log marginal
+    /// likelihood per joint so far.
+    fn phase(&self, _name: &str, _done: u64, _total: u64, _detail: &str) {}
     /// Whether the caller asked the run to stop; the run then ends with [`Error::Cancelled`].
     fn cancelled(&self) -> bool {
         false
@@ -145,6 +161,24 @@ pub trait Progress: Sync {
 /// No progress reporting.
 pub struct Silent;
 impl Progress for Silent {}
+
+/// The name of the GP's hyperparameter search as a [`Progress::phase`].
+pub const GP_SEARCH: &str = "GP hyperparameter search";
+
+/// The GP's search reported as a phase of a [`Progress`], which can also stop it.
+struct GpPhase<'a>(&'a dyn Progress);
+
+impl SearchWatch for GpPhase<'_> {
+    fn report(&self, p: &SearchProgress) {
+        let best: Vec<String> = p.best_lml.iter().map(|b| b.map_or("-".into(), |v| format!("{v:.1}"))).collect();
+        let detail =
+            format!("L-BFGS starts done, {} LML evaluations, best LML per joint {}", p.evaluations, best.join(", "));
+        self.0.phase(GP_SEARCH, p.starts_done, p.starts, &detail);
+    }
+    fn cancelled(&self) -> bool {
+        self.0.cancelled()
+    }
+}
 
 /// Learns the ProMP of the demonstrations' positions with `promp`'s basis (`basis` functions
 /// of `width`, centres uniform on the demonstrations' time span, [`Basis::spanning`]), ridge
@@ -174,6 +208,17 @@ pub fn generate_demos(config: &ValidConfig) -> Demonstrations {
 
 /// Builds the configured dynamics model from the demonstrations.
 pub fn build_model(config: &ValidConfig, system: &System, demos: &Demonstrations) -> Result<Model, Error> {
+    build_model_reporting(config, system, demos, &Silent)
+}
+
+/// [`build_model`], the GP's hyperparameter search reported to `progress` as the phase
+/// [`GP_SEARCH`] and stopped by it ([`Error::Cancelled`]).
+pub fn build_model_reporting(
+    config: &ValidConfig,
+    system: &System,
+    demos: &Demonstrations,
+    progress: &dyn Progress,
+) -> Result<Model, Error> {
     let reg = config.model.regression(config.time.dt);
     let model = match config.model.kind {
         ModelKind::Analytic => Model::Analytic(AnalyticModel::new(system.clone())),
@@ -181,7 +226,12 @@ pub fn build_model(config: &ValidConfig, system: &System, demos: &Demonstrations
         ModelKind::Weighted => Model::Weighted(WeightedModel::fit(system.dof(), &demos.samples(), &reg)?),
         ModelKind::Gp => {
             let samples = demos.samples_lagged(config.model.gp.label.lag());
-            Model::Gp(GpInverseDynamics::fit(system.dof(), &samples, &config.model.gp, config.seed)?)
+            let watch = GpPhase(progress);
+            match GpInverseDynamics::fit_watched(system.dof(), &samples, &config.model.gp, config.seed, &watch) {
+                Ok(gp) => Model::Gp(gp),
+                Err(ModelError::Gp(GpError::Cancelled)) => return Err(Error::Cancelled),
+                Err(e) => return Err(e.into()),
+            }
         }
     };
     // `validate` allows a scale only for the forward models.
@@ -269,6 +319,11 @@ impl Prepared {
     /// The configured dynamics model, learned from these demonstrations.
     pub fn model(&self, config: &ValidConfig) -> Result<Model, Error> {
         build_model(config, &self.system, &self.demos)
+    }
+
+    /// [`Self::model`], its learning reported to `progress` ([`build_model_reporting`]).
+    pub fn model_reporting(&self, config: &ValidConfig, progress: &dyn Progress) -> Result<Model, Error> {
+        build_model_reporting(config, &self.system, &self.demos, progress)
     }
 
     /// The rollout setup shared by every batch of a run with `control`.
@@ -439,6 +494,7 @@ pub fn evaluate(
         plain,
         reference,
         wall_seconds: started.elapsed().as_secs_f64(),
+        fit_seconds: 0.0,
     })
 }
 

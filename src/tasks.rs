@@ -70,7 +70,8 @@ pub fn batch_eval(
 ) -> Result<Evaluation, Error> {
     let started = Instant::now();
     let prep = Prepared::new(config, data)?;
-    let mut model = prep.model(config)?;
+    let mut model = prep.model_reporting(config, progress)?;
+    let fit_seconds = started.elapsed().as_secs_f64();
     // `auto` runs what only the CPU engine can (a push, PD only) on the CPU.
     let cpu_only = config.control.push.is_some() || !config.control.feedforward;
     let backend = if cpu_only { Backend::Cpu } else { config.rollouts.backend };
@@ -80,7 +81,8 @@ pub fn batch_eval(
         Engines::With(make) => make,
     };
     let mut ev = crate::eval::evaluate(config, &prep, &prep.control, &mut model, make, progress)?;
-    ev.wall_seconds = started.elapsed().as_secs_f64();
+    // The whole run, the fit included (evaluate's own clock starts at the rollouts).
+    (ev.fit_seconds, ev.wall_seconds) = (fit_seconds, started.elapsed().as_secs_f64());
     Ok(ev)
 }
 

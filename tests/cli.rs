@@ -65,6 +65,7 @@ fn json_flag_prints_exactly_one_object() {
         "diverged_fraction",
         "backend",
         "wall_seconds",
+        "fit_seconds",
         "rollout_steps_per_second",
         "config",
     ] {
@@ -72,6 +73,10 @@ fn json_flag_prints_exactly_one_object() {
     }
     assert_eq!(v["system"], "pendulum");
     assert_eq!(v["rollouts"], 20);
+    // 3 s of 10 ms: 300 control steps (as bench counts them) at 301 time points.
+    assert_eq!((v["steps"].as_u64(), v["time_points"].as_u64()), (Some(300), Some(301)));
+    let (wall, fit) = (v["wall_seconds"].as_f64().unwrap(), v["fit_seconds"].as_f64().unwrap());
+    assert!(fit > 0.0 && wall > fit, "the whole run ({wall} s) includes the fit ({fit} s)");
 }
 
 #[test]
@@ -441,7 +446,7 @@ fn summary_numbers(out: &Output) -> serde_json::Value {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let mut v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let o = v.as_object_mut().unwrap();
-    for k in ["config", "wall_seconds", "rollout_steps_per_second"] {
+    for k in ["config", "wall_seconds", "fit_seconds", "rollout_steps_per_second"] {
         o.remove(k);
     }
     v

@@ -39,44 +39,90 @@ fn json<T: serde::Serialize>(v: &T, pretty: bool) -> Result<String, Error> {
 }
 
 /// Progress on stderr: indicatif's bar on a terminal; elsewhere (a log, a batch job) a line
-/// every [`PLAIN_EVERY`], so that a long run is never silent.
+/// every [`PLAIN_EVERY`], so that a long run is never silent. A phase before the rollouts (the
+/// GP's hyperparameter search) shows as its own bar; the rollouts' bar, and its ETA, start
+/// afresh when the rollouts do.
 struct Bar {
+    /// Off a terminal, lines instead of the bar (which indicatif hides there).
+    lines: bool,
+    state: std::sync::Mutex<BarState>,
+}
+
+/// What [`Bar`] shows now.
+struct BarState {
+    /// The bar of the current phase or of the rollouts: a new one for each, so that its
+    /// elapsed time and ETA count from its own start.
     bar: ProgressBar,
-    /// Off a terminal: (start, last line, rollouts done, total).
-    plain: Option<std::sync::Mutex<(Instant, Instant, u64, u64)>>,
+    /// When the current phase (or the rollouts) started, and the last line.
+    started: Instant,
+    last: Instant,
+    /// The phase being shown (`None`: the rollouts, or nothing yet).
+    phase: Option<String>,
+    /// Rollouts done of total.
+    done: u64,
+    total: u64,
 }
 
 /// How often a run off a terminal reports.
 const PLAIN_EVERY: Duration = Duration::from_secs(10);
 
+fn new_bar(total: u64, template: &str) -> ProgressBar {
+    ProgressBar::new(total)
+        .with_style(ProgressStyle::with_template(template).unwrap_or_else(|_| ProgressStyle::default_bar()))
+}
+
 impl Bar {
     fn new() -> Self {
-        let plain =
-            (!std::io::stderr().is_terminal()).then(|| std::sync::Mutex::new((Instant::now(), Instant::now(), 0, 0)));
-        Self { bar: ProgressBar::new(0), plain }
+        let now = Instant::now();
+        let state = BarState { bar: ProgressBar::hidden(), started: now, last: now, phase: None, done: 0, total: 0 };
+        Self { lines: !std::io::stderr().is_terminal(), state: std::sync::Mutex::new(state) }
+    }
+
+    fn state(&self) -> std::sync::MutexGuard<'_, BarState> {
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Clears the bar from the terminal (before the table is printed).
+    fn finish(&self) {
+        self.state().bar.finish_and_clear();
+    }
+
+    /// Replaces the bar shown by `bar`.
+    fn show(s: &mut BarState, bar: ProgressBar) {
+        s.bar.finish_and_clear();
+        s.bar = bar;
     }
 }
 
 impl Progress for Bar {
     fn start(&self, total: u64) {
-        self.bar.set_length(total);
-        self.bar.set_style(
-            ProgressStyle::with_template("{spinner} rollouts {bar:40} {pos}/{len} [{elapsed_precise}, eta {eta}]")
-                .unwrap_or_else(|_| ProgressStyle::default_bar()),
-        );
-        if let Some(p) = &self.plain {
-            p.lock().unwrap_or_else(|e| e.into_inner()).3 = total;
-        }
+        // The rollouts' elapsed time and ETA count from here, not from the fit before them.
+        let mut s = self.state();
+        Self::show(&mut s, new_bar(total, "{spinner} rollouts {bar:40} {pos}/{len} [{elapsed_precise}, eta {eta}]"));
+        let now = Instant::now();
+        (s.started, s.last, s.phase, s.done, s.total) = (now, now, None, 0, total);
     }
     fn inc(&self, n: u64) {
-        self.bar.inc(n);
-        if let Some(p) = &self.plain {
-            let mut p = p.lock().unwrap_or_else(|e| e.into_inner());
-            p.2 += n;
-            if p.1.elapsed() >= PLAIN_EVERY {
-                p.1 = Instant::now();
-                eprintln!("rollouts {}/{} ({:.0} s)", p.2, p.3, p.0.elapsed().as_secs_f64());
-            }
+        let mut s = self.state();
+        s.bar.inc(n);
+        s.done += n;
+        if self.lines && s.last.elapsed() >= PLAIN_EVERY {
+            s.last = Instant::now();
+            eprintln!("rollouts {}/{} ({:.0} s)", s.done, s.total, s.started.elapsed().as_secs_f64());
+        }
+    }
+    fn phase(&self, name: &str, done: u64, total: u64, detail: &str) {
+        let mut s = self.state();
+        if s.phase.as_deref() != Some(name) {
+            (s.started, s.phase) = (Instant::now(), Some(name.to_string()));
+            let template = format!("{{spinner}} {name} {{bar:20}} {{pos}}/{{len}} {{msg}} [{{elapsed_precise}}]");
+            Self::show(&mut s, new_bar(total, &template));
+        }
+        s.bar.set_position(done);
+        s.bar.set_message(detail.to_string());
+        if self.lines && s.last.elapsed() >= PLAIN_EVERY {
+            s.last = Instant::now();
+            eprintln!("{name}: {done}/{total} {detail} ({:.0} s)", s.started.elapsed().as_secs_f64());
         }
     }
 }
@@ -98,7 +144,7 @@ pub fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
     }
     let bar = Bar::new();
     let ev = tasks::batch_eval(&valid, data, Engines::Configured, &bar)?;
-    bar.bar.finish_and_clear();
+    bar.finish();
     let written = ev.write_outputs(dir)?;
     if a.json {
         println!("{}", json(&ev.summary(), false)?);
@@ -169,6 +215,10 @@ pub fn fit(a: FitArgs) -> Result<(), Error> {
     Ok(())
 }
 
+/// `bench`'s own default system (without `--system`, `--config` or a `--set system.…`): the
+/// largest preset, where the time per step matters most.
+pub const BENCH_SYSTEM: SystemKind = SystemKind::QuadPendulum;
+
 pub fn bench(a: BenchArgs) -> Result<(), Error> {
     if a.rollouts.contains(&0) {
         return Err(usage("--rollouts", "batch sizes must be at least 1"));
@@ -208,10 +258,6 @@ pub fn bench(a: BenchArgs) -> Result<(), Error> {
             opts.config.system_label(),
             opts.model.name(),
             if opts.controller { "on" } else { "off" },
-/// `bench`'s own default system (without `--system`, `--config` or a `--set system.…`): the
-/// largest preset, where the time per step matters most.
-pub const BENCH_SYSTEM: SystemKind = SystemKind::QuadPendulum;
-
             report.threads
         );
         print!("{}", report.table());

@@ -69,7 +69,12 @@ pub struct Summary<'a> {
     /// Steps whose Σ_s had negative eigenvalues clamped to 0, and the most negative one.
     pub sigma_s_clamped_steps: usize,
     pub sigma_s_most_negative_eig: f64,
+    /// The whole run, s: `fit_seconds`, every run's rollouts and the null distributions.
     pub wall_seconds: f64,
+    /// What came before the first rollout, s: demonstrations, ProMP fit, per-time terms and
+    /// learning the model (the GP's hyperparameter search, tens of seconds, is most of it).
+    pub fit_seconds: f64,
+    /// Rollout-steps per second of rollouts alone (the fit and the nulls not counted).
     pub rollout_steps_per_second: f64,
     pub config: &'a crate::config::Config,
 }
@@ -103,6 +108,7 @@ impl Evaluation {
             sigma_s_clamped_steps: self.clamped_steps,
             sigma_s_most_negative_eig: self.most_negative_eig,
             wall_seconds: self.wall_seconds,
+            fit_seconds: self.fit_seconds,
             rollout_steps_per_second: self.rollout_steps_per_second(),
             config: &self.config,
         }
@@ -166,7 +172,8 @@ impl Evaluation {
                 });
             }
         }
-        row(&mut s, "wall_seconds", &|r| format!("{:.3}", r.wall_seconds));
+        // Each run's rollouts alone; the fit before them and the total are on the last line.
+        row(&mut s, "rollout_seconds", &|r| format!("{:.3}", r.wall_seconds));
         let say = |v: &crate::metrics::Verdict| match &v.reason {
             None => "yes".to_string(),
             Some(why) => format!("no ({why})"),
@@ -195,7 +202,13 @@ impl Evaluation {
             crate::metrics::THESIS_MARGIN,
             say(&self.reproduces_thesis())
         );
-        let _ = writeln!(s, "total {:.3} s, {:.0} rollout-steps/s", self.wall_seconds, self.rollout_steps_per_second());
+        let _ = writeln!(
+            s,
+            "total {:.3} s (fit {:.3} s: demonstrations, ProMP, model), {:.0} rollout-steps/s",
+            self.wall_seconds,
+            self.fit_seconds,
+            self.rollout_steps_per_second()
+        );
         s
     }
 

@@ -351,6 +351,8 @@ impl<'a> Runner<'a> {
         let fitted = started.elapsed().as_secs_f64();
         let make = |t: &_| -> Result<Box<dyn Engine>, _> { Ok(Box::new(CpuEngine::<f64>::new(t))) };
         let mut walls = Vec::new();
+        // The arms share the model learned above; an online second arm learns its own.
+        let mut fit_seconds = fitted;
         for a in Arm::BOTH {
             let config = a.config(&thesis)?;
             let control = eval::control_settings(&config, &prep.demos, &prep.promp)?;
@@ -358,8 +360,11 @@ impl<'a> Runner<'a> {
             if a != Arm::Thesis && config.rollouts.online {
                 // The thesis' arm taught the model its rollouts: start again from the demonstrations.
                 model = prep.model(&config)?;
+                fit_seconds = t.elapsed().as_secs_f64();
             }
-            let evaluation = eval::evaluate(&config, &prep, &control, &mut model, &make, &Silent)?;
+            let mut evaluation = eval::evaluate(&config, &prep, &control, &mut model, &make, &Silent)?;
+            (evaluation.fit_seconds, evaluation.wall_seconds) = (fit_seconds, fit_seconds + evaluation.wall_seconds);
+            fit_seconds = 0.0;
             walls.push(t.elapsed().as_secs_f64());
             self.done.insert((variant.preset, seed, a), Rc::new(SeedRun { seed, evaluation }));
         }

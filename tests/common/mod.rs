@@ -115,6 +115,7 @@ pub fn numbers(ev: &Evaluation) -> serde_json::Value {
     let mut v = serde_json::to_value(ev.summary()).unwrap();
     let o = v.as_object_mut().unwrap();
     o.remove("wall_seconds");
+    o.remove("fit_seconds");
     o.remove("rollout_steps_per_second");
     v
 }

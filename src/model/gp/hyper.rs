@@ -26,6 +26,8 @@
 //! the double pendulum, for scikit-learn's L-BFGS-B on the same box too (same LML to 5e-8).
 
 use std::cell::{Cell, RefCell};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use argmin::core::{CostFunction, Executor, Gradient, State};
 use argmin::solver::linesearch::MoreThuenteLineSearch;
@@ -258,6 +260,8 @@ struct NegLml<'a> {
     hi: &'a [f64],
     cache: RefCell<Option<Evaluated>>,
     evaluations: &'a Cell<usize>,
+    /// The watched search this start belongs to, with its joint.
+    watch: Option<(&'a Tracker<'a>, usize)>,
 }
 
 /// `(z, cost, ∇cost)` of the last evaluation.
@@ -291,9 +295,15 @@ impl NegLml<'_> {
         {
             return Ok((*cost, grad.clone()));
         }
+        if let Some((tracker, _)) = self.watch {
+            tracker.check()?;
+        }
         let theta = to_box(z, self.lo, self.hi);
         let (lml, g) = log_marginal_likelihood(self.x, self.y, &theta, true)?;
         self.evaluations.set(self.evaluations.get() + 1);
+        if let Some((tracker, joint)) = self.watch {
+            tracker.evaluated(joint, lml);
+        }
         let n = self.y.len() as f64;
         let grad: Vec<f64> = g
             .iter()
@@ -356,9 +366,22 @@ pub fn search_from(
     start: &GpHyper,
     max_iters: u64,
 ) -> Result<HyperFit, GpError> {
+    search_watched(x, y, bounds, start, max_iters, None)
+}
+
+/// [`search_from`], reporting each evaluation to `watch` (the search's tracker and this
+/// start's joint) and ending with `Cancelled` as soon as it asks.
+pub(super) fn search_watched(
+    x: &[f64],
+    y: &[f64],
+    bounds: &HyperBounds,
+    start: &GpHyper,
+    max_iters: u64,
+    watch: Option<(&Tracker<'_>, usize)>,
+) -> Result<HyperFit, GpError> {
     let (lo, hi) = bounds.log_box(start.dim());
     let evaluations = Cell::new(0);
-    let problem = NegLml { x, y, lo: &lo, hi: &hi, cache: RefCell::new(None), evaluations: &evaluations };
+    let problem = NegLml { x, y, lo: &lo, hi: &hi, cache: RefCell::new(None), evaluations: &evaluations, watch };
     let z0 = from_box(&start.to_log(), &lo, &hi);
     let optimiser_error = |e: argmin::core::Error| match e.downcast::<GpError>() {
         Ok(gp) => gp,
@@ -374,7 +397,13 @@ pub fn search_from(
         .configure(|state| state.param(z0).max_iters(max_iters))
         .timer(false)
         .run()
-        .map_err(optimiser_error)?;
+        .map_err(optimiser_error);
+    // The line search takes a failed evaluation for a bad trial point and ends the search at
+    // the best point so far: a stop is known by the tracker, not by argmin's result.
+    if watch.is_some_and(|(tracker, _)| tracker.stopped()) {
+        return Err(GpError::Cancelled);
+    }
+    let result = result?;
     let state = result.state();
     let best = state.get_best_param().ok_or_else(|| GpError::Optimiser("no best point".into()))?;
     Ok(HyperFit {
@@ -409,8 +438,12 @@ pub fn draw_starts(dim: usize, restarts: usize, bounds: &HyperBounds, rng: &mut 
 }
 
 /// The best of several searches (highest LML; the first on ties), or the first error if every
-/// search failed. `evaluations` and `iterations` are summed over all searches.
+/// search failed; `Cancelled` if any search was (a stopped search is not a result).
+/// `evaluations` and `iterations` are summed over all searches.
 pub fn best_of(fits: Vec<Result<HyperFit, GpError>>) -> Result<HyperFit, GpError> {
+    if fits.iter().any(|f| f.as_ref().err() == Some(&GpError::Cancelled)) {
+        return Err(GpError::Cancelled);
+    }
     let (mut best, mut first_err, mut evaluations, mut iterations) = (None::<HyperFit>, None, 0, 0);
     for fit in fits {
         match fit {
@@ -429,5 +462,87 @@ pub fn best_of(fits: Vec<Result<HyperFit, GpError>>) -> Result<HyperFit, GpError
     match best {
         Some(b) => Ok(HyperFit { evaluations, iterations, ..b }),
         None => Err(first_err.unwrap_or(GpError::Optimiser("no start".into()))),
+    }
+}
+
+/// Watches a hyperparameter search from outside
+/// ([`GpInverseDynamics::fit_watched`](super::GpInverseDynamics::fit_watched)): told how far it
+/// has come, asked whether to stop. Called from the search's worker threads, hence `Sync`;
+/// it sees the search but never changes its result.
+pub trait SearchWatch: Sync {
+    /// The search so far: after every LML evaluation and every finished start.
+    fn report(&self, _progress: &SearchProgress) {}
+    /// Whether to stop; asked before every LML evaluation (each a Cholesky factor and an
+    /// inverse, 0.05–1 s), so the search ends with [`GpError::Cancelled`] within about one.
+    fn cancelled(&self) -> bool {
+        false
+    }
+}
+
+/// No watch.
+pub struct Unwatched;
+impl SearchWatch for Unwatched {}
+
+/// How far a search of every joint has come.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SearchProgress {
+    /// Starts (one L-BFGS run of one joint from one start) finished.
+    pub starts_done: u64,
+    /// Starts in all: joints × (1 + restarts).
+    pub starts: u64,
+    /// LML evaluations so far, over every start.
+    pub evaluations: u64,
+    /// Per joint, the highest LML evaluated so far (nats, on its hyperparameter subset);
+    /// `None` before its first evaluation.
+    pub best_lml: Vec<Option<f64>>,
+}
+
+/// One watched search's shared state: the watch and the progress its starts update (under a
+/// lock: an evaluation takes far longer than the lock is held).
+pub(super) struct Tracker<'a> {
+    watch: &'a dyn SearchWatch,
+    progress: Mutex<SearchProgress>,
+    /// Whether the watch asked to stop (then every start ends with `Cancelled`).
+    stopped: AtomicBool,
+}
+
+impl<'a> Tracker<'a> {
+    pub(super) fn new(watch: &'a dyn SearchWatch, joints: usize, starts: usize) -> Self {
+        let progress = SearchProgress { starts: starts as u64, best_lml: vec![None; joints], ..Default::default() };
+        Self { watch, progress: Mutex::new(progress), stopped: AtomicBool::new(false) }
+    }
+
+    /// `Cancelled` once the watch asks to stop.
+    fn check(&self) -> Result<(), GpError> {
+        if self.stopped() || self.watch.cancelled() {
+            self.stopped.store(true, Ordering::Relaxed);
+            return Err(GpError::Cancelled);
+        }
+        Ok(())
+    }
+
+    fn stopped(&self) -> bool {
+        self.stopped.load(Ordering::Relaxed)
+    }
+
+    fn update(&self, change: impl FnOnce(&mut SearchProgress)) {
+        let mut p = self.progress.lock().unwrap_or_else(|e| e.into_inner());
+        change(&mut p);
+        self.watch.report(&p);
+    }
+
+    fn evaluated(&self, joint: usize, lml: f64) {
+        self.update(|p| {
+            p.evaluations += 1;
+            let best = &mut p.best_lml[joint];
+            if lml.is_finite() && best.is_none_or(|b| lml > b) {
+                *best = Some(lml);
+            }
+        });
+    }
+
+    /// One start finished (with a result or an error).
+    pub(super) fn finished(&self) {
+        self.update(|p| p.starts_done += 1);
     }
 }

@@ -4,7 +4,7 @@
 use rand::Rng as _;
 use rayon::prelude::*;
 
-use super::hyper::{GpHyper, HyperFit, best_of, draw_starts, search_from};
+use super::hyper::{GpHyper, HyperFit, SearchWatch, Tracker, Unwatched, best_of, draw_starts, search_watched};
 use super::regression::{GpRegression, Standardisation, gather, hyper_subset};
 use super::{GpConfig, GpError};
 use crate::model::regression::{check_dof, check_samples};
@@ -50,13 +50,25 @@ impl GpInverseDynamics {
     /// Errors: `UnsupportedDof`, `DimensionMismatch`, `NonFiniteSample` (index in `samples`),
     /// `Gp(InvalidConfig)`, `Gp(TooFewSamples)` below `3D + 2` samples, `Gp(NotPositiveDefinite)`.
     pub fn fit(dof: usize, samples: &Samples, cfg: &GpConfig, seed: u64) -> Result<Self, ModelError> {
+        Self::fit_watched(dof, samples, cfg, seed, &Unwatched)
+    }
+
+    /// [`fit`](Self::fit), its hyperparameter search reported to `watch` (which can stop it:
+    /// `Gp(Cancelled)`). The result does not depend on the watch.
+    pub fn fit_watched(
+        dof: usize,
+        samples: &Samples,
+        cfg: &GpConfig,
+        seed: u64,
+        watch: &dyn SearchWatch,
+    ) -> Result<Self, ModelError> {
         check_dof(dof)?;
         cfg.validate()?;
         check_samples(dof, samples)?;
         let mut rng = PhiloxRng::new(seed);
         let (mut xs, mut us, mut seen) = (Vec::new(), Vec::new(), 0);
         offer(dof, cfg.max_samples, samples, &mut xs, &mut us, &mut seen, &mut rng);
-        let (joints, fits) = search(dof, cfg, &xs, &us, &mut rng, Starts::Fresh)?;
+        let (joints, fits) = search(dof, cfg, &xs, &us, &mut rng, Starts::Fresh, watch)?;
         Ok(Self { dof, cfg: cfg.clone(), rng, xs, us, seen, extensions: 0, joints, fits })
     }
 
@@ -104,7 +116,8 @@ impl GpInverseDynamics {
         let changed = offer(self.dof, self.cfg.max_samples, samples, &mut xs, &mut us, &mut seen, &mut rng);
         let extensions = self.extensions + 1;
         let (joints, fits, extensions) = if self.cfg.reoptimise_every > 0 && extensions >= self.cfg.reoptimise_every {
-            let (joints, fits) = search(self.dof, &self.cfg, &xs, &us, &mut rng, Starts::Warm(&self.joints))?;
+            let (joints, fits) =
+                search(self.dof, &self.cfg, &xs, &us, &mut rng, Starts::Warm(&self.joints), &Unwatched)?;
             (joints, fits, 0)
         } else if changed {
             (condition(self.dof, &xs, &us, &self.joints)?, self.fits.clone(), extensions)
@@ -119,7 +132,7 @@ impl GpInverseDynamics {
     /// does, on the current reservoir. All-or-nothing.
     pub fn reoptimise(&mut self) -> Result<(), ModelError> {
         let mut rng = self.rng.clone();
-        let (joints, fits) = search(self.dof, &self.cfg, &self.xs, &self.us, &mut rng, Starts::Fresh)?;
+        let (joints, fits) = search(self.dof, &self.cfg, &self.xs, &self.us, &mut rng, Starts::Fresh, &Unwatched)?;
         (self.rng, self.joints, self.fits, self.extensions) = (rng, joints, fits, 0);
         Ok(())
     }
@@ -200,7 +213,8 @@ fn joint_targets(us: &[f64], dof: usize, i: usize) -> Vec<f64> {
 
 /// A hyperparameter search of every joint on one shared random subset of the reservoir, then
 /// conditioning on the whole reservoir. Draws from `rng`: the subset, then (fresh starts) each
-/// joint's starts in joint order. The (joint, start) searches run in parallel.
+/// joint's starts in joint order. The (joint, start) searches run in parallel, reported to
+/// `watch`.
 fn search(
     dof: usize,
     cfg: &GpConfig,
@@ -208,6 +222,7 @@ fn search(
     us: &[f64],
     rng: &mut PhiloxRng,
     starts: Starts,
+    watch: &dyn SearchWatch,
 ) -> Result<(Vec<GpRegression>, Vec<HyperFit>), GpError> {
     let (d, n) = (3 * dof, us.len() / dof);
     if n < d + 2 {
@@ -229,9 +244,15 @@ fn search(
     let tasks: Vec<(usize, &GpHyper)> =
         problems.iter().enumerate().flat_map(|(i, p)| p.3.iter().map(move |s| (i, s))).collect();
     let mut results: Vec<Vec<Result<HyperFit, GpError>>> = (0..dof).map(|_| Vec::new()).collect();
+    let tracker = Tracker::new(watch, dof, tasks.len());
     let outcomes: Vec<(usize, Result<HyperFit, GpError>)> = tasks
         .par_iter()
-        .map(|&(i, start)| (i, search_from(&problems[i].1, &problems[i].2, &cfg.bounds, start, cfg.max_iters)))
+        .map(|&(i, start)| {
+            let (x, y) = (&problems[i].1, &problems[i].2);
+            let fit = search_watched(x, y, &cfg.bounds, start, cfg.max_iters, Some((&tracker, i)));
+            tracker.finished();
+            (i, fit)
+        })
         .collect();
     for (i, r) in outcomes {
         results[i].push(r);

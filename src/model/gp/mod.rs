@@ -57,7 +57,7 @@ mod tests;
 #[cfg(test)]
 mod tests_reference;
 
-pub use hyper::{GpHyper, HyperBounds, HyperFit};
+pub use hyper::{GpHyper, HyperBounds, HyperFit, SearchProgress, SearchWatch, Unwatched};
 pub use inverse::GpInverseDynamics;
 pub use regression::{GpRegression, Standardisation};
 
@@ -80,6 +80,9 @@ pub enum GpError {
     InvalidConfig { field: &'static str, reason: &'static str },
     #[error("GP hyperparameter search failed: {0}")]
     Optimiser(String),
+    /// The watch of the search asked it to stop ([`hyper::SearchWatch::cancelled`]).
+    #[error("the GP hyperparameter search was interrupted")]
+    Cancelled,
 }
 
 /// Settings of the GP inverse dynamics (a `[model.gp]` TOML table; keys left out keep the

@@ -225,3 +225,41 @@ fn the_dispatch_guards_the_state_and_names_the_signal() {
     );
     assert!(forward.is_forward() && forward.closed_form().is_none());
 }
+
+/// A watched search reports every start and evaluation without changing the result, and a
+/// watch that asks to stop ends it with `Cancelled` within about one evaluation per start.
+#[test]
+fn a_watched_search_reports_and_stops() {
+    struct Watch {
+        reports: std::sync::Mutex<Vec<SearchProgress>>,
+        stop_after: u64,
+    }
+    impl SearchWatch for Watch {
+        fn report(&self, p: &SearchProgress) {
+            self.reports.lock().unwrap().push(p.clone());
+        }
+        fn cancelled(&self) -> bool {
+            self.reports.lock().unwrap().last().is_some_and(|p| p.evaluations >= self.stop_after)
+        }
+    }
+    let watch = |stop_after| Watch { reports: Default::default(), stop_after };
+    let mut rng = TestRng::new(8);
+    let (_, s) = exact_samples(120, &mut rng);
+    let cfg = GpConfig { subset_per_dim: 20, max_samples: 100, restarts: 1, ..GpConfig::default() };
+    let all = watch(u64::MAX);
+    let watched = GpInverseDynamics::fit_watched(1, &s, &cfg, 3, &all).unwrap();
+    assert_eq!(watched.hyper_fits(), GpInverseDynamics::fit(1, &s, &cfg, 3).unwrap().hyper_fits());
+    let reports = all.reports.into_inner().unwrap();
+    let (last, fit) = (reports.last().unwrap(), &watched.hyper_fits()[0]);
+    assert_eq!((last.starts_done, last.starts), (2, 2));
+    assert_eq!(last.evaluations, fit.evaluations as u64);
+    let best = last.best_lml[0].unwrap();
+    assert!(best >= fit.lml - 1e-9 * fit.lml.abs(), "best evaluated {best} below the result's {}", fit.lml);
+    assert!(reports.windows(2).all(|w| w[1].evaluations >= w[0].evaluations), "progress never goes back");
+
+    let stopped = watch(3);
+    let err = GpInverseDynamics::fit_watched(1, &s, &cfg, 3, &stopped).unwrap_err();
+    assert_eq!(err, ModelError::Gp(GpError::Cancelled));
+    let evaluations = stopped.reports.into_inner().unwrap().last().unwrap().evaluations;
+    assert!((3..=3 + 2).contains(&evaluations), "{evaluations} evaluations after asking to stop at 3");
+}

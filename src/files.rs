@@ -6,9 +6,14 @@
 //! is not a plain file (a directory, a device such as `/dev/null`, a pipe, a socket) is
 //! refused before any work, as is an output that is one of the run's inputs. `-` as an
 //! output file is stdout.
+//!
+//! The temporary files being written (and the directories created for them) are registered,
+//! so that the command line's SIGINT/SIGTERM handler removes them
+//! ([`remove_temporaries_and_exit`]); a failed write removes its own.
 
 use crate::report::ReportError;
 use std::path::{Path, PathBuf};
+use std::sync::{Mutex, MutexGuard};
 
 /// The name that means stdin (an input) or stdout (an output file).
 pub const STDIO: &str = "-";
@@ -76,8 +81,8 @@ fn existing_ancestor(path: &Path) -> PathBuf {
 
 /// Creates and removes `path` (a name no output uses), to learn that its directory is writable.
 fn probe(path: &Path) -> Result<(), ReportError> {
-    std::fs::write(path, b"").map_err(|e| write_error(path.parent().unwrap_or(path), e.to_string()))?;
-    let _ = std::fs::remove_file(path);
+    create_temporary(path).map_err(|e| write_error(path.parent().unwrap_or(path), e.to_string()))?;
+    discard_temporary(path);
     Ok(())
 }
 
@@ -148,26 +153,20 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
     }
     let t = plain_target(path)?;
     let tmp = tmp_path(&t);
-    std::fs::write(&tmp, bytes).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        err(e)
-    })?;
-    std::fs::rename(&tmp, &t).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        err(e)
-    })
+    write_temporary(&tmp, bytes).map_err(err)?;
+    commit_temporaries(&[(&tmp, &t)], &[]).map_err(|(_, e)| err(e))
 }
 
 /// Writes `(name, text)` files into `dir` (created if needed), all or nothing: each under a
 /// `.tmp` name beside its target first, renamed into place once every one is written;
-/// returns the paths written.
+/// returns the paths written. A failed or interrupted write removes its temporary files and
+/// the directories it created.
 pub fn write_staged<N: AsRef<Path>>(dir: &Path, files: &[(N, String)]) -> Result<Vec<PathBuf>, ReportError> {
-    std::fs::create_dir_all(dir).map_err(|e| write_error(dir, e.to_string()))?;
+    let created = create_dirs(dir).map_err(|e| write_error(dir, e.to_string()))?;
     let mut staged: Vec<(PathBuf, PathBuf, PathBuf)> = Vec::new();
     let discard = |staged: &[(PathBuf, PathBuf, PathBuf)]| {
-        staged.iter().for_each(|(t, _, _)| {
-            let _ = std::fs::remove_file(t);
-        })
+        staged.iter().for_each(|(t, _, _)| discard_temporary(t));
+        discard_dirs(&created);
     };
     for (name, text) in files {
         let path = dir.join(name);
@@ -179,20 +178,185 @@ pub fn write_staged<N: AsRef<Path>>(dir: &Path, files: &[(N, String)]) -> Result
             }
         };
         let tmp = tmp_path(&target);
-        if let Err(e) = std::fs::write(&tmp, text.as_bytes()) {
-            let _ = std::fs::remove_file(&tmp);
+        if let Err(e) = write_temporary(&tmp, text.as_bytes()) {
             discard(&staged);
             return Err(write_error(&path, e.to_string()));
         }
         staged.push((tmp, target, path));
     }
-    let mut written = Vec::new();
-    for (i, (tmp, target, path)) in staged.iter().enumerate() {
-        if let Err(e) = std::fs::rename(tmp, target) {
-            discard(&staged[i..]);
-            return Err(write_error(path, e.to_string()));
-        }
-        written.push(path.clone());
+    let pairs: Vec<(&Path, &Path)> = staged.iter().map(|(tmp, target, _)| (tmp.as_path(), target.as_path())).collect();
+    let committed = commit_temporaries(&pairs, &created);
+    committed.map_err(|(i, e)| write_error(&staged[i].2, e.to_string()))?;
+    Ok(staged.into_iter().map(|(_, _, path)| path).collect())
+}
+
+/// What this process is writing now: the temporary files (`name.tmp` beside each target) and
+/// the directories created for them, so that [`remove_temporaries_and_exit`] (the CLI's
+/// SIGINT/SIGTERM handler) can remove them: an interrupted run leaves neither a `.tmp`, nor a
+/// mix of old and new outputs, nor a directory it created. Once `stopping`, nothing new is
+/// created.
+struct Temporaries {
+    files: Vec<PathBuf>,
+    /// Deepest first.
+    dirs: Vec<PathBuf>,
+    stopping: bool,
+}
+
+static TEMPORARIES: Mutex<Temporaries> =
+    Mutex::new(Temporaries { files: Vec::new(), dirs: Vec::new(), stopping: false });
+
+fn temporaries() -> MutexGuard<'static, Temporaries> {
+    TEMPORARIES.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn stopping() -> std::io::Error {
+    std::io::Error::new(std::io::ErrorKind::Interrupted, "the process is stopping")
+}
+
+/// Creates `dir` and its missing ancestors, registered; returns those it created, deepest
+/// first.
+fn create_dirs(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let mut t = temporaries();
+    if t.stopping {
+        return Err(stopping());
     }
-    Ok(written)
+    let missing: Vec<PathBuf> =
+        dir.ancestors().take_while(|a| !a.as_os_str().is_empty() && !a.exists()).map(Path::to_path_buf).collect();
+    let made = std::fs::create_dir_all(dir);
+    t.dirs.extend(missing.iter().cloned());
+    made.map(|()| missing)
+}
+
+/// Removes the directories of `created` (deepest first) that are empty, and forgets them.
+fn discard_dirs(created: &[PathBuf]) {
+    let mut t = temporaries();
+    for d in created {
+        let _ = std::fs::remove_dir(d);
+    }
+    t.dirs.retain(|d| !created.contains(d));
+}
+
+/// Creates the temporary file `tmp` and registers it, under the lock: the handler either
+/// runs before (and no file is created) or finds it registered.
+fn create_temporary(tmp: &Path) -> std::io::Result<std::fs::File> {
+    let mut t = temporaries();
+    if t.stopping {
+        return Err(stopping());
+    }
+    let file = std::fs::File::create(tmp)?;
+    t.files.push(tmp.to_path_buf());
+    Ok(file)
+}
+
+/// Removes the temporary file `tmp` (a failed or probing write) and forgets it.
+fn discard_temporary(tmp: &Path) {
+    let mut t = temporaries();
+    let _ = std::fs::remove_file(tmp);
+    t.files.retain(|p| p != tmp);
+}
+
+/// Writes `bytes` to the new temporary file `tmp`; on an error it is removed.
+fn write_temporary(tmp: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write as _;
+    let written = create_temporary(tmp).and_then(|mut f| f.write_all(bytes));
+    if written.is_err() {
+        discard_temporary(tmp);
+    }
+    written
+}
+
+/// Renames each `(tmp, target)` into place and forgets the temporary files and the
+/// directories `created` for them, under the lock: a stop comes either before the first
+/// rename (and removes them all) or after the last (every output is the new one). At the
+/// first failed rename, returns its index with the error and removes the temporary files not
+/// renamed.
+fn commit_temporaries(pairs: &[(&Path, &Path)], created: &[PathBuf]) -> Result<(), (usize, std::io::Error)> {
+    let mut t = temporaries();
+    if t.stopping {
+        return Err((0, stopping()));
+    }
+    let mut result = Ok(());
+    for (i, (tmp, target)) in pairs.iter().enumerate() {
+        if let Err(e) = std::fs::rename(tmp, target) {
+            pairs[i..].iter().for_each(|(tmp, _)| {
+                let _ = std::fs::remove_file(tmp);
+            });
+            result = Err((i, e));
+            break;
+        }
+    }
+    t.files.retain(|p| !pairs.iter().any(|(tmp, _)| p == tmp));
+    t.dirs.retain(|d| !created.contains(d));
+    result
+}
+
+/// Removes every temporary file being written and the directories created for them (if
+/// empty), prints `message` on stderr and ends the process with `code`. It keeps the registry
+/// locked until the end, so that no writer creates or renames another file in between (a
+/// rename in progress finishes first: the outputs are then all old or all new). For the
+/// command line's SIGINT/SIGTERM handler, which runs on a thread of its own.
+pub fn remove_temporaries_and_exit(code: i32, message: &str) -> ! {
+    STOP_REQUESTED.store(true, std::sync::atomic::Ordering::SeqCst);
+    let mut t = temporaries();
+    t.stopping = true;
+    for path in std::mem::take(&mut t.files) {
+        let _ = std::fs::remove_file(path);
+    }
+    for dir in std::mem::take(&mut t.dirs) {
+        let _ = std::fs::remove_dir(dir);
+    }
+    eprintln!("{message}");
+    std::process::exit(code)
+}
+
+/// Set as [`remove_temporaries_and_exit`] starts: a run that finishes while the handler
+/// waits for the lock must not exit 0 before it.
+static STOP_REQUESTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Whether a stop was requested ([`remove_temporaries_and_exit`] has started).
+pub fn stop_requested() -> bool {
+    STOP_REQUESTED.load(std::sync::atomic::Ordering::SeqCst)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("promp-rollout-files-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn names(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> =
+            std::fs::read_dir(dir).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into_owned()).collect();
+        v.sort();
+        v
+    }
+
+    /// A write that fails part-way removes the temporary files already written and the
+    /// directories it created, and forgets them; a whole write leaves only its outputs.
+    #[test]
+    fn a_failed_write_leaves_neither_temporaries_nor_directories() {
+        let base = scratch("staged");
+        std::fs::create_dir_all(base.join("b")).unwrap();
+        let files = [("a", "x".to_string()), ("b", "y".to_string())];
+        let e = write_staged(&base, &files).unwrap_err();
+        assert!(e.to_string().contains("is a directory"), "{e}");
+        assert_eq!(names(&base), ["b"]);
+        // The second file's `.tmp` cannot be created ("a" is not a directory yet): the first
+        // `.tmp` and both directories created for them go.
+        let deep = base.join("new").join("deeper");
+        let files = [("a", "x".to_string()), ("a/x", "y".to_string())];
+        assert!(write_staged(&deep, &files).is_err());
+        assert_eq!(names(&base), ["b"], "the created directories are removed");
+        let t = temporaries();
+        assert!(t.files.iter().chain(&t.dirs).all(|p| !p.starts_with(&base)), "nothing of it stays registered");
+        drop(t);
+        let written = write_staged(&deep, &[("a", "x".to_string())]).unwrap();
+        assert_eq!((written, names(&deep)), (vec![deep.join("a")], vec!["a".to_string()]));
+        std::fs::remove_dir_all(&base).unwrap();
+    }
 }

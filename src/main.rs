@@ -8,6 +8,11 @@ use std::process::ExitCode;
 fn main() -> ExitCode {
     // SAFETY: the first statement of `main`, before any other thread exists.
     unsafe { promp_rollout::engine::gpu::quiet_display_probe() };
+    // SIGINT, SIGTERM or SIGHUP while outputs are written must not leave `name.tmp` files (or
+    // a mix of old and new outputs) behind: remove them and exit as a shell reports a SIGINT.
+    if let Err(e) = ctrlc::set_handler(|| interrupted()) {
+        eprintln!("warning: cannot handle SIGINT/SIGTERM ({e}); an interrupted run may leave *.tmp files");
+    }
     let cli = Cli::parse();
     let result = match cli.threads.map(cli::threads) {
         Some(Ok((n, warning))) => {
@@ -22,6 +27,10 @@ fn main() -> ExitCode {
         Some(Err(e)) => Err(e),
         None => cli::run(cli),
     };
+    // A signal that came as the command finished: its handler is exiting, not with 0.
+    if promp_rollout::files::stop_requested() {
+        interrupted();
+    }
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -29,4 +38,13 @@ fn main() -> ExitCode {
             ExitCode::from(2)
         }
     }
+}
+
+/// Removes the temporary files being written and exits with 130 (the handler of SIGINT,
+/// SIGTERM and SIGHUP; its lock makes a second caller wait for the first's exit).
+fn interrupted() -> ! {
+    promp_rollout::files::remove_temporaries_and_exit(
+        130,
+        "error: interrupted; the outputs being written were removed (none is left half-written)",
+    )
 }

@@ -131,3 +131,58 @@ fn user_csvs_keep_the_step_limit_and_may_start_with_a_bom() {
     std::fs::write(&big, long).unwrap();
     assert_bad_input(&run(&["fit", "--demos", big.to_str().unwrap(), "--out", "-"]), "more than the 1000000");
 }
+
+/// SIGINT or SIGTERM at any moment of a run leaves no `*.tmp`, no half-written output and no
+/// directory the run created, and the exit code says the run did not complete: sent during
+/// the rollouts, nothing is written; sent while the files are written (a rollouts.csv of
+/// ~170 MB, caught as its first `.tmp` appears), every temporary file is removed. Should a
+/// signal land after the last rename, the outputs must all be the whole new ones.
+#[test]
+fn an_interrupted_run_leaves_no_temporary_file() {
+    let dir = tmp("safety-signal");
+    let rollouts = 4000;
+    for (signal, while_writing) in [("INT", false), ("INT", true), ("TERM", true)] {
+        let out = dir.join(format!("{signal}-{while_writing}"));
+        let n = rollouts.to_string();
+        let csv = format!("output.csv_rollouts={rollouts}");
+        let args = ["batch-eval", "--system", "linear", "--model", "analytic", "--no-pd", "--no-clip", "--rollouts"];
+        let mut child = bin()
+            .args(args)
+            .args([n.as_str(), "--set", csv.as_str(), "--out", out.to_str().unwrap()])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let started = std::time::Instant::now();
+        let has_tmp = |d: &std::path::Path| {
+            std::fs::read_dir(d).is_ok_and(|r| r.flatten().any(|e| e.file_name().to_string_lossy().ends_with(".tmp")))
+        };
+        if while_writing {
+            while !has_tmp(&out) {
+                assert!(child.try_wait().unwrap().is_none(), "{signal}: the run ended before its files were seen");
+                assert!(started.elapsed().as_secs() < 300, "{signal}: no file written in 300 s");
+            }
+        } else {
+            std::thread::sleep(std::time::Duration::from_millis(300));
+        }
+        let sent = std::process::Command::new("kill").args([format!("-{signal}"), child.id().to_string()]).status();
+        assert!(sent.unwrap().success(), "kill -{signal}");
+        let done = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&done.stderr);
+        assert_eq!(done.status.code(), Some(130), "{signal} while writing {while_writing}: {stderr}");
+        assert!(stderr.contains("interrupted") && !stderr.contains("panicked"), "{stderr}");
+        assert!(!has_tmp(&out), "{signal}: a .tmp is left in {}", out.display());
+        let whole = out.join("summary.json").exists();
+        eprintln!(
+            "{signal} while writing {while_writing}: exit 130 at {:.2} s, outputs whole: {whole}",
+            started.elapsed().as_secs_f64()
+        );
+        if whole {
+            // Landed after the last rename: every output whole.
+            let lines = std::fs::read_to_string(out.join("rollouts.csv")).unwrap().lines().count();
+            assert_eq!(lines, 1 + rollouts * 301, "{signal}: rollouts.csv is not whole");
+        } else {
+            assert!(!out.exists(), "{signal}: the directory the run created is left: {}", out.display());
+        }
+    }
+}

@@ -1,7 +1,8 @@
 //! SVG figures in the style of the thesis (figures 4.2–4.10): per joint, the learned
-//! distribution (red), the analytic-model reproduction (blue) and the learned-model
-//! reproduction (green), each as mean ± 2σ, with a few single rollouts; and the online
-//! learning curve (figures 4.6/4.8).
+//! distribution as a filled band (red), and the analytic-model (blue) and learned-model
+//! (green) reproductions as mean lines with dashed ±2σ outlines, with a few single rollouts
+//! and a caption line of each run's dist_error and p; and the online learning curve (figures
+//! 4.6/4.8).
 
 use super::ReportError;
 use crate::eval::{CurvePoint, Evaluation, Run};
@@ -46,7 +47,8 @@ pub fn distribution_grid_svg(columns: &[(String, &Evaluation)], width: u32) -> R
     Ok(svg)
 }
 
-/// Joint `i` of `ev` on `area`: the learned band, the reproduced bands and single rollouts.
+/// Joint `i` of `ev` on `area`: the caption line, the learned band, single rollouts and the
+/// reproductions' lines.
 fn draw_joint<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
     ev: &Evaluation,
@@ -86,7 +88,9 @@ where
     }
     let pad = 0.1 * (hi - lo).max(1e-3);
     let (lo, hi) = (lo - pad, hi + pad);
-    let mut chart = ChartBuilder::on(area)
+    let (top, area) = area.split_vertically(CAPTION_HEIGHT);
+    top.draw_text(&caption(&runs), &("sans-serif", 14).into_text_style(&top), (60, 6)).map_err(fig_err)?;
+    let mut chart = ChartBuilder::on(&area)
         .caption(format!("joint {} — {title}", i + 1), ("sans-serif", 18))
         .margin(12)
         .x_label_area_size(35)
@@ -95,26 +99,17 @@ where
         .map_err(fig_err)?;
     chart.configure_mesh().x_desc("t [s]").y_desc(format!("q{} [rad]", i + 1)).draw().map_err(fig_err)?;
 
-    let mut draw_dist = |mean: &[Vec<f64>], std: &[Vec<f64>], c: RGBColor, label: String| -> Result<(), ReportError> {
-        let mut poly = band(mean, std, 1.0);
-        poly.extend(band(mean, std, -1.0).into_iter().rev());
-        poly.retain(|p| p.1.is_finite());
-        chart.draw_series(std::iter::once(Polygon::new(poly, c.mix(0.15)))).map_err(fig_err)?;
-        chart
-            .draw_series(LineSeries::new(
-                times.iter().enumerate().map(|(k, &t)| (t, mean[k][i])).filter(|p| p.1.is_finite()),
-                c.stroke_width(2),
-            ))
-            .map_err(fig_err)?
-            .label(label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
-        Ok(())
+    let line = |mean: &[Vec<f64>]| -> Vec<(f64, f64)> {
+        times.iter().enumerate().map(|(k, &t)| (t, mean[k][i])).filter(|p| p.1.is_finite()).collect()
     };
-    draw_dist(&ev.learned_mean, &ev.learned_std, LEARNED, "learned ProMP (mean ± 2σ)".into())?;
-    for r in &runs {
-        let label = format!("{} model (mean ± 2σ)", r.model);
-        draw_dist(&r.metrics.mean, &r.metrics.std, colour(r), label)?;
-    }
+    // The learned ProMP is the one filled band. The reproductions are lines over it, each in
+    // its own colour and dash, so that where they coincide with the band or with each other
+    // every one stays visible (three translucent fills blend to grey there).
+    let mut poly = band(&ev.learned_mean, &ev.learned_std, 1.0);
+    poly.extend(band(&ev.learned_mean, &ev.learned_std, -1.0).into_iter().rev());
+    poly.retain(|p| p.1.is_finite());
+    chart.draw_series(std::iter::once(Polygon::new(poly, LEARNED.mix(0.18)))).map_err(fig_err)?;
+    // A few single rollouts, faint, under the lines that summarise them.
     for r in &runs {
         let c = colour(r);
         for tr in r.trajectories.iter().take(n_single) {
@@ -123,9 +118,32 @@ where
                 .enumerate()
                 .map(|(k, &t)| (t, tr.states[k * 2 * d + 2 * i]))
                 .filter(|p| p.1.is_finite() && p.1 >= lo && p.1 <= hi);
-            chart.draw_series(LineSeries::new(pts, c.mix(0.5).stroke_width(1))).map_err(fig_err)?;
+            chart.draw_series(LineSeries::new(pts, c.mix(0.35).stroke_width(1))).map_err(fig_err)?;
         }
     }
+    for (n, r) in runs.iter().enumerate() {
+        let c = colour(r);
+        // Later runs are drawn thinner and with shorter dashes, on top of the earlier ones.
+        let (width, dash) = if n == 0 { (5, (10, 6)) } else { (3, (4, 4)) };
+        for sign in [1.0, -1.0] {
+            let edge: Vec<(f64, f64)> =
+                band(&r.metrics.mean, &r.metrics.std, sign).into_iter().filter(|p| p.1.is_finite()).collect();
+            let style = ShapeStyle { color: c.to_rgba(), filled: false, stroke_width: 2 };
+            chart.draw_series(DashedLineSeries::new(edge, dash.0, dash.1, style)).map_err(fig_err)?;
+        }
+        let label = format!("{} model (mean, ±2σ dashed)", r.model);
+        chart
+            .draw_series(LineSeries::new(line(&r.metrics.mean), c.stroke_width(width)))
+            .map_err(fig_err)?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(width)));
+    }
+    // The learned mean last and thinnest: inside the reproductions' mean lines where they meet it.
+    chart
+        .draw_series(LineSeries::new(line(&ev.learned_mean), LEARNED.stroke_width(1)))
+        .map_err(fig_err)?
+        .label("learned ProMP (mean, ±2σ band)")
+        .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 18, y + 5)], LEARNED.mix(0.4).filled()));
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.8))
@@ -134,6 +152,19 @@ where
         .draw()
         .map_err(fig_err)?;
     Ok(())
+}
+
+/// Height of a distribution panel's caption line (the runs' dist_error and p), pixels.
+const CAPTION_HEIGHT: u32 = 22;
+
+/// One line: each run's `dist_error` and `p_value` against the learned distribution.
+fn caption(runs: &[&Run]) -> String {
+    let f = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.3}"));
+    let parts: Vec<String> = runs
+        .iter()
+        .map(|r| format!("{}: dist_error {}, p {}", r.model, f(r.metrics.dist_error), f(r.metrics.p_value)))
+        .collect();
+    parts.join("; ")
 }
 
 /// A band's `(rollouts executed, mean, sd)` per batch.
@@ -210,4 +241,38 @@ pub(crate) fn bands_svg(rows: &[Vec<Panel>], size: (u32, u32)) -> Result<String,
         root.present().map_err(fig_err)?;
     }
     Ok(svg)
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::config::{Config, ModelKind, SystemKind};
+    use crate::eval::{Engines, Silent};
+
+    /// One filled band per panel (the learned ProMP's): the reproductions are lines, so that
+    /// where the bands coincide each stays visible; and each panel's caption gives the runs'
+    /// dist_error and p.
+    #[test]
+    fn only_the_learned_distribution_is_a_filled_band() {
+        let mut c = Config::embedded();
+        (c.system.kind, c.model.kind, c.rollouts.n, c.output.csv_rollouts) =
+            (SystemKind::Linear, ModelKind::Weighted, 20, 5);
+        let ev = crate::tasks::run(&c, Engines::Configured, &Silent).unwrap();
+        let svg = super::distribution_svg(&ev).unwrap();
+        let (model, baseline) = (&ev.main.metrics, &ev.baseline.as_ref().unwrap().metrics);
+        assert_eq!(svg.matches("<polygon").count(), ev.dof, "one band per joint");
+        assert!(svg.contains(&format!(
+            "fill=\"#{:02X}{:02X}{:02X}\"",
+            super::LEARNED.0,
+            super::LEARNED.1,
+            super::LEARNED.2
+        )));
+        let caption = format!(
+            "analytic: dist_error {:.3}, p {:.3}; weighted: dist_error {:.3}, p {:.3}",
+            baseline.dist_error.unwrap(),
+            baseline.p_value.unwrap(),
+            model.dist_error.unwrap(),
+            model.p_value.unwrap()
+        );
+        assert_eq!(svg.matches(&caption).count(), ev.dof, "{caption}");
+    }
 }

@@ -1,6 +1,8 @@
 //! One SVG per thesis figure, in the thesis' colours: the distribution figures show, per
-//! variant and controller, the first seed's run (learned red, analytic blue, learned model
-//! green); the learning curves are mean ± sd bands over the demonstration sets.
+//! variant and controller, the first seed's run (the learned band red, the analytic and the
+//! learned model's reproductions blue and green lines with dashed ±2σ outlines,
+//! [`crate::report::figure`]); the learning curves are mean ± sd bands over the
+//! demonstration sets.
 
 use super::{ArmResult, ExperimentResult, FigureKind};
 use crate::metrics::registry::{Metric, PRED_ERR_B, PRED_ERR_H, PRED_ERR_YDOT};

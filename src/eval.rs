@@ -3,136 +3,41 @@
 //! models the analytic baseline on the same seed and initial states.
 
 use crate::Error;
-use crate::config::{Backend, Config, ModelKind, PrompConfig, ValidConfig};
+use crate::config::{Backend, ModelKind, PrompConfig, ValidConfig};
 use crate::control::{ControlSettings, LawKind, TimeTerms, clip};
 use crate::demo::{DemoSpec, Demonstrations};
 use crate::engine::transition::divergence_bounds;
 use crate::engine::{BatchRequest, CpuEngine, Engine, EngineError, GpuEngine, RolloutSetup, Trajectory};
 use crate::metrics::{self, Moments, RunMetrics, StatSums, run_metrics};
-use crate::model::gp::GpInverseDynamics;
-use crate::model::{AnalyticModel, GlobalModel, Model, WeightedModel};
+use crate::model::gp::{GpError, GpInverseDynamics, SearchProgress, SearchWatch};
+use crate::model::{AnalyticModel, GlobalModel, Model, ModelError, WeightedModel};
 use crate::promp::{Basis, Promp, PrompError};
 use crate::rng::Rng;
 use crate::system::System;
 pub use crate::userdata::RunData;
-use serde::Serialize;
+pub use outcome::{CurvePoint, Evaluation, Run};
+
+mod outcome;
 use std::time::Instant;
 
 /// Offline runs are executed in batches of at most this many rollouts, which bounds the
 /// accumulators held open at once (the numbers do not depend on the split).
 pub const OFFLINE_BATCH: usize = 4096;
 
-/// One point of an online learning curve: the metrics of one batch of rollouts alone
-/// ([`RunMetrics::of_steps`]: those of [`metrics::registry::CURVE`]), which it reads as
-/// (`point.pd_share`).
-#[derive(Clone, Debug, Serialize, serde::Deserialize, PartialEq)]
-pub struct CurvePoint {
-    /// Batch index, from 0.
-    pub batch: usize,
-    /// Rollouts executed once this batch finished.
-    pub rollouts_done: usize,
-    /// Samples in the model while this batch ran.
-    pub model_samples: usize,
-    #[serde(flatten)]
-    pub metrics: RunMetrics,
-}
-
-/// The result of executing one model.
-#[derive(Clone)]
-pub struct Run {
-    /// "weighted", "linear", "analytic".
-    pub model: String,
-    pub metrics: RunMetrics,
-    /// Recorded rollouts (the first `output.csv_rollouts` / `figure_rollouts`).
-    pub trajectories: Vec<Trajectory>,
-    /// Online learning curve (empty offline).
-    pub curve: Vec<CurvePoint>,
-    pub wall_seconds: f64,
-    pub backend: String,
-    /// GPU adapter name; `None` on the CPU.
-    pub adapter: Option<String>,
-}
-
-/// Everything `batch-eval` produced.
-pub struct Evaluation {
-    pub config: Config,
-    pub times: Vec<f64>,
-    pub dof: usize,
-    /// Learned position marginals `μ_ki`, `σ_ki` (T × D).
-    pub learned_mean: Vec<Vec<f64>>,
-    pub learned_std: Vec<Vec<f64>>,
-    /// The configured model's run.
-    pub main: Run,
-    /// The thesis' baseline (blue) for learned models: the analytic model under the run's law,
-    /// without PD or clipping, same seed and initial states; drawn in the figure and written
-    /// to `rollouts.csv`.
-    pub baseline: Option<Run>,
-    /// For the analytic model with PD or clipping: the same without them (metrics only), the
-    /// thesis-era yardstick of such a run.
-    pub plain: Option<Run>,
-    /// The reference (docs/math.md §9): the analytic model, discrete law, no PD, no clipping, same
-    /// seed and initial states (metrics only); `None` when the run is that configuration.
-    pub reference: Option<Run>,
-    /// Rate limits per joint when clipping is on.
-    pub clip_limits: Option<Vec<f64>>,
-    pub clamped_steps: usize,
-    pub most_negative_eig: f64,
-    pub wall_seconds: f64,
-}
-
-impl Evaluation {
-    /// The thesis-era yardstick's metrics: the baseline's, the plain analytic run's, or the
-    /// run's own when it is the analytic model without corrective actions.
-    pub fn baseline_metrics(&self) -> &RunMetrics {
-        self.baseline.as_ref().or(self.plain.as_ref()).map_or(&self.main.metrics, |r| &r.metrics)
-    }
-
-    /// The reference's metrics (the run's own when it is the reference configuration).
-    pub fn reference_metrics(&self) -> &RunMetrics {
-        self.reference.as_ref().map_or(&self.main.metrics, |r| &r.metrics)
-    }
-
-    /// `reproduces` (docs/verdict.md): the calibrated distribution test, divergence and the
-    /// correction effort, with the thresholds of `[verdict]`.
-    pub fn reproduces(&self) -> metrics::Verdict {
-        metrics::verdict(&self.main.metrics, &self.config.verdict)
-    }
-
-    /// The same verdict for the exact-model reference.
-    pub fn reference_reproduces(&self) -> metrics::Verdict {
-        metrics::verdict(self.reference_metrics(), &self.config.verdict)
-    }
-
-    /// `reproduces_thesis` (the thesis-era criterion, docs/verdict.md): against the baseline,
-    /// `dist_error ≤ baseline + 0.15`.
-    pub fn reproduces_thesis(&self) -> metrics::Verdict {
-        metrics::thesis_verdict(&self.main.metrics, self.baseline_metrics(), metrics::THESIS_MARGIN, "baseline")
-    }
-
-    /// `push_deflection` of the run over the exact-model reference's (`control.push`).
-    pub fn push_ratio(&self) -> Option<f64> {
-        let (run, reference) = (self.main.metrics.push_deflection?, self.reference_metrics().push_deflection?);
-        (reference > 0.0).then(|| run / reference)
-    }
-
-    /// Rollout-steps (one control step with its substeps) per second over all runs.
-    pub fn rollout_steps_per_second(&self) -> f64 {
-        let steps = (self.times.len() - 1) as f64;
-        let runs = [Some(&self.main), self.baseline.as_ref(), self.plain.as_ref(), self.reference.as_ref()];
-        // A run reported under two names (the reference that is the baseline) has no time of
-        // its own and counts once.
-        let runs = runs.into_iter().flatten().filter(|r| r.wall_seconds > 0.0);
-        let (work, secs) =
-            runs.fold((0.0, 0.0), |(w, s), r| (w + r.metrics.rollouts as f64 * steps, s + r.wall_seconds));
-        if secs > 0.0 { work / secs } else { 0.0 }
-    }
-}
-
-/// Progress sink: called with the total number of rollouts to run, then per finished rollout.
-/// A sink can also stop the run: [`Progress::cancelled`] is asked before every batch.
+/// Progress sink: told of the phases before the rollouts (the GP's hyperparameter search),
+/// then called with the total number of rollouts to run, then per finished rollout. A sink can
+/// also stop the run: [`Progress::cancelled`] is asked before every batch and, in the GP's
+/// search, before every likelihood evaluation.
 pub trait Progress: Sync {
+    /// The rollouts start (and any phase before them has ended): `total` rollouts in all.
     fn start(&self, _total: u64) {}
     fn inc(&self, _n: u64) {}
+    /// A phase before the rollouts, called as it advances: `name` has done `done` of `total`
+    /// units of its work, which `detail` names first and then says more about, on one line
+    /// (`{done}/{total} {detail}` reads as a sentence). The GP's search reports [`GP_SEARCH`],
+    /// its finished L-BFGS starts, the likelihood evaluations and the best log marginal
+    /// likelihood per joint so far.
+    fn phase(&self, _name: &str, _done: u64, _total: u64, _detail: &str) {}
     /// Whether the caller asked the run to stop; the run then ends with [`Error::Cancelled`].
     fn cancelled(&self) -> bool {
         false
@@ -147,6 +52,24 @@ pub trait Progress: Sync {
 /// No progress reporting.
 pub struct Silent;
 impl Progress for Silent {}
+
+/// The name of the GP's hyperparameter search as a [`Progress::phase`].
+pub const GP_SEARCH: &str = "GP hyperparameter search";
+
+/// The GP's search reported as a phase of a [`Progress`], which can also stop it.
+struct GpPhase<'a>(&'a dyn Progress);
+
+impl SearchWatch for GpPhase<'_> {
+    fn report(&self, p: &SearchProgress) {
+        let best: Vec<String> = p.best_lml.iter().map(|b| b.map_or("-".into(), |v| format!("{v:.1}"))).collect();
+        let detail =
+            format!("L-BFGS starts done, {} LML evaluations, best LML per joint {}", p.evaluations, best.join(", "));
+        self.0.phase(GP_SEARCH, p.starts_done, p.starts, &detail);
+    }
+    fn cancelled(&self) -> bool {
+        self.0.cancelled()
+    }
+}
 
 /// Learns the ProMP of the demonstrations' positions with `promp`'s basis (`basis` functions
 /// of `width`, centres uniform on the demonstrations' time span, [`Basis::spanning`]), ridge
@@ -176,6 +99,17 @@ pub fn generate_demos(config: &ValidConfig) -> Demonstrations {
 
 /// Builds the configured dynamics model from the demonstrations.
 pub fn build_model(config: &ValidConfig, system: &System, demos: &Demonstrations) -> Result<Model, Error> {
+    build_model_reporting(config, system, demos, &Silent)
+}
+
+/// [`build_model`], the GP's hyperparameter search reported to `progress` as the phase
+/// [`GP_SEARCH`] and stopped by it ([`Error::Cancelled`]).
+pub fn build_model_reporting(
+    config: &ValidConfig,
+    system: &System,
+    demos: &Demonstrations,
+    progress: &dyn Progress,
+) -> Result<Model, Error> {
     let reg = config.model.regression(config.time.dt);
     let model = match config.model.kind {
         ModelKind::Analytic => Model::Analytic(AnalyticModel::new(system.clone())),
@@ -183,7 +117,12 @@ pub fn build_model(config: &ValidConfig, system: &System, demos: &Demonstrations
         ModelKind::Weighted => Model::Weighted(WeightedModel::fit(system.dof(), &demos.samples(), &reg)?),
         ModelKind::Gp => {
             let samples = demos.samples_lagged(config.model.gp.label.lag());
-            Model::Gp(GpInverseDynamics::fit(system.dof(), &samples, &config.model.gp, config.seed)?)
+            let watch = GpPhase(progress);
+            match GpInverseDynamics::fit_watched(system.dof(), &samples, &config.model.gp, config.seed, &watch) {
+                Ok(gp) => Model::Gp(gp),
+                Err(ModelError::Gp(GpError::Cancelled)) => return Err(Error::Cancelled),
+                Err(e) => return Err(e.into()),
+            }
         }
     };
     // `validate` allows a scale only for the forward models.
@@ -271,6 +210,11 @@ impl Prepared {
     /// The configured dynamics model, learned from these demonstrations.
     pub fn model(&self, config: &ValidConfig) -> Result<Model, Error> {
         build_model(config, &self.system, &self.demos)
+    }
+
+    /// [`Self::model`], its learning reported to `progress` ([`build_model_reporting`]).
+    pub fn model_reporting(&self, config: &ValidConfig, progress: &dyn Progress) -> Result<Model, Error> {
+        build_model_reporting(config, &self.system, &self.demos, progress)
     }
 
     /// The rollout setup shared by every batch of a run with `control`.
@@ -456,6 +400,7 @@ pub fn evaluate(
         plain,
         reference,
         wall_seconds: started.elapsed().as_secs_f64(),
+        fit_seconds: 0.0,
     })
 }
 

@@ -33,7 +33,11 @@ pub struct Summary<'a> {
     pub adapter: Option<String>,
     pub seed: u64,
     pub demos: usize,
+    /// Control steps of `time.dt` per rollout (300 by default), as `bench` counts them.
     pub steps: usize,
+    /// Time points per rollout, t = 0 included: `steps + 1` (the rows of a rollout in
+    /// `rollouts.csv`).
+    pub time_points: usize,
     pub pd: bool,
     pub clip: bool,
     pub online: bool,
@@ -65,7 +69,12 @@ pub struct Summary<'a> {
     /// Steps whose Σ_s had negative eigenvalues clamped to 0, and the most negative one.
     pub sigma_s_clamped_steps: usize,
     pub sigma_s_most_negative_eig: f64,
+    /// The whole run, s: `fit_seconds`, every run's rollouts and the null distributions.
     pub wall_seconds: f64,
+    /// What came before the first rollout, s: demonstrations, ProMP fit, per-time terms and
+    /// learning the model (the GP's hyperparameter search, tens of seconds, is most of it).
+    pub fit_seconds: f64,
+    /// Rollout-steps per second of rollouts alone (the fit and the nulls not counted).
     pub rollout_steps_per_second: f64,
     pub config: &'a crate::config::Config,
 }
@@ -80,7 +89,8 @@ impl Evaluation {
             adapter: self.main.adapter.clone(),
             seed: self.config.seed,
             demos: self.config.demos.n,
-            steps: self.times.len(),
+            steps: self.times.len() - 1,
+            time_points: self.times.len(),
             pd: self.config.control.pd,
             clip: self.config.control.clip,
             online: self.config.rollouts.online,
@@ -98,6 +108,7 @@ impl Evaluation {
             sigma_s_clamped_steps: self.clamped_steps,
             sigma_s_most_negative_eig: self.most_negative_eig,
             wall_seconds: self.wall_seconds,
+            fit_seconds: self.fit_seconds,
             rollout_steps_per_second: self.rollout_steps_per_second(),
             config: &self.config,
         }
@@ -117,7 +128,7 @@ impl Evaluation {
             c.system_label(),
             c.demos.n,
             c.rollouts.n,
-            self.times.len(),
+            self.times.len() - 1,
             self.main.model,
             if c.control.pd { " +pd" } else { "" },
             if c.control.clip { " +clip" } else { "" },
@@ -136,7 +147,7 @@ impl Evaluation {
             let _ = write!(s, "{label:>22}");
         }
         s.push('\n');
-        let f = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.4}"));
+        let f = |v: Option<f64>| v.map_or(OFF.to_string(), |x| format!("{x:.4}"));
         let row = |s: &mut String, label: &str, cell: &dyn Fn(&Run) -> String| {
             let _ = write!(s, "{label:<20}");
             for r in &runs {
@@ -157,11 +168,12 @@ impl Evaluation {
             if let Some(null) = m.null {
                 row(&mut s, "  null q95 / q99", &|r| {
                     let q = r.metrics.null.as_ref().and_then(null);
-                    q.map_or("-".into(), |q| format!("{:.3} / {:.3}", q.q95, q.q99))
+                    q.map_or(OFF.into(), |q| format!("{:.3} / {:.3}", q.q95, q.q99))
                 });
             }
         }
-        row(&mut s, "wall_seconds", &|r| format!("{:.3}", r.wall_seconds));
+        // Each run's rollouts alone; the fit before them and the total are on the last line.
+        row(&mut s, "rollout_seconds", &|r| format!("{:.3}", r.wall_seconds));
         let say = |v: &crate::metrics::Verdict| match &v.reason {
             None => "yes".to_string(),
             Some(why) => format!("no ({why})"),
@@ -190,7 +202,13 @@ impl Evaluation {
             crate::metrics::THESIS_MARGIN,
             say(&self.reproduces_thesis())
         );
-        let _ = writeln!(s, "total {:.3} s, {:.0} rollout-steps/s", self.wall_seconds, self.rollout_steps_per_second());
+        let _ = writeln!(
+            s,
+            "total {:.3} s (fit {:.3} s: demonstrations, ProMP, model), {:.0} rollout-steps/s",
+            self.wall_seconds,
+            self.fit_seconds,
+            self.rollout_steps_per_second()
+        );
         s
     }
 
@@ -278,8 +296,10 @@ impl Evaluation {
     }
 }
 
-/// What the table prints for a metric whose action is off (`pd_share`, `clipped`).
-pub const OFF: &str = "–";
+/// What the table prints where a value does not apply: a metric whose action is off
+/// (`pd_share`, `clipped`), or one the run has none of (`pred_err_B` of the analytic model).
+/// One sign for both (ASCII, so that a terminal without the font and `grep` agree).
+pub const OFF: &str = "-";
 
 /// The files of every `batch-eval` run.
 pub const OUTPUT_FILES: [&str; 3] = ["summary.json", "rollouts.csv", "distribution.svg"];

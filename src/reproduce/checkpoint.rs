@@ -121,6 +121,7 @@ pub struct SavedEvaluation {
     clip_limits: Option<Vec<f64>>,
     clamped_steps: usize,
     most_negative_eig: f64,
+    fit_seconds: f64,
     wall_seconds: f64,
 }
 
@@ -141,6 +142,7 @@ impl SavedEvaluation {
             clip_limits: ev.clip_limits.clone(),
             clamped_steps: ev.clamped_steps,
             most_negative_eig: ev.most_negative_eig,
+            fit_seconds: ev.fit_seconds,
             wall_seconds: ev.wall_seconds,
         }
     }
@@ -159,6 +161,7 @@ impl SavedEvaluation {
             clip_limits: self.clip_limits,
             clamped_steps: self.clamped_steps,
             most_negative_eig: self.most_negative_eig,
+            fit_seconds: self.fit_seconds,
             wall_seconds: self.wall_seconds,
         }
     }

@@ -126,7 +126,7 @@ fn pairs_run_one_by_one_collect_into_the_report() {
     let specs = pairs(&options).unwrap();
     assert_eq!(specs.len(), 1);
     assert_eq!((specs[0].preset, specs[0].seed, specs[0].experiment), ("fig4.2-linear", 1, "fig4.2"));
-    let line = run_pair(&options, 0).unwrap();
+    let line = run_pair(&options, 0, &promp_rollout::eval::Silent).unwrap();
     assert!(line.ends_with('\n') && line.matches('\n').count() == 1);
     let row: Value = serde_json::from_str(&line).unwrap();
     assert_eq!(row["key"], specs[0].key.as_str());
@@ -134,13 +134,14 @@ fn pairs_run_one_by_one_collect_into_the_report() {
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("runs.jsonl"), &line).unwrap();
     let collected = Checkpoints::read(std::slice::from_ref(&dir)).unwrap();
-    let report = reproduce_part(&options, collected, Part::Collected, &|_| {}).unwrap().unwrap();
+    let report =
+        reproduce_part(&options, collected, Part::Collected, &|_| {}, &promp_rollout::eval::Silent).unwrap().unwrap();
     assert_eq!(report.experiments.len(), 1);
     let direct = promp_rollout::reproduce::reproduce(&options, &|_| {}).unwrap();
     assert_eq!(
         without_walls(serde_json::from_str(&report.json().unwrap()).unwrap()),
         without_walls(serde_json::from_str(&direct.json().unwrap()).unwrap())
     );
-    assert!(run_pair(&options, 1).is_err(), "no second pair");
+    assert!(run_pair(&options, 1, &promp_rollout::eval::Silent).is_err(), "no second pair");
     let _ = std::fs::remove_dir_all(&dir);
 }

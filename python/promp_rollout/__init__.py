@@ -7,6 +7,7 @@ stochastic controller in batches of rollouts, with the same numbers as the comma
 """
 
 from ._native import Demos, ProMP, PrompRolloutError, Result, __version__, batch_eval, demos, fit, simulate
+from ._reproduce import reproduce
 from ._sweep import sweep
 
 __all__ = [
@@ -18,6 +19,7 @@ __all__ = [
     "batch_eval",
     "demos",
     "fit",
+    "reproduce",
     "simulate",
     "sweep",
 ]

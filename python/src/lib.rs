@@ -7,6 +7,7 @@ mod arrays;
 mod demos;
 mod interrupt;
 mod promp;
+mod reproduce;
 mod result;
 mod run;
 mod sweep;
@@ -71,5 +72,11 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run::batch_eval, m)?)?;
     m.add_function(wrap_pyfunction!(run::simulate, m)?)?;
     m.add_function(wrap_pyfunction!(sweep::run_point, m)?)?;
+    m.add_class::<reproduce::ReproduceLog>()?;
+    m.add_function(wrap_pyfunction!(reproduce::reproduce_options, m)?)?;
+    m.add_function(wrap_pyfunction!(reproduce::reproduce_pairs, m)?)?;
+    m.add_function(wrap_pyfunction!(reproduce::reproduce_done, m)?)?;
+    m.add_function(wrap_pyfunction!(reproduce::reproduce_run_pair, m)?)?;
+    m.add_function(wrap_pyfunction!(reproduce::reproduce_report, m)?)?;
     Ok(())
 }

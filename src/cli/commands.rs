@@ -267,14 +267,7 @@ pub fn bench(a: BenchArgs) -> Result<(), Error> {
 
 pub fn reproduce(a: ReproduceArgs) -> Result<(), Error> {
     use crate::reproduce::{Checkpoints, Options, Part, checkpoint::CHECKPOINTS, reproduce_part};
-    let mut options = if a.quick { Options::quick() } else { Options::full(5) };
-    if let Some(n) = a.seeds {
-        if n == 0 {
-            return Err(usage("--seeds", "must be at least 1"));
-        }
-        options.seeds = n;
-        options.curve_sets = options.curve_sets.max(n);
-    }
+    let mut options = Options::scaled(a.quick, a.seeds)?;
     options.set = a.set;
     options.only = a.only;
     options.check()?;
@@ -287,7 +280,7 @@ pub fn reproduce(a: ReproduceArgs) -> Result<(), Error> {
     } else {
         (Checkpoints::read(&a.collect)?, Part::Collected)
     };
-    let Some(result) = reproduce_part(&options, checkpoints, part, &log)? else {
+    let Some(result) = reproduce_part(&options, checkpoints, part, &log, &crate::eval::Silent)? else {
         let s = a.shard.map_or(String::new(), |s| format!("shard {}/{}", s.index, s.count));
         println!("{s}: wrote {}; merge the shards with reproduce --collect DIR...", dir.join(CHECKPOINTS).display());
         return Ok(());

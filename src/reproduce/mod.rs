@@ -25,7 +25,7 @@ pub use stats::{ArmStats, CurveStat, CurveStats, Stat};
 use crate::Error;
 use crate::config::{Backend, Config, ConfigError, ModelKind, Setting, ValidConfig};
 use crate::engine::{CpuEngine, Engine};
-use crate::eval::{self, Evaluation, Prepared, RunData, Silent};
+use crate::eval::{self, Evaluation, Prepared, Progress, RunData, Silent};
 use serde::Serialize;
 use std::collections::HashMap;
 use std::rc::Rc;
@@ -63,6 +63,20 @@ impl Options {
     /// hyperparameters searched on 50·d samples from one start, conditioned on at most 500.
     pub fn quick() -> Self {
         Self { seeds: 1, curve_sets: 2, rollouts: 100, quick: true, set: Vec::new(), only: Vec::new() }
+    }
+
+    /// The scale of `reproduce [--quick] [--seeds N]`: [`Options::quick`] or the full chapter
+    /// at 5 seeds, then `seeds` seeds (and at least as many demonstration sets).
+    pub fn scaled(quick: bool, seeds: Option<u64>) -> Result<Self, Error> {
+        let mut options = if quick { Self::quick() } else { Self::full(5) };
+        if let Some(n) = seeds {
+            if n == 0 {
+                return Err(crate::tasks::usage("--seeds", "must be at least 1"));
+            }
+            options.seeds = n;
+            options.curve_sets = options.curve_sets.max(n);
+        }
+        Ok(options)
     }
 
     /// The seeds an experiment runs.
@@ -272,6 +286,8 @@ pub struct ExperimentResult {
 pub struct Reproduction {
     pub options: Options,
     pub experiments: Vec<ExperimentResult>,
+    /// Seconds the runs took, wherever and whenever they ran (a pair restored from a
+    /// checkpoint counts the seconds it took when it was run).
     pub wall_seconds: f64,
 }
 
@@ -292,22 +308,24 @@ pub enum Part {
 /// run to `log` (progress).
 pub fn reproduce(options: &Options, log: &dyn Fn(&str)) -> Result<Reproduction, Error> {
     // Invariant: `Part::All` always ends with the report.
-    Ok(reproduce_part(options, Checkpoints::default(), Part::All, log)?.expect("the whole chapter has a report"))
+    let report = reproduce_part(options, Checkpoints::default(), Part::All, log, &Silent)?;
+    Ok(report.expect("the whole chapter has a report"))
 }
 
 /// [`reproduce`] with `checkpoints` (pairs already run are taken from them, new ones are
 /// appended to them as they finish) and only `part` of the runs; the report unless `part`
-/// is a shard.
+/// is a shard. `watch` may stop it ([`Progress::cancelled`], asked between batches of
+/// rollouts; the pairs finished stay in the checkpoints).
 pub fn reproduce_part(
     options: &Options,
     checkpoints: Checkpoints,
     part: Part,
     log: &dyn Fn(&str),
+    watch: &dyn Progress,
 ) -> Result<Option<Reproduction>, Error> {
     options.check()?;
     let experiments = selected(options);
-    let started = Instant::now();
-    let mut runner = Runner::new(options, &experiments, checkpoints, part != Part::Collected)?;
+    let mut runner = Runner::new(options, &experiments, checkpoints, part != Part::Collected, watch)?;
     log(&format!("reproduce: {} runs (preset × seed, each under both controllers)", runner.total));
     if let Part::Shard(shard) = part {
         let pairs = runner.pairs.clone();
@@ -342,8 +360,7 @@ pub fn reproduce_part(
         let wall_seconds = runner.busy_seconds - before;
         out.push(ExperimentResult { experiment, measured, matches, why, matches_best, why_best, wall_seconds });
     }
-    let wall_seconds = if part == Part::Collected { runner.busy_seconds } else { started.elapsed().as_secs_f64() };
-    Ok(Some(Reproduction { options: options.clone(), experiments: out, wall_seconds }))
+    Ok(Some(Reproduction { options: options.clone(), experiments: out, wall_seconds: runner.busy_seconds }))
 }
 
 /// One (preset, seed) pair of a chapter: what a shard or a remote worker runs.
@@ -364,7 +381,7 @@ pub struct PairSpec {
 pub fn pairs(options: &Options) -> Result<Vec<PairSpec>, Error> {
     options.check()?;
     let experiments = selected(options);
-    let runner = Runner::new(options, &experiments, Checkpoints::default(), false)?;
+    let runner = Runner::new(options, &experiments, Checkpoints::default(), false, &Silent)?;
     Ok(runner
         .pairs
         .iter()
@@ -381,11 +398,11 @@ pub fn pairs(options: &Options) -> Result<Vec<PairSpec>, Error> {
 
 /// Runs pair `index` of [`pairs`] (both arms) and returns its checkpoint line (one JSON line
 /// with its newline): a remote worker's share of a chapter, appended by the caller to the
-/// `runs.jsonl` that `--collect` reads.
-pub fn run_pair(options: &Options, index: usize) -> Result<String, Error> {
+/// `runs.jsonl` that `--collect` reads. `watch` may stop it between batches.
+pub fn run_pair(options: &Options, index: usize, watch: &dyn Progress) -> Result<String, Error> {
     options.check()?;
     let experiments = selected(options);
-    let mut runner = Runner::new(options, &experiments, Checkpoints::in_memory(), true)?;
+    let mut runner = Runner::new(options, &experiments, Checkpoints::in_memory(), true, watch)?;
     let &(e, v, seed) = runner.pairs.get(index).ok_or_else(|| {
         Error::Config(ConfigError::Invalid { key: "pair", reason: format!("no pair {index} in this chapter") })
     })?;
@@ -411,6 +428,8 @@ struct Runner<'a> {
     checkpoints: Checkpoints,
     /// Whether a pair that no checkpoint holds may be run (not when collecting).
     may_run: bool,
+    /// Asked between batches whether to stop.
+    watch: &'a dyn Progress,
 }
 
 impl<'a> Runner<'a> {
@@ -419,6 +438,7 @@ impl<'a> Runner<'a> {
         experiments: &[&'static Experiment],
         checkpoints: Checkpoints,
         may_run: bool,
+        watch: &'a dyn Progress,
     ) -> Result<Self, Error> {
         let presets = Self::presets(options)?;
         let mut seen = std::collections::HashSet::new();
@@ -433,7 +453,17 @@ impl<'a> Runner<'a> {
             }
         }
         let total = pairs.len();
-        Ok(Self { options, presets, done: HashMap::new(), pairs, total, busy_seconds: 0.0, checkpoints, may_run })
+        Ok(Self {
+            options,
+            presets,
+            done: HashMap::new(),
+            pairs,
+            total,
+            busy_seconds: 0.0,
+            checkpoints,
+            may_run,
+            watch,
+        })
     }
 
     /// Every preset with `options.set` merged on.
@@ -504,7 +534,7 @@ impl<'a> Runner<'a> {
                 model = prep.model(&config)?;
                 fit_seconds = t.elapsed().as_secs_f64();
             }
-            let mut evaluation = eval::evaluate(&config, &prep, &control, &mut model, &make, &Silent)?;
+            let mut evaluation = eval::evaluate(&config, &prep, &control, &mut model, &make, &Stop(self.watch))?;
             (evaluation.fit_seconds, evaluation.wall_seconds) = (fit_seconds, fit_seconds + evaluation.wall_seconds);
             fit_seconds = 0.0;
             walls.push(t.elapsed().as_secs_f64());
@@ -538,6 +568,17 @@ impl<'a> Runner<'a> {
         ));
         // Both arms of this (preset, seed) were inserted just above.
         Ok(self.done[&(variant.preset, seed, arm)].clone())
+    }
+}
+
+/// Only the cancellation of a [`Progress`] (a run's rollout counts are not the chapter's).
+struct Stop<'a>(&'a dyn Progress);
+impl Progress for Stop<'_> {
+    fn cancelled(&self) -> bool {
+        self.0.cancelled()
+    }
+    fn max_batch(&self) -> Option<usize> {
+        self.0.max_batch()
     }
 }
 

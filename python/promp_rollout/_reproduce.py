@@ -1,0 +1,141 @@
+"""``promp_rollout.reproduce`` and ``python -m promp_rollout reproduce``: chapter 4 of the
+thesis (``promp-rollout reproduce``) on this machine, on a Ray cluster, or on any executor;
+docs/python.md "Chapter 4 on many machines".
+
+Every (preset, seed) pair, both controllers, is one task; its checkpoint line is appended to
+``out/runs.jsonl`` as it comes back (the file ``promp-rollout reproduce --resume`` and
+``--collect`` read), and the report is then written from the lines: the same report.md,
+report.json and SVGs as one ``promp-rollout reproduce``, up to wall times.
+"""
+
+import collections
+import concurrent.futures as cf
+import pathlib
+import sys
+
+from . import _native
+from ._sweep import RAY_VERSION, TASKS_PER_SLOT
+
+
+def _run_pair(options, index, threads):
+    """What a Ray task or an executor runs: pair ``index``'s checkpoint line."""
+    return _native.reproduce_run_pair(options, index, threads)
+
+
+def reproduce(
+    *,
+    quick=False,
+    seeds=None,
+    set=(),
+    only=(),
+    out="out/reproduce",
+    backend="local",
+    address=None,
+    threads_per_run=1,
+    resume=True,
+    progress=True,
+):
+    """Runs the chapter's experiments (``promp-rollout reproduce [--quick] [--seeds N] [--set
+    K=V]... [--only ID,..]``) and writes its report into ``out``; returns ``{"table": [...],
+    "written": [...], "wall_seconds": ...}``.
+
+    ``backend``: ``"local"`` (the Rust chapter on this machine's cores), ``"ray"`` (one Ray
+    task a pair, ``ray.init(address=address or "local")`` unless Ray is initialised), or a
+    ``concurrent.futures.Executor``. ``resume=True`` takes the pairs ``out/runs.jsonl``
+    already holds; ``False`` starts it over. A pair that fails raises (the report needs every
+    pair); the pairs finished stay in ``runs.jsonl``.
+    """
+    options = _native.reproduce_options(quick, seeds, list(set), list(only))
+    out = pathlib.Path(out)
+    if isinstance(backend, str) and backend == "local":
+        if threads_per_run != 1:
+            raise ValueError("threads_per_run applies to backend='ray' or an executor; 'local' uses every core")
+        return _report(options, out, resume)
+    done = set_of(_native.reproduce_done(out)) if resume else frozenset()
+    todo = [p for p in _native.reproduce_pairs(options) if p[1] not in done]
+    if backend == "ray":
+        _on_ray(options, out, todo, resume, address, threads_per_run, progress)
+    elif hasattr(backend, "submit"):
+        _drive(options, out, todo, resume, lambda i: backend.submit(_run_pair, options, i, threads_per_run),
+               _executor_ready, lambda h: h.result(), lambda h: h.cancel(), _slots(backend), progress)
+    else:
+        raise ValueError(f"backend must be 'local', 'ray' or an executor with submit(), got {backend!r}")
+    return _report(options, out, True)
+
+
+def set_of(keys):
+    return frozenset(keys)
+
+
+def _report(options, out, resume):
+    table, written, wall = _native.reproduce_report(options, out, resume)
+    return {"table": table, "written": [str(p) for p in written], "wall_seconds": wall}
+
+
+def _slots(executor):
+    return max(1, getattr(executor, "_max_workers", 1) or 1)
+
+
+def _executor_ready(handles, timeout):
+    done, _ = cf.wait(handles, timeout=timeout, return_when=cf.FIRST_COMPLETED)
+    return list(done)
+
+
+def _on_ray(options, out, todo, resume, address, threads, progress):
+    try:
+        import ray
+    except ImportError as e:
+        raise ImportError(f"backend='ray' needs Ray: pip install 'promp-rollout[ray]' (ray[default]=={RAY_VERSION})") from e
+    if not todo:
+        return
+    owned = not ray.is_initialized()
+    if owned:
+        ray.init(
+            address=address or "local",
+            include_dashboard=False,
+            runtime_env={"env_vars": {"RAYON_NUM_THREADS": str(threads)}},
+        )
+    try:
+        task = ray.remote(num_cpus=threads, max_retries=3)(_run_pair)
+        slots = max(1, int(ray.cluster_resources().get("CPU", 1)) // threads)
+
+        def ready(handles, timeout):
+            return ray.wait(handles, num_returns=1, timeout=timeout)[0]
+
+        def cancel(handle):
+            try:
+                ray.cancel(handle)
+            except Exception:  # already finished, or the cluster is gone
+                pass
+
+        _drive(options, out, todo, resume, lambda i: task.remote(options, i, threads), ready, ray.get, cancel,
+               slots, progress)
+    finally:
+        if owned:
+            ray.shutdown()
+
+
+def _drive(options, out, todo, resume, submit, ready, result, cancel, slots, progress):
+    """Runs the pairs ``todo`` with at most TASKS_PER_SLOT × ``slots`` in flight, appending
+    each line to runs.jsonl as it comes back; a failed pair cancels the rest and raises."""
+    log = _native.ReproduceLog(out, not resume)
+    queue = collections.deque(todo)
+    pending = {}
+    done = 0
+    try:
+        while queue or pending:
+            while queue and len(pending) < TASKS_PER_SLOT * slots:
+                pair = queue.popleft()
+                pending[submit(pair[0])] = pair
+            for handle in ready(list(pending), 0.5):
+                index, _, experiment, preset, seed = pending.pop(handle)
+                log.append(result(handle))
+                done += 1
+                if progress:
+                    print(f"reproduce: [{done}/{len(todo)}] {experiment} {preset} seed {seed}", file=sys.stderr)
+    except BaseException:
+        for handle in pending:
+            cancel(handle)
+        raise
+    finally:
+        log.close()

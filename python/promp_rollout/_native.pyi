@@ -2,7 +2,7 @@
 steps, D joints, R recorded rollouts; arrays are float64."""
 
 from os import PathLike
-from typing import Any, Mapping, Optional, Sequence, Tuple, Union, overload
+from typing import Any, List, Mapping, Optional, Sequence, Tuple, Union, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -194,3 +194,29 @@ class SweepLog:
 
 def run_point(point: str, threads: Optional[int] = None) -> str:
     """Runs one planned point (SweepPlan.todo's JSON); its runs.jsonl line."""
+
+# The native half of promp_rollout.reproduce (python/promp_rollout/_reproduce.py).
+
+def reproduce_options(quick: bool = False, seeds: Optional[int] = None, set: Sequence[str] = ..., only: Sequence[str] = ...) -> str:
+    """The options of `promp-rollout reproduce` as JSON, checked."""
+
+def reproduce_pairs(options_json: str) -> List[Tuple[int, str, str, str, int]]:
+    """Every (preset, seed) pair: (index, key, experiment, preset, seed), in --shard's order."""
+
+def reproduce_done(out: Union[str, PathLike]) -> List[str]:
+    """The keys of the pairs out/runs.jsonl holds."""
+
+def reproduce_run_pair(options_json: str, index: int, threads: Optional[int] = None) -> str:
+    """Runs pair `index` under both controllers; its checkpoint line."""
+
+class ReproduceLog:
+    """out/runs.jsonl of a chapter, open for the lines workers return."""
+
+    def __init__(self, out: Union[str, PathLike], restart: bool) -> None: ...
+    def append(self, line: str) -> None: ...
+    def close(self) -> None: ...
+
+def reproduce_report(
+    options_json: str, out: Union[str, PathLike], resume: bool = True, collect: Sequence[Union[str, PathLike]] = ...
+) -> Tuple[List[str], List[str], float]:
+    """Writes the report (running what out/runs.jsonl lacks, or nothing with `collect`)."""

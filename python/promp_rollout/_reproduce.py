@@ -14,7 +14,7 @@ import pathlib
 import sys
 
 from . import _native
-from ._sweep import RAY_VERSION, TASKS_PER_SLOT
+from ._sweep import TASKS_PER_SLOT, ray_session
 
 
 def _run_pair(options, index, threads):
@@ -51,7 +51,7 @@ def reproduce(
         if threads_per_run != 1:
             raise ValueError("threads_per_run applies to backend='ray' or an executor; 'local' uses every core")
         return _report(options, out, resume)
-    done = set_of(_native.reproduce_done(out)) if resume else frozenset()
+    done = frozenset(_native.reproduce_done(out)) if resume else frozenset()
     todo = [p for p in _native.reproduce_pairs(options) if p[1] not in done]
     if backend == "ray":
         _on_ray(options, out, todo, resume, address, threads_per_run, progress)
@@ -61,10 +61,6 @@ def reproduce(
     else:
         raise ValueError(f"backend must be 'local', 'ray' or an executor with submit(), got {backend!r}")
     return _report(options, out, True)
-
-
-def set_of(keys):
-    return frozenset(keys)
 
 
 def _report(options, out, resume):
@@ -82,22 +78,10 @@ def _executor_ready(handles, timeout):
 
 
 def _on_ray(options, out, todo, resume, address, threads, progress):
-    try:
-        import ray
-    except ImportError as e:
-        raise ImportError(f"backend='ray' needs Ray: pip install 'promp-rollout[ray]' (ray[default]=={RAY_VERSION})") from e
     if not todo:
         return
-    owned = not ray.is_initialized()
-    if owned:
-        ray.init(
-            address=address or "local",
-            include_dashboard=False,
-            runtime_env={"env_vars": {"RAYON_NUM_THREADS": str(threads)}},
-        )
-    try:
+    with ray_session(address, threads) as (ray, slots):
         task = ray.remote(num_cpus=threads, max_retries=3)(_run_pair)
-        slots = max(1, int(ray.cluster_resources().get("CPU", 1)) // threads)
 
         def ready(handles, timeout):
             return ray.wait(handles, num_returns=1, timeout=timeout)[0]
@@ -110,9 +94,6 @@ def _on_ray(options, out, todo, resume, address, threads, progress):
 
         _drive(options, out, todo, resume, lambda i: task.remote(options, i, threads), ready, ray.get, cancel,
                slots, progress)
-    finally:
-        if owned:
-            ray.shutdown()
 
 
 def _drive(options, out, todo, resume, submit, ready, result, cancel, slots, progress):

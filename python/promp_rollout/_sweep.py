@@ -7,6 +7,7 @@ finished run, appended as runs finish: a sweep started by one resumes under anot
 
 import collections
 import concurrent.futures as cf
+import contextlib
 import math
 import operator
 import os
@@ -140,17 +141,22 @@ def _run_chunk(points, threads):
     return lines, time.perf_counter() - started
 
 
-def _on_ray(plan, out, todo, resume, address, threads, bar):
+def _import_ray():
     try:
         import ray
     except ImportError as e:
         raise ImportError(
             f"backend='ray' needs Ray: pip install 'promp-rollout[ray]' (ray[default]=={RAY_VERSION}, pandas, pyarrow)"
         ) from e
-    if not todo:
-        # Nothing to run: no cluster to start.
-        _drive(plan, out, todo, resume, None, 1, bar)
-        return
+    return ray
+
+
+@contextlib.contextmanager
+def ray_session(address, threads):
+    """Ray, initialised for runs of ``threads`` threads unless it already is (then used as
+    is), and the number of such runs the cluster holds at once; shut down at the end only if
+    initialised here."""
+    ray = _import_ray()
     owned = not ray.is_initialized()
     if owned:
         ray.init(
@@ -163,11 +169,20 @@ def _on_ray(plan, out, todo, resume, address, threads, bar):
         widest = max((n.get("Resources", {}).get("CPU", 0) for n in nodes), default=0)
         if widest < threads:
             raise ValueError(f"threads_per_run={threads}, but the widest node of the Ray cluster has {widest:g} CPUs")
-        slots = max(1, int(ray.cluster_resources().get("CPU", 1)) // threads)
-        _drive(plan, out, todo, resume, _RayPool(ray, threads), slots, bar)
+        yield ray, max(1, int(ray.cluster_resources().get("CPU", 1)) // threads)
     finally:
         if owned:
             ray.shutdown()
+
+
+def _on_ray(plan, out, todo, resume, address, threads, bar):
+    _import_ray()
+    if not todo:
+        # Nothing to run: no cluster to start.
+        _drive(plan, out, todo, resume, None, 1, bar)
+        return
+    with ray_session(address, threads) as (ray, slots):
+        _drive(plan, out, todo, resume, _RayPool(ray, threads), slots, bar)
 
 
 class _RayPool:

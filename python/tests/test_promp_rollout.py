@@ -220,7 +220,7 @@ def test_threads_do_not_change_the_numbers():
     a, b = pr.batch_eval(threads=1, **run), pr.batch_eval(threads=2, **run)
     sa, sb = a.summary, b.summary
     for s in (sa, sb):
-        s.pop("wall_seconds"), s.pop("rollout_steps_per_second")
+        s.pop("wall_seconds"), s.pop("fit_seconds"), s.pop("rollout_steps_per_second")
     assert sa == sb
     np.testing.assert_array_equal(a.rollouts, b.rollouts)
     np.testing.assert_array_equal(a.controls, b.controls)

@@ -50,7 +50,7 @@ def strip(summary):
     """A summary without what differs between two runs of the same config: the timings and
     where it would write."""
     s = json.loads(json.dumps(summary))
-    for key in ("wall_seconds", "rollout_steps_per_second"):
+    for key in ("wall_seconds", "fit_seconds", "rollout_steps_per_second"):
         s.pop(key)
     s["config"]["output"].pop("dir")
     return s
@@ -59,7 +59,7 @@ def strip(summary):
 def same_results(a, b, check_dtype=True):
     """Two sweeps' DataFrames agree exactly on every column but the timings (NaN equal to NaN;
     `check_dtype=False` for a part of a frame whose other rows are errors, read as floats)."""
-    timing = ["wall_seconds", "rollout_steps_per_second"]
+    timing = ["wall_seconds", "fit_seconds", "rollout_steps_per_second"]
     pd.testing.assert_frame_equal(
         a.drop(columns=timing), b.drop(columns=timing), check_exact=True, check_dtype=check_dtype
     )

@@ -65,7 +65,7 @@ pub struct Evaluation {
     /// rollouts and the null distributions.
     pub wall_seconds: f64,
     /// What came before the first rollout, s: the demonstrations, the ProMP fit, the per-time
-    /// terms and learning the model (the GP's hyperparameter search); 0 for [`evaluate`]
+    /// terms and learning the model (the GP's hyperparameter search); 0 for [`evaluate`](super::evaluate)
     /// alone, which starts at the rollouts, and for `reproduce`'s second arm where it runs
     /// the model learned for the first.
     pub fit_seconds: f64,

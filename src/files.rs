@@ -98,6 +98,12 @@ pub fn check_output_dir(dir: &Path, names: &[&str]) -> Result<(), ReportError> {
             }
             probe(&dir.join(".promp-rollout-probe"))
         }
+        // A link whose target is missing (or a loop): creating the directory would fail with
+        // a bare "File exists".
+        Err(_) if std::fs::symlink_metadata(dir).is_ok() => Err(write_error(
+            dir,
+            if target(dir).is_none() { "is a loop of symbolic links" } else { "is a symbolic link to nothing" },
+        )),
         Err(_) => {
             let base = existing_ancestor(dir);
             if !base.is_dir() {

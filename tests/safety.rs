@@ -186,3 +186,18 @@ fn an_interrupted_run_leaves_no_temporary_file() {
         }
     }
 }
+
+#[test]
+fn a_dangling_or_looping_link_as_the_output_directory_is_named() {
+    let dir = tmp("link-out");
+    let dangling = dir.join("dangling");
+    std::os::unix::fs::symlink(dir.join("nowhere/at/all"), &dangling).unwrap();
+    let (a, b) = (dir.join("loop-a"), dir.join("loop-b"));
+    std::os::unix::fs::symlink(&b, &a).unwrap();
+    std::os::unix::fs::symlink(&a, &b).unwrap();
+    for (out, needle) in [(&dangling, "a symbolic link to nothing"), (&a, "a loop of symbolic links")] {
+        let o = run(&["batch-eval", "--rollouts", "10", "--out", out.to_str().unwrap()]);
+        assert_bad_input(&o, needle);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -116,7 +116,8 @@ impl ProMP {
 
     /// The ProMP conditioned on observing the positions `q` (D values) at time `t` with noise
     /// `N(0, std² I)` (the Gaussian conditional of the weights).
-    #[pyo3(signature = (t, q, std=ViaPoint::DEFAULT_STD))]
+    // The text signature shows the default's value (the constant's expression shows as `...`).
+    #[pyo3(signature = (t, q, std=ViaPoint::DEFAULT_STD), text_signature = "($self, t, q, std=0.001)")]
     fn condition(&self, t: f64, q: Vec<f64>, std: f64) -> PyResult<ProMP> {
         if !(t.is_finite() && q.iter().all(|v| v.is_finite()) && std.is_finite() && std >= 0.0) {
             return Err(err("t and q must be finite and std >= 0"));

@@ -348,3 +348,10 @@ def test_batch_eval_draws_a_progress_line_on_stderr(monkeypatch, capsys):
     assert lines[-1].startswith("batch_eval: 400/400 rollouts |" + "#" * 24 + "| 100%")
     pr.batch_eval(progress=False, **run)
     assert capsys.readouterr().err == ""
+
+
+def test_signatures_show_real_defaults():
+    import inspect
+
+    assert inspect.signature(pr.ProMP.condition).parameters["std"].default == 0.001
+    assert pr.ProMP.condition.__text_signature__ == "($self, t, q, std=0.001)"

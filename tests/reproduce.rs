@@ -93,6 +93,16 @@ fn shards_collected_and_a_resumed_run_write_the_same_report() {
     assert!(!a.join("report.md").exists(), "a shard writes no report");
     let (a_s, b_s) = (a.display().to_string(), b.display().to_string());
     reproduce(&merged, &["--collect", &a_s, &b_s]);
+    // One shard alone lacks the other's pairs: named, nothing written.
+    let partial = root.join("partial");
+    let lacking = Command::new(env!("CARGO_BIN_EXE_promp-rollout"))
+        .args(["reproduce", "--quick", "--only", "fig4.2,fig4.3", "--collect", &a_s, "--out"])
+        .arg(&partial)
+        .output()
+        .unwrap();
+    assert_eq!(lacking.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&lacking.stderr).contains("no collected directory holds this run"));
+    assert!(!partial.join("report.json").exists());
     let json = |d: &std::path::Path| -> Value {
         without_walls(serde_json::from_str(&std::fs::read_to_string(d.join("report.json")).unwrap()).unwrap())
     };

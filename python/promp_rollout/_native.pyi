@@ -217,6 +217,10 @@ class ReproduceLog:
     def close(self) -> None: ...
 
 def reproduce_report(
-    options_json: str, out: Union[str, PathLike], resume: bool = True, collect: Sequence[Union[str, PathLike]] = ...
+    options_json: str,
+    out: Union[str, PathLike],
+    resume: bool = True,
+    collect: Sequence[Union[str, PathLike]] = ...,
+    progress: bool = True,
 ) -> Tuple[List[str], List[str], float]:
     """Writes the report (running what out/runs.jsonl lacks, or nothing with `collect`)."""

@@ -50,7 +50,7 @@ def reproduce(
     if isinstance(backend, str) and backend == "local":
         if threads_per_run != 1:
             raise ValueError("threads_per_run applies to backend='ray' or an executor; 'local' uses every core")
-        return _report(options, out, resume)
+        return _report(options, out, resume, progress)
     done = frozenset(_native.reproduce_done(out)) if resume else frozenset()
     todo = [p for p in _native.reproduce_pairs(options) if p[1] not in done]
     if backend == "ray":
@@ -60,11 +60,11 @@ def reproduce(
                _executor_ready, lambda h: h.result(), lambda h: h.cancel(), _slots(backend), progress)
     else:
         raise ValueError(f"backend must be 'local', 'ray' or an executor with submit(), got {backend!r}")
-    return _report(options, out, True)
+    return _report(options, out, True, progress)
 
 
-def _report(options, out, resume):
-    table, written, wall = _native.reproduce_report(options, out, resume)
+def _report(options, out, resume, progress):
+    table, written, wall = _native.reproduce_report(options, out, resume, progress=progress)
     return {"table": table, "written": [str(p) for p in written], "wall_seconds": wall}
 
 

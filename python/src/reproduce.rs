@@ -92,15 +92,16 @@ impl ReproduceLog {
 /// nothing, `reproduce --collect`); without, the whole chapter run here (`reproduce`,
 /// resuming from `out/runs.jsonl` when `resume`, else starting it over). Writes report.md,
 /// report.json and the SVGs into `out`; returns (the summary table's lines, the files
-/// written, the wall seconds).
+/// written, the wall seconds). `progress`: a line per pair on stderr.
 #[pyfunction]
-#[pyo3(signature = (options_json, out, resume=true, collect=Vec::new()))]
+#[pyo3(signature = (options_json, out, resume=true, collect=Vec::new(), progress=true))]
 pub fn reproduce_report(
     py: Python<'_>,
     options_json: &str,
     out: PathBuf,
     resume: bool,
     collect: Vec<PathBuf>,
+    progress: bool,
 ) -> PyResult<(Vec<String>, Vec<PathBuf>, f64)> {
     let options = options(options_json)?;
     promp_rollout::files::check_output_dir(&out, &[CHECKPOINTS]).map_err(err)?;
@@ -109,7 +110,12 @@ pub fn reproduce_report(
     } else {
         (Checkpoints::read(&collect).map_err(err)?, Part::Collected)
     };
-    let log = |line: &str| eprintln!("{line}");
+    // One line per pair on stderr, as the CLI prints them.
+    let log = |line: &str| {
+        if progress {
+            eprintln!("{line}");
+        }
+    };
     // The report holds `Rc`s: it is written and summarised on the worker thread.
     interruptible(py, None, |watch| {
         let Some(report) = reproduce::reproduce_part(&options, checkpoints, part, &log, watch)? else {

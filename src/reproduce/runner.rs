@@ -106,11 +106,7 @@ impl<'a> Runner<'a> {
             return Ok(self.done[&(variant.preset, seed, arm)].clone());
         }
         if !self.may_run {
-            return Err(crate::sweep::SweepError::Read {
-                path: format!("{} seed {seed}", variant.preset),
-                reason: "no collected directory holds this run (a shard not run, or another scale or --set)".into(),
-            }
-            .into());
+            return Err(crate::sweep::SweepError::Missing(format!("{} seed {seed}", variant.preset)).into());
         }
         let valid = thesis.validate()?;
         let prep = Prepared::new(&valid, RunData::default())?;

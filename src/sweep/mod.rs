@@ -37,6 +37,9 @@ pub enum SweepError {
     Busy { path: String },
     #[error("expected I/N with 1 <= I <= N (e.g. 2/4), got {0}")]
     Shard(String),
+    /// A run `--collect` needs that no collected directory holds.
+    #[error("{0}: no collected directory holds this run (a shard not run, or another scale or --set)")]
+    Missing(String),
 }
 
 impl SweepError {

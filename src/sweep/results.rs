@@ -71,10 +71,12 @@ pub fn csv(keys: &[&str], rows: &[Row]) -> String {
             out
         })
         .collect();
+    // Rows usually share one set of columns: a set keeps a 100 000-run sweep linear.
     let mut columns: Vec<&str> = Vec::new();
+    let mut seen: std::collections::HashSet<&str> = keys.iter().copied().collect();
     for (name, _) in flat.iter().flatten() {
         // `seed` is both a key and a summary field: one column.
-        if !columns.contains(&name.as_str()) && !keys.contains(&name.as_str()) {
+        if seen.insert(name.as_str()) {
             columns.push(name);
         }
     }
@@ -85,6 +87,7 @@ pub fn csv(keys: &[&str], rows: &[Row]) -> String {
     }
     s.push_str(",error\n");
     for (r, f) in rows.iter().zip(&flat) {
+        let f: std::collections::HashMap<&str, &str> = f.iter().map(|(n, v)| (n.as_str(), v.as_str())).collect();
         s.push_str(&format!("{},{},{}", r.index, r.run_id, if r.ok() { "ok" } else { "error" }));
         for k in keys {
             let v = r.point.get(*k).map(json_value_text).unwrap_or_default();
@@ -93,7 +96,7 @@ pub fn csv(keys: &[&str], rows: &[Row]) -> String {
         }
         for c in &columns {
             s.push(',');
-            s.push_str(&cell(f.iter().find(|(n, _)| n == c).map_or("", |(_, v)| v.as_str())));
+            s.push_str(&cell(f.get(c).copied().unwrap_or("")));
         }
         s.push(',');
         s.push_str(&cell(r.error.as_deref().unwrap_or("")));

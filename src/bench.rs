@@ -169,13 +169,29 @@ fn time_controller(prep: &Prepared, model: &Model, config: &ValidConfig, trajs: 
     t0.elapsed().as_secs_f64() / count.into_inner().max(1) as f64
 }
 
+/// The GP's hyperparameter search told to a line logger: a line per finished L-BFGS start.
+struct SearchLines<'a> {
+    log: &'a (dyn Fn(&str) + Sync),
+    said: std::sync::Mutex<Option<u64>>,
+}
+
+impl crate::eval::Progress for SearchLines<'_> {
+    fn phase(&self, name: &str, done: u64, total: u64, detail: &str) {
+        let mut said = self.said.lock().unwrap_or_else(|e| e.into_inner());
+        if *said != Some(done) {
+            *said = Some(done);
+            (self.log)(&format!("bench: {name}: {done}/{total} {detail}"));
+        }
+    }
+}
+
 /// Runs the benchmark on engines made by `make`, labelled `backend`; `progress` is told
-/// each batch size before it runs.
+/// each batch size before it runs, and the GP's search as it goes.
 pub fn run(
     opts: &BenchOptions,
     backend: &str,
     make: MakeEngine,
-    progress: &dyn Fn(&str),
+    progress: &(dyn Fn(&str) + Sync),
 ) -> Result<Vec<BenchRow>, Error> {
     let mut config = opts.config.clone();
     config.model.kind = opts.model;
@@ -187,7 +203,7 @@ pub fn run(
     }
     let config = config.validate()?;
     let prep = Prepared::new(&config, RunData::default())?;
-    let model = &prep.model(&config)?;
+    let model = &prep.model_reporting(&config, &SearchLines { log: progress, said: Default::default() })?;
     let steps = prep.terms.steps - 1;
     let d = prep.system.dof();
     // Open-loop torques: the signal the controller applied to rollout 0 (CPU reference), so

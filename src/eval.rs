@@ -7,7 +7,7 @@ use crate::config::{Backend, ModelKind, PrompConfig, ValidConfig};
 use crate::control::{ControlSettings, LawKind, TimeTerms, clip};
 use crate::demo::{DemoSpec, Demonstrations};
 use crate::engine::transition::divergence_bounds;
-use crate::engine::{BatchRequest, CpuEngine, Engine, EngineError, GpuEngine, RolloutSetup, Trajectory};
+use crate::engine::{BatchRequest, CpuEngine, Engine, EngineError, GpuEngine, LaneEngine, RolloutSetup, Trajectory};
 use crate::metrics::{self, Moments, RunMetrics, StatSums, run_metrics};
 use crate::model::gp::{GpError, GpInverseDynamics, SearchProgress, SearchWatch};
 use crate::model::{AnalyticModel, GlobalModel, Model, ModelError, WeightedModel};
@@ -17,6 +17,7 @@ use crate::system::System;
 pub use crate::userdata::RunData;
 pub use outcome::{CurvePoint, Evaluation, Run};
 
+pub(crate) mod cache;
 mod outcome;
 use std::time::Instant;
 
@@ -141,16 +142,18 @@ pub enum Engines<'a> {
     With(MakeEngine<'a>),
 }
 
-/// The engine of `rollouts.backend`: `cpu` the f64 CPU engine, `gpu` the GPU engine (a typed
+/// The engine of `rollouts.backend`: `cpu` the f64 lane engine, `cpu-scalar` the f64 scalar
+/// engine (the same numbers), `gpu` the GPU engine (a typed
 /// error without an adapter), `auto` the GPU engine on a hardware GPU (discrete or
 /// integrated), else the CPU engine.
 pub fn configured_engine(backend: Backend, terms: &TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError> {
     match backend {
-        Backend::Cpu => Ok(Box::new(CpuEngine::<f64>::new(terms))),
+        Backend::Cpu => Ok(Box::new(LaneEngine::new(terms))),
+        Backend::CpuScalar => Ok(Box::new(CpuEngine::<f64>::new(terms))),
         Backend::Gpu => Ok(Box::new(GpuEngine::new(terms)?)),
         Backend::Auto => match crate::engine::gpu::context() {
             Ok(ctx) if ctx.is_hardware() => Ok(Box::new(GpuEngine::with_context(ctx, terms))),
-            _ => Ok(Box::new(CpuEngine::<f64>::new(terms))),
+            _ => Ok(Box::new(LaneEngine::new(terms))),
         },
     }
 }
@@ -322,11 +325,41 @@ pub fn evaluate(
         feedforward: true,
         ..c.clone()
     };
+    // Cached per process (module `cache`) on the CPU engines, whose construction is cheap
+    // enough to ask for their backend's name.
+    let cached_backend = match config.rollouts.backend {
+        Backend::Cpu | Backend::CpuScalar => Some(make(&prep.terms)?.backend()),
+        Backend::Gpu | Backend::Auto => None,
+    };
     let analytic_run = |law: LawKind, record: usize| -> Result<Run, Error> {
         let plain = analytic_settings(law, control);
+        let key = cached_backend.as_ref().map(|backend| {
+            let setup = prep.setup(config, &plain, false);
+            cache::Key::of(&(
+                backend,
+                setup.system,
+                &prep.promp,
+                &prep.demos.times,
+                &prep.bounds,
+                setup.control,
+                (config.seed, setup.substeps, n),
+            ))
+        });
+        if let Some(run) = key.and_then(|k| cache::get(k, record)) {
+            progress.inc(n as u64);
+            return Ok(run);
+        }
         let mut analytic = Model::Analytic(AnalyticModel::new(prep.system.clone()));
-        let plan = RunPlan { record, ..analytic_plan };
-        execute(&prep.setup(config, &plain, false), make, &mut analytic, &plan, &target, progress)
+        // A cached run records as many rollouts as a baseline of this configuration would, so
+        // that the reference of one run serves as the baseline of another (reproduce's arms).
+        let kept = if key.is_some() { record.max(plan.record) } else { record };
+        let plan = RunPlan { record: kept, ..analytic_plan };
+        let mut run = execute(&prep.setup(config, &plain, false), make, &mut analytic, &plan, &target, progress)?;
+        if let Some(k) = key {
+            cache::put(k, &run);
+        }
+        run.trajectories.truncate(record);
+        Ok(run)
     };
     let thesis_baseline = if learned || corrected {
         Some(analytic_run(control.law, if learned { plan.record } else { 0 })?)
@@ -485,7 +518,10 @@ fn execute(
                 model_samples: model.sample_count(),
                 metrics: RunMetrics::of_steps(&sums, count as u64, diverged as u64),
             });
-            model.absorb(&out.samples)?;
+            match model.absorb_watched(&out.samples, &GpPhase(progress)) {
+                Err(ModelError::Gp(GpError::Cancelled)) => return Err(Error::Cancelled),
+                r => r?,
+            }
         }
         trajectories.extend(out.trajectories);
         first += count;

@@ -54,6 +54,7 @@ pub mod config;
 pub mod control;
 pub mod demo;
 pub mod engine;
+pub mod estimate;
 pub mod eval;
 pub mod files;
 pub mod limits;

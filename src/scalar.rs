@@ -35,3 +35,118 @@ impl Real for f32 {
         self as f64
     }
 }
+
+/// The arithmetic the chain dynamics and RK4 are written in: a scalar ([`Real`]) or a
+/// [`Lanes4`] pack of four rollouts' values stepped at once (SIMD lanes across rollouts).
+///
+/// Every operation is the IEEE operation of the scalar, lane by lane, in the same order, and
+/// `sin_cos` is the scalar's own per lane: a pack's lane is bit-identical to the scalar run
+/// (no fused multiply-add is ever formed: Rust does not contract `a * b + c`).
+pub trait Arith:
+    Copy
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Div<Output = Self>
+    + std::ops::Neg<Output = Self>
+    + std::ops::AddAssign
+    + std::ops::SubAssign
+    + std::ops::MulAssign
+    + std::ops::DivAssign
+{
+    /// `x` rounded to the scalar, in every lane.
+    fn of(x: f64) -> Self;
+    fn zero() -> Self;
+    fn one() -> Self;
+    fn sqrt(self) -> Self;
+    fn sin_cos(self) -> (Self, Self);
+}
+
+impl<T: Real> Arith for T {
+    #[inline(always)]
+    fn of(x: f64) -> Self {
+        <T as Real>::of(x)
+    }
+    #[inline(always)]
+    fn zero() -> Self {
+        nalgebra::zero::<T>()
+    }
+    #[inline(always)]
+    fn one() -> Self {
+        nalgebra::one::<T>()
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        <T as nalgebra::ComplexField>::sqrt(self)
+    }
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        <T as nalgebra::ComplexField>::sin_cos(self)
+    }
+}
+
+/// Number of rollouts a [`Lanes4`] pack steps at once.
+pub const LANES: usize = 4;
+
+/// Four f64 lanes, one rollout each: the CPU lane engine's number (`cpu-lanes`). Plain arrays
+/// that LLVM turns into 2 × SSE2 or, where the engine runs its AVX2 build, one 256-bit
+/// register per operation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C, align(32))]
+pub struct Lanes4(pub [f64; LANES]);
+
+macro_rules! lane_op {
+    ($tr:ident, $f:ident, $atr:ident, $af:ident, $op:tt) => {
+        impl std::ops::$tr for Lanes4 {
+            type Output = Lanes4;
+            #[inline(always)]
+            fn $f(self, o: Lanes4) -> Lanes4 {
+                Lanes4([self.0[0] $op o.0[0], self.0[1] $op o.0[1], self.0[2] $op o.0[2], self.0[3] $op o.0[3]])
+            }
+        }
+        impl std::ops::$atr for Lanes4 {
+            #[inline(always)]
+            fn $af(&mut self, o: Lanes4) {
+                *self = std::ops::$tr::$f(*self, o);
+            }
+        }
+    };
+}
+lane_op!(Add, add, AddAssign, add_assign, +);
+lane_op!(Sub, sub, SubAssign, sub_assign, -);
+lane_op!(Mul, mul, MulAssign, mul_assign, *);
+lane_op!(Div, div, DivAssign, div_assign, /);
+
+impl std::ops::Neg for Lanes4 {
+    type Output = Lanes4;
+    #[inline(always)]
+    fn neg(self) -> Lanes4 {
+        Lanes4(self.0.map(|x| -x))
+    }
+}
+
+impl Arith for Lanes4 {
+    #[inline(always)]
+    fn of(x: f64) -> Self {
+        Lanes4([x; LANES])
+    }
+    #[inline(always)]
+    fn zero() -> Self {
+        Lanes4([0.0; LANES])
+    }
+    #[inline(always)]
+    fn one() -> Self {
+        Lanes4([1.0; LANES])
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        Lanes4(self.0.map(f64::sqrt))
+    }
+    /// The scalar `f64::sin_cos` per lane (libm): a vectorised approximation would save
+    /// about a third of a chain derivative but break bit-equality with the scalar engine.
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        let [a, b, c, d] = self.0.map(f64::sin_cos);
+        (Lanes4([a.0, b.0, c.0, d.0]), Lanes4([a.1, b.1, c.1, d.1]))
+    }
+}

@@ -384,7 +384,7 @@ fn simulate_checks_its_own_flags_and_honours_a_chain() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("chain of 3 links"));
     // Progress lines although stderr is a pipe.
-    assert!(String::from_utf8_lossy(&out.stderr).contains("bench: cpu-f64, 2 rollouts"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("bench: cpu-f64x4, 2 rollouts"));
 }
 
 #[test]

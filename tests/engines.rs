@@ -171,6 +171,7 @@ macro_rules! engine_tests {
 }
 
 engine_tests!(cpu_f64, common::cpu_f64);
+engine_tests!(cpu_lanes, common::cpu_lanes);
 engine_tests!(cpu_f32, common::cpu_f32);
 // The wgpu engine (f32); needs an adapter with wgpu's default limits and no optional feature.
 engine_tests!(gpu, common::gpu_engine);

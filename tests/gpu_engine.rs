@@ -160,12 +160,12 @@ fn summary_names_backend_and_adapter() {
     assert_eq!(g["backend"], "gpu-f32");
     assert!(g["adapter"].as_str().is_some_and(|a| !a.is_empty()), "{g}");
     let c = run("cpu");
-    assert_eq!(c["backend"], "cpu-f64");
+    assert_eq!(c["backend"], "cpu-f64x4");
     assert!(c["adapter"].is_null());
     // `auto` takes the GPU only when it is hardware (lavapipe is a CPU adapter).
     let a = run("auto");
     let hardware = gpu::context().map(|ctx| ctx.is_hardware()).unwrap_or(false);
-    assert_eq!(a["backend"], if hardware { "gpu-f32" } else { "cpu-f64" });
+    assert_eq!(a["backend"], if hardware { "gpu-f32" } else { "cpu-f64x4" });
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(json["backend"], a["backend"]);

@@ -170,6 +170,8 @@ fn bad_grids_are_refused_before_any_run() {
     let o = run(&["sweep", &grid, "--dry-run", "--shard", "2/4"]);
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("6 runs, 2 in shard 2/4"), "{stdout}");
+    // The time estimate of the shard's runs (src/estimate.rs), before anything runs.
+    assert!(stdout.contains(" in all on ") && stdout.contains("rough estimate"), "{stdout}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -98,12 +98,19 @@ impl Progress for Bar {
     fn start(&self, total: u64) {
         // The rollouts' elapsed time and ETA count from here, not from the fit before them.
         let mut s = self.state();
-        Self::show(&mut s, new_bar(total, "{spinner} rollouts {bar:40} {pos}/{len} [{elapsed_precise}, eta {eta}]"));
+        Self::show(
+            &mut s,
+            new_bar(total, "{spinner} rollouts {bar:40} {pos}/{len} {msg} [{elapsed_precise}, eta {eta}]"),
+        );
         let now = Instant::now();
         (s.started, s.last, s.phase, s.done, s.total) = (now, now, None, 0, total);
     }
     fn inc(&self, n: u64) {
         let mut s = self.state();
+        if s.phase.take().is_some() {
+            // A phase between batches (the online GP's re-search) has ended.
+            s.bar.set_message("");
+        }
         s.bar.inc(n);
         s.done += n;
         if self.lines && s.last.elapsed() >= PLAIN_EVERY {
@@ -113,6 +120,22 @@ impl Progress for Bar {
     }
     fn phase(&self, name: &str, done: u64, total: u64, detail: &str) {
         let mut s = self.state();
+        if s.total > 0 {
+            // Between batches of rollouts (the online GP re-searching its hyperparameters): said
+            // on the rollouts' bar, which stays.
+            if s.phase.as_deref() != Some(name) {
+                (s.last, s.phase) = (Instant::now(), Some(name.to_string()));
+                if self.lines {
+                    eprintln!("rollouts {}/{}: {name} ({done}/{total} {detail})", s.done, s.total);
+                }
+            }
+            s.bar.set_message(format!("({name}: {done}/{total} {detail})"));
+            if self.lines && s.last.elapsed() >= PLAIN_EVERY {
+                s.last = Instant::now();
+                eprintln!("rollouts {}/{}: {name} ({done}/{total} {detail})", s.done, s.total);
+            }
+            return;
+        }
         if s.phase.as_deref() != Some(name) {
             (s.started, s.phase) = (Instant::now(), Some(name.to_string()));
             let template = format!("{{spinner}} {name} {{bar:20}} {{pos}}/{{len}} {{msg}} [{{elapsed_precise}}]");
@@ -240,14 +263,17 @@ pub fn bench(a: BenchArgs) -> Result<(), Error> {
     // A progress line on stderr per batch size, terminal or not (stdout stays the table or
     // the one JSON object): a run of minutes never stays silent.
     let progress = |line: &str| eprintln!("{line}");
-    let cpu = |t: &TimeTerms<f64>| eval::configured_engine(Backend::Cpu, t);
-    let gpu = |t: &TimeTerms<f64>| eval::configured_engine(Backend::Gpu, t);
+    let engine = |backend: Backend| move |t: &TimeTerms<f64>| eval::configured_engine(backend, t);
+    use BenchBackend::{All, Both, Cpu, CpuScalar, Gpu};
     let mut rows = Vec::new();
-    if matches!(a.backend, BenchBackend::Cpu | BenchBackend::Both) {
-        rows.extend(crate::bench::run(&opts, "cpu-f64", &cpu, &progress)?);
-    }
-    if matches!(a.backend, BenchBackend::Gpu | BenchBackend::Both) {
-        rows.extend(crate::bench::run(&opts, "gpu-f32", &gpu, &progress)?);
+    for (wanted, backend, label) in [
+        (matches!(a.backend, CpuScalar | All), Backend::CpuScalar, "cpu-f64"),
+        (matches!(a.backend, Cpu | Both | All), Backend::Cpu, "cpu-f64x4"),
+        (matches!(a.backend, Gpu | Both | All), Backend::Gpu, "gpu-f32"),
+    ] {
+        if wanted {
+            rows.extend(crate::bench::run(&opts, label, &engine(backend), &progress)?);
+        }
     }
     let report = crate::bench::BenchReport { threads: rayon::current_num_threads(), rows };
     if a.json {

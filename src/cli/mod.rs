@@ -53,8 +53,10 @@ pub enum Command {
 #[derive(Clone, Copy, ValueEnum)]
 pub enum BenchBackend {
     Cpu,
+    CpuScalar,
     Gpu,
     Both,
+    All,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -87,7 +89,9 @@ pub struct BenchArgs {
     /// [default: 200,2000,20000].
     #[arg(long, value_delimiter = ',', default_values_t = [200usize, 2000, 20000], hide_default_value = true)]
     pub rollouts: Vec<usize>,
-    /// Engines to time: cpu (f64, rayon), gpu (wgpu, f32; an error without an adapter) or both.
+    /// Engines to time: cpu (f64, four rollouts per SIMD integration, rayon), cpu-scalar (f64,
+    /// one rollout at a time: the same numbers), gpu (wgpu, f32; an error without an adapter),
+    /// both (cpu and gpu) or all three.
     #[arg(long, value_enum, default_value = "cpu")]
     pub backend: BenchBackend,
     /// Dynamics model the controller queries: analytic, linear, weighted or gp (bench's own

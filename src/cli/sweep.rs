@@ -1,7 +1,7 @@
 //! `promp-rollout sweep`: the arguments and the command ([`crate::sweep`] does the work).
 
-use crate::Error;
 use crate::sweep::{self, Existing, Grid, Plan, Row, Shard, SweepOptions, SweepProgress, show_point};
+use crate::{Error, estimate};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal as _;
@@ -109,6 +109,11 @@ fn out_dir(a: &SweepArgs) -> PathBuf {
     })
 }
 
+/// Core-seconds the points should take ([`estimate::core_seconds`]).
+fn estimated_core_seconds<'p>(points: impl Iterator<Item = &'p sweep::Planned>) -> f64 {
+    points.filter_map(|p| p.config.validate().ok()).map(|v| estimate::core_seconds(&v)).sum()
+}
+
 pub fn sweep(a: SweepArgs) -> Result<(), Error> {
     let grid = Grid::from_file(&a.grid)?;
     let plan = Plan::new(grid, None)?;
@@ -133,7 +138,14 @@ pub fn sweep(a: SweepArgs) -> Result<(), Error> {
             let n = plan.points.iter().filter(|p| s.contains(p.index)).count();
             format!(", {n} in shard {}/{}", s.index, s.count)
         });
-        println!("{} runs{shard}; each needs up to about {mib:.0} MiB, {jobs} at a time", plan.points.len());
+        let mine = plan.points.iter().filter(|p| a.shard.is_none_or(|s| s.contains(p.index)));
+        println!(
+            "{} runs{shard}; each needs up to about {mib:.0} MiB, {jobs} at a time; about {} in all on {} threads \
+             (a rough estimate: docs/sweep.md, Estimates)",
+            plan.points.len(),
+            estimate::human(estimated_core_seconds(mine) / rayon::current_num_threads() as f64),
+            rayon::current_num_threads()
+        );
         return Ok(());
     }
     let names = [sweep::RUNS_FILE, sweep::results::RESULTS_CSV, sweep::results::SWEEP_SVG];
@@ -164,6 +176,13 @@ pub fn sweep(a: SweepArgs) -> Result<(), Error> {
         return Err(super::commands::usage("--retry-failed", "only applies with --resume"));
     }
     let options = SweepOptions { jobs, shard: a.shard, existing, retry_failed: a.retry_failed };
+    let (todo, _) = sweep::todo(&plan, &dir, &options)?;
+    let threads = rayon::current_num_threads();
+    eprintln!(
+        "sweep: {} runs to do, about {} on {threads} threads (a rough estimate: docs/sweep.md, Estimates)",
+        todo.len(),
+        estimate::human(estimated_core_seconds(todo.iter().copied()) / threads as f64)
+    );
     let bar = Bar::new();
     if bar.plain {
         bar.bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());

@@ -94,15 +94,18 @@ crate::names::names!(ModelKind {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Backend {
-    /// The CPU engine (f64).
+    /// The CPU engine (f64), four rollouts per SIMD integration ("cpu-f64x4").
     Cpu,
+    /// The CPU engine (f64), one rollout at a time ("cpu-f64"): the reference the lane engine
+    /// equals bit for bit.
+    CpuScalar,
     /// The GPU engine (wgpu, f32); no adapter is an error.
     Gpu,
     /// The GPU engine on a hardware GPU, else the CPU engine.
     Auto,
 }
 
-crate::names::names!(Backend { Cpu => "cpu", Gpu => "gpu", Auto => "auto" });
+crate::names::names!(Backend { Cpu => "cpu", CpuScalar => "cpu-scalar", Gpu => "gpu", Auto => "auto" });
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -169,7 +169,29 @@ impl<'a, T: Real> Controller<'a, T> {
         local: &mut LocalModel<T>,
         state: &mut ControlState<T>,
     ) -> (ControlSignals<T>, Aim<T>) {
+        let (signals, aim, _) = self.step_deferring_shadow(k, rollout, y, model, local, state, false);
+        (signals, aim)
+    }
+
+    /// [`Self::step`], except that with `defer_shadow` the shadow rollout is not advanced:
+    /// the shadow's applied signal is returned instead, and the caller owes the step
+    /// `state.shadow ← model.advance(state.shadow, u)`. Only meaningful for a model whose
+    /// advance ignores its local model (the analytic model's RK4): the lane engine then
+    /// steps four shadows at once. `None` when nothing is owed.
+    #[inline]
+    #[allow(clippy::needless_range_loop, clippy::too_many_arguments)]
+    pub fn step_deferring_shadow<M: DynamicsModel<T> + ?Sized>(
+        &self,
+        k: usize,
+        rollout: u32,
+        y: &[T],
+        model: &M,
+        local: &mut LocalModel<T>,
+        state: &mut ControlState<T>,
+        defer_shadow: bool,
+    ) -> (ControlSignals<T>, Aim<T>, Option<[T; MAX_LINKS]>) {
         let (n, d) = (self.terms.n, self.dof());
+        let mut owed = None;
         let prediction = model.prediction();
         let aim = self.aim(k, y, prediction);
         model.local_model(&aim.query[..n], local);
@@ -189,7 +211,13 @@ impl<'a, T: Real> Controller<'a, T> {
                 }
                 PdReference::Shadow => {
                     pd::pd_signal(&gq[..d], &gqd[..d], &state.shadow[..n], &y[..n], &mut s.u_pd[..d]);
-                    u_mb_shadow = Some(self.advance_shadow(k, &step, &xi, model, &mut state.shadow));
+                    let (u_mb, u, shadow_local) = self.shadow_signal(k, &step, &xi, model, &state.shadow);
+                    if defer_shadow {
+                        owed = Some(u);
+                    } else {
+                        model.advance(&mut state.shadow[..n], &u[..d], &shadow_local, self.terms.dt, self.substeps);
+                    }
+                    u_mb_shadow = Some(u_mb);
                 }
             }
         }
@@ -247,21 +275,22 @@ impl<'a, T: Real> Controller<'a, T> {
             s.u_mb = zero;
             s.u_clipped = zero;
         }
-        (s, aim)
+        (s, aim, owed)
     }
 
-    /// `r ← Φ̂(r, u_MB(r) + ε(r))`: the same controller at the shadow state, with the same
-    /// normals `xi`, no PD and no clipping, advanced by the model's own step. Returns the
-    /// shadow's model-based signal `u_MB(r)`.
+    /// The shadow's step `r ← Φ̂(r, u_MB(r) + ε(r))`, short of the advance: the same
+    /// controller at the shadow state, with the same normals `xi`, no PD and no clipping.
+    /// Returns the shadow's model-based signal `u_MB(r)`, its applied signal
+    /// `u_MB(r) + ε(r)` and the local model the advance takes.
     #[inline]
-    fn advance_shadow<M: DynamicsModel<T> + ?Sized>(
+    fn shadow_signal<M: DynamicsModel<T> + ?Sized>(
         &self,
         k: usize,
         step: &StepTerms<T>,
         xi: &[T; MAX_STATE],
         model: &M,
-        r: &mut [T; MAX_STATE],
-    ) -> [T; MAX_LINKS] {
+        r: &[T; MAX_STATE],
+    ) -> ([T; MAX_LINKS], [T; MAX_LINKS], LocalModel<T>) {
         let (n, d) = (self.terms.n, self.dof());
         let aim = self.aim(k, r, model.prediction());
         let mut local = LocalModel::<T>::new(d);
@@ -273,7 +302,6 @@ impl<'a, T: Real> Controller<'a, T> {
         for (uj, ej) in u[..d].iter_mut().zip(&eps) {
             *uj += *ej;
         }
-        model.advance(&mut r[..n], &u[..d], &local, self.terms.dt, self.substeps);
-        u_mb
+        (u_mb, u, local)
     }
 }

@@ -9,7 +9,7 @@ pub mod cpu;
 pub mod gpu;
 pub(crate) mod transition;
 
-pub use cpu::CpuEngine;
+pub use cpu::{CpuEngine, LaneEngine, Pack};
 pub use gpu::GpuEngine;
 
 use crate::control::{ControlSettings, TimeTerms};

@@ -199,12 +199,18 @@ pub enum Model {
 impl Model {
     /// Adds observed transitions (online learning). The analytic model ignores them.
     pub fn absorb(&mut self, samples: &Samples) -> Result<(), ModelError> {
+        self.absorb_watched(samples, &gp::Unwatched)
+    }
+
+    /// [`Self::absorb`], the GP's hyperparameter re-search (every `reoptimise_every`-th
+    /// update) reported to `watch`, which may stop it.
+    pub fn absorb_watched(&mut self, samples: &Samples, watch: &dyn gp::SearchWatch) -> Result<(), ModelError> {
         match self {
             Model::Analytic(_) => Ok(()),
             Model::Global(m) => m.absorb(samples),
             Model::Weighted(m) => m.absorb(samples),
-            Model::Gp(m) => m.extend(samples),
-            Model::ScaledB(m, _) => m.absorb(samples),
+            Model::Gp(m) => m.extend_watched(samples, watch),
+            Model::ScaledB(m, _) => m.absorb_watched(samples, watch),
         }
     }
 

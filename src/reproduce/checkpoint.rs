@@ -226,6 +226,11 @@ impl Checkpoints {
         Ok(self)
     }
 
+    /// Whether the pair of run id `key` is held.
+    pub fn holds(&self, key: &str) -> bool {
+        self.saved.contains_key(key)
+    }
+
     /// The saved pair `key`, taken out.
     pub fn take(&mut self, key: &str) -> Option<PairRow> {
         self.saved.remove(key)

@@ -327,6 +327,17 @@ pub fn reproduce_part(
     let experiments = selected(options);
     let mut runner = Runner::new(options, &experiments, checkpoints, part != Part::Collected, watch)?;
     log(&format!("reproduce: {} runs (preset × seed, each under both controllers)", runner.total));
+    if part != Part::Collected {
+        let threads = rayon::current_num_threads();
+        let mut seconds = runner.estimate()? / threads as f64;
+        if let Part::Shard(shard) = part {
+            seconds /= shard.count as f64;
+        }
+        log(&format!(
+            "reproduce: about {} on {threads} threads for the runs not in runs.jsonl (a rough estimate: docs/sweep.md, Estimates)",
+            crate::estimate::human(seconds)
+        ));
+    }
     if let Part::Shard(shard) = part {
         let pairs = runner.pairs.clone();
         let mine: Vec<_> = pairs.iter().enumerate().filter(|(i, _)| shard.contains(*i)).collect();

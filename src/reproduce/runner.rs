@@ -4,7 +4,7 @@
 use super::{Arm, Checkpoints, Experiment, Options, PairRow, SavedEvaluation, SeedRun, Variant, experiments};
 use crate::Error;
 use crate::config::{Config, ConfigError};
-use crate::engine::{CpuEngine, Engine};
+use crate::engine::{Engine, LaneEngine};
 use crate::eval::{self, Prepared, Progress, RunData};
 use std::collections::HashMap;
 use std::rc::Rc;
@@ -61,6 +61,24 @@ impl<'a> Runner<'a> {
         })
     }
 
+    /// Core-seconds the pairs not in the checkpoints should take ([`crate::estimate`]): both
+    /// arms' rollouts, the model's fit once (the arms share it, unless online).
+    pub(super) fn estimate(&self) -> Result<f64, Error> {
+        let mut total = 0.0;
+        for &(_, variant, seed) in &self.pairs {
+            let Some(preset) = self.presets.get(variant.preset) else { continue };
+            let thesis = self.options.apply(preset, seed);
+            if self.checkpoints.holds(&crate::sweep::run_id(&thesis)) {
+                continue;
+            }
+            for (i, a) in Arm::BOTH.into_iter().enumerate() {
+                let cost = crate::estimate::cost(&a.config(&thesis)?);
+                total += cost.rollouts + if i == 0 || thesis.rollouts.online { cost.fit } else { 0.0 };
+            }
+        }
+        Ok(total)
+    }
+
     /// Every preset with `options.set` merged on.
     pub(super) fn presets(options: &Options) -> Result<HashMap<&'static str, Config>, Error> {
         let mut presets = HashMap::new();
@@ -112,7 +130,7 @@ impl<'a> Runner<'a> {
         let prep = Prepared::new(&valid, RunData::default())?;
         let mut model = prep.model(&valid)?;
         let fitted = started.elapsed().as_secs_f64();
-        let make = |t: &_| -> Result<Box<dyn Engine>, _> { Ok(Box::new(CpuEngine::<f64>::new(t))) };
+        let make = |t: &_| -> Result<Box<dyn Engine>, _> { Ok(Box::new(LaneEngine::new(t))) };
         let mut walls = Vec::new();
         // The arms share the model learned above; an online second arm learns its own.
         let mut fit_seconds = fitted;

@@ -7,7 +7,7 @@
 //! `b = Lᵀ bθ + d ∘ q̇` in O(n²) by suffix sums. No dynamic allocation: at most
 //! [`MAX_LINKS`] links, stack arrays.
 
-use crate::scalar::Real;
+use crate::scalar::Arith;
 
 /// Largest chain supported by the fixed-size hot path (and by the GPU shaders).
 pub const MAX_LINKS: usize = 8;
@@ -107,7 +107,8 @@ impl Chain {
     /// Mass matrix and bias forces at the interleaved state `y = [q1, q̇1, …]`.
     // Indexed loops: mirrors `chain_terms` in shaders/chain.wgsl operation by operation.
     #[allow(clippy::needless_range_loop)]
-    pub fn terms<T: Real>(&self, y: &[T]) -> ChainTerms<T> {
+    #[inline(always)]
+    pub fn terms<T: Arith>(&self, y: &[T]) -> ChainTerms<T> {
         let n = self.dof();
         let mut theta = [T::zero(); MAX_LINKS];
         let mut omega = [T::zero(); MAX_LINKS];
@@ -169,7 +170,8 @@ impl Chain {
     }
 
     /// `ẏ = f(y, u)` with `q̈ = M⁻¹ (u − b)`.
-    pub fn derivative<T: Real>(&self, y: &[T], u: &[T], ydot: &mut [T]) {
+    #[inline(always)]
+    pub fn derivative<T: Arith>(&self, y: &[T], u: &[T], ydot: &mut [T]) {
         let n = self.dof();
         let terms = self.terms(y);
         let mut rhs = [T::zero(); MAX_LINKS];
@@ -216,10 +218,11 @@ pub struct Cholesky<T> {
     n: usize,
 }
 
-impl<T: Real> Cholesky<T> {
+impl<T: Arith> Cholesky<T> {
     /// Factors the leading `n × n` block of `m`.
     // Indexed loops: mirrors `cholesky` in shaders/chain.wgsl operation by operation.
     #[allow(clippy::needless_range_loop)]
+    #[inline(always)]
     pub fn new(m: &[[T; MAX_LINKS]; MAX_LINKS], n: usize) -> Self {
         let mut l = [[T::zero(); MAX_LINKS]; MAX_LINKS];
         for j in 0..n {
@@ -241,6 +244,7 @@ impl<T: Real> Cholesky<T> {
     }
 
     /// Overwrites `x` (first `n` entries) with `M⁻¹ x`.
+    #[inline(always)]
     pub fn solve_in_place(&self, x: &mut [T]) {
         let (l, n) = (&self.l, self.n);
         for i in 0..n {

@@ -1,12 +1,13 @@
 //! Classical fourth-order Runge–Kutta with the control held over the step (docs/math.md §1).
 
 use super::{MAX_STATE, System};
-use crate::scalar::Real;
+use crate::scalar::Arith;
 
 /// Advances `y` by `dt` seconds in `substeps` RK4 substeps with `u` held constant.
 ///
 /// Allocation-free: the stages live on the stack (state dimension ≤ [`MAX_STATE`]).
-pub fn rk4<T: Real>(sys: &System, y: &mut [T], u: &[T], dt: f64, substeps: usize) {
+#[inline(always)]
+pub fn rk4<T: Arith>(sys: &System, y: &mut [T], u: &[T], dt: f64, substeps: usize) {
     let n = y.len();
     let h = T::of(dt / substeps as f64);
     let half = T::of(0.5) * h;

@@ -1,6 +1,6 @@
 //! The 2-DoF linear benchmark system of docs/math.md §1: `q̈ = Aq q + Ad q̇ + Bu u + c`.
 
-use crate::scalar::Real;
+use crate::scalar::Arith;
 
 /// Joint-space linear dynamics with `D` degrees of freedom (row-major `D × D` matrices).
 #[derive(Clone, Debug, PartialEq)]
@@ -28,7 +28,8 @@ impl LinearSystem {
         }
     }
 
-    pub fn derivative<T: Real>(&self, y: &[T], u: &[T], ydot: &mut [T]) {
+    #[inline(always)]
+    pub fn derivative<T: Arith>(&self, y: &[T], u: &[T], ydot: &mut [T]) {
         let d = self.dof;
         for i in 0..d {
             let mut acc = T::of(self.c[i]);

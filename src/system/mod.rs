@@ -11,7 +11,7 @@ pub use chain::{Chain, Link, MAX_LINKS};
 pub use integrate::{SimulateError, rk4, simulate};
 pub use linear::LinearSystem;
 
-use crate::scalar::Real;
+use crate::scalar::Arith;
 use nalgebra::{DMatrix, DVector};
 
 /// Largest state dimension of the fixed-size hot path.
@@ -61,8 +61,8 @@ impl System {
     }
 
     /// `ẏ = f(y, u)`; slices of length `2D`, `D`, `2D`.
-    #[inline]
-    pub fn derivative<T: Real>(&self, y: &[T], u: &[T], ydot: &mut [T]) {
+    #[inline(always)]
+    pub fn derivative<T: Arith>(&self, y: &[T], u: &[T], ydot: &mut [T]) {
         match self {
             System::Linear(s) => s.derivative(y, u, ydot),
             System::Chain(c) => c.derivative(y, u, ydot),

@@ -5,7 +5,7 @@
 
 use promp_rollout::config::{Config, ModelKind, SystemKind};
 use promp_rollout::control::{ClipMode, LawKind, PdReference, TimeTerms};
-use promp_rollout::engine::{CpuEngine, Engine, EngineError, GpuEngine, gpu};
+use promp_rollout::engine::{CpuEngine, Engine, EngineError, GpuEngine, LaneEngine, gpu};
 use promp_rollout::eval::Evaluation;
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -78,6 +78,11 @@ pub fn recorded(system: SystemKind, model: ModelKind, rollouts: usize) -> Config
 /// The CPU f64 reference engine.
 pub fn cpu_f64(t: &TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError> {
     Ok(Box::new(CpuEngine::<f64>::new(t)))
+}
+
+/// The CPU f64 lane engine (four rollouts per integration; the `cpu` backend).
+pub fn cpu_lanes(t: &TimeTerms<f64>) -> Result<Box<dyn Engine>, EngineError> {
+    Ok(Box::new(LaneEngine::new(t)))
 }
 
 /// The CPU f32 mirror of the shaders.

@@ -5,11 +5,12 @@
 //! (matched here as wgpu's `initialize_adapter_from_env_or_default` would, without its
 //! panic). The device requests the adapter's own limits (wgpu's defaults are lower than what large batches need); every size
 //! is checked against them before a buffer is created. One device per process is shared by
-//! all engines (cheap to reuse, and it keeps the compiled pipelines in one cache).
+//! all engines (cheap to reuse, and it keeps the compiled pipelines in one cache, also kept on
+//! disk across processes: `disk_cache`).
 
 use super::super::EngineError;
 use super::error::one_line;
-use super::pipelines::{Layout, PipelineCache, Variant};
+use super::pipelines::{Layout, PipelineCache, Shader, Variant};
 use std::sync::{Arc, Mutex};
 
 /// The device every GPU engine of the process shares.
@@ -131,9 +132,16 @@ fn open() -> Result<GpuContext, EngineError> {
     let adapter = pollster::block_on(adapter(&instance))?;
     let info = adapter.get_info();
     let limits = adapter.limits();
+    // The pipeline cache kept across processes (disk_cache.rs), where the adapter has one.
+    let cache_dir = super::disk_cache::directory();
+    let features = if cache_dir.is_some() && adapter.features().contains(wgpu::Features::PIPELINE_CACHE) {
+        wgpu::Features::PIPELINE_CACHE
+    } else {
+        wgpu::Features::empty()
+    };
     let desc = wgpu::DeviceDescriptor {
         label: Some("promp-rollout"),
-        required_features: wgpu::Features::empty(),
+        required_features: features,
         required_limits: limits.clone(),
         ..Default::default()
     };
@@ -144,5 +152,8 @@ fn open() -> Result<GpuContext, EngineError> {
     device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
         sink.lock().unwrap_or_else(|p| p.into_inner()).push(one_line(&e.to_string()));
     }));
-    Ok(GpuContext { device, queue, info, limits, errors, pipelines: PipelineCache::default() })
+    let disk = cache_dir.filter(|_| !features.is_empty()).and_then(|dir| {
+        super::disk_cache::DiskCache::open(&device, &info, &super::pipelines::source(Shader::Engine), &dir)
+    });
+    Ok(GpuContext { device, queue, info, limits, errors, pipelines: PipelineCache::new(disk) })
 }

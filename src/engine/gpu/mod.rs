@@ -56,6 +56,7 @@
 mod batch;
 mod buffers;
 mod device;
+mod disk_cache;
 mod error;
 mod group;
 mod host;

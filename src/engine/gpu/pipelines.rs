@@ -7,6 +7,7 @@
 //! [`PipelineCache`], which the device's context owns.
 
 use super::super::EngineError;
+use super::disk_cache::DiskCache;
 use super::error::scoped;
 use super::path::ModelPath;
 use crate::system::System;
@@ -90,12 +91,13 @@ impl Variant {
 /// The shared bind group layout and its pipeline layout.
 pub type Layout = Arc<(wgpu::BindGroupLayout, wgpu::PipelineLayout)>;
 
-/// The bind group layout, shader modules and pipelines of one device, created on first use.
-#[derive(Default)]
+/// The bind group layout, shader modules and pipelines of one device, created on first use;
+/// the driver's compiled code also kept on disk when the device has a [`DiskCache`].
 pub struct PipelineCache {
     layout: Mutex<Option<Layout>>,
     modules: Mutex<HashMap<Shader, Arc<wgpu::ShaderModule>>>,
     pipelines: Mutex<HashMap<Variant, Arc<wgpu::ComputePipeline>>>,
+    disk: Option<DiskCache>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -103,6 +105,10 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 }
 
 impl PipelineCache {
+    pub fn new(disk: Option<DiskCache>) -> Self {
+        Self { layout: Mutex::default(), modules: Mutex::default(), pipelines: Mutex::default(), disk }
+    }
+
     /// The shared bind group layout: 0 uniform params (dynamic offset), 1 setup, 2 terms,
     /// 3 ids (read-only storage), 4 roll, 5 status, 6 partials, 7 model/scratch, 8 traj
     /// (read-write).
@@ -178,9 +184,13 @@ impl PipelineCache {
                     constants: &constants,
                     zero_initialize_workgroup_memory: true,
                 },
-                cache: None,
+                // Only the engine's pipelines: the kernel tests' shader is another source.
+                cache: self.disk.as_ref().filter(|_| v.shader() == Shader::Engine).map(|d| &d.cache),
             })
         })?;
+        if let Some(d) = &self.disk {
+            d.save();
+        }
         let p = Arc::new(p);
         lock(&self.pipelines).insert(v, p.clone());
         Ok(p)

@@ -108,6 +108,12 @@ impl GpInverseDynamics {
     /// An empty `samples` is a no-op. All-or-nothing: on error the model is unchanged (error
     /// indices refer to positions in `samples`).
     pub fn extend(&mut self, samples: &Samples) -> Result<(), ModelError> {
+        self.extend_watched(samples, &Unwatched)
+    }
+
+    /// [`Self::extend`], a re-search reported to `watch`, which may stop it
+    /// ([`GpError::Cancelled`](super::GpError::Cancelled); the model is then unchanged).
+    pub fn extend_watched(&mut self, samples: &Samples, watch: &dyn SearchWatch) -> Result<(), ModelError> {
         if samples.is_empty() {
             return Ok(());
         }
@@ -116,8 +122,7 @@ impl GpInverseDynamics {
         let changed = offer(self.dof, self.cfg.max_samples, samples, &mut xs, &mut us, &mut seen, &mut rng);
         let extensions = self.extensions + 1;
         let (joints, fits, extensions) = if self.cfg.reoptimise_every > 0 && extensions >= self.cfg.reoptimise_every {
-            let (joints, fits) =
-                search(self.dof, &self.cfg, &xs, &us, &mut rng, Starts::Warm(&self.joints), &Unwatched)?;
+            let (joints, fits) = search(self.dof, &self.cfg, &xs, &us, &mut rng, Starts::Warm(&self.joints), watch)?;
             (joints, fits, 0)
         } else if changed {
             (condition(self.dof, &xs, &us, &self.joints)?, self.fits.clone(), extensions)

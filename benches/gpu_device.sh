@@ -5,16 +5,22 @@
 #
 # 1. builds the release binary and the test binaries;
 # 2. runs the GPU equivalence tests (`tests/engines.rs` instantiates every engine test for
-#    cpu_f64, cpu_f32 and gpu; `tests/gpu_engine.rs`; the shader-kernel unit tests) with
-#    PROMP_REQUIRE_GPU=1, so a missing adapter fails instead of skipping;
-# 3. runs `promp-rollout bench --backend both` on the quad pendulum, analytic and weighted,
-#    from 200 to 1 000 000 rollouts on the GPU (CPU and weighted: to 200 000), and writes
-#    each as JSON;
-# 4. records `nvidia-smi`, the CPU and the commit (`machine.txt`); the adapter wgpu chose is
+#    cpu_f64, cpu_lanes, cpu_f32 and gpu; `tests/lanes.rs`, the lane engine bit for bit
+#    against the scalar one; `tests/gpu_engine.rs`, with the pipeline cache on disk; the
+#    shader-kernel unit tests) with PROMP_REQUIRE_GPU=1, so a missing adapter fails instead
+#    of skipping;
+# 3. runs `promp-rollout bench` on the quad pendulum, analytic and weighted, from 200 to
+#    1 000 000 rollouts on the GPU (CPU lanes, CPU scalar and weighted: to 200 000), and
+#    writes each as JSON;
+# 4. draws the scaling curves (`bench --plot`: rollouts, links, stored samples; scalar, lanes
+#    and GPU side by side) into OUT_DIR/plot;
+# 5. times a first and a second `batch-eval --backend gpu` process on an empty pipeline
+#    cache directory (the warm start of src/engine/gpu/disk_cache.rs);
+# 6. records `nvidia-smi`, the CPU and the commit (`machine.txt`); the adapter wgpu chose is
 #    in `batch-eval-gpu.json` ("adapter").
 #
 # Smoke test on lavapipe (passes here in ~2.5 min with a warm build):
-#   ANALYTIC=200 ANALYTIC_CPU=200 WEIGHTED=200 DOUBLE=200 bash benches/gpu_device.sh /tmp/d
+#   ANALYTIC=200 ANALYTIC_CPU=200 WEIGHTED=200 DOUBLE=200 PLOT=64 bash benches/gpu_device.sh /tmp/d
 # Expected on a 16-core machine with a GPU: ~2 min to build, ~1 min of tests, ~6 min of benches
 # (run it with a 600 s limit).
 #
@@ -49,7 +55,7 @@ stage() { # name command...
 } >"$OUT_DIR/machine.txt" 2>&1
 
 stage build cargo build --release --all-targets
-stage test-engines cargo test --release --test engines --test gpu_engine
+stage test-engines cargo test --release --test engines --test lanes --test gpu_engine
 stage test-kernels cargo test --release --lib engine::gpu
 BIN=target/release/promp-rollout
 # Batch sizes; override to smoke-test the script on a software adapter.
@@ -57,6 +63,7 @@ ANALYTIC=${ANALYTIC:-200,2000,20000,200000,1000000}
 ANALYTIC_CPU=${ANALYTIC_CPU:-200,2000,20000,200000}
 WEIGHTED=${WEIGHTED:-200,2000,20000,200000}
 DOUBLE=${DOUBLE:-400,4000}
+PLOT=${PLOT:-200,2000,20000,200000}
 # The CPU side of the comparison stops at 200 000 rollouts (1 000 000 analytic quad rollouts
 # take ~6 min on 16 cores); the weighted model is queried on the CPU on both backends (twice
 # per step with the shadow PD reference), so its largest batch is 200 000.
@@ -64,11 +71,20 @@ stage bench-quad-analytic-gpu sh -c "$BIN bench --system quad-pendulum --model a
   --rollouts $ANALYTIC --json > '$OUT_DIR/bench-quad-analytic-gpu.json'"
 stage bench-quad-analytic-cpu sh -c "$BIN bench --system quad-pendulum --model analytic --backend cpu \
   --rollouts $ANALYTIC_CPU --json > '$OUT_DIR/bench-quad-analytic-cpu.json'"
+stage bench-quad-analytic-cpu-scalar sh -c "$BIN bench --system quad-pendulum --model analytic --backend cpu-scalar \
+  --rollouts $ANALYTIC_CPU --json > '$OUT_DIR/bench-quad-analytic-cpu-scalar.json'"
 stage bench-quad-weighted sh -c "$BIN bench --system quad-pendulum --model weighted --backend both \
   --rollouts $WEIGHTED --json > '$OUT_DIR/bench-quad-weighted.json'"
 stage bench-double-weighted sh -c "$BIN bench --system double-pendulum --model weighted --backend both \
   --rollouts $DOUBLE --json > '$OUT_DIR/bench-double-weighted.json'"
 stage batch-eval-gpu sh -c "/usr/bin/time -v $BIN batch-eval --backend gpu --out '$OUT_DIR/batch-eval-gpu' --json \
   > '$OUT_DIR/batch-eval-gpu.json'"
+stage plot $BIN bench --plot "$OUT_DIR/plot" --backend all --rollouts "$PLOT"
+rm -rf "$OUT_DIR/pipeline-cache"
+for i in 1 2; do
+  stage "gpu-process-$i" sh -c "PROMP_ROLLOUT_PIPELINE_CACHE='$OUT_DIR/pipeline-cache' /usr/bin/time -f '%e s wall' \
+    $BIN batch-eval --backend gpu --out '$OUT_DIR/gpu-process-$i' --json > '$OUT_DIR/gpu-process-$i.json'"
+done
+ls -l "$OUT_DIR/pipeline-cache" >>"$OUT_DIR/stages.log" 2>&1
 echo "exit $status" | tee -a "$OUT_DIR/stages.log"
 exit $status

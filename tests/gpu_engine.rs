@@ -357,3 +357,57 @@ fn models_take_their_paths() {
         assert_eq!(out.samples.is_empty(), !learned, "{kind:?}");
     }
 }
+
+/// The pipeline cache kept on disk (src/engine/gpu/disk_cache.rs): the first process writes
+/// it; a second reads it and gets the same numbers; a corrupt file is ignored (the run still
+/// gives the same numbers) and rewritten whole. Needs an adapter whose backend wgpu keeps a
+/// cache for (Vulkan) with `PIPELINE_CACHE`; otherwise no file is written.
+#[test]
+fn pipeline_cache_persists_and_never_trusts_a_corrupt_file() {
+    if !gpu_available("pipeline_cache_persists_and_never_trusts_a_corrupt_file") {
+        return;
+    }
+    let root = std::env::temp_dir().join(format!("promp-pipeline-cache-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let (cache, out_dir) = (root.join("cache"), root.join("out"));
+    let run = || {
+        let out = bin()
+            .args(["batch-eval", "--system", "linear", "--rollouts", "64", "--json", "--backend", "gpu", "--out"])
+            .arg(&out_dir)
+            .env("PROMP_ROLLOUT_PIPELINE_CACHE", &cache)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let mut v = serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap();
+        let o = v.as_object_mut().unwrap();
+        o.retain(|k, _| !k.contains("second") && k != "config");
+        v
+    };
+    let files = || -> Vec<std::path::PathBuf> {
+        std::fs::read_dir(&cache).map(|d| d.map(|e| e.unwrap().path()).collect()).unwrap_or_default()
+    };
+    let first = run();
+    let written = files();
+    let ctx = gpu::context().unwrap();
+    if wgpu::util::pipeline_cache_key(&ctx.info).is_none() {
+        assert!(written.is_empty(), "no cache for {:?}", ctx.info.backend);
+        return;
+    }
+    assert_eq!(written.len(), 1, "{written:?}");
+    let bytes = std::fs::read(&written[0]).unwrap();
+    assert!(bytes.starts_with(b"PRPLC001"));
+    assert_eq!(run(), first, "read from the cache");
+    // Corrupt the payload (or, for a header-only file, cut it): ignored, then rewritten.
+    let mut bad = bytes.clone();
+    if bad.len() > 72 {
+        let last = bad.len() - 1;
+        bad[last] ^= 0xff;
+    } else {
+        bad.truncate(40);
+    }
+    std::fs::write(&written[0], &bad).unwrap();
+    assert_eq!(run(), first, "a corrupt cache changes nothing");
+    let rewritten = std::fs::read(&written[0]).unwrap();
+    assert!(rewritten.starts_with(b"PRPLC001") && rewritten.len() >= 72 && rewritten != bad, "rewritten whole");
+    let _ = std::fs::remove_dir_all(&root);
+}

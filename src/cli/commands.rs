@@ -259,21 +259,34 @@ pub fn bench(a: BenchArgs) -> Result<(), Error> {
         model: a.model,
         rollouts: a.rollouts,
         controller: matches!(a.controller, OnOff::On),
+        split: true,
     };
     // A progress line on stderr per batch size, terminal or not (stdout stays the table or
     // the one JSON object): a run of minutes never stays silent.
     let progress = |line: &str| eprintln!("{line}");
     let engine = |backend: Backend| move |t: &TimeTerms<f64>| eval::configured_engine(backend, t);
+    let (scalar, lanes, gpu) = (engine(Backend::CpuScalar), engine(Backend::Cpu), engine(Backend::Gpu));
     use BenchBackend::{All, Both, Cpu, CpuScalar, Gpu};
+    let wants = |f: fn(&BenchBackend) -> bool| a.backend.iter().any(f);
+    let engines: Vec<(&str, eval::MakeEngine)> = [
+        (wants(|b| matches!(b, CpuScalar | All)), "cpu-f64", &scalar as eval::MakeEngine),
+        (wants(|b| matches!(b, Cpu | Both | All)), "cpu-f64x4", &lanes),
+        (wants(|b| matches!(b, Gpu | Both | All)), "gpu-f32", &gpu),
+    ]
+    .into_iter()
+    .filter_map(|(wanted, label, make)| wanted.then_some((label, make)))
+    .collect();
+    if let Some(dir) = &a.plot {
+        crate::files::check_output_dir(dir, &crate::bench::scaling::FILES)?;
+        let reference = a.reference.as_deref().map(parse_reference).transpose()?;
+        let scaling = crate::bench::scaling::measure(&opts, &engines, reference, &progress)?;
+        let written = scaling.write(dir)?;
+        println!("wrote {}", written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
+        return Ok(());
+    }
     let mut rows = Vec::new();
-    for (wanted, backend, label) in [
-        (matches!(a.backend, CpuScalar | All), Backend::CpuScalar, "cpu-f64"),
-        (matches!(a.backend, Cpu | Both | All), Backend::Cpu, "cpu-f64x4"),
-        (matches!(a.backend, Gpu | Both | All), Backend::Gpu, "gpu-f32"),
-    ] {
-        if wanted {
-            rows.extend(crate::bench::run(&opts, label, &engine(backend), &progress)?);
-        }
+    for (label, make) in engines {
+        rows.extend(crate::bench::run(&opts, label, make, &progress)?);
     }
     let report = crate::bench::BenchReport { threads: rayon::current_num_threads(), rows };
     if a.json {
@@ -289,6 +302,22 @@ pub fn bench(a: BenchArgs) -> Result<(), Error> {
         print!("{}", report.table());
     }
     Ok(())
+}
+
+/// `--reference LABEL:ROLLOUTS:RATE`.
+fn parse_reference(text: &str) -> Result<crate::bench::scaling::Reference, Error> {
+    let bad = || usage("--reference", "expected LABEL:ROLLOUTS:RATE with positive numbers, e.g. mujoco:2000:31700");
+    let mut parts = text.rsplitn(3, ':');
+    let (Some(rate), Some(rollouts), Some(label)) = (parts.next(), parts.next(), parts.next()) else {
+        return Err(bad());
+    };
+    let num = |s: &str| s.trim().parse::<f64>().ok().filter(|v| v.is_finite() && *v > 0.0);
+    match (num(rollouts), num(rate)) {
+        (Some(rollouts), Some(rate)) if !label.is_empty() => {
+            Ok(crate::bench::scaling::Reference { label: label.to_string(), rollouts, rate })
+        }
+        _ => Err(bad()),
+    }
 }
 
 pub fn reproduce(a: ReproduceArgs) -> Result<(), Error> {

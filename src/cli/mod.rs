@@ -91,9 +91,9 @@ pub struct BenchArgs {
     pub rollouts: Vec<usize>,
     /// Engines to time: cpu (f64, four rollouts per SIMD integration, rayon), cpu-scalar (f64,
     /// one rollout at a time: the same numbers), gpu (wgpu, f32; an error without an adapter),
-    /// both (cpu and gpu) or all three.
-    #[arg(long, value_enum, default_value = "cpu")]
-    pub backend: BenchBackend,
+    /// both (cpu and gpu) or all three; or a comma-separated list of them.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "cpu")]
+    pub backend: Vec<BenchBackend>,
     /// Dynamics model the controller queries: analytic, linear, weighted or gp (bench's own
     /// option, not `model.kind`: the learned ones are fitted to the config's demonstrations).
     #[arg(long, default_value = "analytic")]
@@ -104,6 +104,15 @@ pub struct BenchArgs {
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Measure the scaling curves instead of the table: rollout-steps/s against rollouts (the
+    /// --rollouts list), links (1, 2, 4, 8) and stored samples (weighted model), one line per
+    /// engine of --backend; writes rollouts.svg, links.svg, samples.svg and scaling.json to DIR.
+    #[arg(long, value_name = "DIR")]
+    pub plot: Option<std::path::PathBuf>,
+    /// With --plot: a rate measured elsewhere drawn on the rollouts figure, as
+    /// LABEL:ROLLOUTS:RATE, e.g. `mujoco:2000:31700` (benches/compare_mujoco.py's output).
+    #[arg(long, value_name = "LABEL:ROLLOUTS:RATE", requires = "plot")]
+    pub reference: Option<String>,
 }
 
 #[derive(Args)]

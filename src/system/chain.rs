@@ -34,10 +34,12 @@ pub struct Chain {
     a: [f64; MAX_LINKS],
 }
 
-/// `M(q)` (row-major, n × n) and `b(q, q̇)` at one state, in the scalar `T`.
-pub struct ChainTerms<T> {
-    pub mass: [[T; MAX_LINKS]; MAX_LINKS],
-    pub bias: [T; MAX_LINKS],
+/// `M(q)` (row-major, n × n) and `b(q, q̇)` at one state, in the scalar `T`, in arrays of
+/// `N ≥ n` (the derivative picks the smallest of 1, 2, 4, 8 that holds the chain, so that a
+/// lane pack of a double pendulum does not clear and copy 8 × 8 entries per call).
+pub struct ChainTerms<T, const N: usize = MAX_LINKS> {
+    pub mass: [[T; N]; N],
+    pub bias: [T; N],
 }
 
 impl Chain {
@@ -106,12 +108,19 @@ impl Chain {
 
     /// Mass matrix and bias forces at the interleaved state `y = [q1, q̇1, …]`.
     // Indexed loops: mirrors `chain_terms` in shaders/chain.wgsl operation by operation.
-    #[allow(clippy::needless_range_loop)]
     #[inline(always)]
     pub fn terms<T: Arith>(&self, y: &[T]) -> ChainTerms<T> {
+        self.terms_in::<T, MAX_LINKS>(y)
+    }
+
+    /// [`Self::terms`] in arrays of `N ≥ n`.
+    #[allow(clippy::needless_range_loop)]
+    #[inline(always)]
+    fn terms_in<T: Arith, const N: usize>(&self, y: &[T]) -> ChainTerms<T, N> {
         let n = self.dof();
-        let mut theta = [T::zero(); MAX_LINKS];
-        let mut omega = [T::zero(); MAX_LINKS];
+        debug_assert!(n <= N);
+        let mut theta = [T::zero(); N];
+        let mut omega = [T::zero(); N];
         let (mut th, mut om) = (T::zero(), T::zero());
         for i in 0..n {
             th += y[2 * i];
@@ -119,15 +128,15 @@ impl Chain {
             theta[i] = th;
             omega[i] = om;
         }
-        let (mut sin, mut cos) = ([T::zero(); MAX_LINKS], [T::zero(); MAX_LINKS]);
+        let (mut sin, mut cos) = ([T::zero(); N], [T::zero(); N]);
         for i in 0..n {
             (sin[i], cos[i]) = theta[i].sin_cos();
         }
         // Mθ and bθ in absolute angles; cos(θi−θj), sin(θi−θj) by angle-difference formulas.
         // Mθ is symmetric and sin(θi−θj) antisymmetric: one pass over j ≥ i fills both halves.
-        let mut m_abs = [[T::zero(); MAX_LINKS]; MAX_LINKS];
-        let mut coriolis = [T::zero(); MAX_LINKS];
-        let mut omega_sq = [T::zero(); MAX_LINKS];
+        let mut m_abs = [[T::zero(); N]; N];
+        let mut coriolis = [T::zero(); N];
+        let mut omega_sq = [T::zero(); N];
         for i in 0..n {
             omega_sq[i] = omega[i] * omega[i];
         }
@@ -145,7 +154,7 @@ impl Chain {
             }
         }
         let g = T::of(self.gravity);
-        let mut b_abs = [T::zero(); MAX_LINKS];
+        let mut b_abs = [T::zero(); N];
         for i in 0..n {
             b_abs[i] = coriolis[i] + g * T::of(self.a[i]) * sin[i];
         }
@@ -172,13 +181,25 @@ impl Chain {
     /// `ẏ = f(y, u)` with `q̈ = M⁻¹ (u − b)`.
     #[inline(always)]
     pub fn derivative<T: Arith>(&self, y: &[T], u: &[T], ydot: &mut [T]) {
+        match self.dof() {
+            1 => self.derivative_in::<T, 1>(y, u, ydot),
+            2 => self.derivative_in::<T, 2>(y, u, ydot),
+            3 | 4 => self.derivative_in::<T, 4>(y, u, ydot),
+            _ => self.derivative_in::<T, MAX_LINKS>(y, u, ydot),
+        }
+    }
+
+    /// [`Self::derivative`] in arrays of `N ≥ n` (the same operations for every `N`).
+    #[allow(clippy::needless_range_loop)]
+    #[inline(always)]
+    fn derivative_in<T: Arith, const N: usize>(&self, y: &[T], u: &[T], ydot: &mut [T]) {
         let n = self.dof();
-        let terms = self.terms(y);
-        let mut rhs = [T::zero(); MAX_LINKS];
+        let terms = self.terms_in::<T, N>(y);
+        let mut rhs = [T::zero(); N];
         for i in 0..n {
             rhs[i] = u[i] - terms.bias[i];
         }
-        let chol = Cholesky::new(&terms.mass, n);
+        let chol = Cholesky::<T, N>::new(&terms.mass, n);
         chol.solve_in_place(&mut rhs);
         for i in 0..n {
             ydot[2 * i] = y[2 * i + 1];
@@ -213,18 +234,18 @@ impl Chain {
 /// The chain's mass matrix is SPD for every `q` (it is a Gram matrix of link Jacobians plus
 /// rod inertias), so no pivoting or jitter is needed; a non-positive pivot can only come
 /// from a non-finite state and then propagates as NaN, which the engine counts as divergence.
-pub struct Cholesky<T> {
-    l: [[T; MAX_LINKS]; MAX_LINKS],
+pub struct Cholesky<T, const N: usize = MAX_LINKS> {
+    l: [[T; N]; N],
     n: usize,
 }
 
-impl<T: Arith> Cholesky<T> {
+impl<T: Arith, const N: usize> Cholesky<T, N> {
     /// Factors the leading `n × n` block of `m`.
     // Indexed loops: mirrors `cholesky` in shaders/chain.wgsl operation by operation.
     #[allow(clippy::needless_range_loop)]
     #[inline(always)]
-    pub fn new(m: &[[T; MAX_LINKS]; MAX_LINKS], n: usize) -> Self {
-        let mut l = [[T::zero(); MAX_LINKS]; MAX_LINKS];
+    pub fn new(m: &[[T; N]; N], n: usize) -> Self {
+        let mut l = [[T::zero(); N]; N];
         for j in 0..n {
             let mut d = m[j][j];
             for k in 0..j {

@@ -20,6 +20,8 @@ use rayon::prelude::*;
 use serde::Serialize;
 use std::time::Instant;
 
+pub mod scaling;
+
 /// What to measure.
 #[derive(Clone, Debug)]
 pub struct BenchOptions {
@@ -31,6 +33,9 @@ pub struct BenchOptions {
     pub rollouts: Vec<usize>,
     /// `false`: only the open-loop integration is timed (the MuJoCo comparison).
     pub controller: bool,
+    /// With the controller: also time the open-loop integration, the model query and the
+    /// controller alone (the table's split columns); `false` times the run only.
+    pub split: bool,
 }
 
 /// One measured row.
@@ -215,7 +220,10 @@ pub fn run(
     let mut rows = Vec::new();
     for &n in &opts.rollouts {
         progress(&format!("bench: {backend}, {n} rollouts x {steps} steps …"));
-        let (run, query, integration, controller, query_us, controller_us) = if opts.controller {
+        let (run, query, integration, controller, query_us, controller_us) = if opts.controller && !opts.split {
+            let run = timed_run(make(&prep.terms)?.as_mut(), &prep, model, &config, &prep.control, n, 0)?;
+            (run, None, None, None, None, None)
+        } else if opts.controller {
             let record = n.min(64);
             let run = timed_run(make(&prep.terms)?.as_mut(), &prep, model, &config, &prep.control, n, record)?;
             let trajs = &run.trajectories;

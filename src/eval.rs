@@ -318,10 +318,14 @@ pub fn evaluate(
     // The analytic model on the same seed and initial states, offline, without PD or clipping:
     // under the run's own law (the thesis' baseline) and under the discrete law (the reference).
     let analytic_plan = RunPlan { name: "analytic", batch: n.min(OFFLINE_BATCH), online: false, ..plan };
+    // Without PD and clipping their reference and mode do nothing: set to one value, so that
+    // the analytic runs of two controllers that differ only there are one cache entry.
     let analytic_settings = |law: LawKind, c: &ControlSettings| ControlSettings {
         law,
         pd: None,
+        pd_reference: crate::control::PdReference::Shadow,
         clip: None,
+        clip_mode: crate::control::ClipMode::Shadow,
         feedforward: true,
         ..c.clone()
     };

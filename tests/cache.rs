@@ -29,6 +29,15 @@ fn analytic_runs_are_computed_once_per_input() {
     assert_eq!(text(&first), text(&again));
     assert_eq!(format!("{:?}", first.main.metrics), format!("{:?}", again.main.metrics));
 
+    // A controller that differs only in what its PD and clipping would do (the thesis' PD
+    // reference and clip mode, as in `reproduce`'s other arm): the same analytic runs.
+    let mut other_arm = c.clone();
+    other_arm.control.pd_reference = promp_rollout::control::PdReference::Thesis;
+    other_arm.control.clip_mode = promp_rollout::control::ClipMode::Signal;
+    let arm = run(&other_arm, lanes, &Silent).unwrap();
+    assert_eq!(arm.baseline.as_ref().unwrap().wall_seconds, 0.0, "the other arm's baseline");
+    assert_eq!(text(&arm), text(&first));
+
     // Negative controls: any other input runs anew.
     let mut seed = c.clone();
     seed.seed = 2;

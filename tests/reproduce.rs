@@ -19,6 +19,11 @@ fn quick_reproduction_runs_every_experiment_and_draws_every_figure() {
     assert!(out.status.success(), "reproduce --quick failed: {stderr}");
     // Progress: one line per (preset, seed).
     assert!(stderr.lines().filter(|l| l.contains("seed")).count() >= EXPERIMENTS.len(), "{stderr}");
+    // The time estimate comes before the first run.
+    let lines: Vec<&str> = stderr.lines().collect();
+    let estimate = lines.iter().position(|l| l.starts_with("reproduce: about ") && l.contains(" threads"));
+    let first_run = lines.iter().position(|l| l.starts_with("[  1/"));
+    assert!(estimate.is_some() && estimate < first_run, "{stderr}");
 
     let report: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
     let md = std::fs::read_to_string(dir.join("report.md")).unwrap();

@@ -5,7 +5,8 @@
 //! - **links**: chains of 1, 2, 4 and 8 uniform rods (1 kg, 1 m, the quad pendulum's) at
 //!   [`LINK_ROLLOUTS`] rollouts, analytic model;
 //! - **stored samples**: the weighted model on the double pendulum learned from
-//!   [`SAMPLE_DEMOS`] demonstrations (301 samples each) at [`SAMPLE_ROLLOUTS`] rollouts.
+//!   [`SAMPLE_DEMOS`] demonstrations (300 samples each) at [`SAMPLE_ROLLOUTS`] rollouts,
+//!   always under the controller (open loop never queries the model).
 //!
 //! Written to `DIR`: `rollouts.svg`, `links.svg`, `samples.svg` (rollout-steps/s on log
 //! axes, one line per engine) and `scaling.json` (every point). A reference rate measured
@@ -92,7 +93,13 @@ pub fn measure(
         s.links.push(Curve { backend: label.into(), points });
         let mut points = Vec::new();
         for demos in SAMPLE_DEMOS {
-            let mut o = BenchOptions { model: ModelKind::Weighted, rollouts: vec![SAMPLE_ROLLOUTS], ..quiet.clone() };
+            // Always with the controller: open loop never queries the model.
+            let mut o = BenchOptions {
+                model: ModelKind::Weighted,
+                rollouts: vec![SAMPLE_ROLLOUTS],
+                controller: true,
+                ..quiet.clone()
+            };
             (o.config.system.kind, o.config.system.links) = (SystemKind::DoublePendulum, None);
             o.config.demos.n = demos;
             points.extend(rate(&o, label, make, &|r| r.model_samples as f64)?);
@@ -201,7 +208,7 @@ impl Scaling {
             (
                 "samples.svg",
                 figure(
-                    &format!("double pendulum, weighted, {controller}, {SAMPLE_ROLLOUTS} rollouts"),
+                    &format!("double pendulum, weighted, default controller, {SAMPLE_ROLLOUTS} rollouts"),
                     "stored samples",
                     &self.samples,
                     None,

@@ -40,10 +40,10 @@
 //! worker across queries); the normal equations, their Cholesky solve and the SVD of `B`
 //! are fixed-size and on the stack (`regression::FixedNormalEquations`,
 //! [`super::regression::robust_pinv`]). The state dimension is a const parameter of both, so
-//! the model holds one variant per supported `D`. The scratch also remembers the last two
-//! queries of its thread: a rollout queries at `y_k`, at its shadow, then at `y_{k+1}`, so
-//! their neighbourhood radii bound the next search by the triangle inequality, which then
-//! visits little beyond the answer. A bound that turns out too tight (fewer than `m`
+//! the model holds one variant per supported `D`. The scratch also remembers the last
+//! queries of its thread (two per rollout of a lane block): a rollout queries at `y_k`, at
+//! its shadow, then at `y_{k+1}`, so their neighbourhood radii bound the next search by the
+//! triangle inequality, which then visits little beyond the answer. A bound that turns out too tight (fewer than `m`
 //! samples within it) only makes the search run again without one.
 
 use std::cell::RefCell;
@@ -70,13 +70,17 @@ thread_local! {
     static SCRATCH: RefCell<(Scratch, LocalModel<f64>)> = RefCell::new((Scratch::default(), LocalModel::new(1)));
 }
 
-/// Per-thread state of the queries: the search's candidates and the last two queries,
-/// whose neighbourhood radii bound the next search (see the module doc). The bound only
-/// saves work: answers never depend on this state.
+/// Queries a thread remembers: two per rollout (its state and its shadow's) of the
+/// [`LANES`](crate::scalar::LANES) rollouts the lane engine steps in turn.
+const RECENT: usize = 2 * crate::scalar::LANES;
+
+/// Per-thread state of the queries: the search's candidates and the last [`RECENT`]
+/// queries, whose neighbourhood radii bound the next search (see the module doc). The bound
+/// only saves work: answers never depend on this state.
 #[derive(Debug, Default)]
 struct Scratch {
     best: Best,
-    recent: [Recent; 2],
+    recent: [Recent; RECENT],
     next: usize,
 }
 

@@ -329,10 +329,11 @@ pub fn evaluate(
         feedforward: true,
         ..c.clone()
     };
-    // Cached per process (module `cache`) on the CPU engines, whose construction is cheap
-    // enough to ask for their backend's name.
+    // Cached per process (module `cache`) on the CPU engines only, whose construction is
+    // cheap enough to ask for their backend's name (a GPU engine made by `Engines::With`
+    // under a CPU config is asked, and then not cached: its variants share one name).
     let cached_backend = match config.rollouts.backend {
-        Backend::Cpu | Backend::CpuScalar => Some(make(&prep.terms)?.backend()),
+        Backend::Cpu | Backend::CpuScalar => Some(make(&prep.terms)?.backend()).filter(|b| b.starts_with("cpu")),
         Backend::Gpu | Backend::Auto => None,
     };
     let analytic_run = |law: LawKind, record: usize| -> Result<Run, Error> {

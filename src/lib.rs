@@ -31,20 +31,21 @@
 //! | [`promp`] | basis φ, φ̇, φ̈; ridge fit, μ_w, Σ_w; μ_t, Σ_t (§2) |
 //! | [`model`] | `DynamicsModel` trait, `Samples`, analytic / global LR / kd-tree weighted LR (§6), GP inverse dynamics (§10) |
 //! | [`control`] | per-time terms (§3); [`control::Controller`], the per-rollout step: law and noise (§4, §5), PD backup (§7), rate clipping (§8) |
-//! | [`engine`] | batched rollouts: the CPU engine (generic over f32/f64), the wgpu GPU engine (f32, `shaders/*.wgsl`, its `ModelPath`s); `engine/transition.rs`: divergence, shares, prediction errors and samples, once for both |
+//! | [`engine`] | batched rollouts: the CPU engine (generic over f32/f64 and over one rollout or four SIMD lanes per integration: `LaneEngine`, the default), the wgpu GPU engine (f32, `shaders/*.wgsl`, its `ModelPath`s, its pipeline cache on disk); `engine/transition.rs`: divergence, shares, prediction errors and samples, once for both |
 //! | [`rng`] | counter-based Philox RNG shared with the shaders (§1); `PhiloxRng` for rand's distributions |
 //! | [`metrics`] | `dist_error`, `diverged_fraction`, `pd_share`, `clipped`, prediction errors, `reproduces` (§9); `metrics::null` (the calibrated test), `metrics::corr` (`corr_error`), `metrics::registry` (the one metric table every output iterates) |
-//! | [`eval`] | the `batch-eval` pipeline |
+//! | [`eval`] | the `batch-eval` pipeline; `eval::cache`, the process's analytic runs |
 //! | [`report`] | table, `summary.json`, `rollouts.csv`, SVG figures |
 //! | [`files`] | inputs (`-` is stdin) and outputs written all or nothing, through links, never over a device or an input |
-//! | [`bench`](mod@bench) | `promp-rollout bench`: throughput and its split |
+//! | [`bench`](mod@bench) | `promp-rollout bench`: throughput and its split; `bench::scaling`, the `--plot` curves |
+//! | [`estimate`] | the time of a run before it starts (`sweep`, `reproduce`) |
 //! | [`limits`] | memory estimates and caps checked before a command starts |
 //! | [`userdata`] | the user's own demonstrations (`--demos-file`) and ProMP (`--promp`) |
 //! | [`reproduce`] | `promp-rollout reproduce`: chapter 4's experiments over seeds, both controllers, the report |
 //! | [`sweep`] | `promp-rollout sweep`: grid files, `runs.jsonl` (run ids, resume, shards, collect), `results.csv`, `sweep.svg` |
 //! | [`tasks`] | the front door: `prepare_run` → `batch_eval` (the one way into a run), `demos`, `fit`, `simulate`, with the CLI's checks |
 //! | [`names`] | the spelling of the config's enums (`FromStr`, `Display`; no clap outside the CLI) |
-//! | [`scalar`] | the `Real` scalar trait the engines are generic over (f32, f64) |
+//! | [`scalar`] | the `Real` scalar trait the engines are generic over (f32, f64); `Arith` and `Lanes4`, the number the chain dynamics and RK4 are written in |
 //! | `cli` | the `promp-rollout` commands, feature `cli` (default; `main.rs` only parses and prints errors) |
 
 pub mod bench;

@@ -6,7 +6,8 @@
 //!
 //! A key is the SHA-256 of the `Debug` text of the run's inputs (`Debug` prints every f64
 //! exactly), so two runs share an entry only when every input is equal to the bit. The engine
-//! is part of the key: the GPU engine's f32 runs never stand in for the CPU's. Served runs
+//! is part of the key, and only the CPU engines are cached (the GPU engine's variants share
+//! one name). Served runs
 //! are the same numbers as a new run (the engines are deterministic), with no time of their
 //! own (`wall_seconds` 0).
 

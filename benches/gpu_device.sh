@@ -19,7 +19,8 @@
 # 6. records `nvidia-smi`, the CPU and the commit (`machine.txt`); the adapter wgpu chose is
 #    in `batch-eval-gpu.json` ("adapter").
 #
-# Smoke test on lavapipe (passes here in ~2.5 min with a warm build):
+# Smoke test on lavapipe (passed here on 2026-12-22, exit 0: 5 min to build, 2 min of tests,
+# 4.5 min for the plot, 1 min for the rest, on 2 cores):
 #   ANALYTIC=200 ANALYTIC_CPU=200 WEIGHTED=200 DOUBLE=200 PLOT=64 bash benches/gpu_device.sh /tmp/d
 # Expected on a 16-core machine with a GPU: ~2 min to build, ~1 min of tests, ~6 min of benches
 # (run it with a 600 s limit).

@@ -5,9 +5,11 @@
 
 pub mod figure;
 
+use crate::engine::Trajectory;
 use crate::eval::{Evaluation, Run};
 use crate::metrics::RunMetrics;
 use crate::metrics::registry::{CURVE, METRICS};
+use rayon::prelude::*;
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -222,24 +224,36 @@ impl Evaluation {
         }
         s.push_str(",diverged\n");
         let limit = self.config.output.csv_rollouts;
-        for run in std::iter::once(&self.main).chain(self.baseline.as_ref()) {
-            for tr in run.trajectories.iter().filter(|t| t.rollout < limit) {
-                for (k, t) in self.times.iter().enumerate() {
-                    let _ = write!(s, "{},{},{t}", run.model, tr.rollout);
-                    for v in &tr.states[k * 2 * d..(k + 1) * 2 * d] {
+        // Formatting the floats is most of the file's cost: one string per trajectory, made
+        // in parallel and joined in order (the same bytes as one pass).
+        let rows: Vec<(&str, &Trajectory)> = std::iter::once(&self.main)
+            .chain(self.baseline.as_ref())
+            .flat_map(|run| run.trajectories.iter().filter(|t| t.rollout < limit).map(|t| (run.model.as_str(), t)))
+            .collect();
+        let parts: Vec<String> = rows.par_iter().map(|&(model, tr)| self.trajectory_csv(model, tr)).collect();
+        s.reserve(parts.iter().map(String::len).sum());
+        parts.iter().for_each(|p| s.push_str(p));
+        s
+    }
+
+    /// The `rollouts.csv` rows of one trajectory of `model`.
+    fn trajectory_csv(&self, model: &str, tr: &Trajectory) -> String {
+        let d = self.dof;
+        let mut s = String::new();
+        for (k, t) in self.times.iter().enumerate() {
+            let _ = write!(s, "{model},{},{t}", tr.rollout);
+            for v in &tr.states[k * 2 * d..(k + 1) * 2 * d] {
+                let _ = write!(s, ",{v}");
+            }
+            for j in 0..d {
+                match tr.controls.get(k * d + j) {
+                    Some(v) => {
                         let _ = write!(s, ",{v}");
                     }
-                    for j in 0..d {
-                        match tr.controls.get(k * d + j) {
-                            Some(v) => {
-                                let _ = write!(s, ",{v}");
-                            }
-                            None => s.push(','),
-                        }
-                    }
-                    let _ = writeln!(s, ",{}", tr.diverged as u8);
+                    None => s.push(','),
                 }
             }
+            let _ = writeln!(s, ",{}", tr.diverged as u8);
         }
         s
     }

@@ -48,18 +48,24 @@ impl<const N: usize, const P: usize> FixedNormalEquations<N, P> {
     /// (`ΦᵀWΦ` first, then `ΦᵀWY`: together they would not fit).
     #[inline(always)]
     pub fn add_all<'a>(&mut self, count: usize, sample: impl Fn(usize) -> (&'a [f64; P], &'a [f64; N], f64)) {
-        let mut gram = self.gram;
-        let g = gram.as_mut_slice();
+        // Whole columns `(w xⱼ) x` (fixed length: they vectorise), of which the lower
+        // triangle is kept: its entries get the same products and sums as one at a time.
+        let mut full = self.gram;
+        let g = full.as_mut_slice();
         for k in 0..count {
             let (x, _, w) = sample(k);
             for j in 0..P {
                 let wxj = w * x[j];
-                for i in j..P {
-                    g[j * P + i] += wxj * x[i];
+                let column: &mut [f64; P] = (&mut g[j * P..(j + 1) * P]).try_into().expect("P entries");
+                for i in 0..P {
+                    column[i] += wxj * x[i];
                 }
             }
         }
-        self.gram = gram;
+        let gram = self.gram.as_mut_slice();
+        for j in 0..P {
+            gram[j * P + j..(j + 1) * P].copy_from_slice(&g[j * P + j..(j + 1) * P]);
+        }
         let mut moment = self.moment;
         let mo = moment.as_mut_slice();
         for k in 0..count {

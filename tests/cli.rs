@@ -40,6 +40,38 @@ fn batch_eval_writes_table_and_files() {
     assert!(svg.contains("<svg") && svg.contains("joint 2"));
 }
 
+/// `rollouts.csv` is formatted in parallel chunks of trajectories (`report::rollouts_csv`):
+/// more than one chunk (256) of the run's and the baseline's rollouts come out whole and in
+/// order, the run's first, rollouts ascending, times ascending within each.
+#[test]
+fn rollouts_csv_keeps_its_order_across_chunks() {
+    let dir = tmp("csv-order");
+    let n = 150;
+    let out = run(&[
+        "batch-eval",
+        "--system",
+        "pendulum",
+        "--rollouts",
+        &n.to_string(),
+        "--set",
+        &format!("output.csv_rollouts={n}"),
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let csv = std::fs::read_to_string(dir.join("rollouts.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 2 * n * 301);
+    for (i, row) in rows.iter().enumerate() {
+        let (trajectory, step) = (i / 301, i % 301);
+        let model = if trajectory < n { "weighted" } else { "analytic" };
+        assert_eq!(row[0], model, "row {i}");
+        assert_eq!(row[1], (trajectory % n).to_string(), "row {i}");
+        let t: f64 = row[2].parse().unwrap();
+        assert!((t - step as f64 * 0.01).abs() < 1e-9, "row {i}: t = {t}");
+    }
+}
+
 #[test]
 fn json_flag_prints_exactly_one_object() {
     let dir = tmp("json");

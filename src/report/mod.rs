@@ -225,14 +225,16 @@ impl Evaluation {
         s.push_str(",diverged\n");
         let limit = self.config.output.csv_rollouts;
         // Formatting the floats is most of the file's cost: one string per trajectory, made
-        // in parallel and joined in order (the same bytes as one pass).
+        // in parallel and joined in order (the same bytes as one pass), a chunk at a time so
+        // that the parts never hold more than a chunk's share of the file beside it.
         let rows: Vec<(&str, &Trajectory)> = std::iter::once(&self.main)
             .chain(self.baseline.as_ref())
             .flat_map(|run| run.trajectories.iter().filter(|t| t.rollout < limit).map(|t| (run.model.as_str(), t)))
             .collect();
-        let parts: Vec<String> = rows.par_iter().map(|&(model, tr)| self.trajectory_csv(model, tr)).collect();
-        s.reserve(parts.iter().map(String::len).sum());
-        parts.iter().for_each(|p| s.push_str(p));
+        for chunk in rows.chunks(256) {
+            let parts: Vec<String> = chunk.par_iter().map(|&(model, tr)| self.trajectory_csv(model, tr)).collect();
+            parts.iter().for_each(|p| s.push_str(p));
+        }
         s
     }
 

@@ -40,7 +40,7 @@ fn batch_eval_writes_table_and_files() {
     assert!(svg.contains("<svg") && svg.contains("joint 2"));
 }
 
-/// `rollouts.csv` is formatted in parallel chunks of trajectories (`report::rollouts_csv`):
+/// `rollouts.csv` is formatted in parallel chunks of trajectories (`Evaluation::rollouts_csv`):
 /// more than one chunk (256) of the run's and the baseline's rollouts come out whole and in
 /// order, the run's first, rollouts ascending, times ascending within each.
 #[test]

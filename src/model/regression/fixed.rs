@@ -56,6 +56,7 @@ impl<const N: usize, const P: usize> FixedNormalEquations<N, P> {
             let (x, _, w) = sample(k);
             for j in 0..P {
                 let wxj = w * x[j];
+                // Cannot fail: the range is exactly P long.
                 let column: &mut [f64; P] = (&mut g[j * P..(j + 1) * P]).try_into().expect("P entries");
                 for i in 0..P {
                     column[i] += wxj * x[i];

@@ -203,11 +203,11 @@ class _RayPool:
         return self.ray.get(handle)
 
     def cancel(self, handles):
-        for h in handles:
-            try:
-                self.ray.cancel(h)
-            except Exception:  # already finished, or the cluster is gone
-                pass
+        """Nothing: Ray 2.61's `ray.cancel` races with a task that is completing and then
+        aborts the driver ("Check failed: ... Tried to complete task that was not pending",
+        task_manager.cc; 5 of 20 interrupted sweeps here). A private Ray's `shutdown` ends
+        the tasks anyway; on a caller's cluster the tasks in flight (at most 2 per slot)
+        finish and their results are dropped."""
 
 
 class _ExecutorPool:

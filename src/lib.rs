@@ -46,6 +46,7 @@
 //! | [`tasks`] | the front door: `prepare_run` → `batch_eval` (the one way into a run), `demos`, `fit`, `simulate`, with the CLI's checks |
 //! | [`names`] | the spelling of the config's enums (`FromStr`, `Display`; no clap outside the CLI) |
 //! | [`scalar`] | the `Real` scalar trait the engines are generic over (f32, f64); `Arith` and `Lanes4`, the number the chain dynamics and RK4 are written in |
+//! | [`trig`] | the f64 chain dynamics' own `sin_cos`, one kernel for one lane or four (the scalar and the lane engine give the same bits) |
 //! | `cli` | the `promp-rollout` commands, feature `cli` (default; `main.rs` only parses and prints errors) |
 
 pub mod bench;
@@ -70,6 +71,7 @@ pub mod scalar;
 pub mod sweep;
 pub mod system;
 pub mod tasks;
+pub mod trig;
 pub mod userdata;
 
 /// Every error the library reports; `main` prints it on one line and exits with code 2.

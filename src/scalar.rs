@@ -12,6 +12,9 @@ pub trait Real: RealField + Copy + Send + Sync + std::fmt::Debug + 'static {
     fn of(x: f64) -> Self;
     /// Conversion to `f64` (exact).
     fn to_f64(self) -> f64;
+    /// `(sin x, cos x)` of the chain dynamics: [`crate::trig::sin_cos`] for f64 (the lane
+    /// engine's kernel with one lane), libm's for the f32 mirror of the shaders.
+    fn chain_sin_cos(self) -> (Self, Self);
 }
 
 impl Real for f64 {
@@ -22,6 +25,10 @@ impl Real for f64 {
     #[inline(always)]
     fn to_f64(self) -> f64 {
         self
+    }
+    #[inline(always)]
+    fn chain_sin_cos(self) -> (Self, Self) {
+        crate::trig::sin_cos(self)
     }
 }
 
@@ -34,14 +41,19 @@ impl Real for f32 {
     fn to_f64(self) -> f64 {
         self as f64
     }
+    #[inline(always)]
+    fn chain_sin_cos(self) -> (Self, Self) {
+        self.sin_cos()
+    }
 }
 
 /// The arithmetic the chain dynamics and RK4 are written in: a scalar ([`Real`]) or a
 /// [`Lanes4`] pack of four rollouts' values stepped at once (SIMD lanes across rollouts).
 ///
 /// Every operation is the IEEE operation of the scalar, lane by lane, in the same order, and
-/// `sin_cos` is the scalar's own per lane: a pack's lane is bit-identical to the scalar run
-/// (no fused multiply-add is ever formed: Rust does not contract `a * b + c`).
+/// `sin_cos` is one kernel for one lane or four ([`crate::trig`]): a pack's lane is
+/// bit-identical to the scalar run (no fused multiply-add is ever formed: Rust does not
+/// contract `a * b + c`).
 pub trait Arith:
     Copy
     + std::ops::Add<Output = Self>
@@ -81,7 +93,7 @@ impl<T: Real> Arith for T {
     }
     #[inline(always)]
     fn sin_cos(self) -> (Self, Self) {
-        <T as nalgebra::ComplexField>::sin_cos(self)
+        self.chain_sin_cos()
     }
 }
 
@@ -142,11 +154,10 @@ impl Arith for Lanes4 {
     fn sqrt(self) -> Self {
         Lanes4(self.0.map(f64::sqrt))
     }
-    /// The scalar `f64::sin_cos` per lane (libm): a vectorised approximation would save
-    /// about a third of a chain derivative but break bit-equality with the scalar engine.
+    /// The scalar's kernel on four lanes at once (vectorised where the RK4 is).
     #[inline(always)]
     fn sin_cos(self) -> (Self, Self) {
-        let [a, b, c, d] = self.0.map(f64::sin_cos);
-        (Lanes4([a.0, b.0, c.0, d.0]), Lanes4([a.1, b.1, c.1, d.1]))
+        let (s, c) = crate::trig::sin_cos_lanes(self.0);
+        (Lanes4(s), Lanes4(c))
     }
 }

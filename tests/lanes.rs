@@ -73,6 +73,8 @@ fn analytic_shadow_quad() {
 #[test]
 fn diverging_rollouts_inside_a_block() {
     let mut c = with(SystemKind::QuadPendulum, ModelKind::Weighted, 30);
+    // Seed 2: 25 of the 30 diverge (seed 1: all of them).
+    c.seed = 2;
     c.rollouts.online = false;
     c.control.pd = false;
     c.control.clip = false;

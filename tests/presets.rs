@@ -3,8 +3,9 @@
 //! recorded in `tests/data/preset_metrics.json` (seed 1, 200 rollouts, CPU f64).
 //!
 //! The recorded numbers were re-recorded when the demonstrations gained torque noise and the
-//! verdict its calibrated test (CHANGELOG.md, 2026-12-18); a refactoring must leave them bit
-//! for bit unchanged. A change that is *meant* to
+//! verdict its calibrated test (CHANGELOG.md, 2026-12-18), and when the chain dynamics took
+//! their own `sin_cos` (`src/trig.rs`, CHANGELOG.md, 2026-12-22); a refactoring must leave
+//! them bit for bit unchanged. A change that is *meant* to
 //! move them rewrites the file with `PROMP_BLESS=1 cargo test --release --test presets` and
 //! says why in its commit.
 
@@ -103,11 +104,25 @@ fn measured(c: &Config) -> Value {
     Value::Object(out)
 }
 
+/// `v` with every object's keys in sorted order (the record file's layout).
+fn sorted_keys(v: Value) -> Value {
+    match v {
+        Value::Object(m) => {
+            let mut entries: Vec<(String, Value)> = m.into_iter().collect();
+            entries.sort_by(|a, b| a.0.cmp(&b.0));
+            Value::Object(entries.into_iter().map(|(k, v)| (k, sorted_keys(v))).collect())
+        }
+        other => other,
+    }
+}
+
 #[test]
 fn presets_give_the_recorded_numbers() {
     let got: Map<String, Value> = cases().iter().map(|(name, c)| (name.clone(), measured(c))).collect();
     if std::env::var("PROMP_BLESS").as_deref() == Ok("1") {
-        std::fs::write(RECORD, serde_json::to_string_pretty(&got).unwrap() + "\n").unwrap();
+        // Keys sorted at every level, so a re-recording's diff shows only the numbers.
+        let sorted = sorted_keys(Value::Object(got));
+        std::fs::write(RECORD, serde_json::to_string_pretty(&sorted).unwrap() + "\n").unwrap();
         return;
     }
     let want: Map<String, Value> = serde_json::from_str(&std::fs::read_to_string(RECORD).unwrap()).unwrap();

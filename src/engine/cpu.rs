@@ -5,9 +5,9 @@
 //! The lane engine ([`LaneEngine`], `rollouts.backend = "cpu"`) runs blocks of four rollouts
 //! in lockstep: the controller, the models and the bookkeeping stay per rollout, and the two
 //! integrations of a step (the system's RK4 and, for the analytic model, the shadow's) step
-//! the four states as one. A lane does exactly the scalar's arithmetic ([`Arith`]), so the
-//! lane engine's results are bit-identical to the scalar engine's (`cpu-scalar`, kept as the
-//! reference; `tests/engines.rs` checks it).
+//! the four states as one, `sin_cos` included ([`crate::trig`]). A lane does exactly the
+//! scalar's arithmetic ([`Arith`]), so the lane engine's results are bit-identical to the
+//! scalar engine's (`cpu-scalar`, kept as the reference; `tests/lanes.rs` checks it).
 
 use super::transition::{self, Transition};
 use super::{BatchOutput, BatchRequest, Engine, EngineError, RolloutOutcome, RolloutSetup, Trajectory};
@@ -113,8 +113,8 @@ impl<T: Real, const W: usize> Block<T, W> {
 
     /// `P::rk4` of `sys` on the first `n` entries of the live rows under the controls `u`
     /// (first `d` entries). Lanes that are not live carry a live lane's values, so that no
-    /// lane feeds a diverged state to `sin` (whose argument reduction is slow for huge
-    /// angles); their results are dropped.
+    /// lane feeds a diverged state to `sin_cos` (huge or non-finite angles take
+    /// [`crate::trig`]'s remainder branch, per lane and slow); their results are dropped.
     #[inline]
     #[allow(clippy::too_many_arguments)]
     fn integrate<P: Pack<T>>(

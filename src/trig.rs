@@ -17,10 +17,10 @@
 //!   parts of 33, 33 and 53 bits (Cody and Waite): for `|n| < 2²⁰` the products with the
 //!   first two parts are exact, the first difference with `x` is exact (Sterbenz) and the
 //!   second's rounding error is kept, so `r` comes as a pair `r + r_lo` whose error is
-//!   far below an ulp of `r`. Arguments beyond [`REDUCE_LIMIT`]
-//!   (no pendulum angle gets there before the run calls it diverged) are first taken modulo
-//!   the f64 nearest 2π by the exact IEEE remainder: still deterministic, bounded, and not
-//!   accurate there.
+//!   far below an ulp of `r`. Arguments beyond [`REDUCE_LIMIT`] (only a rollout that is
+//!   diverging gets there, within the step that ends it) are first taken modulo the f64
+//!   nearest 2π by the exact IEEE remainder: still deterministic, bounded, and not accurate
+//!   there.
 //! - **Polynomials** on `|r| ≤ π/4`: Taylor series of sin to `r¹⁷` and of cos to `r¹⁸`
 //!   (truncation below `10⁻¹⁹`), in Horner form, with `r_lo` to first order; cos adds
 //!   `1 − r²/2` with its rounding error carried separately (the compensation of fdlibm's

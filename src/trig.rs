@@ -175,11 +175,15 @@ mod tests {
             let (s, c) = sin_cos(x);
             assert!(s.abs() <= 1.0 && c.abs() <= 1.0, "{x}: {s} {c}");
         }
-        assert_eq!(sin_cos(std::f64::consts::FRAC_PI_2), (1.0, 6.123233995736766e-17));
+        // At the f64 nearest π/2 libm's correctly rounded values: 1 and π/2 − fl(π/2).
+        let x = std::f64::consts::FRAC_PI_2;
+        assert_eq!(sin_cos(x), (x.sin(), x.cos()));
+        assert_eq!(x.sin(), 1.0);
     }
 
     /// Lane `l` is the one-lane kernel's answer, whatever its neighbours (one of them huge
-    /// or NaN, taking the remainder branch).
+    /// or NaN, taking the remainder branch). This is the baseline build; the AVX2 build
+    /// inside the lane engine's RK4 is checked end to end by `tests/lanes.rs`.
     #[test]
     fn lanes_equal_the_scalar_bit_for_bit() {
         let mut rng = PhiloxRng::seed_from_u64(3);

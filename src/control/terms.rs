@@ -16,6 +16,7 @@ use crate::promp::{Promp, PrompError};
 use crate::scalar::Real;
 use crate::system::MAX_STATE;
 use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
 
 /// Terms for all steps, flattened row-major so the engine (and later the GPU) reads them
 /// without indirection. `n = 2D`; `K = T − 1` controlled steps.
@@ -131,9 +132,10 @@ impl TimeTerms<f64> {
         let n = 2 * promp.dof;
         let noise_var = promp.obs_noise * promp.obs_noise;
         let times: Vec<f64> = (0..steps).map(|k| k as f64 * dt).collect();
-        let feats: Vec<_> = times.iter().map(|&t| promp.features(t)).collect();
-        // Σ_w Ψ_kᵀ once per step: every other product is small (n × n).
-        let sw_psi_t: Vec<DMatrix<f64>> = feats.iter().map(|f| &promp.sigma_w * f.psi.transpose()).collect();
+        let feats: Vec<_> = times.par_iter().map(|&t| promp.features(t)).collect();
+        // Σ_w Ψ_kᵀ once per step (in parallel, order kept): every other product is small
+        // (n × n).
+        let sw_psi_t: Vec<DMatrix<f64>> = feats.par_iter().map(|f| &promp.sigma_w * f.psi.transpose()).collect();
         let sigma = |k: usize| &feats[k].psi * &sw_psi_t[k] + DMatrix::identity(n, n) * noise_var;
         let chol_of = |k: usize| sigma(k).cholesky().ok_or(PrompError::SingularCovariance { step: k });
 

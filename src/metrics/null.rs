@@ -78,7 +78,7 @@ impl NullDistribution {
         let r_n = rollouts.max(2);
         let factor = weight_factor(&spec.promp.sigma_w);
         let rank = factor.ncols();
-        let phi = DMatrix::from_fn(steps, m, |k, l| spec.promp.basis.eval(spec.times[k]).phi[l]);
+        let phi = spec.promp.basis.phi_matrix(spec.times);
         // A_i = Φ F_i: the positions of joint i per unit z (T × r).
         let a: Vec<DMatrix<f64>> = (0..d).map(|i| &phi * factor.rows(i * m, m)).collect();
         let grid = CorrGrid::new(steps);

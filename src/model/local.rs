@@ -314,6 +314,7 @@ impl WeightedModel {
     /// fetched sample is farther than the `K`-th and the last fetched is farther still (no
     /// unfetched sample ties with the bandwidth), or once all samples are fetched; until
     /// then `m` doubles (only where distances tie).
+    #[inline(always)]
     fn neighbourhood<const N: usize>(&self, t: &Trees<N>, y: &[f64; N], scratch: &mut Scratch) -> (usize, f64) {
         let k = self.cfg.neighbours.max(1);
         let total = self.sample_count();
@@ -355,7 +356,37 @@ impl WeightedModel {
     }
 
     /// The weighted MAP `θ` at `y`, accumulated in neighbourhood order (nearest first).
+    ///
+    /// With AVX2 (checked at run time, cached by std) the whole query (search, sort, sums
+    /// and solve, inlined) is compiled for 256-bit registers; the operations, and so the
+    /// bits, are the same either way (no FMA: Rust never fuses a multiply and an add).
     fn theta<const D: usize, const N: usize, const P: usize>(
+        &self,
+        t: &Trees<N>,
+        y: &[f64; N],
+        scratch: &mut Scratch,
+    ) -> Option<SMatrix<f64, N, P>> {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked on the line above).
+            return unsafe { self.theta_avx2::<D, N, P>(t, y, scratch) };
+        }
+        self.theta_inline::<D, N, P>(t, y, scratch)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn theta_avx2<const D: usize, const N: usize, const P: usize>(
+        &self,
+        t: &Trees<N>,
+        y: &[f64; N],
+        scratch: &mut Scratch,
+    ) -> Option<SMatrix<f64, N, P>> {
+        self.theta_inline::<D, N, P>(t, y, scratch)
+    }
+
+    #[inline(always)]
+    fn theta_inline<const D: usize, const N: usize, const P: usize>(
         &self,
         t: &Trees<N>,
         y: &[f64; N],

@@ -44,6 +44,15 @@ impl Basis {
         self.centres.is_empty()
     }
 
+    /// `Φ`: row `k` is `φ(times[k])` (`times.len() × M`), one [`Self::eval`] per time.
+    pub fn phi_matrix(&self, times: &[f64]) -> nalgebra::DMatrix<f64> {
+        let mut phi = nalgebra::DMatrix::zeros(times.len(), self.len());
+        for (k, &t) in times.iter().enumerate() {
+            phi.row_mut(k).copy_from_slice(&self.eval(t).phi);
+        }
+        phi
+    }
+
     /// The normalised features and their derivatives at `t`.
     ///
     /// With `S = Σ b`, `φ = b / S`, `φ̇ = (ḃ − φ Ṡ) / S`, `φ̈ = (b̈ − 2 φ̇ Ṡ − φ S̈) / S`.

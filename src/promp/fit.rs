@@ -51,7 +51,7 @@ mod tests {
         // A well-conditioned basis (narrow bumps) so that tiny λ barely biases the fit.
         let basis = Basis::uniform(10, 0.02, 3.0);
         let times: Vec<f64> = (0..301).map(|k| k as f64 * 0.01).collect();
-        let phi = DMatrix::from_fn(times.len(), 10, |k, l| basis.eval(times[k]).phi[l]);
+        let phi = basis.phi_matrix(&times);
         let w_true = DVector::from_fn(10, |l, _| (l as f64 * 0.7).sin() + 0.3);
         let tau: Vec<f64> = (&phi * &w_true).iter().cloned().collect();
         let fit = RidgeFit::new(phi, 1e-10).unwrap();

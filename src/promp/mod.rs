@@ -81,7 +81,7 @@ impl Promp {
         if m > times.len() {
             return Err(PrompError::TooManyBasisFunctions { basis: m, steps: times.len() });
         }
-        let phi = DMatrix::from_fn(times.len(), m, |k, l| basis.eval(times[k]).phi[l]);
+        let phi = basis.phi_matrix(times);
         let solver = fit::RidgeFit::new(phi, ridge)?;
         let weights: Vec<DVector<f64>> = trajectories
             .iter()
@@ -173,8 +173,10 @@ impl Promp {
 
     /// Mean and standard deviation of every state coordinate (T rows of 2D) on `times`.
     pub fn state_marginals(&self, times: &[f64]) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+        use rayon::prelude::*;
+        // In parallel over the times (each `Ψ Σ_w Ψᵀ` is its own); the order is kept.
         times
-            .iter()
+            .par_iter()
             .map(|&t| {
                 let mean = self.state_mean(t);
                 let cov = self.state_cov(t);

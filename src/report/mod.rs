@@ -3,6 +3,7 @@
 //!
 //! Files are written all or nothing, never over what is not a plain file ([`crate::files`]).
 
+mod decimal;
 pub mod figure;
 
 use crate::engine::Trajectory;
@@ -233,6 +234,7 @@ impl Evaluation {
             .collect();
         for chunk in rows.chunks(256) {
             let parts: Vec<String> = chunk.par_iter().map(|&(model, tr)| self.trajectory_csv(model, tr)).collect();
+            s.reserve(parts.iter().map(String::len).sum());
             parts.iter().for_each(|p| s.push_str(p));
         }
         s
@@ -243,16 +245,16 @@ impl Evaluation {
         let d = self.dof;
         let mut s = String::new();
         for (k, t) in self.times.iter().enumerate() {
-            let _ = write!(s, "{model},{},{t}", tr.rollout);
+            let _ = write!(s, "{model},{},", tr.rollout);
+            decimal::push_f64(&mut s, *t);
             for v in &tr.states[k * 2 * d..(k + 1) * 2 * d] {
-                let _ = write!(s, ",{v}");
+                s.push(',');
+                decimal::push_f64(&mut s, *v);
             }
             for j in 0..d {
-                match tr.controls.get(k * d + j) {
-                    Some(v) => {
-                        let _ = write!(s, ",{v}");
-                    }
-                    None => s.push(','),
+                s.push(',');
+                if let Some(v) = tr.controls.get(k * d + j) {
+                    decimal::push_f64(&mut s, *v);
                 }
             }
             let _ = writeln!(s, ",{}", tr.diverged as u8);

@@ -105,6 +105,30 @@ fn weighted_regression_matches_brute_force() {
     }
 }
 
+/// The query's two builds, for AVX2 (taken on a CPU that has it) and portable, give the
+/// same bits: they run the same IEEE operations in the same order. On a CPU without AVX2
+/// both are the portable build and the test checks nothing new.
+#[test]
+fn avx2_and_portable_queries_are_bit_identical() {
+    for (dof, count, k, seed) in [(2, 1500, 100, 4u64), (1, 400, 30, 5), (4, 900, 60, 6), (8, 800, 50, 7)] {
+        let samples = random_samples(dof, count, seed);
+        let model = WeightedModel::fit(dof, &samples, &test_config(k)).unwrap();
+        let mut rng = TestRng::new(seed + 200);
+        for _ in 0..20 {
+            let y: Vec<f64> = (0..2 * dof).map(|_| rng.range(-1.2, 1.2)).collect();
+            let (mut a, mut b) = (Scratch::default(), Scratch::default());
+            let bits = |m: Option<Vec<f64>>| m.map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
+            dispatch!(&model.index, |t, D, N, P| {
+                let q = to_array::<N>(&y);
+                let fast = model.theta::<D, N, P>(t, &q, &mut a).map(|m| m.as_slice().to_vec());
+                let portable = model.theta_inline::<D, N, P>(t, &q, &mut b).map(|m| m.as_slice().to_vec());
+                assert!(fast.is_some(), "dof {dof}: no solution");
+                assert_eq!(bits(fast), bits(portable), "dof {dof}, y {y:?}");
+            });
+        }
+    }
+}
+
 #[test]
 fn neighbours_beyond_the_kth_get_zero_weight() {
     let (dof, k) = (2, 30);

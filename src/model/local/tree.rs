@@ -91,6 +91,7 @@ impl Best {
     }
 
     /// Cuts the kept candidates to the `m` best (if more) and sets `tau` to the worst kept.
+    #[inline(always)]
     fn compact(&mut self) {
         let kept = &mut self.buf[..self.count];
         if kept.len() > self.m {
@@ -107,13 +108,22 @@ impl Best {
     /// The first `m` by `(distance, id)` may differ from the `m` best by `(distance², id)`
     /// only among equal distances (two squares can round to one square root); either way
     /// every sample left out is at least as far as all kept ones.
+    #[inline(always)]
     pub fn sort_by_distance(&mut self) -> &[Candidate] {
         if self.count > 4 * self.m {
             self.compact();
         }
         self.tau = f64::INFINITY;
         let kept = &mut self.buf[..self.count];
-        kept.iter_mut().for_each(|c| c.d = c.d.sqrt());
+        // Four distances at a time, gathered first: a vectorised square root of the
+        // `(d, id)` pairs themselves would also take roots of the ids' bits (subnormal
+        // numbers, slow to root on some cores).
+        let mut quads = kept.chunks_exact_mut(4);
+        for c in &mut quads {
+            let roots = [c[0].d, c[1].d, c[2].d, c[3].d].map(f64::sqrt);
+            c.iter_mut().zip(roots).for_each(|(c, r)| c.d = r);
+        }
+        quads.into_remainder().iter_mut().for_each(|c| c.d = c.d.sqrt());
         sort_exact(kept, &mut self.sort);
         self.count = self.count.min(self.m);
         &self.buf[..self.count]
@@ -146,6 +156,7 @@ struct SortScratch {
 /// 6-bit passes; the entry's position rides in the low half of the key) orders entries of
 /// distinct coarse keys exactly; the few runs of equal coarse keys are then sorted by
 /// `(d, id)`.
+#[inline(always)]
 fn sort_exact(v: &mut [Candidate], s: &mut SortScratch) {
     const BITS: u32 = 6;
     let n = v.len();
@@ -252,6 +263,7 @@ impl<const N: usize> KdTree<N> {
     /// Offers to `best` every point within its `tau` (which only falls as the search goes
     /// on): a point not offered is farther than `tau` at the time, hence not among the `m`
     /// best. Without a bound yet, the `m` points stored around `q`'s leaf set one.
+    #[inline(always)]
     pub fn search(&self, q: &[f64; N], best: &mut Best) {
         let len = self.ids.len();
         if len == 0 {
@@ -276,30 +288,42 @@ impl<const N: usize> KdTree<N> {
                 return;
             }
         }
-        self.visit(0, 0, len, q, best, &seen);
+        self.visit(q, best, &seen);
     }
 
-    fn visit(&self, node: usize, lo: usize, hi: usize, q: &[f64; N], best: &mut Best, seen: &std::ops::Range<usize>) {
-        let nd = &self.nodes[node];
-        if box_distance(&nd.lo, &nd.hi, q) > best.tau {
-            return;
-        }
-        if hi - lo <= LEAF {
-            // The parts of the leaf outside the points already offered.
-            let (a, b) = (lo.max(seen.start).min(hi), hi.min(seen.end).max(lo));
-            if a < b {
-                best.scan(&self.points[lo..a], &self.ids[lo..a], q);
-                best.scan(&self.points[b..hi], &self.ids[b..hi], q);
-            } else {
-                best.scan(&self.points[lo..hi], &self.ids[lo..hi], q);
+    /// Depth first, the nearer child first, on an explicit stack (a recursion could not be
+    /// inlined into the caller's AVX2 build): a node's box is tested when it is taken.
+    #[inline(always)]
+    fn visit(&self, q: &[f64; N], best: &mut Best, seen: &std::ops::Range<usize>) {
+        // Depth ≤ ⌈log₂(len / LEAF)⌉ < 64, and the stack holds at most depth + 1 nodes.
+        let mut stack = [(0usize, 0usize, 0usize); 64];
+        stack[0] = (0, 0, self.ids.len());
+        let mut top = 1;
+        while top > 0 {
+            top -= 1;
+            let (node, lo, hi) = stack[top];
+            let nd = &self.nodes[node];
+            if box_distance(&nd.lo, &nd.hi, q) > best.tau {
+                continue;
             }
-            return;
+            if hi - lo <= LEAF {
+                // The parts of the leaf outside the points already offered.
+                let (a, b) = (lo.max(seen.start).min(hi), hi.min(seen.end).max(lo));
+                if a < b {
+                    best.scan(&self.points[lo..a], &self.ids[lo..a], q);
+                    best.scan(&self.points[b..hi], &self.ids[b..hi], q);
+                } else {
+                    best.scan(&self.points[lo..hi], &self.ids[lo..hi], q);
+                }
+                continue;
+            }
+            let mid = lo + (hi - lo) / 2;
+            let (left, right) = ((2 * node + 1, lo, mid), (2 * node + 2, mid, hi));
+            let (near, far) = if q[nd.axis] < nd.value { (left, right) } else { (right, left) };
+            stack[top] = far;
+            stack[top + 1] = near;
+            top += 2;
         }
-        let mid = lo + (hi - lo) / 2;
-        let (left, right) = ((2 * node + 1, lo, mid), (2 * node + 2, mid, hi));
-        let (near, far) = if q[nd.axis] < nd.value { (left, right) } else { (right, left) };
-        self.visit(near.0, near.1, near.2, q, best, seen);
-        self.visit(far.0, far.1, far.2, q, best, seen);
     }
 }
 

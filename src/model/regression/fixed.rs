@@ -12,6 +12,7 @@
 use nalgebra::{DMatrix, SMatrix};
 
 use super::{RegressionConfig, svd_solve};
+use crate::system::MAX_LINKS;
 
 /// `ΦᵀWΦ` (`P × P`, lower triangle) and `ΦᵀWY` (`P × N`) of one weighted regression.
 #[derive(Clone, Debug)]
@@ -43,46 +44,16 @@ impl<const N: usize, const P: usize> FixedNormalEquations<N, P> {
 
     /// Adds the samples `sample(0..count)` (`(x, ẏ, w)` as in [`Self::add`]) in this order.
     ///
-    /// Each entry gets the same operations in the same order as from repeated single adds;
-    /// the loops run over the samples per block of entries, so the sums stay in registers
-    /// (`ΦᵀWΦ` first, then `ΦᵀWY`: together they would not fit).
+    /// Each entry gets the same operations in the same order as from repeated single adds,
+    /// so the sums do not depend on how the loops are laid out (see `accumulate`).
     #[inline(always)]
     pub fn add_all<'a>(&mut self, count: usize, sample: impl Fn(usize) -> (&'a [f64; P], &'a [f64; N], f64)) {
-        // Whole columns `(w xⱼ) x` (fixed length: they vectorise), of which the lower
-        // triangle is kept: its entries get the same products and sums as one at a time.
-        let mut full = self.gram;
-        let g = full.as_mut_slice();
-        for k in 0..count {
-            let (x, _, w) = sample(k);
-            for j in 0..P {
-                let wxj = w * x[j];
-                // Cannot fail: the range is exactly P long.
-                let column: &mut [f64; P] = (&mut g[j * P..(j + 1) * P]).try_into().expect("P entries");
-                for i in 0..P {
-                    column[i] += wxj * x[i];
-                }
-            }
-        }
-        let gram = self.gram.as_mut_slice();
-        for j in 0..P {
-            gram[j * P + j..(j + 1) * P].copy_from_slice(&g[j * P + j..(j + 1) * P]);
-        }
-        let mut moment = self.moment;
-        let mo = moment.as_mut_slice();
-        for k in 0..count {
-            let (x, ydot, w) = sample(k);
-            for r in 0..N {
-                let wt = w * ydot[r];
-                for i in 0..P {
-                    mo[r * P + i] += wt * x[i];
-                }
-            }
-        }
-        self.moment = moment;
+        accumulate(self, count, &sample);
     }
 
     /// The MAP `θ` (`N × P`), one factorisation per precision group (the module docs of
     /// [`super`]); `None` for an invalid prior or a non-finite `θ`. `D = N / 2`.
+    #[inline(always)]
     pub fn solve<const D: usize>(&self, cfg: &RegressionConfig) -> Option<SMatrix<f64, N, P>> {
         debug_assert_eq!(2 * D, N);
         cfg.validate().ok()?;
@@ -135,6 +106,7 @@ impl<const N: usize, const P: usize> FixedNormalEquations<N, P> {
 /// so `L` is bit-identical; `false`
 /// where nalgebra gives `None` (a zero, negative or NaN pivot). Hand-rolled because
 /// nalgebra's generic views cost about three times as much at these sizes.
+#[inline(always)]
 fn cholesky<const P: usize>(m: &mut SMatrix<f64, P, P>) -> bool {
     let a = m.as_mut_slice(); // column-major: (row i, column j) at j·P + i
     for j in 0..P {
@@ -162,6 +134,7 @@ fn cholesky<const P: usize>(m: &mut SMatrix<f64, P, P>) -> bool {
 /// Solves `L Lᵀ x = b` in place for one right-hand side, by the operations of nalgebra's
 /// `Cholesky::solve_mut` (forward substitution by axpys, back substitution by its unrolled
 /// dot product).
+#[inline(always)]
 fn solve_factored<const P: usize>(l: &SMatrix<f64, P, P>, b: &mut [f64]) {
     let l = l.as_slice();
     for i in 0..P {
@@ -199,6 +172,85 @@ fn nalgebra_dot(a: &[f64], b: &[f64]) -> f64 {
         res += a[t] * b[t];
     }
     res
+}
+
+/// Lanes of the accumulators of [`accumulate`]: one 256-bit register of `f64`.
+const LANE: usize = 4;
+/// Most inputs `P = 3D + 1`.
+const MAX_P: usize = 3 * MAX_LINKS + 1;
+/// Most chunks of [`LANE`] rows that a padded column of `P` rows splits into.
+const MAX_CHUNKS: usize = MAX_P.div_ceil(LANE);
+
+/// The sums of [`FixedNormalEquations::add_all`].
+///
+/// `x` is copied into whole chunks of [`LANE`] rows (zero-padded), and each column `j`
+/// of `ΦᵀWΦ` accumulates `(w xⱼ) x` over the chunks from the one holding row `j`: whole
+/// chunks are one vector operation each, and for the small systems (`P = 7`: 11 chunks)
+/// all of them stay in registers across the samples. Entries above the diagonal or in the
+/// padding are computed and dropped; each kept entry gets exactly the products and sums,
+/// in sample order, of one add at a time. The moment `(w ẏᵣ) x` follows in a second pass
+/// (together they would not stay in registers).
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // one index addresses the sums, the samples and the chunks
+fn accumulate<'a, const N: usize, const P: usize>(
+    ne: &mut FixedNormalEquations<N, P>,
+    count: usize,
+    sample: &impl Fn(usize) -> (&'a [f64; P], &'a [f64; N], f64),
+) {
+    let chunks = P.div_ceil(LANE);
+    let padded = |x: &[f64; P]| {
+        let mut xp = [[0.0; LANE]; MAX_CHUNKS];
+        for i in 0..P {
+            xp[i / LANE][i % LANE] = x[i];
+        }
+        xp
+    };
+    let mut acc = [[[0.0f64; LANE]; MAX_CHUNKS]; MAX_P];
+    for j in 0..P {
+        for i in j..P {
+            acc[j][i / LANE][i % LANE] = ne.gram[(i, j)];
+        }
+    }
+    for k in 0..count {
+        let (x, _, w) = sample(k);
+        let xp = padded(x);
+        for j in 0..P {
+            let wxj = w * x[j];
+            for q in j / LANE..chunks {
+                for l in 0..LANE {
+                    acc[j][q][l] += wxj * xp[q][l];
+                }
+            }
+        }
+    }
+    for j in 0..P {
+        for i in j..P {
+            ne.gram[(i, j)] = acc[j][i / LANE][i % LANE];
+        }
+    }
+    let mut acc = [[[0.0f64; LANE]; MAX_CHUNKS]; 2 * MAX_LINKS];
+    for r in 0..N {
+        for i in 0..P {
+            acc[r][i / LANE][i % LANE] = ne.moment[(i, r)];
+        }
+    }
+    for k in 0..count {
+        let (x, ydot, w) = sample(k);
+        let xp = padded(x);
+        for r in 0..N {
+            let wt = w * ydot[r];
+            for q in 0..chunks {
+                for l in 0..LANE {
+                    acc[r][q][l] += wt * xp[q][l];
+                }
+            }
+        }
+    }
+    for r in 0..N {
+        for i in 0..P {
+            ne.moment[(i, r)] = acc[r][i / LANE][i % LANE];
+        }
+    }
 }
 
 #[cfg(test)]

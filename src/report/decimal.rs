@@ -1,8 +1,8 @@
 //! `f64` to text exactly as `std`'s `Display` writes it (`format!("{v}")`: the shortest
-//! digits that read back as `v`, never an exponent), several times as fast: the digits
+//! digits that read back as `v`, never an exponent), about three times as fast: the digits
 //! come from `zmij` (already built for `serde_json`), and only their layout is done here.
-//! `rollouts.csv` is a million numbers by default, and formatting them was a tenth of a
-//! `batch-eval`.
+//! `rollouts.csv` is a million numbers by default; formatting them fell from 8 % to 3 % of
+//! the default `batch-eval`'s CPU samples (`perf`).
 //!
 //! The two agree on the digits except in a tie: when `v` lies exactly halfway between the
 //! two nearest shortest decimals, `zmij` takes the even last digit and `std` the one away

@@ -191,38 +191,19 @@ const MAX_CHUNKS: usize = MAX_P.div_ceil(LANE);
 /// in sample order, of one add at a time. The moment `(w ẏᵣ) x` follows in a second pass
 /// (together they would not stay in registers).
 #[inline(always)]
-#[allow(clippy::needless_range_loop)] // one index addresses the sums, the samples and the chunks
+#[allow(clippy::needless_range_loop)] // one index addresses the matrix entry and its chunk
 fn accumulate<'a, const N: usize, const P: usize>(
     ne: &mut FixedNormalEquations<N, P>,
     count: usize,
     sample: &impl Fn(usize) -> (&'a [f64; P], &'a [f64; N], f64),
 ) {
-    let chunks = P.div_ceil(LANE);
-    let padded = |x: &[f64; P]| {
-        let mut xp = [[0.0; LANE]; MAX_CHUNKS];
-        for i in 0..P {
-            xp[i / LANE][i % LANE] = x[i];
-        }
-        xp
-    };
     let mut acc = [[[0.0f64; LANE]; MAX_CHUNKS]; MAX_P];
     for j in 0..P {
         for i in j..P {
             acc[j][i / LANE][i % LANE] = ne.gram[(i, j)];
         }
     }
-    for k in 0..count {
-        let (x, _, w) = sample(k);
-        let xp = padded(x);
-        for j in 0..P {
-            let wxj = w * x[j];
-            for q in j / LANE..chunks {
-                for l in 0..LANE {
-                    acc[j][q][l] += wxj * xp[q][l];
-                }
-            }
-        }
-    }
+    sum_scaled_inputs(&mut acc[..P], count, sample, |j| j / LANE, |x, _, j| x[j]);
     for j in 0..P {
         for i in j..P {
             ne.gram[(i, j)] = acc[j][i / LANE][i % LANE];
@@ -234,21 +215,38 @@ fn accumulate<'a, const N: usize, const P: usize>(
             acc[r][i / LANE][i % LANE] = ne.moment[(i, r)];
         }
     }
-    for k in 0..count {
-        let (x, ydot, w) = sample(k);
-        let xp = padded(x);
-        for r in 0..N {
-            let wt = w * ydot[r];
-            for q in 0..chunks {
-                for l in 0..LANE {
-                    acc[r][q][l] += wt * xp[q][l];
-                }
-            }
-        }
-    }
+    sum_scaled_inputs(&mut acc[..N], count, sample, |_| 0, |_, ydot, r| ydot[r]);
     for r in 0..N {
         for i in 0..P {
             ne.moment[(i, r)] = acc[r][i / LANE][i % LANE];
+        }
+    }
+}
+
+/// One pass over the samples of [`accumulate`]: column `c` of `acc` adds `(w · coef(c)) x`,
+/// `x` in zero-padded chunks of [`LANE`] rows, from chunk `first(c)` on.
+#[inline(always)]
+fn sum_scaled_inputs<'a, const N: usize, const P: usize>(
+    acc: &mut [[[f64; LANE]; MAX_CHUNKS]],
+    count: usize,
+    sample: &impl Fn(usize) -> (&'a [f64; P], &'a [f64; N], f64),
+    first: impl Fn(usize) -> usize,
+    coef: impl Fn(&[f64; P], &[f64; N], usize) -> f64,
+) {
+    let chunks = P.div_ceil(LANE);
+    for k in 0..count {
+        let (x, ydot, w) = sample(k);
+        let mut xp = [[0.0; LANE]; MAX_CHUNKS];
+        for (i, &v) in x.iter().enumerate() {
+            xp[i / LANE][i % LANE] = v;
+        }
+        for (c, column) in acc.iter_mut().enumerate() {
+            let scale = w * coef(x, ydot, c);
+            for q in first(c)..chunks {
+                for l in 0..LANE {
+                    column[q][l] += scale * xp[q][l];
+                }
+            }
         }
     }
 }

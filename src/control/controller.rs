@@ -169,7 +169,9 @@ impl<'a, T: Real> Controller<'a, T> {
         local: &mut LocalModel<T>,
         state: &mut ControlState<T>,
     ) -> (ControlSignals<T>, Aim<T>) {
-        let (signals, aim, _) = self.step_deferring_shadow(k, rollout, y, model, local, state, false);
+        let mut shadow_local = LocalModel::new(self.dof());
+        let (signals, aim, _) =
+            self.step_deferring_shadow(k, rollout, y, model, local, &mut shadow_local, state, false);
         (signals, aim)
     }
 
@@ -177,7 +179,9 @@ impl<'a, T: Real> Controller<'a, T> {
     /// the shadow's applied signal is returned instead, and the caller owes the step
     /// `state.shadow ← model.advance(state.shadow, u)`. Only meaningful for a model whose
     /// advance ignores its local model (the analytic model's RK4): the lane engine then
-    /// steps four shadows at once. `None` when nothing is owed.
+    /// steps four shadows at once. `None` when nothing is owed. `shadow_local` is scratch
+    /// for the shadow's query (the engine keeps one per lane, so that a step neither zeroes
+    /// nor copies a local model of its own).
     #[inline]
     #[allow(clippy::needless_range_loop, clippy::too_many_arguments)]
     pub fn step_deferring_shadow<M: DynamicsModel<T> + ?Sized>(
@@ -187,6 +191,7 @@ impl<'a, T: Real> Controller<'a, T> {
         y: &[T],
         model: &M,
         local: &mut LocalModel<T>,
+        shadow_local: &mut LocalModel<T>,
         state: &mut ControlState<T>,
         defer_shadow: bool,
     ) -> (ControlSignals<T>, Aim<T>, Option<[T; MAX_LINKS]>) {
@@ -211,11 +216,11 @@ impl<'a, T: Real> Controller<'a, T> {
                 }
                 PdReference::Shadow => {
                     pd::pd_signal(&gq[..d], &gqd[..d], &state.shadow[..n], &y[..n], &mut s.u_pd[..d]);
-                    let (u_mb, u, shadow_local) = self.shadow_signal(k, &step, &xi, model, &state.shadow);
+                    let (u_mb, u) = self.shadow_signal(k, &step, &xi, model, &state.shadow, shadow_local);
                     if defer_shadow {
                         owed = Some(u);
                     } else {
-                        model.advance(&mut state.shadow[..n], &u[..d], &shadow_local, self.terms.dt, self.substeps);
+                        model.advance(&mut state.shadow[..n], &u[..d], shadow_local, self.terms.dt, self.substeps);
                     }
                     u_mb_shadow = Some(u_mb);
                 }
@@ -280,8 +285,8 @@ impl<'a, T: Real> Controller<'a, T> {
 
     /// The shadow's step `r ← Φ̂(r, u_MB(r) + ε(r))`, short of the advance: the same
     /// controller at the shadow state, with the same normals `xi`, no PD and no clipping.
-    /// Returns the shadow's model-based signal `u_MB(r)`, its applied signal
-    /// `u_MB(r) + ε(r)` and the local model the advance takes.
+    /// Returns the shadow's model-based signal `u_MB(r)` and its applied signal
+    /// `u_MB(r) + ε(r)`; `local` is left holding the local model the advance takes.
     #[inline]
     fn shadow_signal<M: DynamicsModel<T> + ?Sized>(
         &self,
@@ -290,18 +295,18 @@ impl<'a, T: Real> Controller<'a, T> {
         xi: &[T; MAX_STATE],
         model: &M,
         r: &[T; MAX_STATE],
-    ) -> ([T; MAX_LINKS], [T; MAX_LINKS], LocalModel<T>) {
+        local: &mut LocalModel<T>,
+    ) -> ([T; MAX_LINKS], [T; MAX_LINKS]) {
         let (n, d) = (self.terms.n, self.dof());
         let aim = self.aim(k, r, model.prediction());
-        let mut local = LocalModel::<T>::new(d);
-        model.local_model(&aim.query[..n], &mut local);
-        let u_mb = self.model_based(step, r, &aim, &local);
+        model.local_model(&aim.query[..n], local);
+        let u_mb = self.model_based(step, r, &aim, local);
         let mut u = u_mb;
         let mut eps = [T::zero(); MAX_LINKS];
-        law::motor_noise(step, &local, &xi[..n], &mut eps[..d]);
+        law::motor_noise(step, local, &xi[..n], &mut eps[..d]);
         for (uj, ej) in u[..d].iter_mut().zip(&eps) {
             *uj += *ej;
         }
-        (u_mb, u, local)
+        (u_mb, u)
     }
 }

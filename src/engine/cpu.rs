@@ -3,17 +3,19 @@
 //! RK4 call steps at once ([`Pack`]: one, the scalar engine, or four SIMD lanes).
 //!
 //! The lane engine ([`LaneEngine`], `rollouts.backend = "cpu"`) runs blocks of four rollouts
-//! in lockstep: the controller, the models and the bookkeeping stay per rollout, and the two
-//! integrations of a step (the system's RK4 and, for the analytic model, the shadow's) step
-//! the four states as one, `sin_cos` included ([`crate::trig`]). A lane does exactly the
-//! scalar's arithmetic ([`Arith`]), so the lane engine's results are bit-identical to the
+//! in lockstep: the controller, the learned models' queries and the bookkeeping stay per
+//! rollout; the two integrations of a step (the system's RK4 and, for the analytic model,
+//! the shadow's) step the four states as one, `sin_cos` included ([`crate::trig`]), and so
+//! do the analytic model's queries (the block's, then its shadows', one lane call each:
+//! [`Pack::analytic_locals`], answered to the controller through `Precomputed`). A lane
+//! does exactly the scalar's arithmetic ([`Arith`]), so the lane engine's results are bit-identical to the
 //! scalar engine's (`cpu-scalar`, kept as the reference; `tests/lanes.rs` checks it).
 
 use super::transition::{self, Transition};
 use super::{BatchOutput, BatchRequest, Engine, EngineError, RolloutOutcome, RolloutSetup, Trajectory};
 use crate::control::{ControlState, Controller, TimeTerms};
 use crate::metrics::{CHUNK, ChunkAccum, Moments, StatSums};
-use crate::model::{DynamicsModel, LocalModel, Model, Samples};
+use crate::model::{AnalyticModel, DynamicsModel, LocalModel, Model, Prediction, Samples, Signal};
 use crate::rng::Stream;
 use crate::scalar::{Arith, LANES, Lanes4, Real};
 use crate::system::{MAX_LINKS, MAX_STATE, System, rk4};
@@ -33,6 +35,16 @@ pub trait Pack<T: Real>: Arith + Send + Sync + 'static {
     /// [`rk4`] of `sys` on the packed states.
     fn rk4(sys: &System, y: &mut [Self], u: &[Self], dt: f64, substeps: usize) {
         rk4(sys, y, u, dt, substeps);
+    }
+    /// Whether the engine asks the analytic model for a block's local models at once
+    /// ([`Self::analytic_locals`]); the scalar engine (the reference) leaves its queries to
+    /// the controller, rollout by rollout.
+    const LANE_QUERIES: bool = false;
+    /// The analytic model's local models at the block's queries `ys`, into `out`.
+    fn analytic_locals(model: &AnalyticModel, ys: &[[T; MAX_STATE]; LANES], out: &mut [LocalModel<T>; LANES]) {
+        for (y, o) in ys.iter().zip(out.iter_mut()) {
+            model.local_model(&y[..2 * model.system().dof()], o);
+        }
     }
 }
 
@@ -76,12 +88,51 @@ impl Pack<f64> for Lanes4 {
         }
         rk4(sys, y, u, dt, substeps);
     }
+    const LANE_QUERIES: bool = true;
+    fn analytic_locals(model: &AnalyticModel, ys: &[[f64; MAX_STATE]; LANES], out: &mut [LocalModel<f64>; LANES]) {
+        model.local_models_lanes(ys, out);
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn rk4_avx2(sys: &System, y: &mut [Lanes4], u: &[Lanes4], dt: f64, substeps: usize) {
     rk4(sys, y, u, dt, substeps);
+}
+
+/// A model whose answers at up to two states (a rollout's query and its shadow's) were
+/// computed beforehand, for the whole block in lanes ([`Pack::analytic_locals`]): a query
+/// at exactly such a state copies the answer, any other goes to `inner`. Everything else is
+/// `inner`'s.
+struct Precomputed<'a, T: Real> {
+    inner: &'a Model,
+    n: usize,
+    answers: [Option<(&'a [T; MAX_STATE], &'a LocalModel<T>)>; 2],
+}
+
+impl<T: Real> DynamicsModel<T> for Precomputed<'_, T>
+where
+    Model: DynamicsModel<T>,
+{
+    #[inline]
+    fn local_model(&self, y: &[T], out: &mut LocalModel<T>) {
+        match self.answers.iter().flatten().find(|(q, _)| q[..self.n] == y[..self.n]) {
+            Some((_, local)) => out.copy_leading_from(local),
+            None => self.inner.local_model(y, out),
+        }
+    }
+    fn prediction(&self) -> Prediction {
+        self.inner.prediction()
+    }
+    fn advance(&self, y: &mut [T], u: &[T], local: &LocalModel<T>, dt: f64, substeps: usize) {
+        self.inner.advance(y, u, local, dt, substeps);
+    }
+    fn signal(&self) -> Signal {
+        DynamicsModel::<T>::signal(self.inner)
+    }
+    fn inverse_dynamics(&self, y: &[T], qdd: &[T], u: &mut [T]) {
+        self.inner.inverse_dynamics(y, qdd, u);
+    }
 }
 
 /// The default CPU engine: f64, four rollouts per integration.
@@ -207,6 +258,12 @@ where
             state[l] = self.controller.start(&y.rows[l]);
         }
         let mut local: [LocalModel<T>; LANES] = std::array::from_fn(|_| LocalModel::new(d));
+        let mut shadow_local: [LocalModel<T>; LANES] = std::array::from_fn(|_| LocalModel::new(d));
+        // The lane-computed answers of the analytic model: [rollouts, shadows] per lane.
+        let mut queries = [[[T::zero(); MAX_STATE]; LANES]; 2];
+        let mut precomputed: [[LocalModel<T>; LANES]; 2] =
+            std::array::from_fn(|_| std::array::from_fn(|_| LocalModel::new(d)));
+        let mut answered = [false; 2];
         let observing = transition::wants_observation(s, collect);
         let mut stats = [StatSums::default(); LANES];
         let mut diverged = [false; LANES];
@@ -248,17 +305,42 @@ where
             let mut aims = [None; LANES];
             let mut shadow_u = Block::<T, MAX_LINKS>::new();
             let y_prev = y.rows;
+            let shadowed = self.controller.has_shadow();
+            if let Model::Analytic(m) = self.model
+                && P::LANE_QUERIES
+            {
+                // The block's queries, where the controller will make them, answered in one
+                // lane call each (a dead lane asks a live lane's, like `Block::integrate`).
+                let fill = live.iter().position(|&l| l).unwrap_or(0);
+                let source = |l: usize| if l < count && live[l] { l } else { fill };
+                let prediction = DynamicsModel::<T>::prediction(self.model);
+                let aim = |y: &[T]| self.controller.aim(k, &y[..n], prediction).query;
+                queries[0] = std::array::from_fn(|l| aim(&y.rows[source(l)]));
+                P::analytic_locals(m, &queries[0], &mut precomputed[0]);
+                answered[0] = true;
+                if shadowed {
+                    queries[1] = std::array::from_fn(|l| aim(&state[source(l)].shadow));
+                    P::analytic_locals(m, &queries[1], &mut precomputed[1]);
+                    answered[1] = true;
+                }
+            }
             for l in 0..count {
                 if !live[l] {
                     continue;
                 }
                 let defer = self.shadow_system.is_some();
+                let model = Precomputed {
+                    inner: self.model,
+                    n,
+                    answers: std::array::from_fn(|a| answered[a].then(|| (&queries[a][l], &precomputed[a][l]))),
+                };
                 let (sig, aim, owed) = self.controller.step_deferring_shadow(
                     k,
                     (first + l) as u32,
                     &y.rows[l][..n],
-                    self.model,
+                    &model,
                     &mut local[l],
+                    &mut shadow_local[l],
                     &mut state[l],
                     defer,
                 );

@@ -5,9 +5,9 @@
 //! Both are exact because `f` is affine in `u` for these systems.
 
 use super::{DynamicsModel, LocalModel};
-use crate::scalar::Real;
-use crate::system::chain::Cholesky;
-use crate::system::{MAX_LINKS, System};
+use crate::scalar::{LANES, Lanes4, Real};
+use crate::system::chain::ChainLinearisation;
+use crate::system::{MAX_LINKS, MAX_STATE, System};
 
 /// The ground-truth model of a [`System`].
 #[derive(Clone, Debug)]
@@ -41,6 +41,73 @@ impl AnalyticModel {
     pub fn bu_inverse(&self) -> &[f64] {
         &self.bu_inv
     }
+
+    /// [`DynamicsModel::local_model`] at [`LANES`] states at once (`ys[l]`, first `2D`
+    /// entries), into `out[l]`: the lane engine's query. A chain's mass matrix, Cholesky
+    /// factor and solves run in [`Lanes4`], each lane by exactly the operations of one
+    /// scalar query, so `out` holds the same numbers as `LANES` scalar calls (tested).
+    pub fn local_models_lanes(&self, ys: &[[f64; MAX_STATE]; LANES], out: &mut [LocalModel<f64>; LANES]) {
+        let System::Chain(chain) = &self.system else {
+            for (y, o) in ys.iter().zip(out.iter_mut()) {
+                self.local_model(&y[..2 * self.system.dof()], o);
+            }
+            return;
+        };
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked on the line above).
+            return unsafe { chain_lanes_avx2(chain, ys, out) };
+        }
+        chain_lanes(chain, ys, out);
+    }
+}
+
+/// The chain part of [`AnalyticModel::local_models_lanes`], compiled for 256-bit registers
+/// (one instruction per operation on the four lanes), like the lanes' RK4.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn chain_lanes_avx2(chain: &crate::system::Chain, ys: &[[f64; MAX_STATE]; LANES], out: &mut [LocalModel<f64>; LANES]) {
+    chain_lanes(chain, ys, out);
+}
+
+#[inline(always)]
+fn chain_lanes(chain: &crate::system::Chain, ys: &[[f64; MAX_STATE]; LANES], out: &mut [LocalModel<f64>; LANES]) {
+    let n = 2 * chain.dof();
+    let mut y = [Lanes4([0.0; LANES]); MAX_STATE];
+    for (i, yi) in y[..n].iter_mut().enumerate() {
+        *yi = Lanes4(std::array::from_fn(|l| ys[l][i]));
+    }
+    let lin = chain.linearisation(&y[..n]);
+    for (l, o) in out.iter_mut().enumerate() {
+        write_chain(&lin, &ys[l][..n], n, |v: Lanes4| v.0[l], o);
+    }
+}
+
+/// `B = [0; M⁻¹]` (interleaved rows), `B⁺ = M` in the `q̈` columns and `h = [q̇; −M⁻¹ b]` of
+/// a chain's linearisation `lin` at `y` (`n = 2D` entries), lane `pick` of it, into `out`.
+#[inline(always)]
+fn write_chain<T: Real, S: Copy>(
+    lin: &ChainLinearisation<S>,
+    y: &[T],
+    n: usize,
+    pick: impl Fn(S) -> T,
+    out: &mut LocalModel<T>,
+) {
+    let d = n / 2;
+    out.n = n;
+    out.d = d;
+    out.b[..n * d].fill(T::zero());
+    out.b_pinv[..n * d].fill(T::zero());
+    for j in 0..d {
+        for i in 0..d {
+            out.b[(2 * i + 1) * d + j] = pick(lin.mass_inv[i][j]);
+            out.b_pinv[j * n + 2 * i + 1] = pick(lin.mass[j][i]);
+        }
+    }
+    for i in 0..d {
+        out.h[2 * i] = y[2 * i + 1];
+        out.h[2 * i + 1] = pick(lin.drift[i]);
+    }
 }
 
 impl<T: Real> DynamicsModel<T> for AnalyticModel {
@@ -62,29 +129,7 @@ impl<T: Real> DynamicsModel<T> for AnalyticModel {
                 let zero = [T::zero(); MAX_LINKS];
                 lin.derivative(y, &zero[..d], &mut out.h[..n]);
             }
-            System::Chain(chain) => {
-                let terms = chain.terms(y);
-                let chol = Cholesky::new(&terms.mass, d);
-                let mut col = [T::zero(); MAX_LINKS];
-                for j in 0..d {
-                    col[..d].fill(T::zero());
-                    col[j] = T::one();
-                    chol.solve_in_place(&mut col);
-                    for (i, &c) in col[..d].iter().enumerate() {
-                        out.b[(2 * i + 1) * d + j] = c;
-                        out.b_pinv[j * n + 2 * i + 1] = terms.mass[j][i];
-                    }
-                }
-                let mut acc = [T::zero(); MAX_LINKS];
-                for (a, &b) in acc[..d].iter_mut().zip(&terms.bias[..d]) {
-                    *a = -b;
-                }
-                chol.solve_in_place(&mut acc);
-                for i in 0..d {
-                    out.h[2 * i] = y[2 * i + 1];
-                    out.h[2 * i + 1] = acc[i];
-                }
-            }
+            System::Chain(chain) => write_chain(&chain.linearisation(y), y, n, |v| v, out),
         }
     }
 
@@ -131,5 +176,43 @@ mod tests {
         check_against_linearisation(System::Linear(LinearSystem::preset()), &[0.2, -0.1, 0.4, 0.3]);
         let quad = Chain::new(vec![Link { mass: 1.0, length: 1.0, damping: 0.1 }; 4], 9.81);
         check_against_linearisation(System::Chain(quad), &[0.3, 1.0, -0.7, 0.2, 1.1, -2.0, 0.4, 0.5]);
+    }
+
+    /// The lane query against four scalar ones, entry by entry and bit for bit: chains of
+    /// 1 to 8 links (the array sizes 1, 2, 4 and 8 of `Chain::linearisation`) and the
+    /// linear system, over states with large angles and velocities. Negative control: each
+    /// lane differs from the scalar answer at another lane's state, so a lane mix-up fails.
+    #[test]
+    fn lane_queries_equal_scalar_ones() {
+        let mut rng = crate::rng::TestRng::new(3);
+        let chain = |links: usize| {
+            let l = |i: usize| Link { mass: 0.5 + 0.3 * i as f64, length: 1.0 - 0.05 * i as f64, damping: 0.1 };
+            System::Chain(Chain::new((0..links).map(l).collect(), 9.81))
+        };
+        let systems: Vec<System> =
+            [1, 2, 3, 4, 5, 8].map(chain).into_iter().chain([System::Linear(LinearSystem::preset())]).collect();
+        let bits = |lm: &LocalModel<f64>| -> Vec<u64> {
+            let (n, nd) = (lm.n, lm.n * lm.d);
+            lm.b[..nd].iter().chain(&lm.b_pinv[..nd]).chain(&lm.h[..n]).map(|v| v.to_bits()).collect()
+        };
+        for system in systems {
+            let model = AnalyticModel::new(system.clone());
+            let (d, n) = (system.dof(), 2 * system.dof());
+            for _ in 0..50 {
+                let ys: [[f64; MAX_STATE]; LANES] = std::array::from_fn(|_| {
+                    std::array::from_fn(|i| if i < n { 6.0 * rng.range(-1.0, 1.0) } else { 0.0 })
+                });
+                let mut lanes: [LocalModel<f64>; LANES] = std::array::from_fn(|_| LocalModel::new(d));
+                model.local_models_lanes(&ys, &mut lanes);
+                for (l, y) in ys.iter().enumerate() {
+                    let mut scalar = LocalModel::new(d);
+                    model.local_model(&y[..n], &mut scalar);
+                    assert_eq!(bits(&lanes[l]), bits(&scalar), "{d} joints, lane {l}, y = {:?}", &y[..n]);
+                    let mut other = LocalModel::new(d);
+                    model.local_model(&ys[(l + 1) % LANES][..n], &mut other);
+                    assert_ne!(bits(&lanes[l]), bits(&other), "the control: another lane's state");
+                }
+            }
+        }
     }
 }

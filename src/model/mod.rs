@@ -59,6 +59,18 @@ impl<T: Real> LocalModel<T> {
         self.b_pinv[j * self.n + i]
     }
 
+    /// Copies the leading entries of `other` (its `n × d` of `B` and `B⁺`, its `n` of `h`),
+    /// the ones a local model of its shape means.
+    #[inline]
+    pub fn copy_leading_from(&mut self, other: &LocalModel<T>) {
+        let (n, nd) = (other.n, other.n * other.d);
+        self.n = other.n;
+        self.d = other.d;
+        self.b[..nd].copy_from_slice(&other.b[..nd]);
+        self.b_pinv[..nd].copy_from_slice(&other.b_pinv[..nd]);
+        self.h[..n].copy_from_slice(&other.h[..n]);
+    }
+
     /// Converts every entry to another scalar (used where a model is evaluated in f64
     /// and consumed in f32).
     pub fn convert_from<S: Real>(&mut self, other: &LocalModel<S>) {

@@ -302,6 +302,9 @@ pub fn state_is_finite<T: Real>(y: &[T]) -> bool {
 
 /// Converts an f64 local model to the engine scalar; a block (`B` with `B⁺`, or `h`) that
 /// does not fit into `T` (overflows to ±∞ in f32) is replaced by zeros, so `out` is finite.
+/// Only the leading entries are written, the ones a [`LocalModel`] of `src`'s shape means
+/// (nothing reads the rest of the fixed-capacity arrays; zeroing them was a 2 KB `memset`
+/// per query).
 pub fn convert_local_model<T: Real>(src: &LocalModel<f64>, out: &mut LocalModel<T>) {
     let (n, d) = (src.n, src.d);
     out.n = n;
@@ -313,8 +316,6 @@ pub fn convert_local_model<T: Real>(src: &LocalModel<f64>, out: &mut LocalModel<
         out.b_pinv[k] = T::of(src.b_pinv[k]);
         b_ok &= out.b[k].to_f64().is_finite() && out.b_pinv[k].to_f64().is_finite();
     }
-    out.b[nd..].fill(T::zero());
-    out.b_pinv[nd..].fill(T::zero());
     if !b_ok {
         out.b[..nd].fill(T::zero());
         out.b_pinv[..nd].fill(T::zero());
@@ -324,7 +325,6 @@ pub fn convert_local_model<T: Real>(src: &LocalModel<f64>, out: &mut LocalModel<
         out.h[k] = T::of(src.h[k]);
         h_ok &= out.h[k].to_f64().is_finite();
     }
-    out.h[n..].fill(T::zero());
     if !h_ok {
         out.h[..n].fill(T::zero());
     }

@@ -42,6 +42,14 @@ pub struct ChainTerms<T, const N: usize = MAX_LINKS> {
     pub bias: [T; N],
 }
 
+/// [`Chain::linearisation`]: `M⁻¹`, `M` (row-major `[i][j]`, leading `n × n`) and the
+/// unforced acceleration `−M⁻¹ b` (leading `n`).
+pub struct ChainLinearisation<T> {
+    pub mass_inv: [[T; MAX_LINKS]; MAX_LINKS],
+    pub mass: [[T; MAX_LINKS]; MAX_LINKS],
+    pub drift: [T; MAX_LINKS],
+}
+
 impl Chain {
     /// Panics only through the caller's invariant: `config::validate` checks
     /// `1 <= links.len() <= MAX_LINKS`, positive masses and lengths, before any `Chain` exists.
@@ -176,6 +184,50 @@ impl Chain {
             b_abs[i] += T::of(link.damping) * y[2 * i + 1];
         }
         ChainTerms { mass: m_abs, bias: b_abs }
+    }
+
+    /// The chain's input linearisation at `y`: `ẏ = f(y, u)` is affine in `u`, with
+    /// `∂q̈/∂u = M⁻¹` and `q̈(u = 0) = −M⁻¹ b` (the analytic model's `B` and `h`), and `M`
+    /// itself (its `B⁺`). In the smallest arrays of 1, 2, 4, 8 that hold the chain, like
+    /// [`Self::derivative`]: the same operations for every size.
+    #[inline(always)]
+    pub fn linearisation<T: Arith>(&self, y: &[T]) -> ChainLinearisation<T> {
+        match self.dof() {
+            1 => self.linearisation_in::<T, 1>(y),
+            2 => self.linearisation_in::<T, 2>(y),
+            3 | 4 => self.linearisation_in::<T, 4>(y),
+            _ => self.linearisation_in::<T, MAX_LINKS>(y),
+        }
+    }
+
+    // Indexed loops: `[i][j]` addresses three matrices at once.
+    #[allow(clippy::needless_range_loop)]
+    #[inline(always)]
+    fn linearisation_in<T: Arith, const N: usize>(&self, y: &[T]) -> ChainLinearisation<T> {
+        let n = self.dof();
+        let terms = self.terms_in::<T, N>(y);
+        let chol = Cholesky::<T, N>::new(&terms.mass, n);
+        let mut out = ChainLinearisation {
+            mass: [[T::zero(); MAX_LINKS]; MAX_LINKS],
+            mass_inv: [[T::zero(); MAX_LINKS]; MAX_LINKS],
+            drift: [T::zero(); MAX_LINKS],
+        };
+        for j in 0..n {
+            let mut col = [T::zero(); N];
+            col[j] = T::one();
+            chol.solve_in_place(&mut col);
+            for i in 0..n {
+                out.mass_inv[i][j] = col[i];
+                out.mass[i][j] = terms.mass[i][j];
+            }
+        }
+        let mut acc = [T::zero(); N];
+        for (a, &b) in acc[..n].iter_mut().zip(&terms.bias[..n]) {
+            *a = -b;
+        }
+        chol.solve_in_place(&mut acc);
+        out.drift[..n].copy_from_slice(&acc[..n]);
+        out
     }
 
     /// `ẏ = f(y, u)` with `q̈ = M⁻¹ (u − b)`.

@@ -1,9 +1,11 @@
 //! Adapter and device set-up.
 //!
-//! The adapter honours `WGPU_BACKEND` (through
-//! [`wgpu::InstanceDescriptor::new_without_display_handle_from_env`]) and `WGPU_ADAPTER_NAME`
-//! (matched here as wgpu's `initialize_adapter_from_env_or_default` would, without its
-//! panic). The device requests the adapter's own limits (wgpu's defaults are lower than what large batches need); every size
+//! The adapter comes from wgpu's primary backends (Vulkan, Metal, DX12) unless
+//! `WGPU_BACKEND` names others (`WGPU_BACKEND=gl` for OpenGL): wgpu calls its GL backend
+//! secondary, and on Mesa's llvmpipe it panicked under the test suite's parallel threads
+//! ("Could not lock adapter context. This is most-likely a deadlock"), where it had been
+//! picked only because no Vulkan driver was installed. `WGPU_ADAPTER_NAME` is matched here
+//! as wgpu's `initialize_adapter_from_env_or_default` would, without its panic. The device requests the adapter's own limits (wgpu's defaults are lower than what large batches need); every size
 //! is checked against them before a buffer is created. One device per process is shared by
 //! all engines (cheap to reuse, and it keeps the compiled pipelines in one cache, also kept on
 //! disk across processes: `disk_cache`).
@@ -128,7 +130,11 @@ async fn adapter(instance: &wgpu::Instance) -> Result<wgpu::Adapter, EngineError
 }
 
 fn open() -> Result<GpuContext, EngineError> {
-    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let primary = wgpu::InstanceDescriptor {
+        backends: wgpu::Backends::PRIMARY,
+        ..wgpu::InstanceDescriptor::new_without_display_handle()
+    };
+    let instance = wgpu::Instance::new(primary.with_env());
     let adapter = pollster::block_on(adapter(&instance))?;
     let info = adapter.get_info();
     let limits = adapter.limits();

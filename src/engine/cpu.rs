@@ -7,9 +7,10 @@
 //! rollout; the two integrations of a step (the system's RK4 and, for the analytic model,
 //! the shadow's) step the four states as one, `sin_cos` included ([`crate::trig`]), and so
 //! do the analytic model's queries (the block's, then its shadows', one lane call each:
-//! [`Pack::analytic_locals`], answered to the controller through `Precomputed`). A lane
-//! does exactly the scalar's arithmetic ([`Arith`]), so the lane engine's results are bit-identical to the
-//! scalar engine's (`cpu-scalar`, kept as the reference; `tests/lanes.rs` checks it).
+//! [`Pack::ANALYTIC_LANES`], answered to the controller through `Precomputed`). A lane
+//! does exactly the scalar's arithmetic ([`Arith`]), so the lane engine's results are
+//! bit-identical to the scalar engine's (`cpu-scalar`, kept as the reference;
+//! `tests/lanes.rs` checks it).
 
 use super::transition::{self, Transition};
 use super::{BatchOutput, BatchRequest, Engine, EngineError, RolloutOutcome, RolloutSetup, Trajectory};
@@ -21,6 +22,10 @@ use crate::scalar::{Arith, LANES, Lanes4, Real};
 use crate::system::{MAX_LINKS, MAX_STATE, System, rk4};
 use rayon::prelude::*;
 use std::marker::PhantomData;
+
+/// The analytic model's local models at a block's [`LANES`] query states, into the block's
+/// local models ([`AnalyticModel::local_models_lanes`]).
+type LaneQuery<T> = fn(&AnalyticModel, &[[T; MAX_STATE]; LANES], &mut [LocalModel<T>; LANES]);
 
 /// The number the engine integrates in: `LANES` rollouts' values of the scalar `T`.
 pub trait Pack<T: Real>: Arith + Send + Sync + 'static {
@@ -36,16 +41,10 @@ pub trait Pack<T: Real>: Arith + Send + Sync + 'static {
     fn rk4(sys: &System, y: &mut [Self], u: &[Self], dt: f64, substeps: usize) {
         rk4(sys, y, u, dt, substeps);
     }
-    /// Whether the engine asks the analytic model for a block's local models at once
-    /// ([`Self::analytic_locals`]); the scalar engine (the reference) leaves its queries to
-    /// the controller, rollout by rollout.
-    const LANE_QUERIES: bool = false;
-    /// The analytic model's local models at the block's queries `ys`, into `out`.
-    fn analytic_locals(model: &AnalyticModel, ys: &[[T; MAX_STATE]; LANES], out: &mut [LocalModel<T>; LANES]) {
-        for (y, o) in ys.iter().zip(out.iter_mut()) {
-            model.local_model(&y[..2 * model.system().dof()], o);
-        }
-    }
+    /// How the engine asks the analytic model for a block's local models at once (the
+    /// block's queries, then their answers); `None`, the scalar engine's (the reference),
+    /// leaves the queries to the controller, rollout by rollout.
+    const ANALYTIC_LANES: Option<LaneQuery<T>> = None;
 }
 
 impl<T: Real> Pack<T> for T {
@@ -88,10 +87,7 @@ impl Pack<f64> for Lanes4 {
         }
         rk4(sys, y, u, dt, substeps);
     }
-    const LANE_QUERIES: bool = true;
-    fn analytic_locals(model: &AnalyticModel, ys: &[[f64; MAX_STATE]; LANES], out: &mut [LocalModel<f64>; LANES]) {
-        model.local_models_lanes(ys, out);
-    }
+    const ANALYTIC_LANES: Option<LaneQuery<f64>> = Some(AnalyticModel::local_models_lanes);
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -101,12 +97,11 @@ fn rk4_avx2(sys: &System, y: &mut [Lanes4], u: &[Lanes4], dt: f64, substeps: usi
 }
 
 /// A model whose answers at up to two states (a rollout's query and its shadow's) were
-/// computed beforehand, for the whole block in lanes ([`Pack::analytic_locals`]): a query
+/// computed beforehand, for the whole block in lanes ([`Pack::ANALYTIC_LANES`]): a query
 /// at exactly such a state copies the answer, any other goes to `inner`. Everything else is
 /// `inner`'s.
 struct Precomputed<'a, T: Real> {
     inner: &'a Model,
-    n: usize,
     answers: [Option<(&'a [T; MAX_STATE], &'a LocalModel<T>)>; 2],
 }
 
@@ -116,7 +111,7 @@ where
 {
     #[inline]
     fn local_model(&self, y: &[T], out: &mut LocalModel<T>) {
-        match self.answers.iter().flatten().find(|(q, _)| q[..self.n] == y[..self.n]) {
+        match self.answers.iter().flatten().find(|(q, _)| q[..y.len()] == *y) {
             Some((_, local)) => out.copy_leading_from(local),
             None => self.inner.local_model(y, out),
         }
@@ -306,9 +301,7 @@ where
             let mut shadow_u = Block::<T, MAX_LINKS>::new();
             let y_prev = y.rows;
             let shadowed = self.controller.has_shadow();
-            if let Model::Analytic(m) = self.model
-                && P::LANE_QUERIES
-            {
+            if let (Model::Analytic(m), Some(answer)) = (self.model, P::ANALYTIC_LANES) {
                 // The block's queries, where the controller will make them, answered in one
                 // lane call each (a dead lane asks a live lane's, like `Block::integrate`).
                 let fill = live.iter().position(|&l| l).unwrap_or(0);
@@ -316,11 +309,11 @@ where
                 let prediction = DynamicsModel::<T>::prediction(self.model);
                 let aim = |y: &[T]| self.controller.aim(k, &y[..n], prediction).query;
                 queries[0] = std::array::from_fn(|l| aim(&y.rows[source(l)]));
-                P::analytic_locals(m, &queries[0], &mut precomputed[0]);
+                answer(m, &queries[0], &mut precomputed[0]);
                 answered[0] = true;
                 if shadowed {
                     queries[1] = std::array::from_fn(|l| aim(&state[source(l)].shadow));
-                    P::analytic_locals(m, &queries[1], &mut precomputed[1]);
+                    answer(m, &queries[1], &mut precomputed[1]);
                     answered[1] = true;
                 }
             }
@@ -331,7 +324,6 @@ where
                 let defer = self.shadow_system.is_some();
                 let model = Precomputed {
                     inner: self.model,
-                    n,
                     answers: std::array::from_fn(|a| answered[a].then(|| (&queries[a][l], &precomputed[a][l]))),
                 };
                 let (sig, aim, owed) = self.controller.step_deferring_shadow(

@@ -132,7 +132,7 @@ fn controller_law(c: &mut Criterion) {
     // One whole controller evaluation (analytic model query, law, PD, clipping, noise with its
     // random numbers) with the default PD backup and clipping.
     let controller = Controller::new(&prep.terms, &prep.control, Rng::new(cfg.seed), cfg.time.substeps);
-    let start = controller.start(&y);
+    let start = controller.start(7, &y);
     c.bench_function("controller_step_quad", |b| {
         b.iter(|| {
             let mut state = start;

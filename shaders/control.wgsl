@@ -92,6 +92,11 @@ fn shadow_on() -> bool {
     return setup.pd_on != 0u && setup.pd_reference == 1u;
 }
 
+// The plan law has no motor noise: the rollout's spread is its plan's.
+fn noisy() -> bool {
+    return setup.law != 2u;
+}
+
 // Floats per slot of the host's uploads (mirrors `buffers::model_stride`): B⁺ and h at y,
 // and with the shadow reference B⁺, h and B at the shadow state.
 fn model_slot_stride() -> u32 {
@@ -249,13 +254,25 @@ fn model_based_signal(k: u32, lm: ptr<function, Local>, y: array<f32, 16>) -> ar
 // The ProMP's conditional mean of the next state, μ_{k+1} + H_k (x − μ_k) (mirrors
 // `StepTerms::conditional_mean`): the discrete law's target and the thesis' PD reference.
 fn conditional_mean(k: u32, x: array<f32, 16>) -> array<f32, 16> {
+    var now: array<f32, 16>;
+    var next: array<f32, 16>;
+    for (var i = 0u; i < N; i++) {
+        now[i] = term_mu(k, i);
+        next[i] = term_mu(k + 1u, i);
+    }
+    return conditional_about(k, now, next, x);
+}
+
+// next + H_k (x − now) (mirrors `StepTerms::conditional_about`): about the ProMP's mean, or
+// under the plan law about the rollout's plan.
+fn conditional_about(k: u32, now: array<f32, 16>, next: array<f32, 16>, x: array<f32, 16>) -> array<f32, 16> {
     var dev: array<f32, 16>;
     for (var i = 0u; i < N; i++) {
-        dev[i] = x[i] - term_mu(k, i);
+        dev[i] = x[i] - now[i];
     }
     var out: array<f32, 16>;
     for (var i = 0u; i < N; i++) {
-        var acc = term_mu(k + 1u, i);
+        var acc = next[i];
         for (var j = 0u; j < N; j++) {
             acc = acc + term_cond(k, i, j) * dev[j];
         }
@@ -270,15 +287,20 @@ struct Aim {
     goal: array<f32, 16>,
 }
 
-// Continuous law: the query is y. Discrete law: y* = μ_{k+1} + H_k (y − μ_k) and the
-// query is the mid-step point (y + y*)/2 (mirrors `Controller::aim`, `law::discrete_target`).
-fn aim(k: u32, y: array<f32, 16>) -> Aim {
+// Continuous law: the query is y. Discrete law: y* = μ_{k+1} + H_k (y − μ_k); plan law:
+// y* = p_{k+1} + H_k (y − p_k); the query is the mid-step point (y + y*)/2 (mirrors
+// `Controller::aim`, `law::midpoint`).
+fn aim(k: u32, y: array<f32, 16>, state: ptr<function, ControlState>) -> Aim {
     var a: Aim;
     if setup.law == 0u {
         a.query = y;
         return a;
     }
-    a.goal = conditional_mean(k, y);
+    if setup.law == 2u {
+        a.goal = conditional_about(k, (*state).plan_now, (*state).plan_next, y);
+    } else {
+        a.goal = conditional_mean(k, y);
+    }
     // The global linear model is learned from forward differences: it predicts the step
     // average from y itself (`Prediction::StepAverage`); the analytic model is queried at
     // the mid-step point. (Host-path models are queried where the host's `aim` says.)
@@ -348,6 +370,9 @@ struct ControlState {
     shadow: array<f32, 16>,
     // uᶜ_{k−1}, the previous rate-clipped model-based signal.
     prev_clipped: array<f32, 8>,
+    // The plan p_k and p_{k+1} (with a plan; its z stays in `roll`).
+    plan_now: array<f32, 16>,
+    plan_next: array<f32, 16>,
 }
 
 struct ControlOut {
@@ -356,6 +381,9 @@ struct ControlOut {
     u_mb: array<f32, 8>,
     u_clipped: array<f32, 8>,
     u_pd: array<f32, 8>,
+    // 1: the shadow is the rollout itself and steps with it (`shadow_follows`); the caller
+    // sets the shadow to the rollout's next state.
+    shadow_is_y: u32,
 }
 
 // The shadow's next state and its model-based signal u_MB(r).
@@ -367,10 +395,10 @@ struct ShadowStep {
 // r ← Φ̂(r, u_MB(r) + ε(r)) with the same normals `xi`, no PD, no clipping (mirrors
 // `Controller::advance_shadow`): the simulator's RK4 for the analytic model, the learned
 // step for host models.
-fn advance_shadow(k: u32, slot: u32, r: array<f32, 16>, xi: array<f32, 16>) -> ShadowStep {
+fn advance_shadow(k: u32, slot: u32, r: array<f32, 16>, xi: array<f32, 16>, state: ptr<function, ControlState>) -> ShadowStep {
     var lm: Local;
     var b: array<f32, 128>;
-    let a = aim(k, r);
+    let a = aim(k, r, state);
     shadow_local_at(a.query, slot, &lm, &b);
     var out: ShadowStep;
     if setup.law == 0u {
@@ -379,9 +407,11 @@ fn advance_shadow(k: u32, slot: u32, r: array<f32, 16>, xi: array<f32, 16>) -> S
         out.u_mb = discrete_signal(&lm, r, a.goal);
     }
     var u = out.u_mb;
-    let eps = motor_noise(k, &lm, xi);
-    for (var j = 0u; j < D; j++) {
-        u[j] = u[j] + eps[j];
+    if noisy() {
+        let eps = motor_noise(k, &lm, xi);
+        for (var j = 0u; j < D; j++) {
+            u[j] = u[j] + eps[j];
+        }
     }
     if MODEL_SRC == MODEL_ANALYTIC {
         out.r = rk4(r, u);
@@ -391,12 +421,30 @@ fn advance_shadow(k: u32, slot: u32, r: array<f32, 16>, xi: array<f32, 16>) -> S
     return out;
 }
 
+// Whether the shadow r is the rollout y to the bit and would take the rollout's own step: the
+// analytic model (the shadow steps by the simulator's RK4) with the same applied signal (no
+// clipping, or clipping of the difference to the shadow, which is then zero). Then the shadow's
+// step is the rollout's, taken once: computed twice, the two copies are left to the shader
+// compiler's contractions, which need not agree to the bit. The CPU computes both and gets the
+// same bits (it never contracts).
+fn shadow_follows(r: array<f32, 16>, y: array<f32, 16>) -> bool {
+    if MODEL_SRC != MODEL_ANALYTIC || (setup.clip_on != 0u && setup.clip_shadow == 0u) {
+        return false;
+    }
+    for (var i = 0u; i < N; i++) {
+        if bitcast<u32>(r[i]) != bitcast<u32>(y[i]) {
+            return false;
+        }
+    }
+    return true;
+}
+
 // One controller evaluation of rollout `r` (held in `slot`) at step k; advances `state`.
 // Mirrors `Controller::step`: aim, local model, law, clip, PD, noise, sum.
 fn control(k: u32, r: u32, slot: u32, y: array<f32, 16>, state: ptr<function, ControlState>) -> ControlOut {
     var out: ControlOut;
     var lm: Local;
-    let a = aim(k, y);
+    let a = aim(k, y, state);
     local_at(a.query, slot, &lm);
     if setup.law == 0u {
         out.u_mb = model_based_signal(k, &lm, y);
@@ -404,15 +452,24 @@ fn control(k: u32, r: u32, slot: u32, y: array<f32, 16>, state: ptr<function, Co
         out.u_mb = discrete_signal(&lm, y, a.goal);
     }
     let key = vec2<u32>(setup.seed_lo, setup.seed_hi);
-    let xi = rng_normals(key, STREAM_CONTROL_NOISE, r, k, N);
+    var xi: array<f32, 16>;
+    if noisy() {
+        xi = rng_normals(key, STREAM_CONTROL_NOISE, r, k, N);
+    }
     var base: array<f32, 8>;
     if setup.pd_on != 0u {
         if setup.pd_reference == 0u {
             out.u_pd = pd_signal((*state).pd_reference, y);
             (*state).pd_reference = conditional_mean(k, (*state).pd_reference);
+        } else if setup.pd_reference == 2u {
+            out.u_pd = pd_signal((*state).plan_now, y);
+        } else if shadow_follows((*state).shadow, y) {
+            out.u_pd = pd_signal((*state).shadow, y);
+            base = out.u_mb;
+            out.shadow_is_y = 1u;
         } else {
             out.u_pd = pd_signal((*state).shadow, y);
-            let sh = advance_shadow(k, slot, (*state).shadow, xi);
+            let sh = advance_shadow(k, slot, (*state).shadow, xi, state);
             (*state).shadow = sh.r;
             base = sh.u_mb;
         }
@@ -439,9 +496,20 @@ fn control(k: u32, r: u32, slot: u32, y: array<f32, 16>, state: ptr<function, Co
         }
         (*state).prev_clipped = out.u_clipped;
     }
-    let eps = motor_noise(k, &lm, xi);
+    var eps: array<f32, 8>;
+    if noisy() {
+        eps = motor_noise(k, &lm, xi);
+    }
     for (var j = 0u; j < D; j++) {
         out.u[j] = out.u_clipped[j] + out.u_pd[j] + eps[j];
+    }
+    if setup.excite_on != 0u {
+        // Exploration on the robot only (mirrors `Controller::excitation`): the shadow and
+        // the plan do not follow it.
+        let x = rng_normals(key, STREAM_EXCITATION, r, k, D);
+        for (var j = 0u; j < D; j++) {
+            out.u[j] = out.u[j] + x[j] * setup.excite_sd[j];
+        }
     }
     return out;
 }

@@ -10,6 +10,8 @@ const PHILOX_W1: u32 = 0xBB67AE85u;
 
 const STREAM_INITIAL_STATE: u32 = 0u;
 const STREAM_CONTROL_NOISE: u32 = 1u;
+const STREAM_PLAN_SAMPLE: u32 = 7u;
+const STREAM_EXCITATION: u32 = 8u;
 
 // High 32 bits of the 64-bit product a·b (the low half is the wrapping product a * b).
 fn mul_hi(a: u32, b: u32) -> u32 {

@@ -38,12 +38,13 @@ struct Setup {
     h: f32,
     half_h: f32,
     sixth_h: f32,
+    // 0 continuous, 1 discrete, 2 plan.
     law: u32,
     pd_on: u32,
     clip_on: u32,
     seed_lo: u32,
     seed_hi: u32,
-    // 0: the thesis' PD reference, 1: the shadow rollout.
+    // 0: the thesis' PD reference, 1: the shadow rollout, 2: the plan.
     pd_reference: u32,
     // 1: rate-limit the difference to the shadow's signal, 0: the signal itself.
     clip_shadow: u32,
@@ -53,9 +54,17 @@ struct Setup {
     off_cond: u32,
     off_noise: u32,
     off_init: u32,
-    pad0: u32,
-    pad1: u32,
-    pad2: u32,
+    // 1: each rollout draws a plan (the plan law, or the PD backup towards the plan).
+    plan_on: u32,
+    // r, the plan's weight directions; A_k (T × N × r), K₀ (r × N), L₀ (r × r) in `terms`.
+    plan_rank: u32,
+    off_plan_a: u32,
+    off_plan_gain: u32,
+    off_plan_factor: u32,
+    // Steps of the corr_error grid in corr_steps.
+    corr_count: u32,
+    // 1: exploration torque excite_sd ⊙ ξ on the applied signal (online runs).
+    excite_on: u32,
     bound: array<f32, 8>,
     max_step: array<f32, 8>,
     damping: array<f32, 8>,
@@ -69,6 +78,11 @@ struct Setup {
     // PD backup gains per joint (zero when the backup is off).
     pd_gain_q: array<f32, 8>,
     pd_gain_qd: array<f32, 8>,
+    // The corr_error grid's steps, increasing: each slot keeps its deviations there, so that
+    // the host forms the cross-time sums of the kept rollouts.
+    corr_steps: array<u32, 8>,
+    // Exploration torque sd per joint (N·m).
+    excite_sd: array<f32, 8>,
 }
 
 // Per dispatch (dynamic offset): steps k0..k1, active slots, slots recording trajectories,
@@ -89,7 +103,8 @@ struct Params {
 @group(0) @binding(2) var<storage, read> terms: array<f32>;
 // Rollout index of each slot.
 @group(0) @binding(3) var<storage, read> ids: array<u32>;
-// Per slot: y (N), μᶜ (N), uᶜ_{k−1} (D), u_k (D), Σ pd_share, Σ clipped, shadow r (N).
+// Per slot: y (N), μᶜ (N), uᶜ_{k−1} (D), u_k (D), Σ pd_share, Σ clipped, shadow r (N), then
+// the plan: z (setup.plan_rank), p_k (N), p_{k+1} (N).
 @group(0) @binding(4) var<storage, read_write> roll: array<f32>;
 // Per slot: step of divergence (ALIVE if none yet), steps processed (a completion check).
 @group(0) @binding(5) var<storage, read_write> status: array<u32>;
@@ -102,13 +117,64 @@ struct Params {
 // Trajectories of slots < nrec: states T × N, then controls (T − 1) × D.
 @group(0) @binding(8) var<storage, read_write> traj: array<f32>;
 
+// Grid steps a slot keeps deviations for (mirrors `buffers::CORR_SLOTS`).
+const CORR_SLOTS: u32 = 5u;
+
 fn roll_stride() -> u32 {
-    return 3u * N + 2u * D + 2u;
+    return corr_offset() + CORR_SLOTS * D;
+}
+
+// Offset of the corr_error grid's deviations in a slot's `roll`.
+fn corr_offset() -> u32 {
+    return plan_offset() + setup.plan_rank + 2u * N;
 }
 
 // Offset of the shadow state r in a slot's `roll`.
 fn shadow_offset() -> u32 {
     return 2u * N + 2u * D + 2u;
+}
+
+// Offset of the plan's z in a slot's `roll` (then p_k, then p_{k+1}).
+fn plan_offset() -> u32 {
+    return 3u * N + 2u * D + 2u;
+}
+
+// p_k = μ_k + A_k z of the slot whose z starts at `zb` in `roll` (mirrors `PlanTerms::point`).
+fn plan_point(k: u32, zb: u32) -> array<f32, 16> {
+    let r = setup.plan_rank;
+    var out: array<f32, 16>;
+    for (var i = 0u; i < N; i++) {
+        var acc = term_mu(k, i);
+        for (var j = 0u; j < r; j++) {
+            acc = acc + terms[setup.off_plan_a + (k * N + i) * r + j] * roll[zb + j];
+        }
+        out[i] = acc;
+    }
+    return out;
+}
+
+// z = K₀ (y₀ − μ₀) + L₀ ξ into the slot's `roll` from `zb`, ξ the r normals of
+// (PlanSample, rollout, 0) (mirrors `Controller::start`, `PlanTerms::draw`).
+fn plan_draw(key: vec2<u32>, rollout: u32, y0: array<f32, 16>, zb: u32) {
+    let r = setup.plan_rank;
+    var dev: array<f32, 16>;
+    for (var i = 0u; i < N; i++) {
+        dev[i] = y0[i] - term_mu(0u, i);
+    }
+    for (var j = 0u; j < r; j++) {
+        var acc = 0.0;
+        for (var i = 0u; i < N; i++) {
+            acc = acc + terms[setup.off_plan_gain + j * N + i] * dev[i];
+        }
+        // The normals block by block, summed in the order of m as the CPU sums them.
+        for (var b = 0u; 4u * b < r; b++) {
+            let xi = box_muller4(rng_block(key, STREAM_PLAN_SAMPLE, rollout, 0u, b));
+            for (var l = 0u; l < 4u && 4u * b + l < r; l++) {
+                acc = acc + terms[setup.off_plan_factor + j * r + 4u * b + l] * xi[l];
+            }
+        }
+        roll[zb + j] = acc;
+    }
 }
 
 fn traj_stride() -> u32 {
@@ -144,6 +210,23 @@ fn init(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     for (var i = 0u; i < N; i++) {
         roll[base + shadow_offset() + i] = roll[base + i];
+    }
+    if setup.plan_on != 0u {
+        var y0: array<f32, 16>;
+        for (var i = 0u; i < N; i++) {
+            y0[i] = roll[base + i];
+        }
+        let zb = base + plan_offset();
+        plan_draw(key, r, y0, zb);
+        let now = plan_point(0u, zb);
+        var next: array<f32, 16>;
+        if setup.steps > 1u {
+            next = plan_point(1u, zb);
+        }
+        for (var i = 0u; i < N; i++) {
+            roll[zb + setup.plan_rank + i] = now[i];
+            roll[zb + setup.plan_rank + N + i] = next[i];
+        }
     }
     status[2u * slot] = ALIVE;
     status[2u * slot + 1u] = 0u;
@@ -204,6 +287,13 @@ fn advance(slot: u32, k: u32) -> array<f32, 8> {
             traj[tb + k * N + i] = y[i];
         }
     }
+    for (var g = 0u; g < setup.corr_count; g++) {
+        if setup.corr_steps[g] == k {
+            for (var i = 0u; i < D; i++) {
+                roll[base + corr_offset() + g * D + i] = dev[i];
+            }
+        }
+    }
     if diverged {
         status[2u * slot] = k;
         if rec && k + 1u < steps {
@@ -224,6 +314,12 @@ fn advance(slot: u32, k: u32) -> array<f32, 8> {
     }
     for (var j = 0u; j < D; j++) {
         state.prev_clipped[j] = roll[base + 2u * N + j];
+    }
+    let zb = base + plan_offset();
+    let pb = zb + setup.plan_rank;
+    for (var i = 0u; i < N; i++) {
+        state.plan_now[i] = roll[pb + i];
+        state.plan_next[i] = roll[pb + N + i];
     }
     var c: ControlOut;
     if MODEL_SRC == MODEL_HOST_CONTROLLER {
@@ -254,6 +350,9 @@ fn advance(slot: u32, k: u32) -> array<f32, 8> {
     for (var i = 0u; i < N; i++) {
         roll[base + i] = y_next[i];
     }
+    if c.shadow_is_y != 0u {
+        state.shadow = y_next;
+    }
     for (var i = 0u; i < N; i++) {
         roll[base + N + i] = state.pd_reference[i];
         roll[base + shadow_offset() + i] = state.shadow[i];
@@ -261,6 +360,19 @@ fn advance(slot: u32, k: u32) -> array<f32, 8> {
     for (var j = 0u; j < D; j++) {
         roll[base + 2u * N + j] = state.prev_clipped[j];
         roll[base + 2u * N + D + j] = c.u[j];
+    }
+    if setup.plan_on != 0u {
+        // p_k ← p_{k+1}, p_{k+1} ← p_{k+2} (mirrors `Controller::advance_plan`).
+        var next: array<f32, 16>;
+        if k + 2u < steps {
+            next = plan_point(k + 2u, zb);
+        } else {
+            next = state.plan_next;
+        }
+        for (var i = 0u; i < N; i++) {
+            roll[pb + i] = state.plan_next[i];
+            roll[pb + N + i] = next[i];
+        }
     }
     if rec {
         for (var j = 0u; j < D; j++) {

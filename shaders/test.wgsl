@@ -41,20 +41,22 @@ fn test_rk4(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
-// Item: ids (k, rollout), model floats y (N), μᶜ (N), uᶜ_{k−1} (D) → u, u_MB, uᶜ, u_PD (4D),
-// then the advanced state μᶜ (N), uᶜ (D).
+// Item: ids (k, rollout), model floats y (N), μᶜ (N), uᶜ_{k−1} (D), p_k (N), p_{k+1} (N) →
+// u, u_MB, uᶜ, u_PD (4D), then the advanced state μᶜ (N), uᶜ (D).
 @compute @workgroup_size(64)
 fn test_control(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     if i >= params.count {
         return;
     }
-    let b = i * (2u * N + D);
+    let b = i * (4u * N + D);
     var y: array<f32, 16>;
     var state: ControlState;
     for (var j = 0u; j < N; j++) {
         y[j] = model[b + j];
         state.pd_reference[j] = model[b + N + j];
+        state.plan_now[j] = model[b + 2u * N + D + j];
+        state.plan_next[j] = model[b + 3u * N + D + j];
     }
     for (var j = 0u; j < D; j++) {
         state.prev_clipped[j] = model[b + 2u * N + j];

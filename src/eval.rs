@@ -82,20 +82,22 @@ pub fn fit_promp(demos: &Demonstrations, promp: &PrompConfig) -> Result<Promp, P
 
 /// Generates the configured demonstrations on the configured system.
 pub fn generate_demos(config: &ValidConfig) -> Demonstrations {
+    generate_demos_on(config, config.system(), config.demo_gains())
+}
+
+/// The configured demonstrations recorded on `system` (tracked with `gains`).
+fn generate_demos_on(config: &ValidConfig, system: &System, gains: &crate::control::JointGains) -> Demonstrations {
     let times = config.time.times();
     let spec = DemoSpec {
         via_points: config.via_points(),
         via_noise: config.via_noise(),
-        gains: config.demo_gains().clone(),
-        torque_noise: crate::demo::effective_inertia(config.system())
-            .iter()
-            .map(|m| config.demos.torque_noise * m)
-            .collect(),
+        gains: gains.clone(),
+        torque_noise: crate::demo::effective_inertia(system).iter().map(|m| config.demos.torque_noise * m).collect(),
         times: &times,
         dt: config.time.dt,
         substeps: config.time.substeps,
     };
-    Demonstrations::generate(config.system(), &spec, config.demos.n, Rng::new(config.seed))
+    Demonstrations::generate(system, &spec, config.demos.n, Rng::new(config.seed))
 }
 
 /// Builds the configured dynamics model from the demonstrations.
@@ -163,6 +165,9 @@ pub fn configured_engine(backend: Backend, terms: &TimeTerms<f64>) -> Result<Box
 pub struct Prepared {
     pub system: System,
     pub demos: Demonstrations,
+    /// The demonstrations the model learns from when they are not `demos`: recorded on
+    /// `model.learned_on`'s system.
+    pub model_demos: Option<Demonstrations>,
     pub promp: Promp,
     pub terms: TimeTerms<f64>,
     /// Learned position marginals `μ_ki`, `σ_ki` (T × D).
@@ -206,18 +211,24 @@ impl Prepared {
         let learned_mean: Vec<Vec<f64>> = state_mean.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();
         let learned_std: Vec<Vec<f64>> = state_std.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();
         let bounds = divergence_bounds(&learned_std);
-        let control = control_settings(config, &demos, &promp)?;
-        Ok(Self { system, demos, promp, terms, learned_mean, learned_std, bounds, control })
+        let model_demos = config.learned_on().map(|(other, gains)| generate_demos_on(config, other, gains));
+        let control = control_settings(config, model_demos.as_ref().unwrap_or(&demos), &promp)?;
+        Ok(Self { system, demos, model_demos, promp, terms, learned_mean, learned_std, bounds, control })
     }
 
-    /// The configured dynamics model, learned from these demonstrations.
+    /// The demonstrations the model (and the clip limits) learn from.
+    pub fn learning_demos(&self) -> &Demonstrations {
+        self.model_demos.as_ref().unwrap_or(&self.demos)
+    }
+
+    /// The configured dynamics model, learned from [`Self::learning_demos`].
     pub fn model(&self, config: &ValidConfig) -> Result<Model, Error> {
-        build_model(config, &self.system, &self.demos)
+        build_model(config, &self.system, self.learning_demos())
     }
 
     /// [`Self::model`], its learning reported to `progress` ([`build_model_reporting`]).
     pub fn model_reporting(&self, config: &ValidConfig, progress: &dyn Progress) -> Result<Model, Error> {
-        build_model_reporting(config, &self.system, &self.demos, progress)
+        build_model_reporting(config, &self.system, self.learning_demos(), progress)
     }
 
     /// The rollout setup shared by every batch of a run with `control`.
@@ -239,9 +250,10 @@ impl Prepared {
     }
 }
 
-/// The controller settings of `config` for a run on `demos` and their ProMP `promp`: the law,
-/// the PD backup's gains and reference, and the rate limits of clipping (a second ProMP, on the
-/// same basis, of the demonstrations' motor signals, thesis §3.1.4).
+/// The controller settings of `config` for a run on `demos` (the ones the model learns from)
+/// and the ProMP `promp`: the law, the PD backup's gains and reference, and the rate limits of
+/// clipping (a second ProMP, on the same basis, of the demonstrations' motor signals, thesis
+/// §3.1.4).
 pub fn control_settings(config: &ValidConfig, demos: &Demonstrations, promp: &Promp) -> Result<ControlSettings, Error> {
     let clip = if config.control.clip {
         let motor = Promp::fit(
@@ -260,6 +272,7 @@ pub fn control_settings(config: &ValidConfig, demos: &Demonstrations, promp: &Pr
         law: config.control.law,
         pd: config.control.pd.then(|| config.pd_gains().clone()),
         pd_reference: config.control.pd_reference,
+        pd_gain_mode: config.control.pd_gain_mode,
         clip_mode: config.control.clip_mode,
         clip,
         open_loop: None,
@@ -267,6 +280,12 @@ pub fn control_settings(config: &ValidConfig, demos: &Demonstrations, promp: &Pr
         push: config.control.push.as_ref().map(|p| crate::control::PushStep {
             step: (p.t / config.time.dt).round() as usize,
             torque: p.torque.clone(),
+        }),
+        excitation: (config.rollouts.online && config.rollouts.online_excitation > 0.0).then(|| {
+            crate::demo::effective_inertia(config.system())
+                .iter()
+                .map(|m| config.rollouts.online_excitation * m)
+                .collect()
         }),
     })
 }
@@ -320,13 +339,16 @@ pub fn evaluate(
     let analytic_plan = RunPlan { name: "analytic", batch: n.min(OFFLINE_BATCH), online: false, ..plan };
     // Without PD and clipping their reference and mode do nothing: set to one value, so that
     // the analytic runs of two controllers that differ only there are one cache entry.
+    // (Offline: no exploration either.)
     let analytic_settings = |law: LawKind, c: &ControlSettings| ControlSettings {
         law,
         pd: None,
         pd_reference: crate::control::PdReference::Shadow,
+        pd_gain_mode: crate::control::PdGainMode::Fixed,
         clip: None,
         clip_mode: crate::control::ClipMode::Shadow,
         feedforward: true,
+        excitation: None,
         ..c.clone()
     };
     // Cached per process (module `cache`) on the CPU engines only, whose construction is

@@ -42,6 +42,11 @@ pub enum Stream {
     /// Null replicates of the verdict's distribution test; `rollout` is the replicate.
     /// Host only.
     NullSample = 6,
+    /// The plan law's weight sample `ξ` of `z = K₀ (y₀ − μ₀) + L₀ ξ`; `step` is 0.
+    PlanSample = 7,
+    /// Exploration torque of online runs (`rollouts.online_excitation`), D normals per
+    /// (rollout, step).
+    Excitation = 8,
 }
 
 #[inline(always)]

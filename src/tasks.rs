@@ -72,8 +72,8 @@ pub fn batch_eval(
     let prep = Prepared::new(config, data)?;
     let mut model = prep.model_reporting(config, progress)?;
     let fit_seconds = started.elapsed().as_secs_f64();
-    // `auto` runs what only the CPU engine can (a push, PD only) on the CPU.
-    let cpu_only = config.control.push.is_some() || !config.control.feedforward;
+    // `auto` runs what only the CPU engines can on the CPU.
+    let cpu_only = config.control.cpu_only().is_some();
     let backend = if cpu_only { Backend::Cpu } else { config.rollouts.backend };
     let configured = |t: &_| crate::eval::configured_engine(backend, t);
     let make = match engine {

@@ -82,27 +82,37 @@ fn verdicts_are_never_null() {
 /// Online, the shadow PD backup corrects the model's error, not the noise: its share falls
 /// as the model learns (the thesis' figure 4.6), and tracks the prediction error. With the
 /// thesis' noise-free reference it stayed flat (correlation 0.00 over 200 batches; README,
-/// Fidelity). Default controller, 60 rollouts one at a time, seed 1.
+/// Fidelity). Default controller, 60 rollouts one at a time, seed 1; without the exploration
+/// torque its share falls to under half, with the default exploration it falls less: the PD
+/// also takes out the exploration, whatever the model.
 #[test]
 fn online_pd_share_falls_with_the_prediction_error() {
     let mut c = Config::embedded();
     c.rollouts.n = 60;
     c.rollouts.online = true;
     c.output.csv_rollouts = 0;
-    let ev = run(&c, Engines::Configured, &Silent).unwrap();
-    let curve = &ev.main.curve;
-    assert_eq!(curve.len(), 60);
-    let pd: Vec<f64> = curve.iter().map(|p| p.metrics.pd_share.unwrap()).collect();
-    let err: Vec<f64> = curve.iter().map(|p| p.metrics.pred_err_ydot.unwrap()).collect();
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-    let (pd_first, pd_last) = (mean(&pd[..10]), mean(&pd[50..]));
-    let (err_first, err_last) = (mean(&err[..10]), mean(&err[50..]));
-    eprintln!("pd_share {pd_first:.4} -> {pd_last:.4}, pred_err_ydot {err_first:.4} -> {err_last:.4}");
-    assert!(err_last < 0.5 * err_first, "the model does not learn: {err_first} -> {err_last}");
-    assert!(pd_last < 0.5 * pd_first, "pd_share does not fall: {pd_first} -> {pd_last}");
-    let (mp, me) = (mean(&pd), mean(&err));
-    let cov: f64 = pd.iter().zip(&err).map(|(a, b)| (a - mp) * (b - me)).sum();
-    let var = |v: &[f64], m: f64| v.iter().map(|a| (a - m) * (a - m)).sum::<f64>();
-    let corr = cov / (var(&pd, mp) * var(&err, me)).sqrt();
-    assert!(corr > 0.5, "pd_share does not track the prediction error: correlation {corr}");
+    let mut falls = Vec::new();
+    for excitation in [0.0, c.rollouts.online_excitation] {
+        c.rollouts.online_excitation = excitation;
+        let ev = run(&c, Engines::Configured, &Silent).unwrap();
+        let curve = &ev.main.curve;
+        assert_eq!(curve.len(), 60);
+        let pd: Vec<f64> = curve.iter().map(|p| p.metrics.pd_share.unwrap()).collect();
+        let err: Vec<f64> = curve.iter().map(|p| p.metrics.pred_err_ydot.unwrap()).collect();
+        let (pd_first, pd_last) = (mean(&pd[..10]), mean(&pd[50..]));
+        let (err_first, err_last) = (mean(&err[..10]), mean(&err[50..]));
+        eprintln!(
+            "excitation {excitation}: pd_share {pd_first:.4} -> {pd_last:.4}, pred_err_ydot {err_first:.4} -> {err_last:.4}"
+        );
+        assert!(err_last < 0.5 * err_first, "the model does not learn: {err_first} -> {err_last}");
+        let (mp, me) = (mean(&pd), mean(&err));
+        let cov: f64 = pd.iter().zip(&err).map(|(a, b)| (a - mp) * (b - me)).sum();
+        let var = |v: &[f64], m: f64| v.iter().map(|a| (a - m) * (a - m)).sum::<f64>();
+        let corr = cov / (var(&pd, mp) * var(&err, me)).sqrt();
+        assert!(corr > 0.5, "pd_share does not track the prediction error: correlation {corr}");
+        falls.push(pd_last / pd_first);
+    }
+    assert!(falls[0] < 0.5, "without exploration pd_share does not fall: ratio {}", falls[0]);
+    assert!(falls[1] < 1.0 && falls[1] > falls[0], "with exploration: ratio {} (without {})", falls[1], falls[0]);
 }

@@ -1,6 +1,6 @@
 //! GPU engine beyond the shared equivalence suite (tests/engines.rs): the per-step host
 //! path (used by learned models, online sample collection and prediction errors), PD + clip,
-//! the discrete law, and backend selection on the command line.
+//! the discrete and the plan law, and backend selection on the command line.
 //!
 //! Needs an adapter with wgpu's default limits and no optional feature (skips with a printed
 //! reason without one, fails instead with `PROMP_REQUIRE_GPU=1`); the no-adapter test needs
@@ -14,7 +14,7 @@ mod common;
 
 use common::{bin, cpu_f32, cpu_f64 as cpu, gpu_available};
 use promp_rollout::config::{Config, ModelKind, SystemKind};
-use promp_rollout::control::{LawKind, TimeTerms};
+use promp_rollout::control::{LawKind, PdReference, TimeTerms};
 use promp_rollout::engine::{Engine, EngineError, GpuEngine, gpu};
 use promp_rollout::eval::{Engines, Evaluation, RunData, Silent};
 use promp_rollout::tasks::run;
@@ -96,6 +96,59 @@ fn discrete_law_matches_reference() {
     let mut c = config(SystemKind::Linear);
     c.control.law = LawKind::Discrete;
     compare(&c, 1e-4);
+}
+
+/// The plan law with the PD backup towards the plan and towards the shadow, on the device
+/// (analytic model in-shader): states, controls and metrics as the CPU's, `corr_error`
+/// included (the device keeps each rollout's deviations at the grid's steps).
+#[test]
+fn plan_law_matches_reference() {
+    if !gpu_available("plan_law_matches_reference") {
+        return;
+    }
+    for (system, reference) in
+        [(SystemKind::DoublePendulum, PdReference::Plan), (SystemKind::Linear, PdReference::Shadow)]
+    {
+        let mut c = config(system);
+        c.control.law = LawKind::Plan;
+        c.control.pd_reference = reference;
+        c.control.pd_gain_scale = 1.0;
+        let (a, b) = compare(&c, 1e-4);
+        let (x, y) = (a.main.metrics.corr_error.unwrap(), b.main.metrics.corr_error.unwrap());
+        assert!((x - y).abs() <= 0.02, "{system:?}: corr_error {x} vs {y}");
+    }
+}
+
+/// The plan law with a learned model on the per-step host path (the host draws its own copy
+/// of each slot's plan to aim the queries), online with the exploration torque.
+#[test]
+fn plan_law_on_the_host_path_matches_the_cpu_engine() {
+    if !gpu_available("plan_law_on_the_host_path_matches_the_cpu_engine") {
+        return;
+    }
+    let mut c = common::recorded(SystemKind::DoublePendulum, ModelKind::Weighted, 40);
+    c.control = Config::embedded().control;
+    c.rollouts.online = true;
+    c.rollouts.online_batch = 20;
+    assert_eq!(c.control.law, LawKind::Plan);
+    assert!(c.rollouts.online_excitation > 0.0);
+    let a = run(&c, Engines::With(&cpu), &Silent).unwrap();
+    let b = run(&c, Engines::With(&make(&c)), &Silent).unwrap();
+    let (ma, mb) = (&a.main.metrics, &b.main.metrics);
+    eprintln!(
+        "plan law online: dist_error {:?} vs {:?}, corr {:?} vs {:?}",
+        ma.dist_error, mb.dist_error, ma.corr_error, mb.corr_error
+    );
+    for (what, x, y) in [
+        ("dist_error", ma.dist_error, mb.dist_error),
+        ("corr_error", ma.corr_error, mb.corr_error),
+        ("pd_share", ma.pd_share, mb.pd_share),
+        ("pred_err_B", ma.pred_err_b, mb.pred_err_b),
+    ] {
+        let (x, y) = (x.unwrap(), y.unwrap());
+        assert!((x - y).abs() <= 0.02, "{what}: {x} vs {y}");
+    }
+    assert_eq!(ma.diverged, mb.diverged);
 }
 
 /// The per-step host path that learned models use (states read back, the CPU model queried

@@ -108,9 +108,7 @@ fn neutral_pd_and_clip_leave_the_controller_exactly_unchanged() {
         pd_reference: PdReference::Thesis,
         clip_mode: ClipMode::Signal,
         clip: None,
-        open_loop: None,
-        feedforward: true,
-        push: None,
+        ..ControlSettings::default()
     };
     let neutral = ControlSettings {
         law: c.control.law,
@@ -118,9 +116,7 @@ fn neutral_pd_and_clip_leave_the_controller_exactly_unchanged() {
         pd_reference: PdReference::Thesis,
         clip_mode: ClipMode::Signal,
         clip: Some(vec![1e30; 2]),
-        open_loop: None,
-        feedforward: true,
-        push: None,
+        ..ControlSettings::default()
     };
     let active = ControlSettings {
         law: c.control.law,
@@ -128,9 +124,7 @@ fn neutral_pd_and_clip_leave_the_controller_exactly_unchanged() {
         pd_reference: PdReference::Thesis,
         clip_mode: ClipMode::Signal,
         clip: Some(vec![1.0; 2]),
-        open_loop: None,
-        feedforward: true,
-        push: None,
+        ..ControlSettings::default()
     };
     let a = trajectories(&c, &plain, 8);
     assert_eq!(a, trajectories(&c, &neutral, 8));

@@ -157,7 +157,7 @@ fn time_controller(prep: &Prepared, model: &Model, config: &ValidConfig, trajs: 
     trajs.par_iter().for_each(|t| {
         let mut fixed = LocalModel::<f64>::new(d);
         let mut local = LocalModel::<f64>::new(d);
-        let mut state = controller.start(&t.states[..n]);
+        let mut state = controller.start(t.rollout as u32, &t.states[..n]);
         for k in 0..steps {
             let y = &t.states[k * n..(k + 1) * n];
             if !y.iter().all(|v| v.is_finite()) {

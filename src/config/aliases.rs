@@ -141,9 +141,11 @@ pub const ALIASES: &[Alias] = &[
         value: AliasValue::Name(|| names(LawKind::ALL, LawKind::name)),
         value_name: "LAW",
         conflicts: &[],
-        help: "Model-based law: continuous (the thesis' law, the model queried at the current state) or discrete \
+        help: "Model-based law: continuous (the thesis' law, the model queried at the current state), discrete \
                (the held signal aimed at the ProMP's conditional next-state mean; the analytic model is queried \
-               at the mid-step point, learned models at the current state)",
+               at the mid-step point, learned models at the current state) or plan (the discrete law aimed at \
+               each rollout's own ProMP sample, drawn once given its initial state, no motor noise: it also \
+               reproduces the correlation across time)",
     },
     Alias {
         flag: "pd",

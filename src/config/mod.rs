@@ -7,11 +7,10 @@
 //! presets live with the modules that own them ([`crate::system::Chain`]'s pendulum presets,
 //! [`crate::demo::preset_via_points`], [`crate::demo::tracking_gains`]).
 
-use crate::control::{ClipMode, LawKind, PdReference};
+use crate::control::{ClipMode, LawKind, PdGainMode, PdReference};
 use crate::demo;
 use crate::limits::{MAX_STEPS, MAX_SUBSTEPS};
 use crate::model::regression::RegressionConfig;
-use crate::system::{Chain, LinearSystem, Link, MAX_LINKS, System};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -120,6 +119,8 @@ pub struct LinkConfig {
 #[serde(deny_unknown_fields)]
 pub struct SystemConfig {
     pub kind: SystemKind,
+    /// m/s² (9.81 where a table leaves it out, as `model.learned_on` may).
+    #[serde(default = "system::earth_gravity")]
     pub gravity: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub links: Option<Vec<LinkConfig>>,
@@ -198,6 +199,11 @@ pub struct ModelConfig {
     /// Multiplier of a learned forward model's `B` (and `1/b_scale` of `B⁺`): 1 is the model
     /// as learned; 0.5 is the verdict's negative control of a model with a wrong `B`.
     pub b_scale: f64,
+    /// Another system whose demonstrations (same via-points, noise and seed, its own tracking
+    /// gains) the model and the clip limits learn from, while the ProMP is the run's system's:
+    /// a model of another robot (the verdict's negative control; model mismatch studies).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learned_on: Option<SystemConfig>,
     /// The GP inverse dynamics (`model.kind = "gp"`).
     pub gp: crate::model::gp::GpConfig,
 }
@@ -234,6 +240,8 @@ pub struct ControlConfig {
     pub law: LawKind,
     pub pd: bool,
     pub pd_reference: PdReference,
+    /// Fixed gains, or gains scheduled by the model's uncertainty and the ProMP's spread.
+    pub pd_gain_mode: PdGainMode,
     pub clip: bool,
     pub clip_quantile: f64,
     /// Multiplier of the quantile rate limit.
@@ -259,6 +267,10 @@ pub struct RolloutConfig {
     pub n: usize,
     pub online: bool,
     pub online_batch: usize,
+    /// Exploration of online runs: white torque noise added to every rollout's applied signal
+    /// (and recorded in its samples), sd per joint = this many rad/s² × the joint's effective
+    /// inertia, as `demos.torque_noise` excites the demonstrations (docs/controller.md).
+    pub online_excitation: f64,
     pub backend: Backend,
 }
 
@@ -358,14 +370,7 @@ impl Config {
 
     /// The system's degrees of freedom implied by the configuration.
     pub fn dof(&self) -> usize {
-        match (&self.system.links, self.system.kind) {
-            (_, SystemKind::Linear) => 2,
-            (Some(links), _) => links.len(),
-            (_, SystemKind::Pendulum) => 1,
-            (_, SystemKind::DoublePendulum) => 2,
-            (_, SystemKind::QuadPendulum) => 4,
-            (None, SystemKind::Chain) => 0,
-        }
+        self.system.dof()
     }
 
     /// Checks every value a run depends on (the first violation is reported) and resolves
@@ -378,28 +383,20 @@ impl Config {
                 Err(invalid(key, format!("must be a positive number, got {v}")))
             }
         };
-        if !self.system.gravity.is_finite() {
-            return Err(invalid("system.gravity", "must be finite"));
-        }
-        match (self.system.kind, &self.system.links) {
-            (SystemKind::Chain, None) => {
-                return Err(invalid("system.links", "kind = \"chain\" needs a list of links"));
+        self.system.check("system")?;
+        if let Some(other) = &self.model.learned_on {
+            other.check("model.learned_on")?;
+            if self.demos.file.is_some() || self.model.kind == ModelKind::Analytic {
+                return Err(invalid(
+                    "model.learned_on",
+                    "needs a learned model (--model linear|weighted|gp) and generated demonstrations (no demos.file)",
+                ));
             }
-            (SystemKind::Linear, Some(_)) => {
-                return Err(invalid("system.links", "the linear system has no links"));
-            }
-            _ => {}
-        }
-        if let Some(links) = &self.system.links {
-            if links.is_empty() || links.len() > MAX_LINKS {
-                return Err(invalid("system.links", format!("need 1 to {MAX_LINKS} links, got {}", links.len())));
-            }
-            for l in links {
-                positive("system.links.mass", l.mass)?;
-                positive("system.links.length", l.length)?;
-                if !(l.damping.is_finite() && l.damping >= 0.0) {
-                    return Err(invalid("system.links.damping", format!("must be >= 0, got {}", l.damping)));
-                }
+            if other.dof() != self.dof() {
+                return Err(invalid(
+                    "model.learned_on",
+                    format!("a system of {} joints, the run's has {}", other.dof(), self.dof()),
+                ));
             }
         }
         positive("time.duration", self.time.duration)?;
@@ -513,6 +510,9 @@ impl Config {
         if self.rollouts.n > u32::MAX as usize {
             return Err(invalid("rollouts.n", "at most 2³² − 1 rollouts"));
         }
+        if !(self.rollouts.online_excitation.is_finite() && self.rollouts.online_excitation >= 0.0) {
+            return Err(invalid("rollouts.online_excitation", "must be >= 0"));
+        }
         if self.rollouts.online_batch == 0 {
             return Err(invalid("rollouts.online_batch", "must be at least 1"));
         }
@@ -532,11 +532,19 @@ impl Config {
             return Err(invalid("output.dir", "must not be empty"));
         }
         self.check_verdict_settings()?;
-        let system = self.build_system();
+        let system = self.system.build();
         let demo_gains = match &self.demos.gains {
             Some(g) => g.resolve(d),
             None => demo::tracking_gains(&system, self.time.dt),
         };
+        let learned_on = self.model.learned_on.as_ref().map(|other| {
+            let other = other.build();
+            let gains = match &self.demos.gains {
+                Some(g) => g.resolve(d),
+                None => demo::tracking_gains(&other, self.time.dt),
+            };
+            (other, gains)
+        });
         let pd_gains = match &self.control.pd_gains {
             Some(g) => g.resolve(d),
             None => demo_gains.scaled(self.control.pd_gain_scale),
@@ -548,29 +556,15 @@ impl Config {
             via_noise: noise.clone(),
             demo_gains,
             pd_gains,
+            learned_on,
         })
-    }
-
-    /// The simulated system of values already checked by [`Config::validate`].
-    fn build_system(&self) -> System {
-        let g = self.system.gravity;
-        match (&self.system.links, self.system.kind) {
-            (_, SystemKind::Linear) => System::Linear(LinearSystem::preset()),
-            (Some(links), _) => System::Chain(Chain::new(
-                links.iter().map(|l| Link { mass: l.mass, length: l.length, damping: l.damping }).collect(),
-                g,
-            )),
-            (None, SystemKind::Pendulum) => System::Chain(Chain::pendulum(g)),
-            (None, SystemKind::DoublePendulum) => System::Chain(Chain::double_pendulum(g)),
-            // `Chain` without links is refused by `validate`.
-            (None, SystemKind::QuadPendulum | SystemKind::Chain) => System::Chain(Chain::quad_pendulum(g)),
-        }
     }
 }
 
 pub mod aliases;
 mod gains;
 mod settings;
+mod system;
 mod valid;
 mod verdict;
 mod via;

@@ -14,6 +14,8 @@ pub struct ValidConfig {
     pub(super) via_noise: Vec<f64>,
     pub(super) demo_gains: JointGains,
     pub(super) pd_gains: JointGains,
+    /// `model.learned_on`: the system the model learns on and its demonstrations' gains.
+    pub(super) learned_on: Option<(System, JointGains)>,
 }
 
 impl std::ops::Deref for ValidConfig {
@@ -47,6 +49,11 @@ impl ValidConfig {
     /// PD gains of the tracking controller that records the demonstrations.
     pub fn demo_gains(&self) -> &JointGains {
         &self.demo_gains
+    }
+
+    /// `model.learned_on`'s system and the gains of its demonstrations' tracking.
+    pub fn learned_on(&self) -> Option<(&System, &JointGains)> {
+        self.learned_on.as_ref().map(|(s, g)| (s, g))
     }
 
     /// Gains of the PD backup (used when `control.pd` is on).

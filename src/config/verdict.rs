@@ -30,6 +30,15 @@ impl std::str::FromStr for Push {
     }
 }
 
+impl super::ControlConfig {
+    /// The first setting here that only the CPU engines run ([`crate::control::cpu_only_setting`]).
+    pub fn cpu_only(&self) -> Option<&'static str> {
+        let clip_mode = if self.clip { self.clip_mode } else { crate::control::ClipMode::Signal };
+        let gain_mode = if self.pd { self.pd_gain_mode } else { crate::control::PdGainMode::Fixed };
+        crate::control::cpu_only_setting(self.push.is_some(), self.feedforward, clip_mode, gain_mode)
+    }
+}
+
 /// The verdict's thresholds (`[verdict]`, docs/verdict.md): what `reproduces` requires.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -44,6 +53,12 @@ pub struct VerdictConfig {
     pub max_pd_share: f64,
     /// Largest `clipped` (correction effort of the rate limit).
     pub max_clipped: f64,
+    /// Largest `pred_err_B` of a learned forward model along the executed states
+    /// (`model_accurate`: the simulation knows the true `B`).
+    #[serde(rename = "max_pred_err_B")]
+    pub max_pred_err_b: f64,
+    /// Largest `pred_err_h` of a learned forward model along the executed states.
+    pub max_pred_err_h: f64,
 }
 
 /// Null replicates allowed: fewer make the p-value coarser than the 0.01 it is compared with.
@@ -71,8 +86,14 @@ impl Config {
         unit("verdict.p_min", v.p_min)?;
         unit("verdict.max_diverged", v.max_diverged)?;
         unit("verdict.max_pd_share", v.max_pd_share)?;
-        if !(v.max_clipped.is_finite() && v.max_clipped >= 0.0) {
-            return Err(invalid("verdict.max_clipped", format!("must be >= 0, got {}", v.max_clipped)));
+        for (key, x) in [
+            ("verdict.max_clipped", v.max_clipped),
+            ("verdict.max_pred_err_B", v.max_pred_err_b),
+            ("verdict.max_pred_err_h", v.max_pred_err_h),
+        ] {
+            if !(x.is_finite() && x >= 0.0) {
+                return Err(invalid(key, format!("must be >= 0, got {x}")));
+            }
         }
         if !(self.demos.torque_noise.is_finite() && self.demos.torque_noise >= 0.0) {
             return Err(invalid("demos.torque_noise", format!("must be >= 0, got {}", self.demos.torque_noise)));
@@ -121,10 +142,10 @@ impl Config {
             }
         }
         // Refused here, before any work, rather than by the GPU engine after the main run.
-        if self.rollouts.backend == super::Backend::Gpu && (self.control.push.is_some() || !self.control.feedforward) {
+        if let (super::Backend::Gpu, Some(what)) = (self.rollouts.backend, self.control.cpu_only()) {
             return Err(invalid(
                 "rollouts.backend",
-                "the GPU engine does not run control.push or control.feedforward = false: use --backend cpu (or auto)",
+                format!("the GPU engine does not run {what}: use --backend cpu (or auto)"),
             ));
         }
         Ok(())

@@ -20,9 +20,13 @@ pub enum ClipMode {
     /// has `y ≡ r`, so it is never clipped. Without the shadow (PD off, or the thesis'
     /// reference) the signal itself is clipped.
     Shadow,
+    /// With a plan ([`super::plan`]): the difference `u_MB(y) − u_MB(p)` to the model-based
+    /// signal at the rollout's plan `p_k` (one more model query per step), added back to the
+    /// plan's signal. Without a plan the signal itself is clipped.
+    Plan,
 }
 
-crate::names::names!(ClipMode { Signal => "signal", Shadow => "shadow" });
+crate::names::names!(ClipMode { Signal => "signal", Shadow => "shadow", Plan => "plan" });
 
 /// Rate limits (units of u per second) per joint, from the motor-signal ProMP.
 ///

@@ -20,9 +20,13 @@ pub enum LawKind {
     /// the held signal at the conditional next-state mean (an extension; see
     /// [`discrete_signal`]).
     Discrete,
+    /// The discrete law aimed at the rollout's own ProMP sample `p_k = μ_k + A_k z`, drawn
+    /// once from `p(z | y₀)`: `y* = p_{k+1} + H_k (y − p_k)`, no motor noise
+    /// ([`super::plan`]). It reproduces the correlation across time too.
+    Plan,
 }
 
-crate::names::names!(LawKind { Continuous => "continuous", Discrete => "discrete" });
+crate::names::names!(LawKind { Continuous => "continuous", Discrete => "discrete", Plan => "plan" });
 
 /// Writes `u_MB` (D entries) for the state `y` (n = 2D entries).
 #[inline]
@@ -47,15 +51,14 @@ pub fn model_based_signal<T: Real>(step: &StepTerms<T>, local: &LocalModel<T>, y
 }
 
 /// The discrete-time variant (an extension, not in the thesis; `control.law = "discrete"`),
-/// step 1: the ProMP's conditional mean of the next state, `y* = μ_{k+1} + H_k (y − μ_k)`,
-/// written to `target`, and the mid-step point `(y + y*)/2`, written to `midpoint`.
+/// step 1: the ProMP's conditional mean of the next state, `y* = μ_{k+1} + H_k (y − μ_k)`
+/// ([`StepTerms::conditional_mean`]; under the plan law about the rollout's plan), and for a
+/// model of the instantaneous derivative the mid-step point `(y + y*)/2`, written to `out`.
 #[inline]
-#[allow(clippy::needless_range_loop)] // index loops mirror shaders/control.wgsl one to one
-pub fn discrete_target<T: Real>(step: &StepTerms<T>, y: &[T], target: &mut [T], midpoint: &mut [T]) {
-    step.conditional_mean(y, target);
+pub fn midpoint<T: Real>(y: &[T], target: &[T], out: &mut [T]) {
     let half = T::of(0.5);
-    for i in 0..step.n {
-        midpoint[i] = half * (y[i] + target[i]);
+    for ((o, a), b) in out.iter_mut().zip(y).zip(target) {
+        *o = half * (*a + *b);
     }
 }
 

@@ -22,9 +22,28 @@ pub enum PdReference {
     /// `r_{k+1} = Φ̂(r_k, u_MB(r_k) + ε_k)`. Exact for an exact model (`r ≡ y`, so the PD
     /// leaves the distribution alone); for a learned model `r − y` is the model's error.
     Shadow,
+    /// The rollout's own plan `p_k = μ_k + A_k z` ([`super::plan`]; drawn once per rollout
+    /// under any law): no model query of its own.
+    Plan,
 }
 
-crate::names::names!(PdReference { Thesis => "thesis", Shadow => "shadow" });
+crate::names::names!(PdReference { Thesis => "thesis", Shadow => "shadow", Plan => "plan" });
+
+/// How the PD backup's gains are set (`control.pd_gain_mode`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PdGainMode {
+    /// The gains of `control.pd_gain_scale` (or `control.pd_gains`) at every step.
+    Fixed,
+    /// Compliance by uncertainty (thesis §5): the fixed gains times, per joint and step,
+    /// the model's uncertainty of the joint's acceleration where it is queried (the weighted
+    /// regression's local residual over its median on the demonstrations) times the
+    /// ProMP's conditional spread factor, clamped to [0, 2]: low where the model is accurate
+    /// and the ProMP lets the state vary, high where not.
+    Uncertainty,
+}
+
+crate::names::names!(PdGainMode { Fixed => "fixed", Uncertainty => "uncertainty" });
 
 /// PD gains per joint (D entries each): `u_i = q_i·e_qi + qd_i·e_q̇i`.
 #[derive(Clone, Debug, PartialEq, Serialize)]

@@ -12,6 +12,7 @@
 //!
 //! The controller runs for `k = 0..T−1` (it needs `Ψ_{k+1}`).
 
+use super::plan::PlanTerms;
 use crate::promp::{Promp, PrompError};
 use crate::scalar::Real;
 use crate::system::MAX_STATE;
@@ -38,6 +39,8 @@ pub struct TimeTerms<T> {
     pub noise: Vec<T>,
     /// Cholesky factor of `Σ_0` (n × n, lower), for the initial states.
     pub init_chol: Vec<T>,
+    /// The plan law's terms (`A_k`, `K₀`, `L₀`; [`super::plan`]).
+    pub plan: PlanTerms<T>,
     /// Diagnostics: steps whose `Σ_s` had negative eigenvalues clamped, and the most
     /// negative one seen (0 if none).
     pub clamped_steps: usize,
@@ -57,19 +60,26 @@ pub struct StepTerms<'a, T> {
 
 impl<T: Real> StepTerms<'_, T> {
     /// The ProMP's conditional mean of the next state given the state `x` at step k,
-    /// `μ_{k+1} + H_k (x − μ_k)`, written to `out` (n entries). The one place this is
-    /// computed: the discrete law's target and the thesis' PD reference both use it.
+    /// `μ_{k+1} + H_k (x − μ_k)`, written to `out` (n entries): the discrete law's target and
+    /// the thesis' PD reference.
+    #[inline]
+    pub fn conditional_mean(&self, x: &[T], out: &mut [T]) {
+        self.conditional_about(self.mu, self.mu_next, x, out);
+    }
+
+    /// `next + H_k (x − now)`, written to `out` (n entries): the conditional mean about
+    /// another path than the ProMP's mean (the plan law's `p_{k+1} + H_k (y − p_k)`).
     #[inline]
     #[allow(clippy::needless_range_loop)] // index loops mirror shaders/control.wgsl one to one
-    pub fn conditional_mean(&self, x: &[T], out: &mut [T]) {
+    pub fn conditional_about(&self, now: &[T], next: &[T], x: &[T], out: &mut [T]) {
         let n = self.n;
         let mut dev = [T::zero(); MAX_STATE];
         for i in 0..n {
-            dev[i] = x[i] - self.mu[i];
+            dev[i] = x[i] - now[i];
         }
         for i in 0..n {
             let row = &self.cond[i * n..(i + 1) * n];
-            let mut acc = self.mu_next[i];
+            let mut acc = next[i];
             for j in 0..n {
                 acc += row[j] * dev[j];
             }
@@ -112,6 +122,7 @@ impl<T: Real> TimeTerms<T> {
             cond: c(&self.cond),
             noise: c(&self.noise),
             init_chol: c(&self.init_chol),
+            plan: self.plan.cast(),
             clamped_steps: self.clamped_steps,
             most_negative_eig: self.most_negative_eig,
         }
@@ -149,6 +160,7 @@ impl TimeTerms<f64> {
             cond: Vec::with_capacity((steps - 1) * n * n),
             noise: Vec::with_capacity((steps - 1) * n * n),
             init_chol: Vec::with_capacity(n * n),
+            plan: PlanTerms::new(promp, steps, dt),
             clamped_steps: 0,
             most_negative_eig: 0.0,
         };
@@ -193,7 +205,7 @@ impl TimeTerms<f64> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::promp::Basis;
 

@@ -234,11 +234,7 @@ where
         let dev_len = steps * d;
 
         let mut y = Block::<T, MAX_STATE>::new();
-        let mut state = [ControlState {
-            pd_reference: [T::zero(); MAX_STATE],
-            shadow: [T::zero(); MAX_STATE],
-            prev_clipped: [T::zero(); MAX_LINKS],
-        }; LANES];
+        let mut state = [ControlState::zero(); LANES];
         for l in 0..count {
             // y_0 = μ_0 + L_0 z.
             let mut z = [T::zero(); MAX_STATE];
@@ -250,7 +246,7 @@ where
                 }
                 *yi = acc;
             }
-            state[l] = self.controller.start(&y.rows[l]);
+            state[l] = self.controller.start((first + l) as u32, &y.rows[l]);
         }
         let mut local: [LocalModel<T>; LANES] = std::array::from_fn(|_| LocalModel::new(d));
         let mut shadow_local: [LocalModel<T>; LANES] = std::array::from_fn(|_| LocalModel::new(d));
@@ -307,12 +303,12 @@ where
                 let fill = live.iter().position(|&l| l).unwrap_or(0);
                 let source = |l: usize| if l < count && live[l] { l } else { fill };
                 let prediction = DynamicsModel::<T>::prediction(self.model);
-                let aim = |y: &[T]| self.controller.aim(k, &y[..n], prediction).query;
-                queries[0] = std::array::from_fn(|l| aim(&y.rows[source(l)]));
+                let aim = |y: &[T], st: &ControlState<T>| self.controller.aim(k, &y[..n], st, prediction).query;
+                queries[0] = std::array::from_fn(|l| aim(&y.rows[source(l)], &state[source(l)]));
                 answer(m, &queries[0], &mut precomputed[0]);
                 answered[0] = true;
                 if shadowed {
-                    queries[1] = std::array::from_fn(|l| aim(&state[source(l)].shadow));
+                    queries[1] = std::array::from_fn(|l| aim(&state[source(l)].shadow, &state[source(l)]));
                     answer(m, &queries[1], &mut precomputed[1]);
                     answered[1] = true;
                 }

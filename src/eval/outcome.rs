@@ -2,6 +2,7 @@
 //! and reference, and the verdicts read off them.
 
 use crate::config::Config;
+use crate::control::LawKind;
 use crate::engine::Trajectory;
 use crate::metrics::{self, RunMetrics};
 use serde::Serialize;
@@ -83,15 +84,24 @@ impl Evaluation {
         self.reference.as_ref().map_or(&self.main.metrics, |r| &r.metrics)
     }
 
-    /// `reproduces` (docs/verdict.md): the calibrated distribution test, divergence and the
-    /// correction effort, with the thresholds of `[verdict]`.
+    /// `reproduces` (docs/verdict.md): the calibrated distribution test (and under the plan
+    /// law the correlation test), divergence, the model's accuracy and the correction
+    /// effort, with the thresholds of `[verdict]`.
     pub fn reproduces(&self) -> metrics::Verdict {
-        metrics::verdict(&self.main.metrics, &self.config.verdict)
+        metrics::verdict(&self.main.metrics, &self.config.verdict, self.config.control.law)
     }
 
-    /// The same verdict for the exact-model reference.
+    /// `model_accurate` (docs/verdict.md): the learned model's prediction errors of `B` and
+    /// `h` along the executed states within `[verdict]`'s bounds; `None` where they are not
+    /// measured (the analytic model, the GP).
+    pub fn model_accurate(&self) -> Option<metrics::Verdict> {
+        metrics::model_accurate(&self.main.metrics, &self.config.verdict)
+    }
+
+    /// The same verdict for the exact-model reference (the discrete law: the correlation
+    /// test is not required of it).
     pub fn reference_reproduces(&self) -> metrics::Verdict {
-        metrics::verdict(self.reference_metrics(), &self.config.verdict)
+        metrics::verdict(self.reference_metrics(), &self.config.verdict, LawKind::Discrete)
     }
 
     /// `reproduces_thesis` (the thesis-era criterion, docs/verdict.md): against the baseline,

@@ -8,6 +8,7 @@
 //! rollout count alone. Positions are accumulated as deviations from the learned mean
 //! `q_ki − μ_ki` to keep the sum-of-squares variance free of cancellation.
 
+use crate::control::LawKind;
 use serde::Serialize;
 
 pub mod corr;
@@ -313,10 +314,13 @@ impl Verdict {
     }
 }
 
-/// `reproduces` (docs/verdict.md): at least 2 rollouts kept, `diverged_fraction ≤
-/// max_diverged`, the calibrated test's `p_value ≥ p_min`, and the correction effort
-/// `pd_share ≤ max_pd_share`, `clipped ≤ max_clipped` (each where the action is on).
-pub fn verdict(run: &RunMetrics, t: &crate::config::VerdictConfig) -> Verdict {
+/// `reproduces` (docs/verdict.md) of a run under `law`: at least 2 rollouts kept,
+/// `diverged_fraction ≤ max_diverged`, the calibrated test's `p_value ≥ p_min`, under the plan
+/// law also `corr_p_value ≥ p_min` (the other laws cannot reproduce the correlation across
+/// time: reported, not required), the model's accuracy ([`model_accurate`], for a learned
+/// forward model) and the correction effort `pd_share ≤ max_pd_share`, `clipped ≤
+/// max_clipped` (each where the action is on).
+pub fn verdict(run: &RunMetrics, t: &crate::config::VerdictConfig, law: LawKind) -> Verdict {
     let kept = run.rollouts - run.diverged;
     let (Some(d), Some(p)) = (run.dist_error, run.p_value) else {
         return Verdict::no(format!("{kept} of {} rollouts kept: no dist_error", run.rollouts));
@@ -328,6 +332,19 @@ pub fn verdict(run: &RunMetrics, t: &crate::config::VerdictConfig) -> Verdict {
         let q99 = run.null.map_or(f64::NAN, |n| n.dist_error.q99);
         return Verdict::no(format!("dist_error {d:.3}: p = {p:.3} < {} (null q99 {q99:.3})", t.p_min));
     }
+    if law == LawKind::Plan {
+        match (run.corr_error, run.corr_p_value) {
+            (Some(c), Some(cp)) if cp < t.p_min => {
+                let q99 = run.null.and_then(|n| n.corr_error).map_or(f64::NAN, |q| q.q99);
+                return Verdict::no(format!("corr_error {c:.3}: p = {cp:.3} < {} (null q99 {q99:.3})", t.p_min));
+            }
+            (Some(_), Some(_)) => {}
+            _ => return Verdict::no(format!("{kept} of {} rollouts kept: no corr_error", run.rollouts)),
+        }
+    }
+    if let Some(v) = model_accurate(run, t).filter(|v| !v.reproduces) {
+        return v;
+    }
     if let Some(share) = run.pd_share.filter(|&s| s > t.max_pd_share) {
         return Verdict::no(format!(
             "pd_share {share:.3} > {}: the PD backup, not the model, controls",
@@ -338,6 +355,20 @@ pub fn verdict(run: &RunMetrics, t: &crate::config::VerdictConfig) -> Verdict {
         return Verdict::no(format!("clipped {c:.3} > {}: the rate limit, not the model, controls", t.max_clipped));
     }
     Verdict { reproduces: true, reason: None }
+}
+
+/// `model_accurate` (docs/verdict.md): the learned model's `pred_err_B ≤ max_pred_err_B` and
+/// `pred_err_h ≤ max_pred_err_h` along the executed states, against the true system's
+/// linearisation; `None` where they are not measured (the analytic model, the GP).
+pub fn model_accurate(run: &RunMetrics, t: &crate::config::VerdictConfig) -> Option<Verdict> {
+    let (b, h) = (run.pred_err_b?, run.pred_err_h?);
+    Some(if b > t.max_pred_err_b {
+        Verdict::no(format!("pred_err_B {b:.3} > {}: the model's B is not the system's", t.max_pred_err_b))
+    } else if h > t.max_pred_err_h {
+        Verdict::no(format!("pred_err_h {h:.3} > {}: the model's h is not the system's", t.max_pred_err_h))
+    } else {
+        Verdict { reproduces: true, reason: None }
+    })
 }
 
 /// `reproduces_thesis`: whether `run` reproduces the learned distribution as well as `yardstick` (named `name`):

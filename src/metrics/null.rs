@@ -5,7 +5,7 @@
 //! Drawing R × T × D positions per replicate would cost more than the run; the statistics
 //! need only each time's sample mean and variance, so a replicate draws the weights in the
 //! eigenbasis of `Σ_w` (`w = μ_w + F z`, `F = V √Λ` truncated where the spectrum's tail
-//! carries less than [`TAIL`] of the trace) and forms the sample moments from `z̄` and the
+//! carries less than [`crate::promp::TAIL`] of the trace) and forms the sample moments from `z̄` and the
 //! centred Gram matrix `S = Σ_s (z_s − z̄)(z_s − z̄)ᵀ`. The observation noise σ_y (iid per
 //! sample, time and joint) enters exactly in distribution through three normals per time
 //! and joint: with `c` the centred positions of that time, `ε̄ = σ_y g₀/√R`,
@@ -17,10 +17,6 @@ use crate::rng::{Rng, Stream};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use serde::Serialize;
-
-/// Eigen-directions of `Σ_w` whose variance sums to less than this share of its trace are
-/// dropped (their effect on any statistic is below 1e-6 of σ).
-pub const TAIL: f64 = 1e-12;
 
 /// What the null distribution is drawn for: the executed ProMP and the run's targets.
 pub struct NullSpec<'a> {
@@ -53,22 +49,6 @@ pub struct NullTest {
     pub p_value: f64,
 }
 
-/// `F = V √Λ` of `Σ_w` with the tail of the spectrum dropped (DM × r; r = 0 for Σ_w = 0).
-fn weight_factor(sigma_w: &DMatrix<f64>) -> DMatrix<f64> {
-    let eig = sigma_w.clone().symmetric_eigen();
-    let mut order: Vec<usize> = (0..eig.eigenvalues.len()).collect();
-    order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
-    let lam: Vec<f64> = order.iter().map(|&j| eig.eigenvalues[j].max(0.0)).collect();
-    let total: f64 = lam.iter().sum();
-    let mut tail = total;
-    let mut r = 0;
-    while r < lam.len() && lam[r] > 0.0 && tail > TAIL * total {
-        tail -= lam[r];
-        r += 1;
-    }
-    DMatrix::from_fn(sigma_w.nrows(), r, |i, j| eig.eigenvectors[(i, order[j])] * lam[j].sqrt())
-}
-
 impl NullDistribution {
     /// `replicates` sets of `rollouts` (≥ 2) iid ProMP trajectories; replicate j draws from
     /// `(rng's seed, Stream::NullSample, rollout = j)`, so the result does not depend on
@@ -76,7 +56,7 @@ impl NullDistribution {
     pub fn sample(spec: &NullSpec, rollouts: usize, replicates: usize, rng: Rng) -> Self {
         let (d, m, steps) = (spec.promp.dof, spec.promp.basis.len(), spec.times.len());
         let r_n = rollouts.max(2);
-        let factor = weight_factor(&spec.promp.sigma_w);
+        let factor = spec.promp.weight_factor();
         let rank = factor.ncols();
         let phi = spec.promp.basis.phi_matrix(spec.times);
         // A_i = Φ F_i: the positions of joint i per unit z (T × r).
@@ -278,6 +258,6 @@ mod tests {
         assert_ne!(a, NullDistribution::sample(&spec, 200, 100, Rng::new(2)));
         promp.sigma_w.fill(0.0);
         promp.obs_noise = 0.0;
-        assert!(weight_factor(&promp.sigma_w).ncols() == 0);
+        assert!(promp.weight_factor().ncols() == 0);
     }
 }

@@ -140,7 +140,13 @@ pub struct WeightedModel {
     /// Targets `ẏ`, `2D` per sample.
     ydots: Vec<f64>,
     index: Index,
+    /// The median local residual sd of each joint's `q̈` over the demonstrations' own states
+    /// (at most [`REFERENCE_QUERIES`] of them): the scale of [`LocalModel::uncertainty`].
+    reference_sd: [f64; MAX_LINKS],
 }
+
+/// Most training states queried for [`WeightedModel`]'s reference residual (evenly spaced).
+const REFERENCE_QUERIES: usize = 512;
 
 /// The trees of one state dimension `N`.
 #[derive(Debug, Default)]
@@ -227,11 +233,42 @@ impl WeightedModel {
             xs: Vec::with_capacity(samples.len() * input_dim(dof)),
             ydots: Vec::with_capacity(samples.len() * 2 * dof),
             index: Index::new(dof).ok_or(ModelError::UnsupportedDof { dof, max: MAX_LINKS })?,
+            reference_sd: [1.0; MAX_LINKS],
         };
         model.push(samples);
         let (xs, total) = (&model.xs, model.sample_count());
         dispatch!(&mut model.index, |t, D, N, P| t.main = KdTree::build(tree_items::<N>(xs, P, 0..total)));
+        model.reference_sd = model.median_residual_sd();
         Ok(model)
+    }
+
+    /// The median, per joint, of the local residual sd of `q̈` at evenly spaced stored
+    /// states (1 where it is not positive, so that the ratio stays finite).
+    fn median_residual_sd(&self) -> [f64; MAX_LINKS] {
+        let (total, p, n) = (self.sample_count(), input_dim(self.dof), 2 * self.dof);
+        let queries = total.min(REFERENCE_QUERIES);
+        let mut per_joint: Vec<Vec<f64>> = vec![Vec::with_capacity(queries); self.dof];
+        let mut scratch = Scratch::default();
+        for q in 0..queries {
+            let i = q * total / queries;
+            let y = &self.xs[i * p..i * p + n];
+            let sd = dispatch!(&self.index, |t, D, N, P| self
+                .theta::<D, N, P>(t, &to_array::<N>(y), &mut scratch)
+                .map(|(_, sd)| sd));
+            if let Some(sd) = sd {
+                for (j, v) in per_joint.iter_mut().enumerate() {
+                    v.push(sd[j]);
+                }
+            }
+        }
+        let mut out = [1.0; MAX_LINKS];
+        for (o, v) in out.iter_mut().zip(per_joint.iter_mut()) {
+            v.sort_by(f64::total_cmp);
+            if let Some(&m) = v.get(v.len() / 2).filter(|&&m| m > 0.0 && m.is_finite()) {
+                *o = m;
+            }
+        }
+        out
     }
 
     /// Adds samples (online learning; see the module doc for when the trees are rebuilt).
@@ -289,7 +326,7 @@ impl WeightedModel {
         }
         let (y64, mut scratch) = (state_to_f64(y), Scratch::default());
         dispatch!(&self.index, |t, D, N, P| {
-            let theta = self.theta::<D, N, P>(t, &to_array::<N>(&y64), &mut scratch)?;
+            let (theta, _) = self.theta::<D, N, P>(t, &to_array::<N>(&y64), &mut scratch)?;
             Some(DMatrix::from_column_slice(N, P, theta.as_slice()))
         })
     }
@@ -355,7 +392,9 @@ impl WeightedModel {
         }
     }
 
-    /// The weighted MAP `θ` at `y`, accumulated in neighbourhood order (nearest first).
+    /// The weighted MAP `θ` at `y`, accumulated in neighbourhood order (nearest first), and
+    /// the local residual sd of each joint's `q̈` row under it
+    /// ([`FixedNormalEquations::residual_sd`]).
     ///
     /// With AVX2 (checked at run time, cached by std) the whole query (search, sort, sums
     /// and solve, inlined) is compiled for 256-bit registers; the operations, and so the
@@ -365,7 +404,7 @@ impl WeightedModel {
         t: &Trees<N>,
         y: &[f64; N],
         scratch: &mut Scratch,
-    ) -> Option<SMatrix<f64, N, P>> {
+    ) -> Option<(SMatrix<f64, N, P>, [f64; MAX_LINKS])> {
         #[cfg(target_arch = "x86_64")]
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2 (checked on the line above).
@@ -381,7 +420,7 @@ impl WeightedModel {
         t: &Trees<N>,
         y: &[f64; N],
         scratch: &mut Scratch,
-    ) -> Option<SMatrix<f64, N, P>> {
+    ) -> Option<(SMatrix<f64, N, P>, [f64; MAX_LINKS])> {
         self.theta_inline::<D, N, P>(t, y, scratch)
     }
 
@@ -391,7 +430,7 @@ impl WeightedModel {
         t: &Trees<N>,
         y: &[f64; N],
         scratch: &mut Scratch,
-    ) -> Option<SMatrix<f64, N, P>> {
+    ) -> Option<(SMatrix<f64, N, P>, [f64; MAX_LINKS])> {
         let (len, bandwidth) = self.neighbourhood(t, y, scratch);
         let near = &mut scratch.best.items_mut()[..len];
         near.iter_mut().for_each(|c| c.d = tricube(c.d, bandwidth));
@@ -405,7 +444,12 @@ impl WeightedModel {
             // Cannot fail: the slices are exactly P and N long (the ranges above).
             (x.try_into().expect("P entries"), ydot.try_into().expect("N entries"), near[k].d)
         });
-        ne.solve::<D>(&self.cfg)
+        let theta = ne.solve::<D>(&self.cfg)?;
+        let mut sd = [0.0; MAX_LINKS];
+        for (i, s) in sd.iter_mut().enumerate().take(D) {
+            *s = ne.residual_sd(&theta, 2 * i + 1);
+        }
+        Some((theta, sd))
     }
 
     /// Fills `out` from the regression at `y`; `false` when it has no finite solution.
@@ -416,10 +460,13 @@ impl WeightedModel {
         scratch: &mut Scratch,
         out: &mut LocalModel<f64>,
     ) -> bool {
-        let Some(theta) = self.theta::<D, N, P>(t, y, scratch) else {
+        let Some((theta, sd)) = self.theta::<D, N, P>(t, y, scratch) else {
             return false;
         };
         fill_local_model(theta.as_slice(), y, self.cfg.pinv_rcond, out);
+        for ((u, s), r) in out.uncertainty.iter_mut().zip(&sd).zip(&self.reference_sd).take(D) {
+            *u = s / r;
+        }
         true
     }
 

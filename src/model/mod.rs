@@ -34,6 +34,11 @@ pub struct LocalModel<T> {
     pub b_pinv: [T; MAX_STATE * MAX_LINKS],
     /// `h = A y + c`, length `n`.
     pub h: [T; MAX_STATE],
+    /// How uncertain the model is of each joint's acceleration here, relative to where it
+    /// is typically (length `d`, dimensionless): the weighted regression's local residual sd
+    /// of `q̈_i` over its median on the demonstrations; 1 for every other model. The PD gains
+    /// of `control.pd_gain_mode = "uncertainty"` scale with it.
+    pub uncertainty: [T; MAX_LINKS],
 }
 
 impl<T: Real> LocalModel<T> {
@@ -44,6 +49,7 @@ impl<T: Real> LocalModel<T> {
             b: [T::zero(); MAX_STATE * MAX_LINKS],
             b_pinv: [T::zero(); MAX_STATE * MAX_LINKS],
             h: [T::zero(); MAX_STATE],
+            uncertainty: [T::one(); MAX_LINKS],
         }
     }
 
@@ -69,6 +75,7 @@ impl<T: Real> LocalModel<T> {
         self.b[..nd].copy_from_slice(&other.b[..nd]);
         self.b_pinv[..nd].copy_from_slice(&other.b_pinv[..nd]);
         self.h[..n].copy_from_slice(&other.h[..n]);
+        self.uncertainty[..other.d].copy_from_slice(&other.uncertainty[..other.d]);
     }
 
     /// Converts every entry to another scalar (used where a model is evaluated in f64
@@ -83,6 +90,9 @@ impl<T: Real> LocalModel<T> {
             *dst = T::of(src.to_f64());
         }
         for (dst, src) in self.h.iter_mut().zip(&other.h) {
+            *dst = T::of(src.to_f64());
+        }
+        for (dst, src) in self.uncertainty.iter_mut().zip(&other.uncertainty) {
             *dst = T::of(src.to_f64());
         }
     }

@@ -328,6 +328,9 @@ pub fn convert_local_model<T: Real>(src: &LocalModel<f64>, out: &mut LocalModel<
     if !h_ok {
         out.h[..n].fill(T::zero());
     }
+    for k in 0..d {
+        out.uncertainty[k] = T::of(src.uncertainty[k]);
+    }
 }
 
 /// A query state as f64 on the stack (`y.len() ≤ MAX_STATE`).

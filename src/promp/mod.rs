@@ -45,6 +45,10 @@ pub enum PrompError {
     NonFinite { what: &'static str },
 }
 
+/// Eigen-directions of `Σ_w` whose variance sums to less than this share of its trace are
+/// dropped by [`Promp::weight_factor`] (their effect on any statistic is below 1e-6 of σ).
+pub const TAIL: f64 = 1e-12;
+
 /// A ProMP over `dof` joints.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Promp {
@@ -157,6 +161,25 @@ impl Promp {
             }
         }
         Features { psi, psi_dot }
+    }
+
+    /// `F = V √Λ` of `Σ_w = V Λ Vᵀ` (DM × r), the eigen-directions in decreasing order of
+    /// variance, the tail whose variance sums to less than [`TAIL`] of the trace dropped
+    /// (r = 0 for Σ_w = 0): `w = μ_w + F z`, `z ~ N(0, I_r)` samples the ProMP. The null
+    /// distribution of the verdict and the plan law both draw their weights through it.
+    pub fn weight_factor(&self) -> DMatrix<f64> {
+        let eig = self.sigma_w.clone().symmetric_eigen();
+        let mut order: Vec<usize> = (0..eig.eigenvalues.len()).collect();
+        order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+        let lam: Vec<f64> = order.iter().map(|&j| eig.eigenvalues[j].max(0.0)).collect();
+        let total: f64 = lam.iter().sum();
+        let mut tail = total;
+        let mut r = 0;
+        while r < lam.len() && lam[r] > 0.0 && tail > TAIL * total {
+            tail -= lam[r];
+            r += 1;
+        }
+        DMatrix::from_fn(self.sigma_w.nrows(), r, |i, j| eig.eigenvectors[(i, order[j])] * lam[j].sqrt())
     }
 
     /// `μ_t = Ψ_t μ_w` (2D).

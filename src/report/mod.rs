@@ -52,11 +52,17 @@ pub struct Summary<'a> {
     /// The reference: the analytic model, discrete law, no PD or clipping, same seed and
     /// initial states (the run's own metrics when it is that configuration).
     pub reference: &'a RunMetrics,
-    /// docs/verdict.md: the calibrated test `p_value ≥ verdict.p_min`, `diverged_fraction ≤
-    /// verdict.max_diverged`, `pd_share ≤ verdict.max_pd_share`, `clipped ≤ verdict.max_clipped`.
+    /// docs/verdict.md: the calibrated test `p_value ≥ verdict.p_min` (under the plan law
+    /// also `corr_p_value ≥ verdict.p_min`), `diverged_fraction ≤ verdict.max_diverged`,
+    /// `model_accurate`, `pd_share ≤ verdict.max_pd_share`, `clipped ≤ verdict.max_clipped`.
     pub reproduces: bool,
     /// Why `reproduces` is false (`null` when it is true).
     pub reproduces_reason: Option<String>,
+    /// A learned forward model's `pred_err_B ≤ verdict.max_pred_err_B` and `pred_err_h ≤
+    /// verdict.max_pred_err_h` along the executed states (`null` where not measured: the
+    /// analytic model, the GP).
+    pub model_accurate: Option<bool>,
+    pub model_accurate_reason: Option<String>,
     /// The same verdict for the exact-model reference (a run that fails where the reference
     /// also fails says more about the ProMP than about the model).
     pub reference_reproduces: bool,
@@ -85,6 +91,7 @@ pub struct Summary<'a> {
 impl Evaluation {
     pub fn summary(&self) -> Summary<'_> {
         let (verdict, thesis, reference) = (self.reproduces(), self.reproduces_thesis(), self.reference_reproduces());
+        let accurate = self.model_accurate();
         Summary {
             system: self.config.system.kind.name(),
             model: &self.main.model,
@@ -102,6 +109,8 @@ impl Evaluation {
             reference: self.reference_metrics(),
             reproduces: verdict.reproduces,
             reproduces_reason: verdict.reason,
+            model_accurate: accurate.as_ref().map(|v| v.reproduces),
+            model_accurate_reason: accurate.and_then(|v| v.reason),
             reference_reproduces: reference.reproduces,
             reference_reproduces_reason: reference.reason,
             push_ratio: self.push_ratio(),
@@ -182,17 +191,28 @@ impl Evaluation {
             Some(why) => format!("no ({why})"),
         };
         let v = &c.verdict;
+        let corr = if c.control.law == crate::control::LawKind::Plan {
+            format!(", corr p >= {}", v.p_min)
+        } else {
+            String::new()
+        };
         let _ = writeln!(
             s,
-            "reproduces (p >= {}, diverged <= {}, pd_share <= {}, clipped <= {}): {}",
+            "reproduces (p >= {}{corr}, diverged <= {}, pred_err_B <= {}, pred_err_h <= {}, pd_share <= {}, clipped <= {}): {}",
             v.p_min,
             v.max_diverged,
+            v.max_pred_err_b,
+            v.max_pred_err_h,
             v.max_pd_share,
             v.max_clipped,
             say(&self.reproduces())
         );
         if self.reference.is_some() {
-            let _ = writeln!(s, "  the exact-model reference, same test: {}", say(&self.reference_reproduces()));
+            let _ = writeln!(
+                s,
+                "  the exact-model reference (discrete law: no corr test), same bounds: {}",
+                say(&self.reference_reproduces())
+            );
         }
         if let Some(r) = self.push_ratio() {
             let _ =

@@ -29,6 +29,11 @@ pub const PRESETS: &[(&str, &str)] = &[
     ("control-linear-double", include_str!("../../configs/control-linear-double.toml")),
     ("control-linear-quad", include_str!("../../configs/control-linear-quad.toml")),
     ("control-b-half", include_str!("../../configs/control-b-half.toml")),
+    ("control-b-double", include_str!("../../configs/control-b-double.toml")),
+    ("control-neighbours-8", include_str!("../../configs/control-neighbours-8.toml")),
+    ("control-neighbours-1400", include_str!("../../configs/control-neighbours-1400.toml")),
+    ("control-noise-free", include_str!("../../configs/control-noise-free.toml")),
+    ("control-wrong-robot", include_str!("../../configs/control-wrong-robot.toml")),
 ];
 
 /// One configuration of an experiment: a preset and its label in the report.
@@ -190,12 +195,18 @@ pub const EXPERIMENTS: &[Experiment] = &[
         id: "controls",
         title: "Negative controls (not in the thesis): models that cannot control the robot",
         thesis: "(the project's requirement) none of them reproduces: PD only, global LR on the double and the \
-                 quad pendulum, the weighted model with B̂ × 0.5",
+                 quad pendulum, the weighted model with B̂ × 0.5 and × 2, with K = 8 and K = 1400 neighbours, \
+                 learned from noise-free demonstrations, learned on another robot",
         variants: &[
             v("PD only", "control-pd-only"),
             v("global LR, double", "control-linear-double"),
             v("global LR, quad", "control-linear-quad"),
             v("weighted, B̂ × 0.5", "control-b-half"),
+            v("weighted, B̂ × 2", "control-b-double"),
+            v("weighted, K = 8", "control-neighbours-8"),
+            v("weighted, K = 1400", "control-neighbours-1400"),
+            v("noise-free demonstrations", "control-noise-free"),
+            v("another robot's demonstrations", "control-wrong-robot"),
         ],
         figure: FigureKind::Distribution,
         runs: Runs::Seeds,

@@ -130,8 +130,9 @@ pub enum Arm {
     /// The preset as it stands: the continuous-time law, PD towards the conditioned mean path
     /// at a third of the tracking gains, the rate limit on the signal.
     Thesis,
-    /// The embedded default's controller: the discrete law, the shadow PD reference at the
-    /// tracking gains, the rate limit on the difference to the shadow's signal.
+    /// The embedded default's controller: the plan law, the shadow PD reference at the
+    /// tracking gains, the rate limit on the difference to the shadow's signal, the
+    /// exploration of online runs.
     Best,
 }
 
@@ -145,15 +146,17 @@ impl Arm {
         }
     }
 
-    /// The controller keys the project's arm takes from the embedded default; the PD and
-    /// clipping switches stay the preset's.
-    pub const BEST_KEYS: [&'static str; 6] = [
+    /// The controller keys the project's arm takes from the embedded default (with the
+    /// exploration of online runs, which the plan law needs); the PD and clipping switches
+    /// stay the preset's.
+    pub const BEST_KEYS: [&'static str; 7] = [
         "control.law",
         "control.pd_reference",
         "control.pd_gain_scale",
         "control.clip_mode",
         "control.clip_scale",
         "control.clip_quantile",
+        "rollouts.online_excitation",
     ];
 
     /// This arm as settings over a preset: none for the thesis' arm, [`Self::BEST_KEYS`] at
@@ -458,6 +461,7 @@ mod tests {
         assert_eq!((best.control.pd, best.control.clip), (thesis.control.pd, thesis.control.clip));
         let mut same = best.clone();
         same.control = thesis.control.clone();
+        same.rollouts.online_excitation = thesis.rollouts.online_excitation;
         assert_eq!(format!("{same:?}"), format!("{thesis:?}"));
         assert_eq!(format!("{:?}", Arm::Thesis.config(&thesis).unwrap().config()), format!("{thesis:?}"));
     }

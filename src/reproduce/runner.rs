@@ -136,7 +136,7 @@ impl<'a> Runner<'a> {
         let mut fit_seconds = fitted;
         for a in Arm::BOTH {
             let config = a.config(&thesis)?;
-            let control = eval::control_settings(&config, &prep.demos, &prep.promp)?;
+            let control = eval::control_settings(&config, prep.learning_demos(), &prep.promp)?;
             let t = Instant::now();
             if a != Arm::Thesis && config.rollouts.online {
                 // The thesis' arm taught the model its rollouts: start again from the demonstrations.

@@ -197,7 +197,7 @@ mod tests {
     fn the_id_is_the_resolved_config_and_the_version() {
         let c = Config::embedded();
         // Golden: a change here changes every recorded sweep's ids, say so in the CHANGELOG.
-        assert_eq!(run_id(&c), "ccbf13b64af567ca");
+        assert_eq!(run_id(&c), "ef9e6d38e3dda48f");
         assert_eq!(run_id(&c).len(), 16);
         let mut moved = c.clone();
         moved.output.dir = "elsewhere".into();

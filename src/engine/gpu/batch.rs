@@ -10,6 +10,7 @@ use super::group::{self, GroupJob, GroupOut};
 use super::host::{self, HostInputs};
 use super::run::RunState;
 use crate::control::TimeTerms;
+use crate::metrics::corr::CorrGrid;
 use crate::metrics::{ChunkAccum, Moments};
 use std::sync::atomic::AtomicU64;
 
@@ -38,6 +39,9 @@ pub(super) struct Booked {
     pub out: BatchOutput,
     /// The rollouts that diverged after step 0, in rollout order.
     pub diverged: Vec<u32>,
+    /// The kept rollouts' cross-time sums of `corr_error` (pair-major, pairs × D, f64 in
+    /// slot order; [`ChunkAccum::cross`]).
+    pub cross: Vec<f64>,
 }
 
 impl Batch<'_> {
@@ -85,7 +89,8 @@ impl Batch<'_> {
         // The first half ends at a multiple of 64 slots, so that the workgroup partials are
         // those of the whole group.
         let half = if self.runs.len() == 2 { (ids.len() / 2).next_multiple_of(WG) } else { ids.len() };
-        if half >= ids.len() {
+        // A single slot has no second half (and an empty first one would have no slot to book).
+        if half == 0 || half >= ids.len() {
             return Ok(vec![(self.group(&self.runs[0], ids, run_nrec, collect)?, ids)]);
         }
         let (a, b) = ids.split_at(half);
@@ -104,7 +109,9 @@ impl Batch<'_> {
     pub fn run_groups(&self, progress: &(dyn Fn(u64) + Sync)) -> Result<Booked, EngineError> {
         let (d, w) = (self.terms.n / 2, self.width());
         let end = self.req.first + self.req.count;
-        let mut booked = Booked { sums: vec![0.0; w], out: BatchOutput::new(d), diverged: Vec::new() };
+        let pairs = CorrGrid::new(self.terms.steps).pairs.len();
+        let mut booked =
+            Booked { sums: vec![0.0; w], out: BatchOutput::new(d), diverged: Vec::new(), cross: vec![0.0; pairs * d] };
         let mut start = self.req.first;
         while start < end {
             let (size, nrec) = self.group_size(start);
@@ -116,6 +123,7 @@ impl Batch<'_> {
                 }
                 add_partials(&mut booked.sums, &g.partials[..ids.len().div_ceil(WG) * w]);
                 let nrec = nrec.saturating_sub((ids[0] as usize) - start).min(ids.len());
+                add_cross(self.terms, &g, ids.len(), &mut booked.cross);
                 booked.diverged.extend(book_group(self.terms, g, ids, nrec, &mut booked.out));
             }
             progress(size as u64);
@@ -142,11 +150,11 @@ impl Batch<'_> {
 
 /// Adds the batch's per-step `sums` of the kept rollouts and the outcomes of `out` to
 /// `moments`.
-pub(super) fn fold(t: &TimeTerms<f32>, sums: &[f64], out: &BatchOutput, moments: &mut Moments) {
+pub(super) fn fold(t: &TimeTerms<f32>, booked: &Booked, moments: &mut Moments) {
     let (d, steps) = (t.n / 2, t.steps);
+    let (sums, out) = (&booked.sums, &booked.out);
     let mut acc = ChunkAccum::new(steps, d);
-    // The device reduces per-time sums only; corr_error needs cross-time sums.
-    acc.cross = None;
+    acc.cross = Some(booked.cross.clone());
     for o in &out.outcomes {
         if o.diverged {
             acc.diverged += 1;
@@ -162,6 +170,21 @@ pub(super) fn fold(t: &TimeTerms<f32>, sums: &[f64], out: &BatchOutput, moments:
         }
     }
     moments.add_totals(&acc);
+}
+
+/// Adds the cross-time products of the `count` slots of group `g` that never diverged to
+/// `cross`, in slot order (the device keeps each slot's deviations at the grid's steps).
+fn add_cross(t: &TimeTerms<f32>, g: &GroupOut, count: usize, cross: &mut [f64]) {
+    let d = t.n / 2;
+    let grid = CorrGrid::new(t.steps);
+    for s in (0..count).filter(|&s| g.slots.alive(s)) {
+        let dev = g.slots.grid_deviations(s);
+        for (p, &(a, b)) in grid.index_pairs.iter().enumerate() {
+            for i in 0..d {
+                cross[p * d + i] += dev[a * d + i] as f64 * dev[b * d + i] as f64;
+            }
+        }
+    }
 }
 
 /// Adds the workgroup partials `parts` (`w` floats per workgroup) to `sums`, in f64 and in

@@ -22,9 +22,19 @@ pub const STEPS_PER_DISPATCH: usize = 1;
 /// `status` of a slot that has not diverged.
 pub const ALIVE: u32 = u32::MAX;
 
-/// Per-slot floats of `roll`: y, μᶜ, uᶜ_{k−1}, u_k, Σ pd_share, Σ clipped, shadow r.
-pub fn roll_stride(n: usize, d: usize) -> usize {
-    3 * n + 2 * d + 2
+/// Per-slot floats of `roll`: y, μᶜ, uᶜ_{k−1}, u_k, Σ pd_share, Σ clipped, shadow r, then
+/// the plan of the plan law's `rank` weight directions: z (rank), p_k (n), p_{k+1} (n), then
+/// the position deviations at the `corr_error` grid's steps (d each, [`CORR_SLOTS`]).
+pub fn roll_stride(n: usize, d: usize, rank: usize) -> usize {
+    corr_offset(n, d, rank) + CORR_SLOTS * d
+}
+
+/// Grid steps a slot keeps deviations for (`CORR_SLOTS` in step.wgsl).
+pub const CORR_SLOTS: usize = crate::metrics::corr::GRID_FRACTIONS.len();
+
+/// Offset of the `corr_error` grid's deviations in a slot's `roll`.
+fn corr_offset(n: usize, d: usize, rank: usize) -> usize {
+    3 * n + 2 * d + 2 + rank + 2 * n
 }
 
 /// Per-slot floats of `traj`: states T × n, controls (T − 1) × d.
@@ -49,9 +59,9 @@ pub fn scratch_stride(n: usize, d: usize, host: bool, shadow: bool) -> usize {
 }
 
 /// Packs the per-time terms into one buffer: μ, μ̇, gains, conditionals, noise, initial
-/// Cholesky factor, with the offsets (in floats) of all but μ.
+/// Cholesky factor, the plan's `A_k`, `K₀`, `L₀`, with the offsets (in floats) of all but μ.
 pub fn pack_terms(t: &TimeTerms<f32>) -> (Vec<f32>, TermOffsets) {
-    let mut v = Vec::with_capacity(t.mu.len() + t.mu_dot.len() + 3 * t.gain.len() + t.init_chol.len());
+    let mut v = Vec::with_capacity(terms_len(t));
     v.extend_from_slice(&t.mu);
     let mu_dot = v.len() as u32;
     v.extend_from_slice(&t.mu_dot);
@@ -63,7 +73,24 @@ pub fn pack_terms(t: &TimeTerms<f32>) -> (Vec<f32>, TermOffsets) {
     v.extend_from_slice(&t.noise);
     let init = v.len() as u32;
     v.extend_from_slice(&t.init_chol);
-    (v, TermOffsets { mu_dot, gain, cond, noise, init })
+    let plan_a = v.len() as u32;
+    v.extend_from_slice(&t.plan.a);
+    let plan_gain = v.len() as u32;
+    v.extend_from_slice(&t.plan.gain);
+    let plan_factor = v.len() as u32;
+    v.extend_from_slice(&t.plan.factor);
+    (v, TermOffsets { mu_dot, gain, cond, noise, init, plan_a, plan_gain, plan_factor })
+}
+
+/// Floats of [`pack_terms`]' buffer.
+pub fn terms_len(t: &TimeTerms<f32>) -> usize {
+    t.mu.len()
+        + t.mu_dot.len()
+        + 3 * t.gain.len()
+        + t.init_chol.len()
+        + t.plan.a.len()
+        + t.plan.gain.len()
+        + t.plan.factor.len()
 }
 
 /// The rollout bind group: binding 0 the per-dispatch params (dynamic offset), then the
@@ -165,16 +192,25 @@ pub struct SlotState {
     pub status: Vec<u32>,
     n: usize,
     d: usize,
+    rank: usize,
 }
 
 impl SlotState {
-    /// `roll` and `status` of slots with state dimension `n` (`d` joints).
-    pub fn new(roll: Vec<f32>, status: Vec<u32>, n: usize, d: usize) -> Self {
-        Self { roll, status, n, d }
+    /// `roll` and `status` of slots with state dimension `n` (`d` joints) and plans of `rank`
+    /// directions.
+    pub fn new(roll: Vec<f32>, status: Vec<u32>, n: usize, d: usize, rank: usize) -> Self {
+        Self { roll, status, n, d, rank }
     }
 
     fn base(&self, slot: usize) -> usize {
-        slot * roll_stride(self.n, self.d)
+        slot * roll_stride(self.n, self.d, self.rank)
+    }
+
+    /// The position deviations `q − μ` of `slot` at the `corr_error` grid's steps (grid
+    /// step-major, d each; meaningful for a slot that never diverged).
+    pub fn grid_deviations(&self, slot: usize) -> &[f32] {
+        let b = self.base(slot) + corr_offset(self.n, self.d, self.rank);
+        &self.roll[b..b + CORR_SLOTS * self.d]
     }
 
     /// The state y of `slot`.

@@ -181,7 +181,8 @@ impl<'a> Dispatcher<'a> {
     fn dispatch_and_read(&self, entries: &[usize]) -> Result<SlotState, EngineError> {
         let (ctx, run) = (self.job.ctx, self.job.run);
         let (n, d, _) = self.dims();
-        let roll_bytes = (4 * self.count * buffers::roll_stride(n, d)) as u64;
+        let rank = self.job.terms.plan.rank;
+        let roll_bytes = (4 * self.count * buffers::roll_stride(n, d, rank)) as u64;
         let status_bytes = 8 * self.count as u64;
         let mut enc = ctx.device.create_command_encoder(&Default::default());
         self.encode(&mut enc, entries);
@@ -194,7 +195,7 @@ impl<'a> Dispatcher<'a> {
             Some(index),
             self.job.transfer_ns,
         )?;
-        Ok(SlotState::new(buffers::as_f32(&got[0]), buffers::as_u32(&got[1]), n, d))
+        Ok(SlotState::new(buffers::as_f32(&got[0]), buffers::as_u32(&got[1]), n, d, rank))
     }
 
     /// Uploads the host's local models (B⁺ and h per slot) for the next dispatch.

@@ -52,6 +52,10 @@ pub(super) fn observe_recorded(
     let n = 2 * d;
     let ts = buffers::traj_stride(steps, n, d);
     let prediction = DynamicsModel::<f32>::prediction(model);
+    // The device evaluates only the global linear model, learned from forward differences: it
+    // is queried at the state itself under every law, so the aim needs no plan.
+    debug_assert_eq!(prediction, crate::model::Prediction::StepAverage);
+    let no_plan = ControlState::zero();
     (0..slots.len())
         .into_par_iter()
         .map(|s| {
@@ -63,7 +67,7 @@ pub(super) fn observe_recorded(
             let booked = (slots.divergence(s) as usize).min(steps - 1);
             for k in 0..booked {
                 let y = &states[k * n..(k + 1) * n];
-                let at = controller.aim(k, y, prediction).query;
+                let at = controller.aim(k, y, &no_plan, prediction).query;
                 DynamicsModel::<f32>::local_model(model, &at[..n], &mut local);
                 let t = Transition {
                     y,
@@ -102,11 +106,15 @@ impl<'a> HostModel<'a> {
         let d = inputs.controller.dof();
         let n = 2 * d;
         let count = ids.len();
-        let start = inputs.controller.start(&[0.0; MAX_STATE]);
+        let start = ControlState::zero();
         Self {
             inputs,
             ids,
-            states: if inputs.path == ModelPath::HostController { vec![start; count] } else { Vec::new() },
+            states: if inputs.path == ModelPath::HostController || inputs.controller.uses_plan() {
+                vec![start; count]
+            } else {
+                Vec::new()
+            },
             queried: vec![Queried { local: LocalModel::new(d), at: [0.0; MAX_STATE] }; count],
             upload: vec![0f32; count * buffers::model_stride(n, d, inputs.controller.has_shadow())],
             samples: vec![Samples::new(d); count],
@@ -128,18 +136,18 @@ impl<'a> HostModel<'a> {
         let shadow = controller.has_shadow();
         let ms = buffers::model_stride(n, d, shadow);
         let prediction = DynamicsModel::<f32>::prediction(model);
-        self.upload.par_chunks_mut(ms).zip(self.queried.par_iter_mut()).enumerate().for_each(|(s, (up, q))| {
+        let fill = |s: usize, up: &mut [f32], q: &mut Queried, state: &ControlState<f32>| {
             let y = cur.y(s);
             if !cur.alive(s) || !y.iter().all(|v| v.is_finite()) {
                 up.fill(0.0);
                 return;
             }
-            q.at = controller.aim(k, y, prediction).query;
+            q.at = controller.aim(k, y, state, prediction).query;
             DynamicsModel::<f32>::local_model(model, &q.at[..n], &mut q.local);
             up[..n * d].copy_from_slice(&q.local.b_pinv[..n * d]);
             up[n * d..n * d + n].copy_from_slice(&q.local.h[..n]);
             if shadow {
-                let at = controller.aim(k, cur.shadow(s), prediction).query;
+                let at = controller.aim(k, cur.shadow(s), state, prediction).query;
                 let mut local = LocalModel::<f32>::new(d);
                 DynamicsModel::<f32>::local_model(model, &at[..n], &mut local);
                 let up = &mut up[n * d + n..];
@@ -147,7 +155,23 @@ impl<'a> HostModel<'a> {
                 up[n * d..n * d + n].copy_from_slice(&local.h[..n]);
                 up[n * d + n..].copy_from_slice(&local.b[..n * d]);
             }
-        });
+        };
+        let slots = self.upload.par_chunks_mut(ms).zip(self.queried.par_iter_mut());
+        if controller.uses_plan() {
+            // The aim needs the slot's plan: the host draws and advances its own copy, in the
+            // device's f32 operations (the device's copy drives the law).
+            let ids = self.ids;
+            slots.zip(self.states.par_iter_mut()).enumerate().for_each(|(s, ((up, q), state))| {
+                if k == 0 {
+                    *state = controller.start(ids[s], cur.y(s));
+                }
+                fill(s, up, q, state);
+                controller.advance_plan(k, state);
+            });
+        } else {
+            let none = ControlState::zero();
+            slots.enumerate().for_each(|(s, (up, q))| fill(s, up, q, &none));
+        }
         &self.upload
     }
 
@@ -168,7 +192,7 @@ impl<'a> HostModel<'a> {
                 return;
             }
             if k == 0 {
-                *state = controller.start(y);
+                *state = controller.start(ids[s], y);
             }
             let (signals, aim) = controller.step(k, ids[s], y, model, &mut q.local, state);
             q.at = aim.query;

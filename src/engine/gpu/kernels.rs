@@ -16,7 +16,7 @@ use super::pipelines::{SystemCode, Variant};
 use crate::control::{ControlSettings, ControlSignals, ControlState, TimeTerms};
 use crate::model::AnalyticModel;
 use crate::rng::Rng;
-use crate::system::{MAX_LINKS, MAX_STATE, System};
+use crate::system::{MAX_LINKS, System};
 use bytemuck::Zeroable;
 
 /// Poison of u32 outputs.
@@ -209,7 +209,15 @@ pub fn control(ctx: &GpuContext, s: &KernelSetup, items: &[ControlItem]) -> Resu
     let ids: Vec<u32> = items.iter().flat_map(|c| [c.k, c.rollout]).collect();
     let model: Vec<f32> = items
         .iter()
-        .flat_map(|c| c.y.iter().chain(&c.state.pd_reference[..n]).chain(&c.state.prev_clipped[..d]).copied())
+        .flat_map(|c| {
+            let st = &c.state;
+            c.y.iter()
+                .chain(&st.pd_reference[..n])
+                .chain(&st.prev_clipped[..d])
+                .chain(&st.plan.now[..n])
+                .chain(&st.plan.next[..n])
+                .copied()
+        })
         .collect();
     let per_item = 4 * d + n + d;
     let io = TestIo {
@@ -232,8 +240,7 @@ pub fn control(ctx: &GpuContext, s: &KernelSetup, items: &[ControlItem]) -> Resu
             fill(&mut signals.u_mb, &c[d..2 * d]);
             fill(&mut signals.u_clipped, &c[2 * d..3 * d]);
             fill(&mut signals.u_pd, &c[3 * d..4 * d]);
-            let mut state =
-                ControlState { pd_reference: [0f32; MAX_STATE], shadow: [0f32; MAX_STATE], prev_clipped: zero };
+            let mut state = ControlState::zero();
             fill(&mut state.pd_reference, &c[4 * d..4 * d + n]);
             fill(&mut state.prev_clipped, &c[4 * d + n..]);
             ControlResult { signals, state }

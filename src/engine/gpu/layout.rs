@@ -25,13 +25,13 @@ pub struct Setup {
     pub h: f32,
     pub half_h: f32,
     pub sixth_h: f32,
-    /// 0 continuous, 1 discrete.
+    /// 0 continuous, 1 discrete, 2 plan.
     pub law: u32,
     pub pd_on: u32,
     pub clip_on: u32,
     pub seed_lo: u32,
     pub seed_hi: u32,
-    /// 0: the thesis' PD reference, 1: the shadow rollout.
+    /// 0: the thesis' PD reference, 1: the shadow rollout, 2: the plan.
     pub pd_reference: u32,
     /// 1: rate-limit the difference to the shadow's signal (`ClipMode::Shadow` with the
     /// shadow PD reference on), 0: the signal itself.
@@ -42,9 +42,17 @@ pub struct Setup {
     pub off_cond: u32,
     pub off_noise: u32,
     pub off_init: u32,
-    pub pad0: u32,
-    pub pad1: u32,
-    pub pad2: u32,
+    /// 1: each rollout draws a plan ([`ControlSettings::uses_plan`]).
+    pub plan_on: u32,
+    /// r, the plan's weight directions (the terms' [`crate::control::PlanTerms::rank`]).
+    pub plan_rank: u32,
+    pub off_plan_a: u32,
+    pub off_plan_gain: u32,
+    pub off_plan_factor: u32,
+    /// Steps of the `corr_error` grid in `corr_steps` ([`crate::metrics::corr::CorrGrid`]).
+    pub corr_count: u32,
+    /// 1: exploration torque `excite_sd ⊙ ξ` on the applied signal ([`ControlSettings::excitation`]).
+    pub excite_on: u32,
     pub bound: [f32; MAX_LINKS],
     pub max_step: [f32; MAX_LINKS],
     pub damping: [f32; MAX_LINKS],
@@ -57,6 +65,11 @@ pub struct Setup {
     pub lin_bu_inv: [f32; MAX_LINKS * MAX_LINKS],
     pub pd_gain_q: [f32; MAX_LINKS],
     pub pd_gain_qd: [f32; MAX_LINKS],
+    /// The `corr_error` grid's steps, increasing (`corr_count` used): each slot keeps its
+    /// deviations there for the cross-time sums.
+    pub corr_steps: [u32; MAX_LINKS],
+    /// Exploration torque sd per joint, N·m.
+    pub excite_sd: [f32; MAX_LINKS],
 }
 
 /// `Params` of step.wgsl: one entry per dispatch of the uniform buffer (dynamic offset).
@@ -87,6 +100,9 @@ pub struct TermOffsets {
     pub cond: u32,
     pub noise: u32,
     pub init: u32,
+    pub plan_a: u32,
+    pub plan_gain: u32,
+    pub plan_factor: u32,
 }
 
 /// Everything [`Setup`] needs besides the term offsets.
@@ -143,12 +159,14 @@ impl Setup {
             law: match s.control.law {
                 LawKind::Continuous => 0,
                 LawKind::Discrete => 1,
+                LawKind::Plan => 2,
             },
             pd_on: s.control.pd.is_some() as u32,
             clip_on: s.control.clip.is_some() as u32,
             pd_reference: match s.control.pd_reference {
                 PdReference::Thesis => 0,
                 PdReference::Shadow => 1,
+                PdReference::Plan => 2,
             },
             clip_shadow: s.control.clips_shadow_difference() as u32,
             seed_lo: s.key[0],
@@ -159,8 +177,18 @@ impl Setup {
             off_cond: off.cond,
             off_noise: off.noise,
             off_init: off.init,
+            plan_on: s.control.uses_plan() as u32,
+            plan_rank: t.plan.rank as u32,
+            off_plan_a: off.plan_a,
+            off_plan_gain: off.plan_gain,
+            off_plan_factor: off.plan_factor,
             ..Zeroable::zeroed()
         };
+        let grid = crate::metrics::corr::CorrGrid::new(t.steps);
+        out.corr_count = grid.steps.len() as u32;
+        for (dst, &k) in out.corr_steps.iter_mut().zip(&grid.steps) {
+            *dst = k as u32;
+        }
         fill_vec(&mut out.bound, d.min(s.bounds.len()), |i| s.bounds[i]);
         if let Some(limit) = s.control.clip.as_deref() {
             // max_step = limit·dt rounded once to f32, as the CPU engine does.
@@ -180,6 +208,10 @@ impl Setup {
                 fill_mat(&mut out.lin_bu, ds, |i, j| lin.bu[i * ds + j]);
                 fill_mat(&mut out.lin_bu_inv, ds, |i, j| s.bu_inv.get(i * ds + j).copied().unwrap_or(0.0));
             }
+        }
+        if let Some(sd) = s.control.excitation.as_deref() {
+            out.excite_on = 1;
+            fill_vec(&mut out.excite_sd, d.min(sd.len()), |i| sd[i]);
         }
         if let Some(pd) = s.control.pd.as_ref() {
             fill_vec(&mut out.pd_gain_q, d.min(pd.q.len()), |i| pd.q[i]);
@@ -296,9 +328,13 @@ mod tests {
             off_cond,
             off_noise,
             off_init,
-            pad0,
-            pad1,
-            pad2,
+            plan_on,
+            plan_rank,
+            off_plan_a,
+            off_plan_gain,
+            off_plan_factor,
+            corr_count,
+            excite_on,
             bound,
             max_step,
             damping,
@@ -311,6 +347,8 @@ mod tests {
             lin_bu_inv,
             pd_gain_q,
             pd_gain_qd,
+            corr_steps,
+            excite_sd,
         });
         assert_mirrors("Setup", rust, size_of::<Setup>());
     }

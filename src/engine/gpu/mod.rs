@@ -161,7 +161,8 @@ struct BatchPlan {
 
 impl GpuEngine {
     /// Refuses what the engine does not run: batches out of order or empty, open-loop
-    /// torques, no feedforward or a push, rollout indices beyond `u32`.
+    /// torques, the CPU-only settings ([`crate::control::cpu_only_setting`]), rollout indices
+    /// beyond `u32`.
     fn check(&self, setup: &RolloutSetup, req: &BatchRequest) -> Result<(), EngineError> {
         let (first, end) = (req.first, req.first + req.count);
         if first != self.done || req.count == 0 {
@@ -173,11 +174,8 @@ impl GpuEngine {
                 what: "open-loop torques (bench --controller off)",
             });
         }
-        if !setup.control.feedforward || setup.control.push.is_some() {
-            return Err(EngineError::Unsupported {
-                engine: "the GPU engine",
-                what: "control.feedforward = false or control.push (use --backend cpu)",
-            });
+        if let Some(what) = setup.control.cpu_only() {
+            return Err(EngineError::Unsupported { engine: "the GPU engine", what });
         }
         if u32::try_from(end).is_err() {
             return Err(EngineError::TooLarge { reason: format!("rollout index {end} exceeds u32") });
@@ -295,7 +293,7 @@ impl Engine for GpuEngine {
         };
         let mut booked = batch.run_groups(progress)?;
         batch.remove_diverged(&mut booked.sums, &booked.diverged)?;
-        batch::fold(&self.terms, &booked.sums, &booked.out, moments);
+        batch::fold(&self.terms, &booked, moments);
         self.done = req.first + req.count;
         Ok(booked.out)
     }

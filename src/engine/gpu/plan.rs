@@ -46,7 +46,7 @@ pub(super) fn capacity(lim: &wgpu::Limits, t: &TimeTerms<f32>, want: Want) -> Re
         return Err(too("the adapter's workgroups are smaller than 64 invocations / 4 KiB".into()));
     }
     let bind = lim.max_storage_buffer_binding_size.min(lim.max_buffer_size);
-    let terms_bytes = 4 * (t.mu.len() + t.mu_dot.len() + 3 * t.gain.len() + t.init_chol.len()) as u64;
+    let terms_bytes = 4 * buffers::terms_len(t) as u64;
     let per_wg = 4 * (steps * 2 * d) as u64;
     if terms_bytes > bind || per_wg > bind {
         return Err(too(format!(
@@ -58,7 +58,7 @@ pub(super) fn capacity(lim: &wgpu::Limits, t: &TimeTerms<f32>, want: Want) -> Re
     if block >= bind {
         return Err(too(format!("the global model's {block} bytes do not fit the adapter's {bind}-byte bindings")));
     }
-    let mut cap = (bind / (4 * buffers::roll_stride(n, d) as u64)) as usize;
+    let mut cap = (bind / (4 * buffers::roll_stride(n, d, t.plan.rank) as u64)) as usize;
     cap = cap
         .min(((bind - block) / (4 * buffers::scratch_stride(n, d, want.path.is_host(), want.shadow) as u64)) as usize);
     cap = cap.min((bind / per_wg) as usize * WG);

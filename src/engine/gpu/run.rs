@@ -88,7 +88,7 @@ impl RunState {
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let roll_bytes = 4 * cap * buffers::roll_stride(n, d) as u64;
+        let roll_bytes = 4 * cap * buffers::roll_stride(n, d, t.plan.rank) as u64;
         let part_bytes = 4 * (cap / WG as u64) * (steps * 2 * d) as u64;
         let model_bytes = 4
             * (cap * buffers::scratch_stride(n, d, shape.path.is_host(), shape.shadow) as u64

@@ -117,11 +117,13 @@ fn avx2_and_portable_queries_are_bit_identical() {
         for _ in 0..20 {
             let y: Vec<f64> = (0..2 * dof).map(|_| rng.range(-1.2, 1.2)).collect();
             let (mut a, mut b) = (Scratch::default(), Scratch::default());
+            // θ and the residual sds, bit for bit.
             let bits = |m: Option<Vec<f64>>| m.map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>());
             dispatch!(&model.index, |t, D, N, P| {
                 let q = to_array::<N>(&y);
-                let fast = model.theta::<D, N, P>(t, &q, &mut a).map(|m| m.as_slice().to_vec());
-                let portable = model.theta_inline::<D, N, P>(t, &q, &mut b).map(|m| m.as_slice().to_vec());
+                let flat = |(m, sd): (nalgebra::SMatrix<f64, N, P>, [f64; 8])| [m.as_slice(), &sd[..]].concat();
+                let fast = model.theta::<D, N, P>(t, &q, &mut a).map(flat);
+                let portable = model.theta_inline::<D, N, P>(t, &q, &mut b).map(flat);
                 assert!(fast.is_some(), "dof {dof}: no solution");
                 assert_eq!(bits(fast), bits(portable), "dof {dof}, y {y:?}");
             });
@@ -499,7 +501,7 @@ fn timing_on_the_default_run() {
         }
         let t2 = cpu();
         for y in &states {
-            acc += model.theta::<2, 4, 7>(t, y, &mut best).map_or(0.0, |th| th[(1, 4)]);
+            acc += model.theta::<2, 4, 7>(t, y, &mut best).map_or(0.0, |(th, _)| th[(1, 4)]);
         }
         let theta = (cpu() - t2) * 1e-3 / states.len() as f64;
         println!(

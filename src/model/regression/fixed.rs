@@ -21,11 +21,13 @@ pub struct FixedNormalEquations<const N: usize, const P: usize> {
     gram: SMatrix<f64, P, P>,
     /// Column `r` belongs to output row `r`.
     moment: SMatrix<f64, P, N>,
+    /// `Σ w ẏᵣ²` per output row (the residuals' sums, [`Self::residual_sd`]).
+    target_sq: [f64; N],
 }
 
 impl<const N: usize, const P: usize> Default for FixedNormalEquations<N, P> {
     fn default() -> Self {
-        Self { gram: SMatrix::zeros(), moment: SMatrix::zeros() }
+        Self { gram: SMatrix::zeros(), moment: SMatrix::zeros(), target_sq: [0.0; N] }
     }
 }
 
@@ -33,7 +35,32 @@ impl<const N: usize, const P: usize> FixedNormalEquations<N, P> {
     /// The sums of a [`super::NormalEquations`] of the same shape: `gram` (`P × P`, lower
     /// triangle read) and `moment` (`P × N`), column-major.
     pub fn from_columns(gram: &[f64], moment: &[f64]) -> Self {
-        Self { gram: SMatrix::from_column_slice(gram), moment: SMatrix::from_column_slice(moment) }
+        Self { gram: SMatrix::from_column_slice(gram), moment: SMatrix::from_column_slice(moment), target_sq: [0.0; N] }
+    }
+
+    /// The weighted root-mean-square residual `√(Σ w (ẏᵣ − θᵣ·x)² / Σ w)` of output row `r`
+    /// under `theta`, from the sums alone: `Σ w ẏᵣ² − 2 θᵣ·(ΦᵀWẏᵣ) + θᵣᵀ(ΦᵀWΦ)θᵣ` (the
+    /// inputs' last entry is the constant 1, so `Σ w` is the Gram matrix's last diagonal
+    /// entry). Rounding can make the sum slightly negative for a near-perfect fit: 0 then.
+    #[inline(always)]
+    pub fn residual_sd(&self, theta: &SMatrix<f64, N, P>, r: usize) -> f64 {
+        let wsum = self.gram[(P - 1, P - 1)];
+        if wsum <= 0.0 {
+            return 0.0;
+        }
+        let mut cross = 0.0;
+        let mut quad = 0.0;
+        for i in 0..P {
+            cross += theta[(r, i)] * self.moment[(i, r)];
+            // The lower triangle holds the Gram matrix: (i, j) with i ≥ j.
+            let mut row = 0.0;
+            for j in 0..P {
+                let g = if i >= j { self.gram[(i, j)] } else { self.gram[(j, i)] };
+                row += g * theta[(r, j)];
+            }
+            quad += theta[(r, i)] * row;
+        }
+        ((self.target_sq[r] - 2.0 * cross + quad).max(0.0) / wsum).sqrt()
     }
 
     /// Adds one sample `x = [y; u; 1]` (length `P`), target `ẏ` (length `N`), weight `w ≥ 0`.
@@ -221,6 +248,12 @@ fn accumulate<'a, const N: usize, const P: usize>(
             ne.moment[(i, r)] = acc[r][i / LANE][i % LANE];
         }
     }
+    for k in 0..count {
+        let (_, ydot, w) = sample(k);
+        for (acc, t) in ne.target_sq.iter_mut().zip(ydot) {
+            *acc += w * t * t;
+        }
+    }
 }
 
 /// One pass over the samples of [`accumulate`]: column `c` of `acc` adds `(w · coef(c)) x`,
@@ -324,6 +357,39 @@ mod tests {
             assert_eq!(want.as_ref().map(|w| bits(w.as_slice())), through_dynamic.map(|t| bits(t.as_slice())));
             if let (Some(w), Some(g)) = (want, got) {
                 assert_eq!(bits(w.as_slice()), bits(g.as_slice()), "D = {D}, trial {trial}");
+            }
+        }
+    }
+
+    /// The residual sd from the sums equals the one summed over the samples themselves.
+    #[test]
+    fn residual_sd_from_the_sums_equals_the_direct_one() {
+        let mut rng = TestRng::new(11);
+        let mut ne = FixedNormalEquations::<4, 7>::default();
+        let mut data = Vec::new();
+        for _ in 0..60 {
+            let mut x = [1.0; 7];
+            x[..6].iter_mut().for_each(|v| *v = rng.range(-2.0, 2.0));
+            // A linear target plus noise of sd 0.1 per row.
+            let t: [f64; 4] = std::array::from_fn(|r| x[r] * (r as f64 + 1.0) - x[5] + 0.1 * rng.range(-1.7, 1.7));
+            let w = rng.uniform();
+            ne.add(&x, &t, w);
+            data.push((x, t, w));
+        }
+        let theta = ne.solve::<2>(&test_config(10)).unwrap();
+        for r in 0..4 {
+            let (mut ss, mut wsum) = (0.0, 0.0);
+            for (x, t, w) in &data {
+                let pred: f64 = (0..7).map(|i| theta[(r, i)] * x[i]).sum();
+                ss += w * (t[r] - pred).powi(2);
+                wsum += w;
+            }
+            let direct = (ss / wsum).sqrt();
+            let from_sums = ne.residual_sd(&theta, r);
+            assert!((direct - from_sums).abs() < 1e-9 * direct.max(1e-3), "row {r}: {direct} vs {from_sums}");
+            if r % 2 == 1 {
+                // The q̈ rows' prior is broad: their residual is the noise's.
+                assert!(direct > 0.01 && direct < 0.2, "row {r}: the noise is there: {direct}");
             }
         }
     }

@@ -133,16 +133,7 @@ fn terms_of(kind: SystemKind) -> (System, TimeTerms<f64>) {
 fn rk4_step_matches_cpu_f32() {
     let Some(ctx) = gpu_or_skip("rk4_step_matches_cpu_f32") else { return };
     let (_, terms) = terms_of(SystemKind::Linear);
-    let control = ControlSettings {
-        law: LawKind::Continuous,
-        pd: None,
-        pd_reference: PdReference::Thesis,
-        clip_mode: ClipMode::Signal,
-        clip: None,
-        open_loop: None,
-        feedforward: true,
-        push: None,
-    };
+    let control = ControlSettings { law: LawKind::Continuous, ..ControlSettings::default() };
     let mut lcg = TestRng::new(7);
     for (name, system) in systems() {
         let (n, d) = (system.state_dim(), system.dof());
@@ -201,19 +192,25 @@ fn controller_matches_cpu_f32() {
         let (n, d) = (system.state_dim(), system.dof());
         let t32: TimeTerms<f32> = terms.cast();
         let model = AnalyticModel::new(system.clone());
-        for law_kind in [LawKind::Continuous, LawKind::Discrete] {
+        let cases = [
+            (LawKind::Continuous, PdReference::Thesis),
+            (LawKind::Discrete, PdReference::Thesis),
+            (LawKind::Plan, PdReference::Thesis),
+            (LawKind::Discrete, PdReference::Plan),
+            (LawKind::Plan, PdReference::Plan),
+        ];
+        for (law_kind, pd_reference) in cases {
             let control = ControlSettings {
                 law: law_kind,
                 pd: Some(JointGains {
                     q: (0..d).map(|i| 20.0 + 5.0 * i as f64).collect(),
                     qd: (0..d).map(|i| 3.0 - 0.5 * i as f64).collect(),
                 }),
-                pd_reference: PdReference::Thesis,
+                pd_reference,
                 clip_mode: ClipMode::Signal,
                 clip: Some(vec![40.0; d]),
-                open_loop: None,
-                feedforward: true,
-                push: None,
+                excitation: Some((0..d).map(|i| 0.5 + 0.1 * i as f64).collect()),
+                ..ControlSettings::default()
             };
             let rng = Rng::new(11);
             let s = kernels::KernelSetup { system: &system, terms: &terms, control: &control, rng, substeps: 10 };
@@ -224,12 +221,18 @@ fn controller_matches_cpu_f32() {
                     let k = (i * 7 % (terms.steps - 1)) as u32;
                     let mu = t32.mean(k as usize);
                     let y: Vec<f32> = (0..n).map(|j| mu[j] + (0.2 * lcg.range(-1.0, 1.0)) as f32).collect();
-                    let mut state = controller.start(&y);
+                    let mut state = controller.start(i as u32 * 13, &y);
                     for (r, m) in state.pd_reference.iter_mut().zip(mu) {
                         *r = m + (0.1 * lcg.range(-1.0, 1.0)) as f32;
                     }
                     for p in &mut state.prev_clipped[..d] {
                         *p = (10.0 * lcg.range(-1.0, 1.0)) as f32;
+                    }
+                    // A plan near the mean (the law aims about it, the PD may pull towards it).
+                    let next = t32.mean((k as usize + 1).min(terms.steps - 1));
+                    for j in 0..n {
+                        state.plan.now[j] = mu[j] + (0.1 * lcg.range(-1.0, 1.0)) as f32;
+                        state.plan.next[j] = next[j] + (0.1 * lcg.range(-1.0, 1.0)) as f32;
                     }
                     kernels::ControlItem { k, rollout: i as u32 * 13, y, state }
                 })
@@ -244,11 +247,17 @@ fn controller_matches_cpu_f32() {
                 // the signals here (the chain's B⁺ (… − h) cancels M(q) M(q)⁻¹ b(q), badly
                 // conditioned on the quad pendulum).
                 let y64: Vec<f64> = it.y.iter().map(|&v| v as f64).collect();
-                let mut state64 = controller64.start(&y64);
+                let mut state64 = controller64.start(it.rollout, &y64);
                 for (a, b) in state64.pd_reference.iter_mut().zip(&it.state.pd_reference) {
                     *a = *b as f64;
                 }
                 for (a, b) in state64.prev_clipped.iter_mut().zip(&it.state.prev_clipped) {
+                    *a = *b as f64;
+                }
+                for (a, b) in state64.plan.now.iter_mut().zip(&it.state.plan.now) {
+                    *a = *b as f64;
+                }
+                for (a, b) in state64.plan.next.iter_mut().zip(&it.state.plan.next) {
                     *a = *b as f64;
                 }
                 let mut local64 = LocalModel::<f64>::new(d);
@@ -259,11 +268,11 @@ fn controller_matches_cpu_f32() {
                     })
                     .fold(0.0f64, |m, (a, b)| m.max((a as f64 - b).abs()));
                 let floor = 4.0 * f32_error as f32;
-                let what = format!("{kind:?} {law_kind:?} item {i}");
-                // The discrete law forms (y* − y)/dt: one f32 rounding of |y| ≈ 1 is amplified
-                // by 1/dt = 100 and by |B⁺| (up to ~20 on the quad pendulum), so its stated
-                // bound is 20 × the continuous law's 1e-5.
-                let rel = if law_kind == LawKind::Discrete { 2e-4 } else { 1e-5 };
+                let what = format!("{kind:?} {law_kind:?} {pd_reference:?} item {i}");
+                // The discrete and plan laws form (y* − y)/dt: one f32 rounding of |y| ≈ 1 is
+                // amplified by 1/dt = 100 and by |B⁺| (up to ~20 on the quad pendulum), so
+                // their stated bound is 20 × the continuous law's 1e-5.
+                let rel = if law_kind == LawKind::Continuous { 1e-5 } else { 2e-4 };
                 let (g, sg) = (&gpu[i].signals, &gpu[i].state);
                 assert_close_plus(&format!("{what} u_mb"), &g.u_mb[..d], &cpu.u_mb[..d], rel, floor);
                 assert_close_plus(&format!("{what} u_clipped"), &g.u_clipped[..d], &cpu.u_clipped[..d], rel, floor);

@@ -89,12 +89,12 @@ fn analytic_local(y_in: array<f32, 16>, lm: ptr<function, Local>) {
 }
 
 fn shadow_on() -> bool {
-    return setup.pd_on != 0u && setup.pd_reference == 1u;
+    return setup.pd_on != 0u && setup.pd_reference == PD_REF_SHADOW;
 }
 
 // The plan law has no motor noise: the rollout's spread is its plan's.
 fn noisy() -> bool {
-    return setup.law != 2u;
+    return setup.law != LAW_PLAN;
 }
 
 // Floats per slot of the host's uploads (mirrors `buffers::model_stride`): B⁺ and h at y,
@@ -292,11 +292,11 @@ struct Aim {
 // `Controller::aim`, `law::midpoint`).
 fn aim(k: u32, y: array<f32, 16>, state: ptr<function, ControlState>) -> Aim {
     var a: Aim;
-    if setup.law == 0u {
+    if setup.law == LAW_CONTINUOUS {
         a.query = y;
         return a;
     }
-    if setup.law == 2u {
+    if setup.law == LAW_PLAN {
         a.goal = conditional_about(k, (*state).plan_now, (*state).plan_next, y);
     } else {
         a.goal = conditional_mean(k, y);
@@ -401,7 +401,7 @@ fn advance_shadow(k: u32, slot: u32, r: array<f32, 16>, xi: array<f32, 16>, stat
     let a = aim(k, r, state);
     shadow_local_at(a.query, slot, &lm, &b);
     var out: ShadowStep;
-    if setup.law == 0u {
+    if setup.law == LAW_CONTINUOUS {
         out.u_mb = model_based_signal(k, &lm, r);
     } else {
         out.u_mb = discrete_signal(&lm, r, a.goal);
@@ -446,7 +446,7 @@ fn control(k: u32, r: u32, slot: u32, y: array<f32, 16>, state: ptr<function, Co
     var lm: Local;
     let a = aim(k, y, state);
     local_at(a.query, slot, &lm);
-    if setup.law == 0u {
+    if setup.law == LAW_CONTINUOUS {
         out.u_mb = model_based_signal(k, &lm, y);
     } else {
         out.u_mb = discrete_signal(&lm, y, a.goal);
@@ -458,10 +458,10 @@ fn control(k: u32, r: u32, slot: u32, y: array<f32, 16>, state: ptr<function, Co
     }
     var base: array<f32, 8>;
     if setup.pd_on != 0u {
-        if setup.pd_reference == 0u {
+        if setup.pd_reference == PD_REF_THESIS {
             out.u_pd = pd_signal((*state).pd_reference, y);
             (*state).pd_reference = conditional_mean(k, (*state).pd_reference);
-        } else if setup.pd_reference == 2u {
+        } else if setup.pd_reference == PD_REF_PLAN {
             out.u_pd = pd_signal((*state).plan_now, y);
         } else if shadow_follows((*state).shadow, y) {
             out.u_pd = pd_signal((*state).shadow, y);

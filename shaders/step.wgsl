@@ -25,6 +25,15 @@ const MODEL_HOST: u32 = 1u;
 const MODEL_GLOBAL_LINEAR: u32 = 2u;
 const MODEL_HOST_CONTROLLER: u32 = 3u;
 
+// The values of `setup.law` and `setup.pd_reference` (`layout::law_code`,
+// `layout::pd_reference_code`; the layout test compares them).
+const LAW_CONTINUOUS: u32 = 0u;
+const LAW_DISCRETE: u32 = 1u;
+const LAW_PLAN: u32 = 2u;
+const PD_REF_THESIS: u32 = 0u;
+const PD_REF_SHADOW: u32 = 1u;
+const PD_REF_PLAN: u32 = 2u;
+
 
 const WG: u32 = 64u;
 const ALIVE: u32 = 0xffffffffu;
@@ -38,13 +47,13 @@ struct Setup {
     h: f32,
     half_h: f32,
     sixth_h: f32,
-    // 0 continuous, 1 discrete, 2 plan.
+    // One of the LAW_* constants.
     law: u32,
     pd_on: u32,
     clip_on: u32,
     seed_lo: u32,
     seed_hi: u32,
-    // 0: the thesis' PD reference, 1: the shadow rollout, 2: the plan.
+    // One of the PD_REF_* constants.
     pd_reference: u32,
     // 1: rate-limit the difference to the shadow's signal, 0: the signal itself.
     clip_shadow: u32,

@@ -343,9 +343,9 @@ def test_batch_eval_draws_a_progress_line_on_stderr(monkeypatch, capsys):
     pr.batch_eval(**run)
     lines = capsys.readouterr().err.splitlines()
     assert lines and all(line.startswith("batch_eval: ") and " rollouts |" in line for line in lines)
-    # 400: the run and its baseline, which under the discrete law is also the reference (as
-    # the CLI counts them).
-    assert lines[-1].startswith("batch_eval: 400/400 rollouts |" + "#" * 24 + "| 100%")
+    # 600: the run, its baseline (the analytic model under the run's plan law) and the
+    # reference (the analytic model under the discrete law), as the CLI counts them.
+    assert lines[-1].startswith("batch_eval: 600/600 rollouts |" + "#" * 24 + "| 100%")
     pr.batch_eval(progress=False, **run)
     assert capsys.readouterr().err == ""
 

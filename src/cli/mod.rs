@@ -190,7 +190,7 @@ pub struct ReproduceArgs {
     #[arg(long)]
     pub seeds: Option<u64>,
     /// The smoke-test scale: 100 rollouts per run, 1 seed, 2 demonstration sets, a cheaper
-    /// GP hyperparameter search (measured on 2 cores: 18–54 s, the full run 19–22 min).
+    /// GP hyperparameter search (measured on 2 cores: 13–54 s, the full run 15–28 min).
     #[arg(long)]
     pub quick: bool,
     /// Output directory (default out/reproduce).

@@ -3,16 +3,21 @@
 //! instantiation reproduces the shader).
 //!
 //! One evaluation at step k and state `y`:
-//! 1. aim: where the model is queried (`y`, or under the discrete law the mid-step point for
-//!    a model of the instantaneous derivative, see [`Prediction`]) and, for
-//!    the discrete law, its goal `y* = μ_{k+1} + H_k (y − μ_k)`;
+//! 1. aim: where the model is queried (`y`, or under the discrete and plan laws the mid-step
+//!    point for a model of the instantaneous derivative, see [`Prediction`]) and, for those
+//!    laws, the goal `y* = μ_{k+1} + H_k (y − μ_k)` (discrete) or `p_{k+1} + H_k (y − p_k)`
+//!    about the rollout's plan (plan, [`super::plan`]);
 //! 2. the model-based signal `u_MB` ([`law`]);
 //! 3. rate clipping `uᶜ_MB` against the previous clipped signal ([`clip`]; not at k = 0;
-//!    with [`ClipMode::Shadow`](super::ClipMode::Shadow) of the difference to the shadow's signal, after step 4);
-//! 4. the PD backup `u_PD` towards its reference ([`pd`], [`PdReference`]);
-//! 5. motor noise `ε = B⁺ L_k ξ`, `ξ` from the `ControlNoise` stream of (rollout, k);
-//! 6. `u = uᶜ_MB + u_PD + ε`; the per-rollout state advances (reference, previous clipped
-//!    signal; with the shadow reference, the shadow rollout by one model step).
+//!    with [`ClipMode::Shadow`](super::ClipMode::Shadow) of the difference to the shadow's
+//!    signal, after step 4, with [`ClipMode::Plan`](super::ClipMode::Plan) to the plan's);
+//! 4. the PD backup `u_PD` towards its reference ([`pd`], [`PdReference`]), its gains fixed
+//!    or scheduled ([`PdGainMode`]);
+//! 5. motor noise `ε = B⁺ L_k ξ`, `ξ` from the `ControlNoise` stream of (rollout, k) (none
+//!    under the plan law);
+//! 6. `u = uᶜ_MB + u_PD + ε` (+ the exploration torque of online runs); the per-rollout state
+//!    advances (reference, previous clipped signal; with the shadow reference, the shadow
+//!    rollout by one model step; the plan by one step).
 //! 7. Only for an inverse-dynamics model ([`Signal::Acceleration`]: the GP of thesis A.6, not
 //!    in the shader: on the GPU engine the host runs this controller): `uᶜ_MB + ε` is a
 //!    desired acceleration, and the applied torque is
@@ -80,7 +85,7 @@ pub struct PlanState<T> {
     pub z: [T; MAX_PLAN_RANK],
     /// `p_k = μ_k + A_k z` (n entries used).
     pub now: [T; MAX_STATE],
-    /// `p_{k+1}` (n entries used; zeros past the last step).
+    /// `p_{k+1}` (n entries used; past the last step it keeps the last planned state).
     pub next: [T; MAX_STATE],
 }
 

@@ -28,18 +28,26 @@ pub fn distribution_svg(ev: &Evaluation) -> Result<String, ReportError> {
     distribution_grid_svg(&[(title, ev)], 900)
 }
 
-/// One column per `(title, evaluation)`, `width` pixels wide, with one panel per joint.
+/// Most `(title, evaluation)` columns side by side; more wrap onto further rows.
+const MAX_COLUMNS: usize = 4;
+
+/// One column per `(title, evaluation)`, `width` pixels wide, with one panel per joint; at
+/// most [`MAX_COLUMNS`] columns side by side, the rest wrapped below in the same order.
 pub fn distribution_grid_svg(columns: &[(String, &Evaluation)], width: u32) -> Result<String, ReportError> {
-    let rows = columns.iter().map(|(_, ev)| ev.dof).max().unwrap_or(1);
+    let joints = columns.iter().map(|(_, ev)| ev.dof).max().unwrap_or(1);
+    let across = columns.len().clamp(1, MAX_COLUMNS);
+    let bands = columns.len().div_ceil(across).max(1);
+    let rows = joints * bands;
     let mut svg = String::new();
     {
-        let size = (width * columns.len().max(1) as u32, 320 * rows as u32);
+        let size = (width * across as u32, 320 * rows as u32);
         let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
         root.fill(&WHITE).map_err(fig_err)?;
-        let grid = root.split_evenly((rows, columns.len().max(1)));
+        let grid = root.split_evenly((rows, across));
         for (c, (title, ev)) in columns.iter().enumerate() {
+            let (band, col) = (c / across, c % across);
             for i in 0..ev.dof {
-                draw_joint(&grid[i * columns.len() + c], ev, i, title)?;
+                draw_joint(&grid[(band * joints + i) * across + col], ev, i, title)?;
             }
         }
         root.present().map_err(fig_err)?;

@@ -65,7 +65,7 @@ impl Reproduction {
                 ""
             }
         );
-        s.push_str(CONTROLLERS);
+        s.push_str(&controllers());
         s.push_str(
             "\n## Summary\n\n| figure | experiment | thesis | matches: thesis' controller | why | matches: project's \
              controller | why |\n|---|---|---|---|---|---|---|\n",
@@ -128,21 +128,38 @@ fn seed_range(n: u64) -> String {
     if n == 1 { "seed 1".into() } else { format!("seeds 1–{n}") }
 }
 
-const CONTROLLERS: &str = "Every experiment runs under two controllers, on the same seeds, demonstrations and \
-fitted models:\n\n- **thesis' controller**: the preset (`configs/<preset>.toml`) as it stands: the continuous-time \
-law, the PD backup towards the conditioned mean path at a third of the tracking gains, the rate limit on the \
-model-based signal: the reproduction proper.\n- **project's controller**: the `batch-eval` \
-default's: the discrete-time law, the PD backup towards a shadow rollout at the tracking gains, the rate \
-limit on the difference to the shadow's signal; PD and clipping on or off as in the preset. \"Matches the thesis\" is judged \
-for each, on `reproduces`: what the thesis' statements become with a better controller.\n\nPer run, \
-`reproduces` (docs/verdict.md) means: the calibrated distribution test passes (p ≥ 0.01: the share of 500 sets of \
-iid ProMP samples whose dist_error is at least the run's), diverged ≤ 0.02, pd_share ≤ 0.03 and clipped ≤ 0.2 \
-(a PD that tracks a sampled path is not the model reproducing). The `controls` rows are models that cannot \
-control the robot: they must not reproduce. `corr_error` is the mean |ρ_rollouts − ρ_ProMP| of each joint's \
-position over 10 time pairs: no controller here reproduces the correlation across time. The thesis \
-criterion means diverged ≤ 0.02 and dist_error ≤ baseline + 0.15, the baseline being the analytic model under the \
-run's own law (the thesis' blue). Under the continuous law the baseline itself is far off at dt = 10 ms, so the \
-thesis criterion is lenient there.\n";
+/// The report's account of the two controllers and of the verdict (its bounds are the
+/// embedded default's `[verdict]`).
+fn controllers() -> String {
+    let v = crate::config::Config::embedded().verdict;
+    format!(
+        "Every experiment runs under two controllers, on the same seeds, demonstrations and fitted models:\n\n\
+- **thesis' controller**: the preset (`configs/<preset>.toml`) as it stands: the continuous-time law, the PD \
+backup towards the conditioned mean path at a third of the tracking gains, the rate limit on the model-based \
+signal: the reproduction proper.\n\
+- **project's controller**: the `batch-eval` default's: the plan law (each rollout draws its own ProMP sample \
+and the discrete-time law aims at it), the PD backup towards a shadow rollout at the tracking gains, the rate \
+limit on the difference to the shadow's signal, the exploration torque of online runs; PD and clipping on or off \
+as in the preset. \"Matches the thesis\" is judged for each, on `reproduces`: what the thesis' statements become \
+with a better controller.\n\n\
+Per run, `reproduces` (docs/verdict.md) means: the calibrated distribution test passes (p ≥ {p}: the share of \
+500 sets of iid ProMP samples whose dist_error is at least the run's), under the plan law also the same test of \
+`corr_error` (the mean |ρ_rollouts − ρ_ProMP| of each joint's position over 10 time pairs, which the thesis' \
+law, Markov in the state, cannot pass: reported for it, not required), diverged ≤ {div}, a learned model's \
+pred_err_B ≤ {b} and pred_err_h ≤ {h} (`model_accurate`: its errors against the simulated system's own), \
+pd_share ≤ {pd} and clipped ≤ {clip} (a PD that tracks a sampled path is not the model reproducing). The \
+`controls` rows are models that cannot control the robot: they must not reproduce. The thesis criterion means \
+diverged ≤ 0.02 and dist_error ≤ baseline + 0.15, the baseline being the analytic model under the run's own law \
+(the thesis' blue). Under the continuous law the baseline itself is far off at dt = 10 ms, so the thesis \
+criterion is lenient there.\n",
+        p = v.p_min,
+        div = v.max_diverged,
+        b = v.max_pred_err_b,
+        h = v.max_pred_err_h,
+        pd = v.max_pd_share,
+        clip = v.max_clipped,
+    )
+}
 
 fn section(s: &mut String, e: &ExperimentResult) {
     let x = e.experiment;

@@ -25,13 +25,13 @@ pub struct Setup {
     pub h: f32,
     pub half_h: f32,
     pub sixth_h: f32,
-    /// 0 continuous, 1 discrete, 2 plan.
+    /// [`law_code`].
     pub law: u32,
     pub pd_on: u32,
     pub clip_on: u32,
     pub seed_lo: u32,
     pub seed_hi: u32,
-    /// 0: the thesis' PD reference, 1: the shadow rollout, 2: the plan.
+    /// [`pd_reference_code`].
     pub pd_reference: u32,
     /// 1: rate-limit the difference to the shadow's signal (`ClipMode::Shadow` with the
     /// shadow PD reference on), 0: the signal itself.
@@ -117,6 +117,24 @@ pub struct SetupInput<'a> {
     pub bounds: &'a [f64],
 }
 
+/// `Setup::law` of a law: the value of its `LAW_*` constant in step.wgsl.
+pub fn law_code(law: LawKind) -> u32 {
+    match law {
+        LawKind::Continuous => 0,
+        LawKind::Discrete => 1,
+        LawKind::Plan => 2,
+    }
+}
+
+/// `Setup::pd_reference` of a PD reference: the value of its `PD_REF_*` constant in step.wgsl.
+pub fn pd_reference_code(reference: PdReference) -> u32 {
+    match reference {
+        PdReference::Thesis => 0,
+        PdReference::Shadow => 1,
+        PdReference::Plan => 2,
+    }
+}
+
 /// Writes `vals(i)` (rounded once to f32) to the first `len` entries of `dst`.
 fn fill_vec(dst: &mut [f32; MAX_LINKS], len: usize, vals: impl Fn(usize) -> f64) {
     for (i, x) in dst.iter_mut().enumerate().take(len) {
@@ -156,18 +174,10 @@ impl Setup {
             h,
             half_h,
             sixth_h,
-            law: match s.control.law {
-                LawKind::Continuous => 0,
-                LawKind::Discrete => 1,
-                LawKind::Plan => 2,
-            },
+            law: law_code(s.control.law),
             pd_on: s.control.pd.is_some() as u32,
             clip_on: s.control.clip.is_some() as u32,
-            pd_reference: match s.control.pd_reference {
-                PdReference::Thesis => 0,
-                PdReference::Shadow => 1,
-                PdReference::Plan => 2,
-            },
+            pd_reference: pd_reference_code(s.control.pd_reference),
             clip_shadow: s.control.clips_shadow_difference() as u32,
             seed_lo: s.key[0],
             seed_hi: s.key[1],
@@ -368,17 +378,7 @@ mod tests {
     #[test]
     fn model_paths_mirror_the_shader() {
         let module = engine_module();
-        let mut wgsl: Vec<(String, u32)> = module
-            .constants
-            .iter()
-            .filter_map(|(_, c)| {
-                let name = c.name.as_deref().filter(|n| n.starts_with("MODEL_"))?;
-                let naga::Expression::Literal(naga::Literal::U32(v)) = module.global_expressions[c.init] else {
-                    panic!("{name} is not a u32 literal");
-                };
-                Some((name.to_string(), v))
-            })
-            .collect();
+        let wgsl = wgsl_constants("MODEL_");
         let all = [
             ModelPath::AnalyticInShader,
             ModelPath::HostModel,
@@ -386,11 +386,46 @@ mod tests {
             ModelPath::HostController,
         ];
         let mut rust: Vec<(String, u32)> = all.iter().map(|&p| (wgsl_constant(p).to_string(), p as u32)).collect();
-        wgsl.sort();
         rust.sort();
         assert_eq!(wgsl, rust, "WGSL MODEL_* constants vs ModelPath");
         let over = module.overrides.iter().find(|(_, o)| o.name.as_deref() == Some("MODEL_SRC"));
         assert!(over.is_some(), "MODEL_SRC is an override of the shader");
+    }
+
+    /// The `u32` constants of the shader whose names start with `prefix`, sorted.
+    fn wgsl_constants(prefix: &str) -> Vec<(String, u32)> {
+        let module = engine_module();
+        let mut out: Vec<(String, u32)> = module
+            .constants
+            .iter()
+            .filter_map(|(_, c)| {
+                let name = c.name.as_deref().filter(|n| n.starts_with(prefix))?;
+                let naga::Expression::Literal(naga::Literal::U32(v)) = module.global_expressions[c.init] else {
+                    panic!("{name} is not a u32 literal");
+                };
+                Some((name.to_string(), v))
+            })
+            .collect();
+        out.sort();
+        out
+    }
+
+    /// The shader's `LAW_*` and `PD_REF_*` constants are the codes `Setup` uploads, one per
+    /// variant and no other.
+    #[test]
+    fn law_and_pd_reference_codes_mirror_the_shader() {
+        use crate::control::{LawKind, PdReference};
+        let upper = |s: &str| s.to_uppercase().replace('-', "_");
+        let mut laws: Vec<(String, u32)> =
+            LawKind::ALL.iter().map(|&l| (format!("LAW_{}", upper(l.name())), super::law_code(l))).collect();
+        laws.sort();
+        assert_eq!(wgsl_constants("LAW_"), laws, "WGSL LAW_* constants vs LawKind");
+        let mut refs: Vec<(String, u32)> = PdReference::ALL
+            .iter()
+            .map(|&r| (format!("PD_REF_{}", upper(r.name())), super::pd_reference_code(r)))
+            .collect();
+        refs.sort();
+        assert_eq!(wgsl_constants("PD_REF_"), refs, "WGSL PD_REF_* constants vs PdReference");
     }
 
     #[test]

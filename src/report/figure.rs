@@ -32,7 +32,7 @@ pub fn distribution_svg(ev: &Evaluation) -> Result<String, ReportError> {
 const MAX_COLUMNS: usize = 4;
 
 /// One column per `(title, evaluation)`, `width` pixels wide, with one panel per joint; at
-/// most [`MAX_COLUMNS`] columns side by side, the rest wrapped below in the same order.
+/// most four columns side by side (`MAX_COLUMNS`), the rest wrapped below in the same order.
 pub fn distribution_grid_svg(columns: &[(String, &Evaluation)], width: u32) -> Result<String, ReportError> {
     let joints = columns.iter().map(|(_, ev)| ev.dof).max().unwrap_or(1);
     let across = columns.len().clamp(1, MAX_COLUMNS);

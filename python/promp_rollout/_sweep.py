@@ -121,6 +121,15 @@ def _frame(pd, out):
     """results.csv as a DataFrame; results.parquet beside it when pyarrow is importable."""
     frame = pd.read_csv(out / "results.csv", dtype={"run_id": str, "status": str, "error": str})
     frame["error"] = frame["error"].fillna("")
+    # A verdict that is null where it does not apply (`model_accurate` of the analytic model)
+    # reads as booleans mixed with NaN: pandas' nullable boolean keeps it one type, so that
+    # the parquet file reads back equal.
+    for name in frame.columns:
+        column = frame[name]
+        if column.dtype == object and column.isna().any():
+            present = column.dropna()
+            if len(present) and present.map(lambda v: isinstance(v, bool)).all():
+                frame[name] = column.astype("boolean")
     parquet = out / "results.parquet"
     try:
         import pyarrow  # noqa: F401

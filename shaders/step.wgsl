@@ -326,9 +326,11 @@ fn advance(slot: u32, k: u32) -> array<f32, 8> {
     }
     let zb = base + plan_offset();
     let pb = zb + setup.plan_rank;
-    for (var i = 0u; i < N; i++) {
-        state.plan_now[i] = roll[pb + i];
-        state.plan_next[i] = roll[pb + N + i];
+    if setup.plan_on != 0u {
+        for (var i = 0u; i < N; i++) {
+            state.plan_now[i] = roll[pb + i];
+            state.plan_next[i] = roll[pb + N + i];
+        }
     }
     var c: ControlOut;
     if MODEL_SRC == MODEL_HOST_CONTROLLER {

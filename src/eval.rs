@@ -452,6 +452,8 @@ pub fn evaluate(
         dof: prep.system.dof(),
         clip_limits: control.clip.clone(),
         clamped_steps: prep.terms.clamped_steps,
+        plan_rank: prep.terms.plan.rank,
+        plan_dropped_variance: prep.terms.plan.dropped,
         most_negative_eig: prep.terms.most_negative_eig,
         learned_mean: prep.learned_mean.clone(),
         learned_std: prep.learned_std.clone(),

@@ -138,7 +138,7 @@ fn the_plan_law_reproduces_the_correlation_across_time_and_the_discrete_law_does
         let e = run(&c, seed);
         let m = &e.main.metrics;
         assert!(m.corr_p_value.unwrap() < 0.01);
-        let v = promp_rollout::metrics::verdict(m, &c.verdict, LawKind::Plan);
+        let v = promp_rollout::metrics::verdict(m, &c.verdict, true);
         assert!(!v.reproduces && v.reason.unwrap().starts_with("corr_error"));
     }
 }

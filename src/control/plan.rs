@@ -22,9 +22,10 @@ use nalgebra::DMatrix;
 
 /// Most weight directions a rollout plans with (the entries of its `z`). Beyond them the
 /// leading directions are kept and the rest's share of `tr Σ_w` is reported
-/// ([`PlanTerms::dropped`]); 64 holds every preset (their ProMPs have rank ≤ N − 1 for N
-/// demonstrations, and the 200-demonstration presets' spectra fall below 1e-9 of the trace
-/// long before the 64th direction).
+/// ([`PlanTerms::dropped`], `plan_dropped_variance` in `summary.json`). Measured on the
+/// presets: 4 directions for 5 demonstrations, 19 for the 50-demonstration pendulum, 36 for
+/// the 200-demonstration double pendulum (nothing dropped); the 200-demonstration quad
+/// pendulum reaches the cap and drops 3.7e-10 of the trace.
 pub const MAX_PLAN_RANK: usize = 64;
 
 /// The plan law's per-ProMP terms, flattened row-major (the layout the shader reads).

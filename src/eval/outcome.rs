@@ -61,6 +61,10 @@ pub struct Evaluation {
     /// Rate limits per joint when clipping is on.
     pub clip_limits: Option<Vec<f64>>,
     pub clamped_steps: usize,
+    /// The plan law's weight directions r and the share of `tr Σ_w` beyond them
+    /// ([`crate::control::PlanTerms`]).
+    pub plan_rank: usize,
+    pub plan_dropped_variance: f64,
     pub most_negative_eig: f64,
     /// The whole run, s: what came before the rollouts ([`Self::fit_seconds`]), every run's
     /// rollouts and the null distributions.
@@ -88,7 +92,7 @@ impl Evaluation {
     /// law the correlation test), divergence, the model's accuracy and the correction
     /// effort, with the thresholds of `[verdict]`.
     pub fn reproduces(&self) -> metrics::Verdict {
-        metrics::verdict(&self.main.metrics, &self.config.verdict, self.config.control.law)
+        metrics::verdict(&self.main.metrics, &self.config.verdict, self.config.control.law == LawKind::Plan)
     }
 
     /// `model_accurate` (docs/verdict.md): the learned model's prediction errors of `B` and
@@ -101,7 +105,7 @@ impl Evaluation {
     /// The same verdict for the exact-model reference (the discrete law: the correlation
     /// test is not required of it).
     pub fn reference_reproduces(&self) -> metrics::Verdict {
-        metrics::verdict(self.reference_metrics(), &self.config.verdict, LawKind::Discrete)
+        metrics::verdict(self.reference_metrics(), &self.config.verdict, false)
     }
 
     /// `reproduces_thesis` (the thesis-era criterion, docs/verdict.md): against the baseline,

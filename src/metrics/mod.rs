@@ -8,7 +8,6 @@
 //! rollout count alone. Positions are accumulated as deviations from the learned mean
 //! `q_ki − μ_ki` to keep the sum-of-squares variance free of cancellation.
 
-use crate::control::LawKind;
 use serde::Serialize;
 
 pub mod corr;
@@ -314,13 +313,13 @@ impl Verdict {
     }
 }
 
-/// `reproduces` (docs/verdict.md) of a run under `law`: at least 2 rollouts kept,
-/// `diverged_fraction ≤ max_diverged`, the calibrated test's `p_value ≥ p_min`, under the plan
-/// law also `corr_p_value ≥ p_min` (the other laws cannot reproduce the correlation across
-/// time: reported, not required), the model's accuracy ([`model_accurate`], for a learned
+/// `reproduces` (docs/verdict.md) of a run: at least 2 rollouts kept,
+/// `diverged_fraction ≤ max_diverged`, the calibrated test's `p_value ≥ p_min`, with
+/// `corr_required` (the plan law) also `corr_p_value ≥ p_min` (the other laws cannot
+/// reproduce the correlation across time: reported, not required), the model's accuracy ([`model_accurate`], for a learned
 /// forward model) and the correction effort `pd_share ≤ max_pd_share`, `clipped ≤
 /// max_clipped` (each where the action is on).
-pub fn verdict(run: &RunMetrics, t: &crate::config::VerdictConfig, law: LawKind) -> Verdict {
+pub fn verdict(run: &RunMetrics, t: &crate::config::VerdictConfig, corr_required: bool) -> Verdict {
     let kept = run.rollouts - run.diverged;
     let (Some(d), Some(p)) = (run.dist_error, run.p_value) else {
         return Verdict::no(format!("{kept} of {} rollouts kept: no dist_error", run.rollouts));
@@ -332,7 +331,7 @@ pub fn verdict(run: &RunMetrics, t: &crate::config::VerdictConfig, law: LawKind)
         let q99 = run.null.map_or(f64::NAN, |n| n.dist_error.q99);
         return Verdict::no(format!("dist_error {d:.3}: p = {p:.3} < {} (null q99 {q99:.3})", t.p_min));
     }
-    if law == LawKind::Plan {
+    if corr_required {
         match (run.corr_error, run.corr_p_value) {
             (Some(c), Some(cp)) if cp < t.p_min => {
                 let q99 = run.null.and_then(|n| n.corr_error).map_or(f64::NAN, |q| q.q99);

@@ -77,6 +77,11 @@ pub struct Summary<'a> {
     pub clip_limits: Option<&'a [f64]>,
     /// Steps whose Σ_s had negative eigenvalues clamped to 0, and the most negative one.
     pub sigma_s_clamped_steps: usize,
+    /// The plan law's weight directions (at most 64) and the share of the weights' variance
+    /// beyond them, which the plans leave out (3.7e-10 for the 200-demonstration quad
+    /// pendulum, 0 for the other presets).
+    pub plan_rank: usize,
+    pub plan_dropped_variance: f64,
     pub sigma_s_most_negative_eig: f64,
     /// The whole run, s: `fit_seconds`, every run's rollouts and the null distributions.
     pub wall_seconds: f64,
@@ -118,6 +123,8 @@ impl Evaluation {
             reproduces_thesis_reason: thesis.reason,
             clip_limits: self.clip_limits.as_deref(),
             sigma_s_clamped_steps: self.clamped_steps,
+            plan_rank: self.plan_rank,
+            plan_dropped_variance: self.plan_dropped_variance,
             sigma_s_most_negative_eig: self.most_negative_eig,
             wall_seconds: self.wall_seconds,
             fit_seconds: self.fit_seconds,

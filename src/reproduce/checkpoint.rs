@@ -120,6 +120,11 @@ pub struct SavedEvaluation {
     reference: Option<SavedRun>,
     clip_limits: Option<Vec<f64>>,
     clamped_steps: usize,
+    /// Absent in checkpoints written before the plan law (then 0).
+    #[serde(default)]
+    plan_rank: usize,
+    #[serde(default)]
+    plan_dropped_variance: f64,
     most_negative_eig: f64,
     fit_seconds: f64,
     wall_seconds: f64,
@@ -141,6 +146,8 @@ impl SavedEvaluation {
             reference: run(&ev.reference),
             clip_limits: ev.clip_limits.clone(),
             clamped_steps: ev.clamped_steps,
+            plan_rank: ev.plan_rank,
+            plan_dropped_variance: ev.plan_dropped_variance,
             most_negative_eig: ev.most_negative_eig,
             fit_seconds: ev.fit_seconds,
             wall_seconds: ev.wall_seconds,
@@ -160,6 +167,8 @@ impl SavedEvaluation {
             reference: self.reference.map(SavedRun::restore),
             clip_limits: self.clip_limits,
             clamped_steps: self.clamped_steps,
+            plan_rank: self.plan_rank,
+            plan_dropped_variance: self.plan_dropped_variance,
             most_negative_eig: self.most_negative_eig,
             fit_seconds: self.fit_seconds,
             wall_seconds: self.wall_seconds,

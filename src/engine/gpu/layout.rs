@@ -428,6 +428,27 @@ mod tests {
         assert_eq!(wgsl_constants("PD_REF_"), refs, "WGSL PD_REF_* constants vs PdReference");
     }
 
+    /// The shader's `STREAM_*` constants are the discriminants of the [`crate::rng::Stream`]s
+    /// of the same name (a stream the shader draws from that is not listed here fails), and
+    /// its `CORR_SLOTS` is the host's.
+    #[test]
+    fn streams_and_corr_slots_mirror_the_shader() {
+        use crate::rng::Stream;
+        let mut rust: Vec<(String, u32)> = [
+            ("STREAM_INITIAL_STATE", Stream::InitialState),
+            ("STREAM_CONTROL_NOISE", Stream::ControlNoise),
+            ("STREAM_PLAN_SAMPLE", Stream::PlanSample),
+            ("STREAM_EXCITATION", Stream::Excitation),
+        ]
+        .iter()
+        .map(|&(name, s)| (name.to_string(), s as u32))
+        .collect();
+        rust.sort();
+        assert_eq!(wgsl_constants("STREAM_"), rust, "WGSL STREAM_* constants vs rng::Stream");
+        let slots = super::super::buffers::CORR_SLOTS as u32;
+        assert_eq!(wgsl_constants("CORR_SLOTS"), vec![("CORR_SLOTS".to_string(), slots)]);
+    }
+
     #[test]
     fn params_mirror_the_shader() {
         let rust = members!(Params { k0, k1, count, nrec, dev_off, cap, pad0, pad1 });

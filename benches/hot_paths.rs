@@ -92,7 +92,7 @@ fn gp_inverse_query(c: &mut Criterion) {
     let cfg = GpConfig { restarts: 0, max_iters: 1, ..GpConfig::default() };
     for (links, demos) in [(2usize, 5usize), (4, 10)] {
         let sys = chain(links);
-        let (via, noise) = promp_rollout::demo::preset_via_points(links);
+        let (via, noise) = promp_rollout::demo::preset_via_points(&sys);
         let times: Vec<f64> = (0..=300).map(|k| k as f64 * 0.01).collect();
         let spec = promp_rollout::demo::DemoSpec {
             via_points: &via,

@@ -20,7 +20,7 @@ use promp_rollout::rng::Rng;
 use promp_rollout::system::{Chain, System};
 
 fn demos(system: &System, n: usize, seed: u64) -> Samples {
-    let (via, noise) = preset_via_points(system.dof());
+    let (via, noise) = preset_via_points(system);
     let times: Vec<f64> = (0..=300).map(|k| k as f64 * 0.01).collect();
     let spec = DemoSpec {
         via_points: &via,

@@ -5,7 +5,7 @@
 use crate::control::JointGains;
 use crate::model::Samples;
 use crate::rng::{Rng, Stream};
-use crate::system::{System, rk4};
+use crate::system::{Dynamics, System, rk4};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -66,57 +66,26 @@ pub struct DemoSpec<'a> {
     pub substeps: usize,
 }
 
-/// Preset via-points and via-point noise for `dof` joints: (P rows of D values, P values).
+/// Preset via-points and via-point noise of `system`: (P rows of D values, P values).
 ///
-/// A stroke out and back: joint i follows `a_i · [0, 0.6, 1, 0.5, 0.2]` with
-/// `a_i = (−1)^i / (1 + 0.5 i)` rad, so joints move in opposite senses with decreasing
-/// amplitude. The noise is largest mid-movement (thesis §3.2: "varying variance").
-pub fn preset_via_points(dof: usize) -> (Vec<Vec<f64>>, Vec<f64>) {
-    let shape = [0.0, 0.6, 1.0, 0.5, 0.2];
-    let via_points = shape
-        .iter()
-        .map(|s| (0..dof).map(|i| s * if i % 2 == 0 { 1.0 } else { -1.0 } / (1.0 + 0.5 * i as f64)).collect())
-        .collect();
-    (via_points, vec![0.05, 0.1, 0.15, 0.1, 0.05])
+/// The system's movement ([`Dynamics::via_points`]: on the pendulums a stroke out and back,
+/// on the robots a reach from their start pose); the noise is largest mid-movement (thesis
+/// §3.2: "varying variance").
+pub fn preset_via_points(system: &System) -> (Vec<Vec<f64>>, Vec<f64>) {
+    (system.via_points(), vec![0.05, 0.1, 0.15, 0.1, 0.05])
 }
 
-/// Preset PD tracking gains of the demonstrations.
-///
-/// A PD loop whose signal is held over `dt` is unstable once `eig(M⁻¹ K_d)·dt` nears 2, and
-/// the chain's `M(q)⁻¹` has large eigenvalues at the tip (a single gain for all joints made
-/// the quad-pendulum's demonstrations chatter). So each joint gets gains scaled by its
-/// effective inertia `m_i = 1 / (M(0)⁻¹)_ii`: `K_p,i = ω² m_i`, `K_d,i = 2ω m_i` (critical
-/// damping per joint). With that scaling `eig(M⁻¹ K_d) ≤ 2ωD`, so `ω = min(20, 0.5 / (D·dt))`
-/// keeps the sampled loop at `eig·dt ≤ 1`. The linear system has `M⁻¹ = Bu` = O(1): fixed gains.
+/// Preset PD tracking gains of the demonstrations: [`Dynamics::tracking_gains`] (by each
+/// joint's effective inertia; fixed on the linear system).
 pub fn tracking_gains(system: &System, dt: f64) -> JointGains {
-    match system {
-        System::Linear(lin) => JointGains::uniform(lin.dof, 50.0, 10.0),
-        System::Chain(chain) => {
-            let d = chain.dof();
-            let omega = (0.5 / (d as f64 * dt)).min(20.0);
-            let eff = effective_inertia(system);
-            JointGains {
-                q: eff.iter().map(|m| omega * omega * m).collect(),
-                qd: eff.iter().map(|m| 2.0 * omega * m).collect(),
-            }
-        }
-    }
+    let (q, qd) = system.tracking_gains(dt);
+    JointGains { q, qd }
 }
 
-/// The effective inertia of each joint at rest, `m_i = 1 / (M(0)⁻¹)_ii` (kg·m²; for the
+/// The effective inertia of each joint at home, `m_i = 1 / (M⁻¹)_ii` (kg·m²; for the
 /// linear system `M⁻¹ = Bu`): the torque per rad/s² of joint i alone.
 pub fn effective_inertia(system: &System) -> Vec<f64> {
-    let d = system.dof();
-    let minv = match system {
-        System::Linear(lin) => nalgebra::DMatrix::from_fn(d, d, |i, j| lin.bu[i * d + j]),
-        System::Chain(chain) => {
-            let terms = chain.terms(&vec![0.0; 2 * d]);
-            let m = nalgebra::DMatrix::from_fn(d, d, |i, j| terms.mass[i][j]);
-            // Invariant: the chain's mass matrix is SPD, so it is invertible.
-            m.try_inverse().unwrap_or_else(|| nalgebra::DMatrix::identity(d, d))
-        }
-    };
-    (0..d).map(|i| 1.0 / minv[(i, i)]).collect()
+    system.effective_inertia()
 }
 
 /// A cubic spline with zero end slopes (the movement starts and ends at rest).

@@ -11,7 +11,6 @@
 //! so that the command line's SIGINT/SIGTERM handler removes them
 //! ([`remove_temporaries_and_exit`]); a failed write removes its own.
 
-use crate::report::ReportError;
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, MutexGuard};
 
@@ -47,12 +46,22 @@ fn target(path: &Path) -> Option<PathBuf> {
     None
 }
 
-fn write_error(path: &Path, reason: impl Into<String>) -> ReportError {
-    ReportError::Write { path: path.display().to_string(), reason: reason.into() }
+/// Why a file could not be written (or would not be).
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum FileError {
+    #[error("cannot write {path}: {reason}")]
+    Write { path: String, reason: String },
+    /// An output that is one of the command's inputs (`flag` names the output's option).
+    #[error("invalid config value {flag}: would overwrite the input {path}")]
+    OverwritesInput { flag: &'static str, path: String },
+}
+
+fn write_error(path: &Path, reason: impl Into<String>) -> FileError {
+    FileError::Write { path: path.display().to_string(), reason: reason.into() }
 }
 
 /// The file writing `path` replaces, if that is absent or a plain file.
-fn plain_target(path: &Path) -> Result<PathBuf, ReportError> {
+fn plain_target(path: &Path) -> Result<PathBuf, FileError> {
     let t = target(path).ok_or_else(|| write_error(path, "is a loop of symbolic links"))?;
     match std::fs::metadata(&t) {
         Ok(m) if m.is_dir() => Err(write_error(path, "is a directory")),
@@ -80,7 +89,7 @@ fn existing_ancestor(path: &Path) -> PathBuf {
 }
 
 /// Creates and removes `path` (a name no output uses), to learn that its directory is writable.
-fn probe(path: &Path) -> Result<(), ReportError> {
+fn probe(path: &Path) -> Result<(), FileError> {
     create_temporary(path).map_err(|e| write_error(path.parent().unwrap_or(path), e.to_string()))?;
     discard_temporary(path);
     Ok(())
@@ -89,7 +98,7 @@ fn probe(path: &Path) -> Result<(), ReportError> {
 /// Checks, before a run starts, that it can write `names` into `dir`: `dir` is a directory
 /// or does not exist yet (it is created when the outputs are written, so a failed run leaves
 /// none behind), under a writable directory, and each output is absent or a plain file.
-pub fn check_output_dir(dir: &Path, names: &[&str]) -> Result<(), ReportError> {
+pub fn check_output_dir(dir: &Path, names: &[&str]) -> Result<(), FileError> {
     match std::fs::metadata(dir) {
         Ok(m) if !m.is_dir() => Err(write_error(dir, "exists and is not a directory")),
         Ok(_) => {
@@ -116,7 +125,7 @@ pub fn check_output_dir(dir: &Path, names: &[&str]) -> Result<(), ReportError> {
 
 /// Checks, before a command starts, that it can write the file `path` (`-`: stdout): absent
 /// or a plain file (through links), in an existing directory that is writable.
-pub fn check_output_file(path: &Path) -> Result<(), ReportError> {
+pub fn check_output_file(path: &Path) -> Result<(), FileError> {
     if is_stdio(path) {
         return Ok(());
     }
@@ -133,11 +142,11 @@ pub fn check_output_file(path: &Path) -> Result<(), ReportError> {
 
 /// An error naming `flag` if the output `out` is one of `inputs` (through links and relative
 /// paths): writing it would destroy the input.
-pub fn check_not_an_input(out: &Path, inputs: &[&Path], flag: &'static str) -> Result<(), crate::Error> {
+pub fn check_not_an_input(out: &Path, inputs: &[&Path], flag: &'static str) -> Result<(), FileError> {
     let Some(out) = target(out).and_then(|t| t.canonicalize().ok()) else { return Ok(()) };
     for input in inputs {
         if !is_stdio(input) && input.canonicalize().is_ok_and(|i| i == out) {
-            return Err(crate::tasks::usage(flag, &format!("would overwrite the input {}", input.display())));
+            return Err(FileError::OverwritesInput { flag, path: input.display().to_string() });
         }
     }
     Ok(())
@@ -150,7 +159,7 @@ fn tmp_path(path: &Path) -> PathBuf {
 }
 
 /// Writes `bytes` to the file `path` (through a link; `-`: stdout), all or nothing.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
     use std::io::Write as _;
     let err = |e: std::io::Error| write_error(path, e.to_string());
     if is_stdio(path) {
@@ -167,7 +176,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
 /// `.tmp` name beside its target first, renamed into place once every one is written;
 /// returns the paths written. A failed or interrupted write removes its temporary files and
 /// the directories it created.
-pub fn write_staged<N: AsRef<Path>>(dir: &Path, files: &[(N, String)]) -> Result<Vec<PathBuf>, ReportError> {
+pub fn write_staged<N: AsRef<Path>>(dir: &Path, files: &[(N, String)]) -> Result<Vec<PathBuf>, FileError> {
     let created = create_dirs(dir).map_err(|e| write_error(dir, e.to_string()))?;
     let mut staged: Vec<(PathBuf, PathBuf, PathBuf)> = Vec::new();
     let discard = |staged: &[(PathBuf, PathBuf, PathBuf)]| {

@@ -90,6 +90,8 @@ pub enum Error {
     #[error(transparent)]
     Report(#[from] report::ReportError),
     #[error(transparent)]
+    File(#[from] files::FileError),
+    #[error(transparent)]
     Limit(#[from] limits::LimitError),
     #[error(transparent)]
     Simulate(#[from] system::SimulateError),

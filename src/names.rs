@@ -75,6 +75,9 @@ mod tests {
         check(PdReference::ALL);
         check(ClipMode::ALL);
         let e = "quad".parse::<SystemKind>().unwrap_err();
-        assert_eq!(e.to_string(), "\"quad\" is not one of linear, pendulum, double-pendulum, quad-pendulum, chain");
+        assert_eq!(
+            e.to_string(),
+            "\"quad\" is not one of linear, pendulum, double-pendulum, quad-pendulum, chain, panda, ur5, urdf"
+        );
     }
 }

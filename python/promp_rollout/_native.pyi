@@ -104,8 +104,9 @@ class Result:
         """Pickles as its summary JSON, rollouts and controls."""
 
 def demos(system: System, n: int, seed: int = 1, config: Config = None) -> Demos:
-    """n demonstrations of system ("linear", "pendulum", "double-pendulum", "quad-pendulum", or
-    a described chain as a dict)."""
+    """n demonstrations of system ("linear", "pendulum", "double-pendulum", "quad-pendulum",
+    "panda", "ur5", a described chain as a dict, or a robot's URDF as {"kind": "urdf",
+    "urdf": PATH})."""
 
 def fit(
     demos: Demos,

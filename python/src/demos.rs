@@ -119,7 +119,7 @@ pub fn demos(
     seed: u64,
     config: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Demos> {
-    let mut c = crate::run::with_system(load_config(config)?, system)?;
+    let mut c = crate::with_system(load_config(config)?, system)?;
     (c.demos.n, c.seed) = (n, seed);
     let inner = py.detach(|| tasks::demonstrations(&c)).map_err(err)?;
     Ok(Demos { inner })

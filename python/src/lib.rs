@@ -12,7 +12,7 @@ mod result;
 mod run;
 mod sweep;
 
-use promp_rollout::config::Config;
+use promp_rollout::config::{AliasInput, Config, Setting, aliases};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -28,6 +28,29 @@ pyo3::create_exception!(
 /// The library's error as a Python exception.
 pub(crate) fn err(e: impl std::fmt::Display) -> PyErr {
     PrompRolloutError::new_err(e.to_string())
+}
+
+/// `config` with `system`: a preset's name (by its Python keyword, `"pendulum"`, `"panda"`),
+/// a dict shaped like the `[system]` table (a described chain: `{"kind": "chain", "links":
+/// [{"mass": 1.0, "length": 0.5, "damping": 0.0}, …]}`; a URDF robot: `{"kind": "urdf",
+/// "urdf": PATH}`), merged like `system.KEY` settings, or `None` (the config's own system).
+pub(crate) fn with_system(mut c: Config, system: Option<&Bound<'_, PyAny>>) -> PyResult<Config> {
+    let Some(system) = system.filter(|s| !s.is_none()) else { return Ok(c) };
+    if let Ok(table) = system.cast::<PyDict>() {
+        let mut set = Vec::new();
+        for (key, value) in table.iter() {
+            let key = format!("system.{}", key.extract::<String>()?);
+            set.push(Setting::from_json(&key, &json_text(&key, &value)?).map_err(err)?);
+        }
+        c.set(&set).map_err(err)?;
+        return Ok(c);
+    }
+    let name: String = system.extract().map_err(|_| {
+        err("system must be a preset's name, a dict shaped like the [system] table (a described chain or a URDF robot), or None")
+    })?;
+    let alias = aliases::by_python("system").ok_or_else(|| err("no system alias"))?;
+    c.apply_aliases(&[(alias, AliasInput::Json(name.into()))]).map_err(err)?;
+    Ok(c)
 }
 
 /// `value` as JSON text (`promp_rollout._json.dumps`: NumPy scalars and arrays as the numbers

@@ -7,7 +7,7 @@ use crate::promp::ProMP;
 use crate::result::Result;
 use crate::{err, load_config};
 use numpy::PyArray2;
-use promp_rollout::config::{Alias, AliasInput, Config, Setting, aliases};
+use promp_rollout::config::{Alias, AliasInput, Setting, aliases};
 use promp_rollout::eval::{Engines, RunData};
 use promp_rollout::tasks;
 use pyo3::prelude::*;
@@ -81,7 +81,7 @@ pub fn batch_eval(
     let mut c = load_config(config)?;
     c.set(&self::settings(settings, overrides)?).map_err(err)?;
     if let Some(table) = system_table(overrides)? {
-        c = with_system(c, Some(&table))?;
+        c = crate::with_system(c, Some(&table))?;
     }
     c.apply_aliases(&self::aliases(overrides)?).map_err(err)?;
     let data = RunData { demos: demos.map(|d| d.inner.clone()), promp: promp.map(ProMP::json) };
@@ -99,29 +99,6 @@ pub fn batch_eval(
     });
     bar.call_method0("close")?;
     Ok(Result::new(ev?))
-}
-
-/// `config` with `system`: a preset's name (by its Python keyword, `"pendulum"`), a dict
-/// shaped like the `[system]` table (a described chain: `{"kind": "chain", "links": [{"mass":
-/// 1.0, "length": 0.5, "damping": 0.0}, …]}`), merged like `system.KEY` settings, or `None`
-/// (the config's own system).
-pub(crate) fn with_system(mut c: Config, system: Option<&Bound<'_, PyAny>>) -> PyResult<Config> {
-    let Some(system) = system.filter(|s| !s.is_none()) else { return Ok(c) };
-    if let Ok(table) = system.cast::<PyDict>() {
-        let mut set = Vec::new();
-        for (key, value) in table.iter() {
-            let key = format!("system.{}", key.extract::<String>()?);
-            set.push(Setting::from_json(&key, &to_json(&key, &value)?).map_err(err)?);
-        }
-        c.set(&set).map_err(err)?;
-        return Ok(c);
-    }
-    let name: String = system.extract().map_err(|_| {
-        err("system must be a preset's name, a dict shaped like the [system] table (a described chain), or None")
-    })?;
-    let alias = aliases::by_python("system").ok_or_else(|| err("no system alias"))?;
-    c.apply_aliases(&[(alias, AliasInput::Json(name.into()))]).map_err(err)?;
-    Ok(c)
 }
 
 /// The `system` keyword of `batch_eval` when it is a `[system]` table (a preset's name is an alias).
@@ -146,7 +123,7 @@ pub fn simulate<'py>(
     substeps: Option<usize>,
     config: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let c = with_system(load_config(config)?, system)?;
+    let c = crate::with_system(load_config(config)?, system)?;
     let n = state.len();
     let spec = tasks::SimulateSpec { state, torque, steps, dt, substeps };
     let (states, _) = py.detach(|| tasks::simulate(&c, &spec)).map_err(err)?;

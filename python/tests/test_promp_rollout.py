@@ -355,3 +355,18 @@ def test_signatures_show_real_defaults():
 
     assert inspect.signature(pr.ProMP.condition).parameters["std"].default == 0.001
     assert pr.ProMP.condition.__text_signature__ == "($self, t, q, std=0.001)"
+
+
+def test_robot_arms_from_their_urdf(tmp_path):
+    """The Panda preset by name, and the same file as a URDF path: the same demonstrations."""
+    panda = pr.demos("panda", 2, seed=1)
+    assert panda.q.shape == (2, 301, 7)
+    urdf = REPO / "robots" / "panda" / "panda.urdf"
+    from_file = pr.demos({"kind": "urdf", "urdf": str(urdf)}, 2, seed=1)
+    assert from_file.q.shape == (2, 301, 7)
+    # The preset starts at its ready pose; a URDF of its own starts mid-range.
+    assert not np.allclose(panda.q[:, 0], from_file.q[:, 0])
+    ur5 = pr.demos("ur5", 1, seed=1)
+    assert ur5.q.shape == (1, 301, 6)
+    with pytest.raises(pr.PrompRolloutError, match="urdf"):
+        pr.demos({"kind": "urdf", "urdf": str(tmp_path / "missing.urdf")}, 1)

@@ -20,6 +20,10 @@ use rayon::prelude::*;
 use serde::Serialize;
 use std::time::Instant;
 
+/// `bench`'s own default system (without `--system`, `--config` or a `--set system.…`): the
+/// largest pendulum preset, where the time per step matters most.
+pub const BENCH_SYSTEM: crate::config::SystemKind = crate::config::SystemKind::QuadPendulum;
+
 pub mod scaling;
 
 /// What to measure.

@@ -221,7 +221,7 @@ impl Scaling {
 
     /// Writes [`Self::files`] into `dir` (created if missing), all or nothing.
     pub fn write(&self, dir: &Path) -> Result<Vec<std::path::PathBuf>, ReportError> {
-        crate::files::write_staged(dir, &self.files()?)
+        Ok(crate::files::write_staged(dir, &self.files()?)?)
     }
 }
 

@@ -34,7 +34,7 @@ pub struct BenchFlags;
 impl AliasSet for BenchFlags {
     const FLAGS: Option<&'static [&'static str]> = SystemSeedFlags::FLAGS;
     fn default_of(flag: &str) -> Option<&'static str> {
-        (flag == "system").then(|| super::commands::BENCH_SYSTEM.name())
+        (flag == "system").then(|| crate::bench::BENCH_SYSTEM.name())
     }
 }
 

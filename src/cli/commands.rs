@@ -6,7 +6,7 @@ use super::{
     BatchEvalArgs, BenchArgs, BenchBackend, ConfigArgs, DemosArgs, FitArgs, OnOff, ReproduceArgs, SimulateArgs,
 };
 use crate::Error;
-use crate::config::{Backend, Config, Setting, SystemKind};
+use crate::config::{Backend, Config, Setting};
 use crate::control::TimeTerms;
 use crate::demo::Demonstrations;
 use crate::eval::{self, Engines, Progress, RunData};
@@ -238,17 +238,13 @@ pub fn fit(a: FitArgs) -> Result<(), Error> {
     Ok(())
 }
 
-/// `bench`'s own default system (without `--system`, `--config` or a `--set system.…`): the
-/// largest preset, where the time per step matters most.
-pub const BENCH_SYSTEM: SystemKind = SystemKind::QuadPendulum;
-
 pub fn bench(a: BenchArgs) -> Result<(), Error> {
     if a.rollouts.contains(&0) {
         return Err(usage("--rollouts", "batch sizes must be at least 1"));
     }
     let mut config = load(&a.cfg)?;
     if a.cfg.config.is_none() && !a.cfg.aliases.has("system") && !a.cfg.set.iter().any(|s| s.starts_with("system.")) {
-        (config.system.kind, config.system.links) = (BENCH_SYSTEM, None);
+        (config.system.kind, config.system.links) = (crate::bench::BENCH_SYSTEM, None);
     }
     let valid = config.validate()?;
     let largest = a.rollouts.iter().copied().max().unwrap_or(1);

@@ -60,7 +60,7 @@ fn shown_defaults_are_the_embedded_configs() {
         (run, "model", c.model.kind.name().to_string()),
         (run, "law", c.control.law.name().to_string()),
         ("promp-rollout bench", "seed", c.seed.to_string()),
-        ("promp-rollout bench", "system", super::commands::BENCH_SYSTEM.name().to_string()),
+        ("promp-rollout bench", "system", crate::bench::BENCH_SYSTEM.name().to_string()),
         ("promp-rollout demos", "system", c.system.kind.name().to_string()),
         ("promp-rollout fit", "basis", c.promp.basis.to_string()),
         ("promp-rollout fit", "width", c.promp.width.to_string()),

@@ -51,6 +51,12 @@ pub enum SystemKind {
     QuadPendulum,
     /// A user-described chain (`system.links`; config files only).
     Chain,
+    /// The Franka Emika Panda's 7 arm joints (robots/panda, from its URDF; the hand removed).
+    Panda,
+    /// The Universal Robots UR5's 6 joints (robots/ur5, from its URDF).
+    Ur5,
+    /// A robot read from a URDF file (`system.urdf`).
+    Urdf,
 }
 
 crate::names::names!(SystemKind {
@@ -59,12 +65,15 @@ crate::names::names!(SystemKind {
     DoublePendulum => "double-pendulum",
     QuadPendulum => "quad-pendulum",
     Chain => "chain",
+    Panda => "panda",
+    Ur5 => "ur5",
+    Urdf => "urdf",
 });
 
 impl SystemKind {
-    /// The presets (every kind but a described chain).
+    /// The presets (every kind but a described chain or URDF).
     pub fn presets() -> impl Iterator<Item = SystemKind> {
-        Self::ALL.iter().copied().filter(|k| *k != SystemKind::Chain)
+        Self::ALL.iter().copied().filter(|k| !matches!(k, SystemKind::Chain | SystemKind::Urdf))
     }
 }
 
@@ -105,26 +114,6 @@ pub enum Backend {
 }
 
 crate::names::names!(Backend { Cpu => "cpu", CpuScalar => "cpu-scalar", Gpu => "gpu", Auto => "auto" });
-
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LinkConfig {
-    pub mass: f64,
-    pub length: f64,
-    #[serde(default)]
-    pub damping: f64,
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SystemConfig {
-    pub kind: SystemKind,
-    /// m/s² (9.81 where a table leaves it out, as `model.learned_on` may).
-    #[serde(default = "system::earth_gravity")]
-    pub gravity: f64,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub links: Option<Vec<LinkConfig>>,
-}
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -351,14 +340,21 @@ impl Config {
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
         let text = crate::files::read_text(path)
             .map_err(|e| ConfigError::Read { path: path.display().to_string(), reason: e.to_string() })?;
-        Self::from_toml_str(&text).map_err(|e| match e {
+        let mut config = Self::from_toml_str(&text).map_err(|e| match e {
             ConfigError::Parse(m) => ConfigError::Parse(format!("{}: {m}", path.display())),
             other => other,
-        })
+        })?;
+        if let Some(dir) = path.parent().filter(|_| path != Path::new("-")) {
+            system::resolve_paths(&mut config, dir);
+        }
+        Ok(config)
     }
 
     /// The system as output names it: the preset's name, or `chain of N links`.
     pub fn system_label(&self) -> String {
+        if let (Some(path), SystemKind::Urdf) = (&self.system.urdf, self.system.kind) {
+            return format!("URDF {path}");
+        }
         match (&self.system.links, self.system.kind) {
             (Some(links), kind) if kind != SystemKind::Linear => {
                 let n = links.len();
@@ -383,19 +379,23 @@ impl Config {
                 Err(invalid(key, format!("must be a positive number, got {v}")))
             }
         };
-        self.system.check("system")?;
-        if let Some(other) = &self.model.learned_on {
-            other.check("model.learned_on")?;
+        let system = self.system.resolve("system")?;
+        let d = system.dof();
+        let learned_on_system = match &self.model.learned_on {
+            Some(other) => Some(other.resolve("model.learned_on")?),
+            None => None,
+        };
+        if let Some(other_system) = &learned_on_system {
             if self.demos.file.is_some() || self.model.kind == ModelKind::Analytic {
                 return Err(invalid(
                     "model.learned_on",
                     "needs a learned model (--model linear|weighted|gp) and generated demonstrations (no demos.file)",
                 ));
             }
-            if other.dof() != self.dof() {
+            if other_system.dof() != d {
                 return Err(invalid(
                     "model.learned_on",
-                    format!("a system of {} joints, the run's has {}", other.dof(), self.dof()),
+                    format!("a system of {} joints, the run's has {d}", other_system.dof()),
                 ));
             }
         }
@@ -424,8 +424,7 @@ impl Config {
         if self.demos.n > u32::MAX as usize {
             return Err(invalid("demos.n", "at most 2³² − 1 demonstrations"));
         }
-        let d = self.dof();
-        let (preset_via, preset_noise) = demo::preset_via_points(d);
+        let (preset_via, preset_noise) = demo::preset_via_points(&system);
         let via = self.demos.via_points.as_ref().unwrap_or(&preset_via);
         let noise = self.demos.via_noise.as_ref().unwrap_or(&preset_noise);
         if via.len() < 2 {
@@ -472,7 +471,7 @@ impl Config {
             return Err(invalid("promp.obs_noise", "must be >= 0"));
         }
         for (i, v) in self.promp.via.iter().enumerate() {
-            let dof = self.dof();
+            let dof = d;
             if !(v.t.is_finite() && (0.0..=self.time.duration).contains(&v.t)) {
                 return Err(invalid(
                     "promp.via",
@@ -531,14 +530,12 @@ impl Config {
         if self.output.dir.is_empty() {
             return Err(invalid("output.dir", "must not be empty"));
         }
-        self.check_verdict_settings()?;
-        let system = self.system.build();
+        self.check_verdict_settings(d)?;
         let demo_gains = match &self.demos.gains {
             Some(g) => g.resolve(d),
             None => demo::tracking_gains(&system, self.time.dt),
         };
-        let learned_on = self.model.learned_on.as_ref().map(|other| {
-            let other = other.build();
+        let learned_on = learned_on_system.map(|other| {
             let gains = match &self.demos.gains {
                 Some(g) => g.resolve(d),
                 None => demo::tracking_gains(&other, self.time.dt),
@@ -571,6 +568,7 @@ mod via;
 pub use aliases::{ALIASES, Alias, AliasInput, AliasValue};
 pub use gains::{Gains, PerJoint};
 pub use settings::Setting;
+pub use system::{LinkConfig, SystemConfig, resolve_paths};
 pub use valid::ValidConfig;
 pub use verdict::{Push, VerdictConfig};
 pub use via::ViaPoint;

@@ -30,6 +30,18 @@ impl std::str::FromStr for Push {
     }
 }
 
+impl super::Config {
+    /// The first setting of this run that only the CPU engines run: a URDF robot (the GPU's
+    /// shaders have no rigid-body dynamics yet), then [`super::ControlConfig::cpu_only`].
+    pub fn cpu_only(&self) -> Option<&'static str> {
+        use super::SystemKind::{Panda, Ur5, Urdf};
+        if matches!(self.system.kind, Panda | Ur5 | Urdf) {
+            return Some("URDF robots (system.kind = \"panda\", \"ur5\" or \"urdf\")");
+        }
+        self.control.cpu_only()
+    }
+}
+
 impl super::ControlConfig {
     /// The first setting here that only the CPU engines run ([`crate::control::cpu_only_setting`]).
     pub fn cpu_only(&self) -> Option<&'static str> {
@@ -67,7 +79,7 @@ const NULL_REPLICATES: std::ops::RangeInclusive<usize> = 100..=100_000;
 impl Config {
     /// The checks of the keys above, the demonstrations' torque noise and the model's
     /// `b_scale` (part of [`Config::validate`]).
-    pub(super) fn check_verdict_settings(&self) -> Result<(), ConfigError> {
+    pub(super) fn check_verdict_settings(&self, dof: usize) -> Result<(), ConfigError> {
         let v = &self.verdict;
         if !NULL_REPLICATES.contains(&v.null_replicates) {
             return Err(invalid(
@@ -128,10 +140,10 @@ impl Config {
                     format!("t = {} is outside [0, {last}] (the last control step)", p.t),
                 ));
             }
-            if p.torque.len() != self.dof() || !p.torque.iter().all(|x| x.is_finite()) {
+            if p.torque.len() != dof || !p.torque.iter().all(|x| x.is_finite()) {
                 return Err(invalid(
                     "control.push",
-                    format!("needs {} finite torques (one per joint), got {:?}", self.dof(), p.torque),
+                    format!("needs {dof} finite torques (one per joint), got {:?}", p.torque),
                 ));
             }
             if self.rollouts.online {
@@ -142,7 +154,7 @@ impl Config {
             }
         }
         // Refused here, before any work, rather than by the GPU engine after the main run.
-        if let (super::Backend::Gpu, Some(what)) = (self.rollouts.backend, self.control.cpu_only()) {
+        if let (super::Backend::Gpu, Some(what)) = (self.rollouts.backend, self.cpu_only()) {
             return Err(invalid(
                 "rollouts.backend",
                 format!("the GPU engine does not run {what}: use --backend cpu (or auto)"),

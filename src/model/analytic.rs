@@ -1,93 +1,69 @@
 //! The analytic model: `B`, `B⁺`, `h` straight from the simulated system (docs/math.md §6).
 //!
-//! Chain: `B = [0; M(q)⁻¹]` (interleaved rows), `B⁺ = M(q)` in the q̈ columns,
-//! `h = f(y, 0)`. Linear system: `B = [0; Bu]`, `B⁺ = Bu⁻¹` in the q̈ columns, `h = A y + c`.
-//! Both are exact because `f` is affine in `u` for these systems.
+//! Every system is affine in `u` with `q̈ = M⁻¹ u + q̈(u = 0)` ([`Dynamics::mass_terms`]):
+//! `B = [0; M⁻¹]` (interleaved rows), `B⁺ = M` in the q̈ columns, `h = [q̇; q̈(u = 0)]`. For
+//! the linear system `M⁻¹ = Bu`; for the chains and the URDF robots `M(q)`. Exact for all of
+//! them.
 
 use super::{DynamicsModel, LocalModel};
 use crate::scalar::{LANES, Lanes4, Real};
-use crate::system::chain::ChainLinearisation;
-use crate::system::{MAX_LINKS, MAX_STATE, System};
+use crate::system::{Dynamics, MAX_STATE, MassTerms, System};
 
 /// The ground-truth model of a [`System`].
 #[derive(Clone, Debug)]
 pub struct AnalyticModel {
     system: System,
-    /// `Bu⁻¹` for the linear system (row-major D × D), computed once.
-    bu_inv: Vec<f64>,
 }
 
 impl AnalyticModel {
-    /// `Bu` of a linear system must be invertible; `config::validate` checks it.
     pub fn new(system: System) -> Self {
-        let bu_inv = match &system {
-            System::Linear(lin) => {
-                let d = lin.dof;
-                let bu = nalgebra::DMatrix::from_row_slice(d, d, &lin.bu);
-                // Invariant: validated invertible before a system is built.
-                let inv = bu.try_inverse().unwrap_or_else(|| nalgebra::DMatrix::zeros(d, d));
-                (0..d * d).map(|k| inv[(k / d, k % d)]).collect()
-            }
-            System::Chain(_) => Vec::new(),
-        };
-        Self { system, bu_inv }
+        Self { system }
     }
 
     pub fn system(&self) -> &System {
         &self.system
     }
 
-    /// `Bu⁻¹` of a linear system (row-major D × D); empty for a chain.
-    pub fn bu_inverse(&self) -> &[f64] {
-        &self.bu_inv
-    }
-
     /// [`DynamicsModel::local_model`] at [`LANES`] states at once (`ys[l]`, first `2D`
-    /// entries), into `out[l]`: the lane engine's query. A chain's mass matrix, Cholesky
-    /// factor and solves run in [`Lanes4`], each lane by exactly the operations of one
-    /// scalar query, so `out` holds the same numbers as `LANES` scalar calls (tested).
+    /// entries), into `out[l]`: the lane engine's query. The mass matrix, its Cholesky
+    /// factor and solves run in [`Lanes4`], each lane by exactly the operations of one scalar
+    /// query, so `out` holds the same numbers as `LANES` scalar calls (tested).
     pub fn local_models_lanes(&self, ys: &[[f64; MAX_STATE]; LANES], out: &mut [LocalModel<f64>; LANES]) {
-        let System::Chain(chain) = &self.system else {
-            for (y, o) in ys.iter().zip(out.iter_mut()) {
-                self.local_model(&y[..2 * self.system.dof()], o);
-            }
-            return;
-        };
         #[cfg(target_arch = "x86_64")]
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2 (checked on the line above).
-            return unsafe { chain_lanes_avx2(chain, ys, out) };
+            return unsafe { lanes_avx2(&self.system, ys, out) };
         }
-        chain_lanes(chain, ys, out);
+        lanes(&self.system, ys, out);
     }
 }
 
-/// The chain part of [`AnalyticModel::local_models_lanes`], compiled for 256-bit registers
-/// (one instruction per operation on the four lanes), like the lanes' RK4.
+/// [`AnalyticModel::local_models_lanes`] compiled for 256-bit registers (one instruction per
+/// operation on the four lanes), like the lanes' RK4.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn chain_lanes_avx2(chain: &crate::system::Chain, ys: &[[f64; MAX_STATE]; LANES], out: &mut [LocalModel<f64>; LANES]) {
-    chain_lanes(chain, ys, out);
+fn lanes_avx2(system: &System, ys: &[[f64; MAX_STATE]; LANES], out: &mut [LocalModel<f64>; LANES]) {
+    lanes(system, ys, out);
 }
 
 #[inline(always)]
-fn chain_lanes(chain: &crate::system::Chain, ys: &[[f64; MAX_STATE]; LANES], out: &mut [LocalModel<f64>; LANES]) {
-    let n = 2 * chain.dof();
+fn lanes(system: &System, ys: &[[f64; MAX_STATE]; LANES], out: &mut [LocalModel<f64>; LANES]) {
+    let n = 2 * system.dof();
     let mut y = [Lanes4([0.0; LANES]); MAX_STATE];
     for (i, yi) in y[..n].iter_mut().enumerate() {
         *yi = Lanes4(std::array::from_fn(|l| ys[l][i]));
     }
-    let lin = chain.linearisation(&y[..n]);
+    let terms = system.mass_terms(&y[..n]);
     for (l, o) in out.iter_mut().enumerate() {
-        write_chain(&lin, &ys[l][..n], n, |v: Lanes4| v.0[l], o);
+        write_local(&terms, &ys[l][..n], n, |v: Lanes4| v.0[l], o);
     }
 }
 
-/// `B = [0; M⁻¹]` (interleaved rows), `B⁺ = M` in the `q̈` columns and `h = [q̇; −M⁻¹ b]` of
-/// a chain's linearisation `lin` at `y` (`n = 2D` entries), lane `pick` of it, into `out`.
+/// `B = [0; M⁻¹]` (interleaved rows), `B⁺ = M` in the `q̈` columns and `h = [q̇; q̈(u = 0)]`
+/// of the mass terms at `y` (`n = 2D` entries), lane `pick` of them, into `out`.
 #[inline(always)]
-fn write_chain<T: Real, S: Copy>(
-    lin: &ChainLinearisation<S>,
+fn write_local<T: Real, S: Copy>(
+    terms: &MassTerms<S>,
     y: &[T],
     n: usize,
     pick: impl Fn(S) -> T,
@@ -100,37 +76,20 @@ fn write_chain<T: Real, S: Copy>(
     out.b_pinv[..n * d].fill(T::zero());
     for j in 0..d {
         for i in 0..d {
-            out.b[(2 * i + 1) * d + j] = pick(lin.mass_inv[i][j]);
-            out.b_pinv[j * n + 2 * i + 1] = pick(lin.mass[j][i]);
+            out.b[(2 * i + 1) * d + j] = pick(terms.mass_inv[i][j]);
+            out.b_pinv[j * n + 2 * i + 1] = pick(terms.mass[j][i]);
         }
     }
     for i in 0..d {
         out.h[2 * i] = y[2 * i + 1];
-        out.h[2 * i + 1] = pick(lin.drift[i]);
+        out.h[2 * i + 1] = pick(terms.drift[i]);
     }
 }
 
 impl<T: Real> DynamicsModel<T> for AnalyticModel {
     fn local_model(&self, y: &[T], out: &mut LocalModel<T>) {
-        let d = self.system.dof();
-        let n = 2 * d;
-        out.n = n;
-        out.d = d;
-        out.b[..n * d].fill(T::zero());
-        out.b_pinv[..n * d].fill(T::zero());
-        match &self.system {
-            System::Linear(lin) => {
-                for i in 0..d {
-                    for j in 0..d {
-                        out.b[(2 * i + 1) * d + j] = T::of(lin.bu[i * d + j]);
-                        out.b_pinv[j * n + 2 * i + 1] = T::of(self.bu_inv[j * d + i]);
-                    }
-                }
-                let zero = [T::zero(); MAX_LINKS];
-                lin.derivative(y, &zero[..d], &mut out.h[..n]);
-            }
-            System::Chain(chain) => write_chain(&chain.linearisation(y), y, n, |v| v, out),
-        }
+        let n = 2 * self.system.dof();
+        write_local(&self.system.mass_terms(y), y, n, |v| v, out);
     }
 
     /// The instantaneous derivative.

@@ -23,6 +23,8 @@ pub enum ReportError {
     Figure(String),
     #[error("cannot encode JSON: {0}")]
     Json(String),
+    #[error(transparent)]
+    File(#[from] crate::files::FileError),
 }
 
 /// `summary.json` and the `--json` object: the docs/math.md §9 metrics of the configured model at
@@ -357,5 +359,5 @@ pub use crate::files::{check_output_file, write_atomic, write_staged};
 /// ([`crate::files::check_output_dir`] with every output name, the learning curve's included).
 pub fn check_output_dir(dir: &Path) -> Result<(), ReportError> {
     let names: Vec<&str> = OUTPUT_FILES.iter().chain(CURVE_FILES.iter()).copied().collect();
-    crate::files::check_output_dir(dir, &names)
+    Ok(crate::files::check_output_dir(dir, &names)?)
 }

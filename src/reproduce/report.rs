@@ -24,7 +24,7 @@ impl Reproduction {
         for e in &self.experiments {
             files.push((figure_name(e.experiment.id), figures::svg(e)?));
         }
-        write_staged(dir, &files)
+        Ok(write_staged(dir, &files)?)
     }
 
     /// The command that reproduces this run.

@@ -7,6 +7,7 @@
 //! `b = Lᵀ bθ + d ∘ q̇` in O(n²) by suffix sums. No dynamic allocation: at most
 //! [`MAX_LINKS`] links, stack arrays.
 
+use super::{Dynamics, MassTerms};
 use crate::scalar::Arith;
 
 /// Largest chain supported by the fixed-size hot path (and by the GPU shaders).
@@ -40,14 +41,6 @@ pub struct Chain {
 pub struct ChainTerms<T, const N: usize = MAX_LINKS> {
     pub mass: [[T; N]; N],
     pub bias: [T; N],
-}
-
-/// [`Chain::linearisation`]: `M⁻¹`, `M` (row-major `[i][j]`, leading `n × n`) and the
-/// unforced acceleration `−M⁻¹ b` (leading `n`).
-pub struct ChainLinearisation<T> {
-    pub mass_inv: [[T; MAX_LINKS]; MAX_LINKS],
-    pub mass: [[T; MAX_LINKS]; MAX_LINKS],
-    pub drift: [T; MAX_LINKS],
 }
 
 impl Chain {
@@ -191,7 +184,7 @@ impl Chain {
     /// itself (its `B⁺`). In the smallest arrays of 1, 2, 4, 8 that hold the chain, like
     /// [`Self::derivative`]: the same operations for every size.
     #[inline(always)]
-    pub fn linearisation<T: Arith>(&self, y: &[T]) -> ChainLinearisation<T> {
+    pub fn linearisation<T: Arith>(&self, y: &[T]) -> MassTerms<T> {
         match self.dof() {
             1 => self.linearisation_in::<T, 1>(y),
             2 => self.linearisation_in::<T, 2>(y),
@@ -200,34 +193,10 @@ impl Chain {
         }
     }
 
-    // Indexed loops: `[i][j]` addresses three matrices at once.
-    #[allow(clippy::needless_range_loop)]
     #[inline(always)]
-    fn linearisation_in<T: Arith, const N: usize>(&self, y: &[T]) -> ChainLinearisation<T> {
-        let n = self.dof();
+    fn linearisation_in<T: Arith, const N: usize>(&self, y: &[T]) -> MassTerms<T> {
         let terms = self.terms_in::<T, N>(y);
-        let chol = Cholesky::<T, N>::new(&terms.mass, n);
-        let mut out = ChainLinearisation {
-            mass: [[T::zero(); MAX_LINKS]; MAX_LINKS],
-            mass_inv: [[T::zero(); MAX_LINKS]; MAX_LINKS],
-            drift: [T::zero(); MAX_LINKS],
-        };
-        for j in 0..n {
-            let mut col = [T::zero(); N];
-            col[j] = T::one();
-            chol.solve_in_place(&mut col);
-            for i in 0..n {
-                out.mass_inv[i][j] = col[i];
-                out.mass[i][j] = terms.mass[i][j];
-            }
-        }
-        let mut acc = [T::zero(); N];
-        for (a, &b) in acc[..n].iter_mut().zip(&terms.bias[..n]) {
-            *a = -b;
-        }
-        chol.solve_in_place(&mut acc);
-        out.drift[..n].copy_from_slice(&acc[..n]);
-        out
+        MassTerms::from_terms::<N>(&terms.mass, &terms.bias, self.dof())
     }
 
     /// `ẏ = f(y, u)` with `q̈ = M⁻¹ (u − b)`.
@@ -278,6 +247,30 @@ impl Chain {
             joint_h -= link.length * theta.cos();
         }
         kinetic + potential
+    }
+}
+
+/// Core-µs of one 10-substep RK4 control step per link on the lane engine (the open-loop quad
+/// pendulum: 6.2 µs per rollout-step).
+const STEP_US_PER_LINK: f64 = 1.55;
+
+impl Dynamics for Chain {
+    fn dof(&self) -> usize {
+        self.links.len()
+    }
+
+    #[inline(always)]
+    fn derivative<T: Arith>(&self, y: &[T], u: &[T], ydot: &mut [T]) {
+        Chain::derivative(self, y, u, ydot)
+    }
+
+    #[inline(always)]
+    fn mass_terms<T: Arith>(&self, y: &[T]) -> MassTerms<T> {
+        self.linearisation(y)
+    }
+
+    fn step_core_us(&self) -> f64 {
+        STEP_US_PER_LINK * self.links.len() as f64
     }
 }
 

@@ -6,10 +6,13 @@
 pub mod chain;
 pub mod integrate;
 pub mod linear;
+pub mod rigid_body;
+pub mod urdf;
 
-pub use chain::{Chain, Link, MAX_LINKS};
+pub use chain::{Chain, Cholesky, Link, MAX_LINKS};
 pub use integrate::{SimulateError, rk4, simulate};
 pub use linear::LinearSystem;
+pub use rigid_body::{Body, RigidBody};
 
 use crate::scalar::Arith;
 use nalgebra::{DMatrix, DVector};
@@ -23,8 +26,116 @@ pub fn state_columns(dof: usize) -> String {
     (1..=dof).map(|i| format!(",q{i},dq{i}")).collect()
 }
 
+/// What a simulated system is to the rest of the engine: its joints, its dynamics in any
+/// [`Arith`], the mass-matrix form the analytic model reads, the demonstrations' tracking
+/// gains and its cost. Adding a system is one file implementing this and one variant of
+/// [`System`] (docs/architecture.md, "adding a system").
+pub trait Dynamics {
+    /// Degrees of freedom `D` (joints, 1..=[`MAX_LINKS`]).
+    fn dof(&self) -> usize;
+
+    /// `ẏ = f(y, u)`; slices of length `2D`, `D`, `2D`.
+    fn derivative<T: Arith>(&self, y: &[T], u: &[T], ydot: &mut [T]);
+
+    /// `M⁻¹`, `M` and the unforced `q̈` at `y`: `f` is affine in `u` with `∂q̈/∂u = M⁻¹`.
+    fn mass_terms<T: Arith>(&self, y: &[T]) -> MassTerms<T>;
+
+    /// The joint positions (rad) the preset movement starts from and the tracking gains are
+    /// computed at.
+    fn home(&self) -> Vec<f64> {
+        vec![0.0; self.dof()]
+    }
+
+    /// The preset movement's via-points, P rows of D positions (rad), without noise: a stroke
+    /// out and back, joint i at `a_i · [0, 0.6, 1, 0.5, 0.2]` with `a_i = (−1)^i / (1 + 0.5 i)`
+    /// rad, so joints move in opposite senses with decreasing amplitude (the pendulums').
+    fn via_points(&self) -> Vec<Vec<f64>> {
+        STROKE
+            .iter()
+            .map(|s| {
+                (0..self.dof()).map(|i| s * if i % 2 == 0 { 1.0 } else { -1.0 } / (1.0 + 0.5 * i as f64)).collect()
+            })
+            .collect()
+    }
+
+    /// PD tracking gains of the demonstrations, `(K_p, K_d)` per joint (N·m/rad, N·m·s/rad).
+    ///
+    /// A PD loop whose signal is held over `dt` is unstable once `eig(M⁻¹ K_d)·dt` nears 2,
+    /// and `M(q)⁻¹` of a chain has large eigenvalues at the tip (one gain for all joints made
+    /// the quad-pendulum's demonstrations chatter). So each joint's gains scale with its
+    /// effective inertia at home, `m_i = 1 / (M⁻¹)_ii`: `K_p,i = ω² m_i`, `K_d,i = 2ω m_i`
+    /// (critical damping per joint). Then `eig(M⁻¹ K_d) ≤ 2ωD`, and `ω = min(20, 0.5 / (D·dt))`
+    /// keeps the sampled loop at `eig·dt ≤ 1`.
+    fn tracking_gains(&self, dt: f64) -> (Vec<f64>, Vec<f64>) {
+        let omega = (0.5 / (self.dof() as f64 * dt)).min(20.0);
+        let eff = self.effective_inertia();
+        (eff.iter().map(|m| omega * omega * m).collect(), eff.iter().map(|m| 2.0 * omega * m).collect())
+    }
+
+    /// The effective inertia of each joint at home, `m_i = 1 / (M⁻¹)_ii` (kg·m²): the torque
+    /// per rad/s² of joint i alone.
+    fn effective_inertia(&self) -> Vec<f64> {
+        let d = self.dof();
+        let mut y = vec![0.0; 2 * d];
+        for (i, q) in self.home().into_iter().enumerate() {
+            y[2 * i] = q;
+        }
+        let terms = self.mass_terms(&y);
+        let m = DMatrix::from_fn(d, d, |i, j| terms.mass[i][j]);
+        // Invariant: the mass matrix is SPD, so it is invertible. nalgebra's inverse (not
+        // the Cholesky solves of `mass_inv`): the gains the recorded presets were made with.
+        let minv = m.try_inverse().unwrap_or_else(|| DMatrix::identity(d, d));
+        (0..d).map(|i| 1.0 / minv[(i, i)]).collect()
+    }
+
+    /// Core-µs of one 10-substep RK4 control step on the lane engine, per rollout (the cost
+    /// model of `crate::estimate`; measured on the 2-core development machine,
+    /// docs/performance.md).
+    fn step_core_us(&self) -> f64;
+}
+
+/// The shape of the preset movements in time, at five via-points uniform over the duration.
+pub const STROKE: [f64; 5] = [0.0, 0.6, 1.0, 0.5, 0.2];
+
+/// `M⁻¹`, `M` (row-major `[i][j]`, leading `D × D`) and the unforced acceleration
+/// `q̈(u = 0) = −M⁻¹ b` (leading `D`) at one state: [`Dynamics::mass_terms`].
+pub struct MassTerms<T> {
+    pub mass_inv: [[T; MAX_LINKS]; MAX_LINKS],
+    pub mass: [[T; MAX_LINKS]; MAX_LINKS],
+    pub drift: [T; MAX_LINKS],
+}
+
+impl<T: Arith> MassTerms<T> {
+    /// From `M` and `b` in arrays of `N ≥ n`: one Cholesky factor, `n + 1` solves.
+    #[inline(always)]
+    pub fn from_terms<const N: usize>(mass: &[[T; N]; N], bias: &[T; N], n: usize) -> Self {
+        let chol = Cholesky::<T, N>::new(mass, n);
+        let mut out = MassTerms {
+            mass: [[T::zero(); MAX_LINKS]; MAX_LINKS],
+            mass_inv: [[T::zero(); MAX_LINKS]; MAX_LINKS],
+            drift: [T::zero(); MAX_LINKS],
+        };
+        for j in 0..n {
+            let mut col = [T::zero(); N];
+            col[j] = T::one();
+            chol.solve_in_place(&mut col);
+            for i in 0..n {
+                out.mass_inv[i][j] = col[i];
+                out.mass[i][j] = mass[i][j];
+            }
+        }
+        let mut acc = [T::zero(); N];
+        for (a, &b) in acc[..n].iter_mut().zip(&bias[..n]) {
+            *a = -b;
+        }
+        chol.solve_in_place(&mut acc);
+        out.drift[..n].copy_from_slice(&acc[..n]);
+        out
+    }
+}
+
 /// A simulated system. An enum rather than a trait object so that the per-sample path is
-/// generic over the scalar and statically dispatched.
+/// generic over the scalar and statically dispatched; this file holds its only `match`.
 #[derive(Clone, Debug, PartialEq)]
 // One `System` per run, read on every derivative call: boxing the chain would only add an
 // indirection to the hot path.
@@ -32,6 +143,18 @@ pub fn state_columns(dof: usize) -> String {
 pub enum System {
     Linear(LinearSystem),
     Chain(Chain),
+    RigidBody(RigidBody),
+}
+
+/// `$body` with `$s` bound to the variant's system (the one dispatch of [`System`]).
+macro_rules! each_system {
+    ($self:expr, $s:ident => $body:expr) => {
+        match $self {
+            System::Linear($s) => $body,
+            System::Chain($s) => $body,
+            System::RigidBody($s) => $body,
+        }
+    };
 }
 
 /// A local linear model `ẏ ≈ A y + B u + c` around an operating point, written through
@@ -46,27 +169,76 @@ pub struct Linearisation {
     pub h: DVector<f64>,
 }
 
+impl Dynamics for System {
+    fn dof(&self) -> usize {
+        each_system!(self, s => s.dof())
+    }
+
+    #[inline(always)]
+    fn derivative<T: Arith>(&self, y: &[T], u: &[T], ydot: &mut [T]) {
+        each_system!(self, s => s.derivative(y, u, ydot))
+    }
+
+    #[inline(always)]
+    fn mass_terms<T: Arith>(&self, y: &[T]) -> MassTerms<T> {
+        each_system!(self, s => s.mass_terms(y))
+    }
+
+    fn home(&self) -> Vec<f64> {
+        each_system!(self, s => s.home())
+    }
+
+    fn via_points(&self) -> Vec<Vec<f64>> {
+        each_system!(self, s => s.via_points())
+    }
+
+    fn tracking_gains(&self, dt: f64) -> (Vec<f64>, Vec<f64>) {
+        each_system!(self, s => s.tracking_gains(dt))
+    }
+
+    fn effective_inertia(&self) -> Vec<f64> {
+        each_system!(self, s => s.effective_inertia())
+    }
+
+    fn step_core_us(&self) -> f64 {
+        each_system!(self, s => s.step_core_us())
+    }
+}
+
 impl System {
     /// Degrees of freedom `D` (joints).
     pub fn dof(&self) -> usize {
+        Dynamics::dof(self)
+    }
+
+    /// `ẏ = f(y, u)`; slices of length `2D`, `D`, `2D`.
+    #[inline(always)]
+    pub fn derivative<T: Arith>(&self, y: &[T], u: &[T], ydot: &mut [T]) {
+        Dynamics::derivative(self, y, u, ydot)
+    }
+
+    /// The system's gravity (m/s²; 0 for the linear system): the GPU's setup reads it.
+    pub fn gravity(&self) -> f64 {
         match self {
-            System::Linear(s) => s.dof,
-            System::Chain(c) => c.dof(),
+            System::Linear(_) => 0.0,
+            System::Chain(c) => c.gravity(),
+            System::RigidBody(r) => r.gravity(),
+        }
+    }
+
+    /// The shaders' code of this system (`SYS`: 0 linear, 1 chain), or `None` for the
+    /// systems the GPU engine does not run (the rigid-body robots).
+    pub fn gpu_code(&self) -> Option<u32> {
+        match self {
+            System::Linear(_) => Some(0),
+            System::Chain(_) => Some(1),
+            System::RigidBody(_) => None,
         }
     }
 
     /// State dimension `2D`.
     pub fn state_dim(&self) -> usize {
         2 * self.dof()
-    }
-
-    /// `ẏ = f(y, u)`; slices of length `2D`, `D`, `2D`.
-    #[inline(always)]
-    pub fn derivative<T: Arith>(&self, y: &[T], u: &[T], ydot: &mut [T]) {
-        match self {
-            System::Linear(s) => s.derivative(y, u, ydot),
-            System::Chain(c) => c.derivative(y, u, ydot),
-        }
     }
 
     /// Central-difference linearisation of `f` at `(y, u)`, valid for any system.

@@ -14,7 +14,6 @@ use super::layout::{Params, Setup, SetupInput};
 use super::path::ModelPath;
 use super::pipelines::{SystemCode, Variant};
 use crate::control::{ControlSettings, ControlSignals, ControlState, TimeTerms};
-use crate::model::AnalyticModel;
 use crate::rng::Rng;
 use crate::system::{MAX_LINKS, System};
 use bytemuck::Zeroable;
@@ -141,12 +140,10 @@ pub struct KernelSetup<'a> {
 fn setup_and_terms(s: &KernelSetup) -> (Setup, Vec<f32>) {
     let t32: TimeTerms<f32> = s.terms.cast();
     let (terms, offsets) = buffers::pack_terms(&t32);
-    let analytic = AnalyticModel::new(s.system.clone());
     let bounds = vec![f64::INFINITY; s.system.dof()];
     let setup = Setup::new(
         &SetupInput {
             system: s.system,
-            bu_inv: analytic.bu_inverse(),
             terms: &t32,
             control: s.control,
             key: s.rng.key(),
@@ -159,7 +156,12 @@ fn setup_and_terms(s: &KernelSetup) -> (Setup, Vec<f32>) {
 }
 
 fn variant(entry: &'static str, system: &System) -> Variant {
-    Variant { entry, dof: system.dof() as u32, system: SystemCode::of(system), model_path: ModelPath::AnalyticInShader }
+    Variant {
+        entry,
+        dof: system.dof() as u32,
+        system: SystemCode::of(system).expect("the kernel tests run the GPU's systems"),
+        model_path: ModelPath::AnalyticInShader,
+    }
 }
 
 /// One control step of RK4 (`s.substeps` substeps of `s.terms.dt / substeps`) from each

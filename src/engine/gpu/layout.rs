@@ -108,8 +108,6 @@ pub struct TermOffsets {
 /// Everything [`Setup`] needs besides the term offsets.
 pub struct SetupInput<'a> {
     pub system: &'a System,
-    /// `Bu⁻¹` of a linear system (row-major D × D), from the analytic model.
-    pub bu_inv: &'a [f64],
     pub terms: &'a TimeTerms<f32>,
     pub control: &'a ControlSettings,
     pub key: [u32; 2],
@@ -161,10 +159,7 @@ impl Setup {
         // RK4 constants exactly as src/system/integrate.rs forms them in f32.
         let h = (t.dt / s.substeps as f64) as f32;
         let (half_h, sixth_h) = (0.5f32 * h, h / 6.0f32);
-        let gravity = match s.system {
-            System::Chain(c) => c.gravity(),
-            System::Linear(_) => 0.0,
-        };
+        let gravity = s.system.gravity();
         let mut out = Setup {
             n: 2 * ds as u32,
             d: ds as u32,
@@ -216,8 +211,10 @@ impl Setup {
                 fill_mat(&mut out.lin_aq, ds, |i, j| lin.aq[i * ds + j]);
                 fill_mat(&mut out.lin_ad, ds, |i, j| lin.ad[i * ds + j]);
                 fill_mat(&mut out.lin_bu, ds, |i, j| lin.bu[i * ds + j]);
-                fill_mat(&mut out.lin_bu_inv, ds, |i, j| s.bu_inv.get(i * ds + j).copied().unwrap_or(0.0));
+                fill_mat(&mut out.lin_bu_inv, ds, |i, j| lin.bu_inv[i * ds + j]);
             }
+            // Refused before any setup is made (`SystemCode::of`).
+            System::RigidBody(_) => {}
         }
         if let Some(sd) = s.control.excitation.as_deref() {
             out.excite_on = 1;

@@ -57,10 +57,11 @@ pub enum SystemCode {
 }
 
 impl SystemCode {
-    pub fn of(system: &System) -> Self {
-        match system {
-            System::Linear(_) => Self::Linear,
-            System::Chain(_) => Self::Chain,
+    /// `None`: a system the shaders have no dynamics for (the URDF robots).
+    pub fn of(system: &System) -> Option<Self> {
+        match system.gpu_code()? {
+            0 => Some(Self::Linear),
+            _ => Some(Self::Chain),
         }
     }
 }

@@ -8,7 +8,6 @@ use super::layout::{Setup, SetupInput};
 use super::path::ModelPath;
 use super::pipelines::{SystemCode, Variant};
 use crate::control::TimeTerms;
-use crate::model::AnalyticModel;
 use std::sync::Arc;
 
 /// The dimensions a run's buffers were made for.
@@ -54,19 +53,18 @@ impl RunState {
     /// `shape` and uploads the setup constants and the terms `t`.
     pub fn new(ctx: &GpuContext, t: &TimeTerms<f32>, setup: &RolloutSetup, shape: Shape) -> Result<Self, EngineError> {
         let (n, d, steps) = (t.n, t.n / 2, t.steps);
-        let variant =
-            |entry| Variant { entry, dof: d as u32, system: SystemCode::of(setup.system), model_path: shape.path };
+        let system = SystemCode::of(setup.system)
+            .ok_or(EngineError::Unsupported { engine: "the GPU engine", what: "URDF robots (rigid-body dynamics)" })?;
+        let variant = |entry| Variant { entry, dof: d as u32, system, model_path: shape.path };
         let init = ctx.pipeline(variant("init"))?;
         let steps_pipe = ctx.pipeline(variant("steps"))?;
         let reduce = ctx.pipeline(variant("reduce"))?;
         let layout = ctx.layout()?;
 
-        let analytic = AnalyticModel::new(setup.system.clone());
         let (terms_f, offsets) = buffers::pack_terms(t);
         let constants = Setup::new(
             &SetupInput {
                 system: setup.system,
-                bu_inv: analytic.bu_inverse(),
                 terms: t,
                 control: setup.control,
                 key: setup.rng.key(),

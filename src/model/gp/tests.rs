@@ -11,7 +11,7 @@ use crate::system::{Chain, System};
 fn pendulum_demos(n: usize, seed: u64) -> (Chain, Samples) {
     let chain = Chain::pendulum(9.81);
     let system = System::Chain(chain.clone());
-    let (via, noise) = preset_via_points(1);
+    let (via, noise) = preset_via_points(&system);
     let times: Vec<f64> = (0..=300).map(|k| k as f64 * 0.01).collect();
     let spec = DemoSpec {
         via_points: &via,

@@ -1,0 +1,296 @@
+//! The URDF robots against MuJoCo and Pinocchio (values checked in by
+//! `benches/urdf_reference.py`), a planar chain written as a URDF against `system::Chain`,
+//! and the refusals of bad URDF files.
+
+mod common;
+
+use promp_rollout::system::{Chain, Dynamics, Link, RigidBody, System, rk4, urdf};
+use serde_json::Value;
+
+fn reference(robot: &str) -> Value {
+    let path = format!("{}/tests/data/urdf_reference/{robot}.json", env!("CARGO_MANIFEST_DIR"));
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn robot(robot: &str) -> RigidBody {
+    let path = format!("{}/robots/{robot}/{robot}.urdf", env!("CARGO_MANIFEST_DIR"));
+    urdf::parse(&std::fs::read_to_string(path).unwrap(), 9.81).unwrap()
+}
+
+fn floats(v: &Value) -> Vec<f64> {
+    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
+}
+
+fn state(q: &[f64], qd: &[f64]) -> Vec<f64> {
+    q.iter().zip(qd).flat_map(|(a, b)| [*a, *b]).collect()
+}
+
+/// Largest `|a − b| / max(1, |b|)` over the entries.
+fn rel(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y).abs() / y.abs().max(1.0)).fold(0.0, f64::max)
+}
+
+/// q̈, M and b at the checked-in states (inside and outside the joint ranges, one beyond
+/// ±π) to 1e-9 relative, and with armature 0.1 and damping 0.5 (the convention
+/// `(M + diag(a)) q̈ = u − d q̇ − b` of both references). Negative control: the Panda's
+/// values do not fit the UR5 (or a Panda with its damping left out).
+#[test]
+fn robots_match_mujoco_and_pinocchio() {
+    for name in ["panda", "ur5"] {
+        let data = reference(name);
+        let body = robot(name);
+        let d = body.dof();
+        assert_eq!(d, data["metadata"]["nq"].as_u64().unwrap() as usize);
+        let sys = System::RigidBody(body.clone());
+        let mut worst = 0.0f64;
+        for s in data["states"].as_array().unwrap() {
+            let (q, qd, tau) = (floats(&s["q"]), floats(&s["qd"]), floats(&s["tau"]));
+            let y = state(&q, &qd);
+            let mut ydot = vec![0.0; 2 * d];
+            sys.derivative(&y, &tau, &mut ydot);
+            let qdd: Vec<f64> = (0..d).map(|i| ydot[2 * i + 1]).collect();
+            worst = worst.max(rel(&qdd, &floats(&s["qdd"])));
+            let (mass, bias) = body.terms(&y);
+            let m_ref: Vec<Vec<f64>> = s["M"].as_array().unwrap().iter().map(floats).collect();
+            for i in 0..d {
+                worst = worst.max(rel(&mass[i][..d], &m_ref[i]));
+            }
+            worst = worst.max(rel(&bias[..d], &floats(&s["b"])));
+            // The control: the other robot's numbers are far off.
+            assert!(rel(&qdd, &floats(&s["qdd_mujoco"])) < 1e-9);
+        }
+        eprintln!("{name}: q̈, M, b worst relative error {worst:e}");
+        assert!(worst < 1e-9, "{name}: worst relative error {worst:e}");
+        let ad = &data["armature_damping"];
+        let (arm, damp) = (ad["armature"].as_f64().unwrap(), ad["damping"].as_f64().unwrap());
+        let with = System::RigidBody(body.clone().with_joint_terms(&vec![arm; d], &vec![damp; d]));
+        for s in ad["states"].as_array().unwrap() {
+            let (q, qd, tau) = (floats(&s["q"]), floats(&s["qd"]), floats(&s["tau"]));
+            let y = state(&q, &qd);
+            let (mut ydot, mut plain) = (vec![0.0; 2 * d], vec![0.0; 2 * d]);
+            with.derivative(&y, &tau, &mut ydot);
+            sys.derivative(&y, &tau, &mut plain);
+            let qdd: Vec<f64> = (0..d).map(|i| ydot[2 * i + 1]).collect();
+            let e = rel(&qdd, &floats(&s["qdd"]));
+            assert!(e < 1e-9, "{name} with armature and damping: {e:e}");
+            let control: Vec<f64> = (0..d).map(|i| plain[2 * i + 1]).collect();
+            assert!(rel(&control, &floats(&s["qdd"])) > 1e-3, "the control must differ");
+        }
+    }
+    let (panda, ur5) = (reference("panda"), reference("ur5"));
+    let s = &panda["states"][0];
+    let ur = System::RigidBody(robot("ur5"));
+    let (q, qd, tau) = (floats(&s["q"]), floats(&s["qd"]), floats(&s["tau"]));
+    let mut ydot = vec![0.0; 12];
+    ur.derivative(&state(&q[..6], &qd[..6]), &tau[..6], &mut ydot);
+    let qdd: Vec<f64> = (0..6).map(|i| ydot[2 * i + 1]).collect();
+    assert!(rel(&qdd, &floats(&s["qdd"])[..6]) > 1e-2);
+    assert!(ur5["states"].as_array().unwrap().len() >= 12);
+}
+
+/// RK4 at 1 ms over 1 s from the checked-in start under a constant torque against MuJoCo's
+/// RK4 (`mj_step`): every state entry to 1e-6 (measured 1e-13).
+#[test]
+fn simulated_robots_follow_mujoco() {
+    for name in ["panda", "ur5"] {
+        let data = reference(name);
+        let tr = &data["trajectory"];
+        let sys = System::RigidBody(robot(name));
+        let d = sys.dof();
+        let mut y = state(&floats(&tr["q0"]), &floats(&tr["qd0"]));
+        let tau = floats(&tr["tau"]);
+        let every = tr["sample_every"].as_u64().unwrap() as usize;
+        let dt = tr["dt"].as_f64().unwrap();
+        let mut worst = 0.0f64;
+        for (k, row) in tr["state"].as_array().unwrap().iter().enumerate() {
+            // MuJoCo's rows are [q, q̇]; ours interleave them.
+            let want = floats(row);
+            let ours: Vec<f64> = (0..d).map(|i| y[2 * i]).chain((0..d).map(|i| y[2 * i + 1])).collect();
+            worst = worst.max(ours.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max));
+            if k + 1 < tr["state"].as_array().unwrap().len() {
+                rk4(&sys, &mut y, &tau, dt * every as f64, every);
+            }
+        }
+        eprintln!("{name}: RK4 1 ms over 1 s, max state difference to MuJoCo {worst:e}");
+        assert!(worst < 1e-6, "{name}: max state difference {worst:e}");
+    }
+}
+
+/// A planar chain of rods written as a URDF (joints about y, rods hanging along −z) has the
+/// derivative of `system::Chain` to 1e-12 relative. Negative control: a different rod mass
+/// in the file does not.
+#[test]
+fn planar_chain_as_urdf_equals_the_chain() {
+    let links: Vec<Link> =
+        (0..4).map(|i| Link { mass: 0.5 + 0.3 * i as f64, length: 1.0 - 0.1 * i as f64, damping: 0.0 }).collect();
+    let chain = System::Chain(Chain::new(links.clone(), 9.81));
+    let as_urdf = |mass_scale: f64| {
+        let mut x = String::from("<robot name=\"chain\"><link name=\"base\"/>");
+        for (i, l) in links.iter().enumerate() {
+            let (m, len) = (l.mass * if i == 2 { mass_scale } else { 1.0 }, l.length);
+            let i_rod = m * len * len / 12.0;
+            let z = if i == 0 { 0.0 } else { -links[i - 1].length };
+            let parent = if i == 0 { "base".to_string() } else { format!("rod{}", i - 1) };
+            x += &format!(
+                "<link name=\"rod{i}\"><inertial><origin xyz=\"0 0 {}\"/><mass value=\"{m}\"/>\
+                 <inertia ixx=\"{i_rod}\" ixy=\"0\" ixz=\"0\" iyy=\"{i_rod}\" iyz=\"0\" izz=\"1e-9\"/></inertial>\
+                 <visual><geometry><mesh filename=\"ignored.stl\"/></geometry></visual></link>\
+                 <joint name=\"j{i}\" type=\"continuous\"><parent link=\"{parent}\"/><child link=\"rod{i}\"/>\
+                 <origin xyz=\"0 0 {z}\"/><axis xyz=\"0 1 0\"/></joint>",
+                -len / 2.0
+            );
+        }
+        System::RigidBody(urdf::parse(&(x + "</robot>"), 9.81).unwrap())
+    };
+    let (same, other) = (as_urdf(1.0), as_urdf(1.3));
+    let mut rng = 7u64;
+    let mut next = || {
+        rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (rng >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    let (mut worst, mut control) = (0.0f64, 0.0f64);
+    for _ in 0..100 {
+        let y: Vec<f64> = (0..8).map(|_| 3.0 * next()).collect();
+        let u: Vec<f64> = (0..4).map(|_| 5.0 * next()).collect();
+        let (mut a, mut b, mut c) = (vec![0.0; 8], vec![0.0; 8], vec![0.0; 8]);
+        chain.derivative(&y, &u, &mut a);
+        same.derivative(&y, &u, &mut b);
+        other.derivative(&y, &u, &mut c);
+        worst = worst.max(rel(&b, &a));
+        control = control.max(rel(&c, &a));
+    }
+    eprintln!("URDF chain vs Chain: {worst:e}, control {control:e}");
+    assert!(worst < 1e-12, "URDF chain vs Chain: {worst:e}");
+    assert!(control > 1e-3, "the control: {control:e}");
+    // The analytic model's inputs: M and the drift agree too.
+    let y = [0.3, -0.2, 1.0, 0.5, -0.7, 0.1, 0.2, 0.4];
+    let (ta, tb) = (chain.mass_terms(&y), same.mass_terms(&y));
+    for i in 0..4 {
+        assert!(rel(&tb.mass[i][..4], &ta.mass[i][..4]) < 1e-12);
+        assert!((tb.drift[i] - ta.drift[i]).abs() < 1e-12 * ta.drift[i].abs().max(1.0));
+    }
+}
+
+/// A two-joint arm's URDF with `patch` applied to it: `(from, to)` replacements.
+fn two_joint_urdf(patch: &[(&str, &str)]) -> String {
+    let link = |name: &str| {
+        format!(
+            "<link name=\"{name}\"><inertial><origin xyz=\"0 0 0.2\" rpy=\"0 0 0\"/><mass value=\"1.0\"/>\
+             <inertia ixx=\"0.02\" ixy=\"0\" ixz=\"0\" iyy=\"0.02\" iyz=\"0\" izz=\"0.001\"/></inertial></link>"
+        )
+    };
+    let mut x = format!(
+        "<?xml version=\"1.0\"?>\n<robot name=\"arm\"><link name=\"base\"/>{}{}\
+         <joint name=\"shoulder\" type=\"revolute\"><parent link=\"base\"/><child link=\"upper\"/>\
+         <origin xyz=\"0 0 0.1\" rpy=\"0 0 0\"/><axis xyz=\"0 1 0\"/><limit lower=\"-2\" upper=\"2\" effort=\"50\" velocity=\"2\"/></joint>\
+         <joint name=\"elbow\" type=\"revolute\"><parent link=\"upper\"/><child link=\"fore\"/>\
+         <origin xyz=\"0 0 0.4\" rpy=\"0 0 0\"/><axis xyz=\"0 1 0\"/><limit lower=\"-2\" upper=\"2\" effort=\"20\" velocity=\"2\"/></joint>\
+         </robot>",
+        link("upper"),
+        link("fore")
+    );
+    for (from, to) in patch {
+        assert!(x.contains(from), "{from}");
+        x = x.replacen(from, to, 1);
+    }
+    x
+}
+
+/// Every refusal of a URDF: one line on stderr that names the element, exit 2, nothing
+/// written. The unpatched file runs (the control).
+#[test]
+fn bad_urdfs_are_refused_in_one_line() {
+    let dir = common::tmp("bad-urdf");
+    let eight: String = (0..9)
+        .map(|i| {
+            format!(
+                "<link name=\"l{i}\"><inertial><mass value=\"1\"/><inertia ixx=\"1\" ixy=\"0\" ixz=\"0\" iyy=\"1\" iyz=\"0\" izz=\"1\"/></inertial></link>\
+                 <joint name=\"k{i}\" type=\"continuous\"><parent link=\"{}\"/><child link=\"l{i}\"/></joint>",
+                if i == 0 { "fore".to_string() } else { format!("l{}", i - 1) }
+            )
+        })
+        .collect::<String>()
+        + "</robot>";
+    // (file, its patches (from, to), what the message names).
+    type Case<'a> = (&'a str, Vec<(&'a str, &'a str)>, &'a str);
+    let cases: Vec<Case> = vec![
+        (
+            "prismatic",
+            vec![("\"elbow\" type=\"revolute\"", "\"elbow\" type=\"prismatic\"")],
+            "joint \"elbow\": prismatic",
+        ),
+        ("floating", vec![("\"elbow\" type=\"revolute\"", "\"elbow\" type=\"floating\"")], "floating joints"),
+        ("planar", vec![("\"elbow\" type=\"revolute\"", "\"elbow\" type=\"planar\"")], "planar joints"),
+        (
+            "mimic",
+            vec![(
+                "<axis xyz=\"0 1 0\"/><limit lower=\"-2\" upper=\"2\" effort=\"20\"",
+                "<mimic joint=\"shoulder\"/><axis xyz=\"0 1 0\"/><limit lower=\"-2\" upper=\"2\" effort=\"20\"",
+            )],
+            "mimic",
+        ),
+        (
+            "loop",
+            vec![("<parent link=\"upper\"/><child link=\"fore\"/>", "<parent link=\"fore\"/><child link=\"upper\"/>")],
+            "loop",
+        ),
+        ("roots", vec![("<link name=\"base\"/>", "<link name=\"base\"/><link name=\"stray\"/>")], "several root links"),
+        ("nine", vec![("</robot>", &eight)], "at most 8"),
+        (
+            "missing-inertia",
+            vec![
+                ("<link name=\"fore\"><inertial>", "<link name=\"fore\"><nothing>"),
+                ("</inertial></link><joint", "</nothing></link><joint"),
+            ],
+            "no mass",
+        ),
+        (
+            "not-pd",
+            vec![(
+                "iyy=\"0.02\" iyz=\"0\" izz=\"0.001\"/></inertial></link><joint",
+                "iyy=\"-0.02\" iyz=\"0\" izz=\"0.001\"/></inertial></link><joint",
+            )],
+            "not positive definite",
+        ),
+        ("zero-mass", vec![("<mass value=\"1.0\"/>", "<mass value=\"0\"/>")], "no mass"),
+        ("number", vec![("<origin xyz=\"0 0 0.4\"", "<origin xyz=\"0 0 0.4m\"")], "\"0.4m\" is not a finite number"),
+        ("xml", vec![("</robot>", "")], "not a URDF file"),
+    ];
+    for (name, patch, needle) in cases {
+        let file = dir.join(format!("{name}.urdf"));
+        std::fs::write(&file, two_joint_urdf(&patch)).unwrap();
+        let out_dir = dir.join(format!("out-{name}"));
+        let out = common::run(&[
+            "batch-eval",
+            "--set",
+            "system.kind=urdf",
+            "--set",
+            &format!("system.urdf={}", file.display()),
+            "--model",
+            "analytic",
+            "--rollouts",
+            "8",
+            "--out",
+            out_dir.to_str().unwrap(),
+        ]);
+        common::assert_bad_input(&out, needle);
+        assert!(!out_dir.exists(), "{name}: something was written");
+    }
+    // The control: the unpatched arm, from a config file that names it relative to itself.
+    std::fs::write(dir.join("arm.urdf"), two_joint_urdf(&[])).unwrap();
+    std::fs::write(dir.join("arm.toml"), "[system]\nkind = \"urdf\"\nurdf = \"arm.urdf\"\n").unwrap();
+    let out_dir = dir.join("out-arm");
+    let out = common::run(&[
+        "batch-eval",
+        "--config",
+        dir.join("arm.toml").to_str().unwrap(),
+        "--model",
+        "analytic",
+        "--rollouts",
+        "8",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out_dir.join("summary.json").exists());
+}

@@ -56,7 +56,7 @@ fn robots_match_mujoco_and_pinocchio() {
                 worst = worst.max(rel(&mass[i][..d], &m_ref[i]));
             }
             worst = worst.max(rel(&bias[..d], &floats(&s["b"])));
-            // The control: the other robot's numbers are far off.
+            // MuJoCo's own q̈ too (the reference above is Pinocchio's).
             assert!(rel(&qdd, &floats(&s["qdd_mujoco"])) < 1e-9);
         }
         eprintln!("{name}: q̈, M, b worst relative error {worst:e}");
@@ -77,6 +77,7 @@ fn robots_match_mujoco_and_pinocchio() {
             assert!(rel(&control, &floats(&s["qdd"])) > 1e-3, "the control must differ");
         }
     }
+    // The control: the UR5 at the Panda's first state (its first 6 joints) is far off.
     let (panda, ur5) = (reference("panda"), reference("ur5"));
     let s = &panda["states"][0];
     let ur = System::RigidBody(robot("ur5"));

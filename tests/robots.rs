@@ -197,6 +197,14 @@ fn two_joint_urdf(patch: &[(&str, &str)]) -> String {
     x
 }
 
+/// `batch-eval` of 8 analytic rollouts with `system_args`, into `out_dir`.
+fn quick_run(system_args: &[&str], out_dir: &std::path::Path) -> std::process::Output {
+    let mut args = vec!["batch-eval"];
+    args.extend_from_slice(system_args);
+    args.extend_from_slice(&["--model", "analytic", "--rollouts", "8", "--out", out_dir.to_str().unwrap()]);
+    common::run(&args)
+}
+
 /// Every refusal of a URDF: one line on stderr that names the element, exit 2, nothing
 /// written. The unpatched file runs (the control).
 #[test]
@@ -261,19 +269,8 @@ fn bad_urdfs_are_refused_in_one_line() {
         let file = dir.join(format!("{name}.urdf"));
         std::fs::write(&file, two_joint_urdf(&patch)).unwrap();
         let out_dir = dir.join(format!("out-{name}"));
-        let out = common::run(&[
-            "batch-eval",
-            "--set",
-            "system.kind=urdf",
-            "--set",
-            &format!("system.urdf={}", file.display()),
-            "--model",
-            "analytic",
-            "--rollouts",
-            "8",
-            "--out",
-            out_dir.to_str().unwrap(),
-        ]);
+        let system = format!("system.urdf={}", file.display());
+        let out = quick_run(&["--set", "system.kind=urdf", "--set", &system], &out_dir);
         common::assert_bad_input(&out, needle);
         assert!(!out_dir.exists(), "{name}: something was written");
     }
@@ -281,17 +278,37 @@ fn bad_urdfs_are_refused_in_one_line() {
     std::fs::write(dir.join("arm.urdf"), two_joint_urdf(&[])).unwrap();
     std::fs::write(dir.join("arm.toml"), "[system]\nkind = \"urdf\"\nurdf = \"arm.urdf\"\n").unwrap();
     let out_dir = dir.join("out-arm");
-    let out = common::run(&[
-        "batch-eval",
-        "--config",
-        dir.join("arm.toml").to_str().unwrap(),
-        "--model",
-        "analytic",
-        "--rollouts",
-        "8",
-        "--out",
-        out_dir.to_str().unwrap(),
-    ]);
+    let out = quick_run(&["--config", dir.join("arm.toml").to_str().unwrap()], &out_dir);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(out_dir.join("summary.json").exists());
+}
+
+/// An inertial turned by `rpy` (a quarter turn about z, then a pitch) is the same body as the
+/// tensor turned by hand: `R diag(a, b, c) Rᵀ` written out. Negative control: the unturned
+/// tensor is another body.
+#[test]
+fn inertial_origin_rotates_the_tensor() {
+    let one = |rpy: &str, ixx: f64, iyy: f64, izz: f64, ixz: f64| {
+        let x = format!(
+            "<robot name=\"r\"><link name=\"base\"/><link name=\"b\"><inertial><origin xyz=\"0.1 0 0.2\" rpy=\"{rpy}\"/>\
+             <mass value=\"2\"/><inertia ixx=\"{ixx}\" ixy=\"0\" ixz=\"{ixz}\" iyy=\"{iyy}\" iyz=\"0\" izz=\"{izz}\"/></inertial></link>\
+             <joint name=\"j\" type=\"continuous\"><parent link=\"base\"/><child link=\"b\"/><axis xyz=\"1 0.3 0.2\"/></joint></robot>"
+        );
+        System::RigidBody(urdf::parse(&x, 9.81).unwrap())
+    };
+    // rpy = (0, 0, π/2) swaps x and y: diag(0.1, 0.3, 0.5) becomes diag(0.3, 0.1, 0.5).
+    let turned = one("0 0 1.5707963267948966", 0.1, 0.3, 0.5, 0.0);
+    let by_hand = one("0 0 0", 0.3, 0.1, 0.5, 0.0);
+    let unturned = one("0 0 0", 0.1, 0.3, 0.5, 0.0);
+    // A pitch of π/4 about y mixes x and z: diag(a, b, c) → xx = zz = (a + c)/2, xz = (c − a)/2.
+    let pitched = one("0 0.7853981633974483 0", 0.1, 0.3, 0.5, 0.0);
+    let pitched_by_hand = one("0 0 0", 0.3, 0.3, 0.3, 0.2);
+    let qdd = |s: &System| -> f64 {
+        let mut ydot = [0.0; 2];
+        s.derivative(&[0.7, 0.4], &[0.3], &mut ydot);
+        ydot[1]
+    };
+    assert!((qdd(&turned) - qdd(&by_hand)).abs() < 1e-12 * qdd(&by_hand).abs());
+    assert!((qdd(&pitched) - qdd(&pitched_by_hand)).abs() < 1e-12 * qdd(&pitched_by_hand).abs());
+    assert!((qdd(&turned) - qdd(&unturned)).abs() > 1e-3 * qdd(&unturned).abs());
 }

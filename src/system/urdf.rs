@@ -48,6 +48,14 @@ impl Frame {
     fn apply(&self, v: [f64; 3]) -> [f64; 3] {
         add(self.rotate(v), self.p)
     }
+
+    /// A symmetric tensor given in the inner axes, in the outer ones: `R I Rᵀ`.
+    fn rotate_tensor(&self, m: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
+        // Row i of `ri` is column i of R I; R times column i of `ri` is column i (= row i,
+        // by symmetry) of R I Rᵀ.
+        let ri: [[f64; 3]; 3] = std::array::from_fn(|i| self.rotate([m[0][i], m[1][i], m[2][i]]));
+        std::array::from_fn(|i| self.rotate([ri[0][i], ri[1][i], ri[2][i]]))
+    }
 }
 
 fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -67,7 +75,8 @@ fn rpy(v: [f64; 3]) -> [[f64; 3]; 3] {
     ]
 }
 
-/// The numbers of attribute `attr` of `node` (`count` of them), or `default` when absent.
+/// The `K` numbers of attribute `attr` of `node`, or `default` when it is absent (`None`: the
+/// attribute is required; `element` names the URDF element in the message).
 fn numbers<const K: usize>(
     node: Node,
     attr: &str,
@@ -137,10 +146,7 @@ fn inertial(link: Node, element: &str) -> Result<Option<Inertial>, UrdfError> {
             ),
         ));
     }
-    // In link axes: R I Rᵀ.
-    let ri: [[f64; 3]; 3] = std::array::from_fn(|i| frame.rotate([local[0][i], local[1][i], local[2][i]]));
-    let inertia = std::array::from_fn(|i| frame.rotate([ri[0][i], ri[1][i], ri[2][i]]));
-    Ok(Some(Inertial { mass, com: frame.p, inertia }))
+    Ok(Some(Inertial { mass, com: frame.p, inertia: frame.rotate_tensor(&local) }))
 }
 
 /// Sylvester's criterion on a symmetric 3 × 3 matrix.
@@ -273,14 +279,10 @@ pub fn parse(text: &str, gravity: f64) -> Result<RigidBody, UrdfError> {
         let node = links.iter().find(|(n, _)| *n == link).map(|(_, n)| *n).expect("links are checked");
         let element = format!("link {link:?}");
         if let (Some(b), Some(inert)) = (body, inertial(node, &element)?) {
-            let rot = |m: &[[f64; 3]; 3]| -> [[f64; 3]; 3] {
-                let ri: [[f64; 3]; 3] = std::array::from_fn(|i| frame.rotate([m[0][i], m[1][i], m[2][i]]));
-                std::array::from_fn(|i| frame.rotate([ri[0][i], ri[1][i], ri[2][i]]))
-            };
             composites[b].parts.push(Inertial {
                 mass: inert.mass,
                 com: frame.apply(inert.com),
-                inertia: rot(&inert.inertia),
+                inertia: frame.rotate_tensor(&inert.inertia),
             });
         }
         if let Some(b) = body {

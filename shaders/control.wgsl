@@ -3,15 +3,6 @@
 // model of src/model/analytic.rs and RK4 of src/system/integrate.rs. Per-time terms come from
 // the `terms` buffer in the `TimeTerms::cast::<f32>()` layout (offsets in `setup`).
 
-// System selected at pipeline creation: 0 linear, 1 chain.
-fn system_derivative(y: ptr<function, array<f32, 16>>, u: ptr<function, array<f32, 8>>, ydot: ptr<function, array<f32, 16>>) {
-    if SYS == 0u {
-        linear_derivative(y, u, ydot);
-    } else {
-        chain_derivative(y, u, ydot);
-    }
-}
-
 // Classical RK4 over one control step in `setup.substeps` substeps, u held.
 fn rk4(y_in: array<f32, 16>, u_in: array<f32, 8>) -> array<f32, 16> {
     var y = y_in;
@@ -51,40 +42,21 @@ struct Local {
     h: array<f32, 16>,
 }
 
-// The analytic model: chain B⁺ = M(q) in the q̈ columns, h = f(y, 0); linear B⁺ = Bu⁻¹ in
-// the q̈ columns, h = Aq q + Ad q̇ + c.
+// The analytic model of every system: B⁺ = M(q) in the q̈ columns, h = [q̇; q̈(u = 0)]
+// (`system_mass_terms` of the system's file; for the linear system M = Bu⁻¹).
 fn analytic_local(y_in: array<f32, 16>, lm: ptr<function, Local>) {
     var y = y_in;
-    if SYS == 0u {
-        for (var i = 0u; i < D; i++) {
-            for (var j = 0u; j < D; j++) {
-                lm.bp[j * MAX_STATE + 2u * i + 1u] = setup.lin_bu_inv[j * MAX_LINKS + i];
-            }
-        }
-        var zero: array<f32, 8>;
-        var h: array<f32, 16>;
-        linear_derivative(&y, &zero, &h);
-        lm.h = h;
-        return;
-    }
     var mass: array<f32, 64>;
-    var bias: array<f32, 8>;
-    chain_terms(&y, &mass, &bias);
+    var drift: array<f32, 8>;
+    system_mass_terms(&y, &mass, &drift);
     for (var j = 0u; j < D; j++) {
         for (var i = 0u; i < D; i++) {
             lm.bp[j * MAX_STATE + 2u * i + 1u] = mass[j * MAX_LINKS + i];
         }
     }
-    var acc: array<f32, 8>;
-    for (var i = 0u; i < D; i++) {
-        acc[i] = -bias[i];
-    }
-    var l: array<f32, 64>;
-    cholesky(&mass, &l);
-    cholesky_solve(&l, &acc);
     for (var i = 0u; i < D; i++) {
         lm.h[2u * i] = y[2u * i + 1u];
-        lm.h[2u * i + 1u] = acc[i];
+        lm.h[2u * i + 1u] = drift[i];
     }
 }
 

@@ -1,5 +1,5 @@
-// Bindings and entry points of the rollout engine. Composed after rng, chain, linear and
-// control (src/engine/gpu/pipelines.rs concatenates the files).
+// Bindings and entry points of the rollout engine. Composed after rng, dynamics, the
+// system's own file and control (src/engine/gpu/pipelines.rs concatenates the files).
 //
 // `steps`: one invocation per rollout slot advances it through steps k0..k1 and writes its
 // per-step deviations q − μ (zero once it has diverged) to the `model` (scratch) buffer.
@@ -8,10 +8,9 @@
 // runs barrier shaders as coroutines with small stacks, which the large private arrays of
 // the chain dynamics overflowed (observed as silently truncated dispatches).
 
-// Pipeline-overridable: degrees of freedom, system (0 linear, 1 chain), model source (one of
-// the MODEL_* constants below).
+// Pipeline-overridable: degrees of freedom, model source (one of the MODEL_* constants
+// below). The system is the file composed with this one (src/engine/gpu/pipelines.rs).
 override D: u32 = 2u;
-override SYS: u32 = 0u;
 override MODEL_SRC: u32 = MODEL_ANALYTIC;
 override N: u32 = 2u * D;
 
@@ -76,14 +75,9 @@ struct Setup {
     excite_on: u32,
     bound: array<f32, 8>,
     max_step: array<f32, 8>,
-    damping: array<f32, 8>,
-    chain_a: array<f32, 8>,
-    lin_c: array<f32, 8>,
-    chain_s: array<f32, 64>,
-    lin_aq: array<f32, 64>,
-    lin_ad: array<f32, 64>,
-    lin_bu: array<f32, 64>,
-    lin_bu_inv: array<f32, 64>,
+    // The system's constants, in the layout of its own file (chain.wgsl, linear.wgsl,
+    // rigid_body.wgsl; `Dynamics::gpu_params`).
+    sys: array<f32, 280>,
     // PD backup gains per joint (zero when the backup is off).
     pd_gain_q: array<f32, 8>,
     pd_gain_qd: array<f32, 8>,

@@ -41,15 +41,15 @@ fn test_rk4(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
-// Item: ids (k, rollout), model floats y (N), μᶜ (N), uᶜ_{k−1} (D), p_k (N), p_{k+1} (N) →
-// u, u_MB, uᶜ, u_PD (4D), then the advanced state μᶜ (N), uᶜ (D).
+// Item: ids (k, rollout), model floats y (N), μᶜ (N), uᶜ_{k−1} (D), p_k (N), p_{k+1} (N),
+// shadow r_k (N) → u, u_MB, uᶜ, u_PD (4D), then the advanced state μᶜ (N), uᶜ (D), r (N).
 @compute @workgroup_size(64)
 fn test_control(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     if i >= params.count {
         return;
     }
-    let b = i * (4u * N + D);
+    let b = i * (5u * N + D);
     var y: array<f32, 16>;
     var state: ControlState;
     for (var j = 0u; j < N; j++) {
@@ -57,12 +57,13 @@ fn test_control(@builtin(global_invocation_id) gid: vec3<u32>) {
         state.pd_reference[j] = model[b + N + j];
         state.plan_now[j] = model[b + 2u * N + D + j];
         state.plan_next[j] = model[b + 3u * N + D + j];
+        state.shadow[j] = model[b + 4u * N + D + j];
     }
     for (var j = 0u; j < D; j++) {
         state.prev_clipped[j] = model[b + 2u * N + j];
     }
     let c = control(ids[2u * i], ids[2u * i + 1u], i, y, &state);
-    let o = (5u * D + N) * i;
+    let o = (5u * D + 2u * N) * i;
     for (var j = 0u; j < D; j++) {
         roll[o + j] = c.u[j];
         roll[o + D + j] = c.u_mb[j];
@@ -72,5 +73,6 @@ fn test_control(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     for (var j = 0u; j < N; j++) {
         roll[o + 4u * D + j] = state.pd_reference[j];
+        roll[o + 5u * D + N + j] = state.shadow[j];
     }
 }

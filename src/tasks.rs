@@ -73,7 +73,7 @@ pub fn batch_eval(
     let mut model = prep.model_reporting(config, progress)?;
     let fit_seconds = started.elapsed().as_secs_f64();
     // `auto` runs what only the CPU engines can on the CPU.
-    let cpu_only = config.cpu_only().is_some();
+    let cpu_only = config.control.cpu_only().is_some();
     let backend = if cpu_only { Backend::Cpu } else { config.rollouts.backend };
     let configured = |t: &_| crate::eval::configured_engine(backend, t);
     let make = match engine {

@@ -30,18 +30,6 @@ impl std::str::FromStr for Push {
     }
 }
 
-impl super::Config {
-    /// The first setting of this run that only the CPU engines run: a URDF robot (the GPU's
-    /// shaders have no rigid-body dynamics yet), then [`super::ControlConfig::cpu_only`].
-    pub fn cpu_only(&self) -> Option<&'static str> {
-        use super::SystemKind::{Panda, Ur5, Urdf};
-        if matches!(self.system.kind, Panda | Ur5 | Urdf) {
-            return Some("URDF robots (system.kind = \"panda\", \"ur5\" or \"urdf\")");
-        }
-        self.control.cpu_only()
-    }
-}
-
 impl super::ControlConfig {
     /// The first setting here that only the CPU engines run ([`crate::control::cpu_only_setting`]).
     pub fn cpu_only(&self) -> Option<&'static str> {
@@ -154,7 +142,7 @@ impl Config {
             }
         }
         // Refused here, before any work, rather than by the GPU engine after the main run.
-        if let (super::Backend::Gpu, Some(what)) = (self.rollouts.backend, self.cpu_only()) {
+        if let (super::Backend::Gpu, Some(what)) = (self.rollouts.backend, self.control.cpu_only()) {
             return Err(invalid(
                 "rollouts.backend",
                 format!("the GPU engine does not run {what}: use --backend cpu (or auto)"),

@@ -272,6 +272,22 @@ impl Dynamics for Chain {
     fn step_core_us(&self) -> f64 {
         STEP_US_PER_LINK * self.links.len() as f64
     }
+
+    fn gpu_shader(&self) -> super::GpuShader {
+        super::GpuShader { name: "chain", source: include_str!("../../shaders/chain.wgsl") }
+    }
+
+    /// `S_ij` (8 × 8) at 0, `a_i` at 64, the damping at 72 (shaders/chain.wgsl).
+    fn gpu_params(&self, out: &mut [f64; super::GPU_PARAMS]) {
+        let n = self.dof();
+        for i in 0..n {
+            for j in 0..n {
+                out[i * MAX_LINKS + j] = self.s[i][j];
+            }
+            out[64 + i] = self.a[i];
+            out[72 + i] = self.links[i].damping;
+        }
+    }
 }
 
 /// Cholesky factor `M = L Lᵀ` of a small SPD matrix on the stack.

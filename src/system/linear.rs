@@ -103,4 +103,24 @@ impl Dynamics for LinearSystem {
     fn step_core_us(&self) -> f64 {
         STEP_US
     }
+
+    fn gpu_shader(&self) -> super::GpuShader {
+        super::GpuShader { name: "linear", source: include_str!("../../shaders/linear.wgsl") }
+    }
+
+    /// `Aq`, `Ad`, `Bu`, `Bu⁻¹` (row-major, stride 8) at 0, 64, 128, 192 and `c` at 256
+    /// (shaders/linear.wgsl).
+    fn gpu_params(&self, out: &mut [f64; super::GPU_PARAMS]) {
+        let d = self.dof;
+        for i in 0..d {
+            for j in 0..d {
+                let (e, k) = (i * MAX_LINKS + j, i * d + j);
+                out[e] = self.aq[k];
+                out[64 + e] = self.ad[k];
+                out[128 + e] = self.bu[k];
+                out[192 + e] = self.bu_inv[k];
+            }
+            out[256 + i] = self.c[i];
+        }
+    }
 }

@@ -92,6 +92,25 @@ pub trait Dynamics {
     /// model of `crate::estimate`; measured on the 2-core development machine,
     /// docs/performance.md).
     fn step_core_us(&self) -> f64;
+
+    /// The system's WGSL: `system_derivative` and `system_mass_terms` over `setup.sys`
+    /// (shaders/dynamics.wgsl states the signature).
+    fn gpu_shader(&self) -> GpuShader;
+
+    /// The constants `gpu_shader` reads from `setup.sys`, in its layout (`out` has
+    /// [`GPU_PARAMS`] zeros; rounded to f32 by the upload).
+    fn gpu_params(&self, out: &mut [f64; GPU_PARAMS]);
+}
+
+/// Floats of the system constants in the GPU's setup (`setup.sys`): the linear system's four
+/// 8 × 8 matrices and `c`, the most any system needs.
+pub const GPU_PARAMS: usize = 4 * MAX_LINKS * MAX_LINKS + 3 * MAX_LINKS;
+
+/// A system's WGSL source (one file under `shaders/`), named for the pipeline cache.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct GpuShader {
+    pub name: &'static str,
+    pub source: &'static str,
 }
 
 /// The shape of the preset movements in time, at five via-points uniform over the duration.
@@ -203,6 +222,14 @@ impl Dynamics for System {
     fn step_core_us(&self) -> f64 {
         each_system!(self, s => s.step_core_us())
     }
+
+    fn gpu_shader(&self) -> GpuShader {
+        each_system!(self, s => s.gpu_shader())
+    }
+
+    fn gpu_params(&self, out: &mut [f64; GPU_PARAMS]) {
+        each_system!(self, s => s.gpu_params(out))
+    }
 }
 
 impl System {
@@ -221,18 +248,8 @@ impl System {
     pub fn gravity(&self) -> f64 {
         match self {
             System::Linear(_) => 0.0,
-            System::Chain(c) => c.gravity(),
-            System::RigidBody(r) => r.gravity(),
-        }
-    }
-
-    /// The shaders' code of this system (`SYS`: 0 linear, 1 chain), or `None` for the
-    /// systems the GPU engine does not run (the rigid-body robots).
-    pub fn gpu_code(&self) -> Option<u32> {
-        match self {
-            System::Linear(_) => Some(0),
-            System::Chain(_) => Some(1),
-            System::RigidBody(_) => None,
+            System::Chain(s) => s.gravity(),
+            System::RigidBody(s) => s.gravity(),
         }
     }
 

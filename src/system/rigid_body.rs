@@ -379,7 +379,32 @@ impl super::Dynamics for RigidBody {
     fn step_core_us(&self) -> f64 {
         STEP_US_PER_JOINT * self.bodies.len() as f64
     }
+
+    fn gpu_shader(&self) -> super::GpuShader {
+        super::GpuShader { name: "rigid_body", source: include_str!("../../shaders/rigid_body.wgsl") }
+    }
+
+    /// Per body, 31 floats (`GPU_STRIDE`): `E` (row-major), `p`, `a`, `m`, `h`, `Ī` (row-major),
+    /// armature, damping, parent (−1: the root) (shaders/rigid_body.wgsl).
+    fn gpu_params(&self, out: &mut [f64; super::GPU_PARAMS]) {
+        for (i, b) in self.bodies.iter().enumerate() {
+            let o = &mut out[i * GPU_STRIDE..(i + 1) * GPU_STRIDE];
+            o[..9].copy_from_slice(b.rotation.as_flattened());
+            o[9..12].copy_from_slice(&b.translation);
+            o[12..15].copy_from_slice(&b.axis);
+            o[15] = b.mass;
+            o[16..19].copy_from_slice(&self.first_moment[i]);
+            o[19..28].copy_from_slice(self.origin_inertia[i].as_flattened());
+            o[28] = b.armature;
+            o[29] = b.damping;
+            o[30] = b.parent.map_or(-1.0, |p| p as f64);
+        }
+    }
 }
+
+/// Floats per body in the GPU's `setup.sys` (`RB_STRIDE` of shaders/rigid_body.wgsl).
+const GPU_STRIDE: usize = 31;
+const _: () = assert!(GPU_STRIDE * MAX_LINKS <= super::GPU_PARAMS);
 
 impl RigidBody {
     /// How far (rad) the preset movement reaches from home per joint: the preset's, else

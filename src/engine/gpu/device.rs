@@ -12,7 +12,7 @@
 
 use super::super::EngineError;
 use super::error::one_line;
-use super::pipelines::{Layout, PipelineCache, Shader, Variant};
+use super::pipelines::{Layout, PipelineCache, Variant};
 use std::sync::{Arc, Mutex};
 
 /// The device every GPU engine of the process shares.
@@ -158,8 +158,8 @@ fn open() -> Result<GpuContext, EngineError> {
     device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
         sink.lock().unwrap_or_else(|p| p.into_inner()).push(one_line(&e.to_string()));
     }));
-    let disk = cache_dir.filter(|_| !features.is_empty()).and_then(|dir| {
-        super::disk_cache::DiskCache::open(&device, &info, &super::pipelines::source(Shader::Engine), &dir)
-    });
+    let disk = cache_dir
+        .filter(|_| !features.is_empty())
+        .and_then(|dir| super::disk_cache::DiskCache::open(&device, &info, &super::pipelines::shared_source(), &dir));
     Ok(GpuContext { device, queue, info, limits, errors, pipelines: PipelineCache::new(disk) })
 }

@@ -12,9 +12,10 @@ use super::buffers;
 use super::device::GpuContext;
 use super::layout::{Params, Setup, SetupInput};
 use super::path::ModelPath;
-use super::pipelines::{SystemCode, Variant};
+use super::pipelines::Variant;
 use crate::control::{ControlSettings, ControlSignals, ControlState, TimeTerms};
 use crate::rng::Rng;
+use crate::system::Dynamics as _;
 use crate::system::{MAX_LINKS, System};
 use bytemuck::Zeroable;
 
@@ -111,7 +112,7 @@ pub fn rng_blocks(ctx: &GpuContext, items: &[[u32; 6]]) -> Result<RngBlocks, Eng
         variant: Variant {
             entry: "test_rng",
             dof: 2,
-            system: SystemCode::Linear,
+            system: crate::system::LinearSystem::preset().gpu_shader(),
             model_path: ModelPath::AnalyticInShader,
         },
         setup: &setup,
@@ -156,12 +157,7 @@ fn setup_and_terms(s: &KernelSetup) -> (Setup, Vec<f32>) {
 }
 
 fn variant(entry: &'static str, system: &System) -> Variant {
-    Variant {
-        entry,
-        dof: system.dof() as u32,
-        system: SystemCode::of(system).expect("the kernel tests run the GPU's systems"),
-        model_path: ModelPath::AnalyticInShader,
-    }
+    Variant { entry, dof: system.dof() as u32, system: system.gpu_shader(), model_path: ModelPath::AnalyticInShader }
 }
 
 /// One control step of RK4 (`s.substeps` substeps of `s.terms.dt / substeps`) from each
@@ -218,10 +214,11 @@ pub fn control(ctx: &GpuContext, s: &KernelSetup, items: &[ControlItem]) -> Resu
                 .chain(&st.prev_clipped[..d])
                 .chain(&st.plan.now[..n])
                 .chain(&st.plan.next[..n])
+                .chain(&st.shadow[..n])
                 .copied()
         })
         .collect();
-    let per_item = 4 * d + n + d;
+    let per_item = 4 * d + n + d + n;
     let io = TestIo {
         variant: variant("test_control", s.system),
         setup: &setup,
@@ -244,7 +241,8 @@ pub fn control(ctx: &GpuContext, s: &KernelSetup, items: &[ControlItem]) -> Resu
             fill(&mut signals.u_pd, &c[3 * d..4 * d]);
             let mut state = ControlState::zero();
             fill(&mut state.pd_reference, &c[4 * d..4 * d + n]);
-            fill(&mut state.prev_clipped, &c[4 * d + n..]);
+            fill(&mut state.prev_clipped, &c[4 * d + n..5 * d + n]);
+            fill(&mut state.shadow, &c[5 * d + n..]);
             ControlResult { signals, state }
         })
         .collect())

@@ -7,7 +7,7 @@
 //! composed shader.
 
 use crate::control::{ControlSettings, LawKind, PdReference, TimeTerms};
-use crate::system::{MAX_LINKS, System};
+use crate::system::{Dynamics, GPU_PARAMS, MAX_LINKS, System};
 use bytemuck::{Pod, Zeroable};
 
 /// `Setup` of step.wgsl: the constants of a run (storage, read-only).
@@ -55,14 +55,8 @@ pub struct Setup {
     pub excite_on: u32,
     pub bound: [f32; MAX_LINKS],
     pub max_step: [f32; MAX_LINKS],
-    pub damping: [f32; MAX_LINKS],
-    pub chain_a: [f32; MAX_LINKS],
-    pub lin_c: [f32; MAX_LINKS],
-    pub chain_s: [f32; MAX_LINKS * MAX_LINKS],
-    pub lin_aq: [f32; MAX_LINKS * MAX_LINKS],
-    pub lin_ad: [f32; MAX_LINKS * MAX_LINKS],
-    pub lin_bu: [f32; MAX_LINKS * MAX_LINKS],
-    pub lin_bu_inv: [f32; MAX_LINKS * MAX_LINKS],
+    /// The system's constants ([`crate::system::Dynamics::gpu_params`]), rounded once to f32.
+    pub sys: [f32; GPU_PARAMS],
     pub pd_gain_q: [f32; MAX_LINKS],
     pub pd_gain_qd: [f32; MAX_LINKS],
     /// The `corr_error` grid's steps, increasing (`corr_count` used): each slot keeps its
@@ -140,17 +134,6 @@ fn fill_vec(dst: &mut [f32; MAX_LINKS], len: usize, vals: impl Fn(usize) -> f64)
     }
 }
 
-/// Writes `vals(i, j)` (rounded once to f32) to the leading `dim` × `dim` block of the
-/// row-major 8 × 8 `dst`.
-fn fill_mat(dst: &mut [f32; MAX_LINKS * MAX_LINKS], dim: usize, vals: impl Fn(usize, usize) -> f64) {
-    for (e, x) in dst.iter_mut().enumerate() {
-        let (i, j) = (e / MAX_LINKS, e % MAX_LINKS);
-        if i < dim && j < dim {
-            *x = vals(i, j) as f32;
-        }
-    }
-}
-
 impl Setup {
     pub fn new(s: &SetupInput, off: TermOffsets) -> Self {
         let t = s.terms;
@@ -199,23 +182,9 @@ impl Setup {
             // max_step = limit·dt rounded once to f32, as the CPU engine does.
             fill_vec(&mut out.max_step, d.min(limit.len()), |i| limit[i] * t.dt);
         }
-        match s.system {
-            System::Chain(c) => {
-                let (s_ij, a) = (c.inertia_coupling(), c.gravity_lever());
-                fill_vec(&mut out.damping, ds, |i| c.links()[i].damping);
-                fill_vec(&mut out.chain_a, ds, |i| a[i]);
-                fill_mat(&mut out.chain_s, ds, |i, j| s_ij[i][j]);
-            }
-            System::Linear(lin) => {
-                fill_vec(&mut out.lin_c, ds, |i| lin.c[i]);
-                fill_mat(&mut out.lin_aq, ds, |i, j| lin.aq[i * ds + j]);
-                fill_mat(&mut out.lin_ad, ds, |i, j| lin.ad[i * ds + j]);
-                fill_mat(&mut out.lin_bu, ds, |i, j| lin.bu[i * ds + j]);
-                fill_mat(&mut out.lin_bu_inv, ds, |i, j| lin.bu_inv[i * ds + j]);
-            }
-            // Refused before any setup is made (`SystemCode::of`).
-            System::RigidBody(_) => {}
-        }
+        let mut sys = [0.0; GPU_PARAMS];
+        s.system.gpu_params(&mut sys);
+        out.sys = sys.map(|x| x as f32);
         if let Some(sd) = s.control.excitation.as_deref() {
             out.excite_on = 1;
             fill_vec(&mut out.excite_sd, d.min(sd.len()), |i| sd[i]);
@@ -233,6 +202,7 @@ mod tests {
     use super::super::path::ModelPath;
     use super::super::pipelines::{Shader, source};
     use super::{Params, Setup};
+    use crate::system::Dynamics as _;
     use bytemuck::Zeroable;
     use std::mem::{offset_of, size_of, size_of_val};
 
@@ -275,10 +245,48 @@ mod tests {
         }
     }
 
-    /// naga's parse of the composed engine shader.
-    fn engine_module() -> naga::Module {
-        let src = source(Shader::Engine);
+    /// One system of each kind the GPU runs: the linear system, a chain, a URDF robot.
+    fn systems() -> Vec<crate::system::System> {
+        use crate::system::{Chain, LinearSystem, System, urdf};
+        let panda = urdf::parse(include_str!("../../../robots/panda/panda.urdf"), 9.81).expect("the vendored Panda");
+        vec![
+            System::Linear(LinearSystem::preset()),
+            System::Chain(Chain::quad_pendulum(9.81)),
+            System::RigidBody(panda),
+        ]
+    }
+
+    /// naga's parse of the engine shader composed with `system`'s file.
+    fn module_of(system: &crate::system::System) -> naga::Module {
+        let src = source(Shader::Engine(system.gpu_shader()));
         naga::front::wgsl::parse_str(&src).unwrap_or_else(|e| panic!("{}", e.emit_to_string(&src)))
+    }
+
+    /// naga's parse of the composed engine shader (with the chain's file: the structs and
+    /// constants are the same for every system, `every_system_shader_validates` checks it).
+    fn engine_module() -> naga::Module {
+        module_of(&systems()[1])
+    }
+
+    /// Every system's composition parses and passes naga's validation (types, uniformity,
+    /// the one signature of `system_derivative` and `system_mass_terms`), with the same
+    /// `Setup` layout.
+    #[test]
+    fn every_system_shader_validates() {
+        for system in systems() {
+            let module = module_of(&system);
+            let mut validator =
+                naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::default());
+            if let Err(e) = validator.validate(&module) {
+                panic!(
+                    "{}: {}",
+                    system.gpu_shader().name,
+                    e.emit_to_string(&source(Shader::Engine(system.gpu_shader())))
+                );
+            }
+            let setup = module.types.iter().find(|(_, t)| t.name.as_deref() == Some("Setup"));
+            assert!(setup.is_some(), "{}: no Setup", system.gpu_shader().name);
+        }
     }
 
     /// The members of the WGSL struct `name` and its size, as naga's [`naga::proc::Layouter`]
@@ -344,14 +352,7 @@ mod tests {
             excite_on,
             bound,
             max_step,
-            damping,
-            chain_a,
-            lin_c,
-            chain_s,
-            lin_aq,
-            lin_ad,
-            lin_bu,
-            lin_bu_inv,
+            sys,
             pd_gain_q,
             pd_gain_qd,
             corr_steps,

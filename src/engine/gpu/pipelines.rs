@@ -1,70 +1,68 @@
 //! Shader composition and compute pipelines.
 //!
 //! The WGSL source is the concatenation of one file per concern (no copied code between
-//! them): `rng`, `chain`, `linear`, `control`, `step` (bindings and entry points); the unit
-//! tests add `test` (the kernel-test entry points). Pipelines are specialised by overridable
-//! constants (degrees of freedom, system, [`ModelPath`]) and cached per device in a
-//! [`PipelineCache`], which the device's context owns.
+//! them): `rng`, `dynamics` (what every system shares), the system's own file
+//! ([`crate::system::Dynamics::gpu_shader`]: `chain`, `linear` or `rigid_body`, each
+//! defining `system_derivative` and `system_mass_terms`), `control`, `step` (bindings and
+//! entry points); the unit tests add `test` (the kernel-test entry points). Pipelines are
+//! specialised by overridable constants (degrees of freedom, [`ModelPath`]) and cached per
+//! device in a [`PipelineCache`], which the device's context owns.
 
 use super::super::EngineError;
 use super::disk_cache::DiskCache;
 use super::error::scoped;
 use super::path::ModelPath;
-use crate::system::System;
+use crate::system::GpuShader;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-const ENGINE_SOURCES: [&str; 5] = [
-    include_str!("../../../shaders/rng.wgsl"),
-    include_str!("../../../shaders/chain.wgsl"),
-    include_str!("../../../shaders/linear.wgsl"),
-    include_str!("../../../shaders/control.wgsl"),
-    include_str!("../../../shaders/step.wgsl"),
-];
+/// The files before the system's own, then those after it.
+const BEFORE_SYSTEM: [&str; 2] =
+    [include_str!("../../../shaders/rng.wgsl"), include_str!("../../../shaders/dynamics.wgsl")];
+const AFTER_SYSTEM: [&str; 2] =
+    [include_str!("../../../shaders/control.wgsl"), include_str!("../../../shaders/step.wgsl")];
 #[cfg(test)]
 const TEST_SOURCE: &str = include_str!("../../../shaders/test.wgsl");
 
 /// Which shader files a module is composed of.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Shader {
-    /// The engine's files.
-    Engine,
-    /// The engine's files and the kernel-test entry points (`shaders/test.wgsl`), which the
-    /// shipped library does not contain.
+    /// The engine's files with the system's.
+    Engine(GpuShader),
+    /// The same and the kernel-test entry points (`shaders/test.wgsl`), which the shipped
+    /// library does not contain.
     #[cfg(test)]
-    KernelTests,
+    KernelTests(GpuShader),
 }
 
 /// The composed WGSL of `shader`.
 pub fn source(shader: Shader) -> String {
-    let engine = ENGINE_SOURCES.join("\n");
-    match shader {
-        Shader::Engine => engine,
+    // One variant outside the unit tests.
+    #[allow(clippy::infallible_destructuring_match)]
+    let system = match shader {
+        Shader::Engine(s) => s,
         #[cfg(test)]
-        Shader::KernelTests => engine + "\n" + TEST_SOURCE,
+        Shader::KernelTests(s) => s,
+    };
+    let mut parts: Vec<&str> = BEFORE_SYSTEM.to_vec();
+    parts.push(system.source);
+    parts.extend(AFTER_SYSTEM);
+    #[cfg(test)]
+    if matches!(shader, Shader::KernelTests(_)) {
+        parts.push(TEST_SOURCE);
     }
+    parts.join("\n")
+}
+
+/// What identifies the engine's shaders in the on-disk pipeline cache's file name: the
+/// files every system shares. (The driver keys each cached pipeline by its own code, so a
+/// system file's change cannot reuse a stale pipeline.)
+pub fn shared_source() -> String {
+    BEFORE_SYSTEM.iter().chain(&AFTER_SYSTEM).copied().collect::<Vec<_>>().join("\n")
 }
 
 /// Number of bindings of the one bind group every entry point shares (see step.wgsl).
 pub const BINDINGS: u32 = 9;
-
-/// The system a pipeline is specialised for: the value of the shaders' `SYS` override.
-#[repr(u32)]
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum SystemCode {
-    Linear = 0,
-    Chain = 1,
-}
-
-impl SystemCode {
-    /// `None`: a system the shaders have no dynamics for (the URDF robots).
-    pub fn of(system: &System) -> Option<Self> {
-        match system.gpu_code()? {
-            0 => Some(Self::Linear),
-            _ => Some(Self::Chain),
-        }
-    }
-}
 
 /// What a pipeline is specialised for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -73,7 +71,8 @@ pub struct Variant {
     /// Degrees of freedom (1..=8): `setup.d`, runtime in the shader; kept in the key so
     /// that test and engine pipelines stay distinct per system.
     pub dof: u32,
-    pub system: SystemCode,
+    /// The system's WGSL, composed into the module.
+    pub system: GpuShader,
     /// Where the model is evaluated: the value of `MODEL_SRC`.
     pub model_path: ModelPath,
 }
@@ -83,9 +82,9 @@ impl Variant {
     fn shader(&self) -> Shader {
         #[cfg(test)]
         if self.entry.starts_with("test_") {
-            return Shader::KernelTests;
+            return Shader::KernelTests(self.system);
         }
-        Shader::Engine
+        Shader::Engine(self.system)
     }
 }
 
@@ -173,8 +172,7 @@ impl PipelineCache {
         }
         let module = self.module(device, v.shader())?;
         let layout = self.layout(device)?;
-        let constants =
-            [("D", v.dof as f64), ("SYS", v.system as u32 as f64), ("MODEL_SRC", v.model_path as u32 as f64)];
+        let constants = [("D", v.dof as f64), ("MODEL_SRC", v.model_path as u32 as f64)];
         let p = scoped(device, v.entry, || {
             device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(v.entry),
@@ -186,7 +184,7 @@ impl PipelineCache {
                     zero_initialize_workgroup_memory: true,
                 },
                 // Only the engine's pipelines: the kernel tests' shader is another source.
-                cache: self.disk.as_ref().filter(|_| v.shader() == Shader::Engine).map(|d| &d.cache),
+                cache: self.disk.as_ref().filter(|_| matches!(v.shader(), Shader::Engine(_))).map(|d| &d.cache),
             })
         })?;
         if let Some(d) = &self.disk {

@@ -6,8 +6,9 @@ use super::buffers::{self, WG};
 use super::device::GpuContext;
 use super::layout::{Setup, SetupInput};
 use super::path::ModelPath;
-use super::pipelines::{SystemCode, Variant};
+use super::pipelines::Variant;
 use crate::control::TimeTerms;
+use crate::system::Dynamics as _;
 use std::sync::Arc;
 
 /// The dimensions a run's buffers were made for.
@@ -53,8 +54,7 @@ impl RunState {
     /// `shape` and uploads the setup constants and the terms `t`.
     pub fn new(ctx: &GpuContext, t: &TimeTerms<f32>, setup: &RolloutSetup, shape: Shape) -> Result<Self, EngineError> {
         let (n, d, steps) = (t.n, t.n / 2, t.steps);
-        let system = SystemCode::of(setup.system)
-            .ok_or(EngineError::Unsupported { engine: "the GPU engine", what: "URDF robots (rigid-body dynamics)" })?;
+        let system = setup.system.gpu_shader();
         let variant = |entry| Variant { entry, dof: d as u32, system, model_path: shape.path };
         let init = ctx.pipeline(variant("init"))?;
         let steps_pipe = ctx.pipeline(variant("steps"))?;

@@ -114,7 +114,14 @@ fn systems() -> Vec<(&'static str, System)> {
                 9.81,
             )),
         ),
+        ("panda", robot(include_str!("../../../../robots/panda/panda.urdf"))),
+        ("ur5", robot(include_str!("../../../../robots/ur5/ur5.urdf"))),
     ]
+}
+
+/// A vendored URDF robot.
+fn robot(urdf: &str) -> System {
+    System::RigidBody(crate::system::urdf::parse(urdf, 9.81).expect("a vendored robot"))
 }
 
 /// Per-time terms of a small ProMP of `system` (from the embedded default's demos).
@@ -187,19 +194,23 @@ fn rk4_step_matches_cpu_f32() {
 fn controller_matches_cpu_f32() {
     let Some(ctx) = gpu_or_skip("controller_matches_cpu_f32") else { return };
     let mut lcg = TestRng::new(3);
-    for kind in [SystemKind::Linear, SystemKind::DoublePendulum, SystemKind::QuadPendulum] {
+    for kind in [SystemKind::Linear, SystemKind::DoublePendulum, SystemKind::QuadPendulum, SystemKind::Panda] {
         let (system, terms) = terms_of(kind);
         let (n, d) = (system.state_dim(), system.dof());
         let t32: TimeTerms<f32> = terms.cast();
         let model = AnalyticModel::new(system.clone());
-        let cases = [
-            (LawKind::Continuous, PdReference::Thesis),
-            (LawKind::Discrete, PdReference::Thesis),
-            (LawKind::Plan, PdReference::Thesis),
-            (LawKind::Discrete, PdReference::Plan),
-            (LawKind::Plan, PdReference::Plan),
-        ];
-        for (law_kind, pd_reference) in cases {
+        // Every law × PD reference the GPU runs, and with the shadow reference both clip
+        // modes (the other references clip the signal whatever the mode).
+        let mut cases = Vec::new();
+        for &law in LawKind::ALL {
+            for &pd_reference in PdReference::ALL {
+                cases.push((law, pd_reference, ClipMode::Signal));
+                if pd_reference == PdReference::Shadow {
+                    cases.push((law, pd_reference, ClipMode::Shadow));
+                }
+            }
+        }
+        for &(law_kind, pd_reference, clip_mode) in &cases {
             let control = ControlSettings {
                 law: law_kind,
                 pd: Some(JointGains {
@@ -207,7 +218,7 @@ fn controller_matches_cpu_f32() {
                     qd: (0..d).map(|i| 3.0 - 0.5 * i as f64).collect(),
                 }),
                 pd_reference,
-                clip_mode: ClipMode::Signal,
+                clip_mode,
                 clip: Some(vec![40.0; d]),
                 excitation: Some((0..d).map(|i| 0.5 + 0.1 * i as f64).collect()),
                 ..ControlSettings::default()
@@ -223,6 +234,10 @@ fn controller_matches_cpu_f32() {
                     let y: Vec<f32> = (0..n).map(|j| mu[j] + (0.2 * lcg.range(-1.0, 1.0)) as f32).collect();
                     let mut state = controller.start(i as u32 * 13, &y);
                     for (r, m) in state.pd_reference.iter_mut().zip(mu) {
+                        *r = m + (0.1 * lcg.range(-1.0, 1.0)) as f32;
+                    }
+                    // A shadow off the rollout (one on it would follow it, not step).
+                    for (r, m) in state.shadow.iter_mut().zip(mu) {
                         *r = m + (0.1 * lcg.range(-1.0, 1.0)) as f32;
                     }
                     for p in &mut state.prev_clipped[..d] {
@@ -260,6 +275,9 @@ fn controller_matches_cpu_f32() {
                 for (a, b) in state64.plan.next.iter_mut().zip(&it.state.plan.next) {
                     *a = *b as f64;
                 }
+                for (a, b) in state64.shadow.iter_mut().zip(&it.state.shadow) {
+                    *a = *b as f64;
+                }
                 let mut local64 = LocalModel::<f64>::new(d);
                 let (cpu64, _) = controller64.step(it.k as usize, it.rollout, &y64, &model, &mut local64, &mut state64);
                 let f32_error = (0..d)
@@ -268,7 +286,7 @@ fn controller_matches_cpu_f32() {
                     })
                     .fold(0.0f64, |m, (a, b)| m.max((a as f64 - b).abs()));
                 let floor = 4.0 * f32_error as f32;
-                let what = format!("{kind:?} {law_kind:?} {pd_reference:?} item {i}");
+                let what = format!("{kind:?} {law_kind:?} {pd_reference:?} {clip_mode:?} item {i}");
                 // The discrete and plan laws form (y* − y)/dt: one f32 rounding of |y| ≈ 1 is
                 // amplified by 1/dt = 100 and by |B⁺| (up to ~20 on the quad pendulum), so
                 // their stated bound is 20 × the continuous law's 1e-5.
@@ -279,6 +297,10 @@ fn controller_matches_cpu_f32() {
                 assert_close(&format!("{what} u_pd"), &g.u_pd[..d], &cpu.u_pd[..d], 1e-5);
                 assert_close_plus(&format!("{what} u"), &g.u[..d], &cpu.u[..d], rel, floor);
                 assert_close(&format!("{what} pd_reference"), &sg.pd_reference[..n], &state.pd_reference[..n], 1e-5);
+                // The shadow's RK4 step under its own signal (1e-5 as the rk4 kernel test).
+                let shadow_floor =
+                    4.0 * (0..n).fold(0.0f64, |m, j| m.max((state.shadow[j] as f64 - state64.shadow[j]).abs())) as f32;
+                assert_close_plus(&format!("{what} shadow"), &sg.shadow[..n], &state.shadow[..n], 1e-5, shadow_floor);
                 assert_close_plus(
                     &format!("{what} prev_clipped"),
                     &sg.prev_clipped[..d],

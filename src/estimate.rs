@@ -3,19 +3,15 @@
 //!
 //! A cost model in core-seconds, divided by the worker threads. Its constants are per core
 //! on the project's 2-core development machine (docs/performance.md): the lane engine's RK4
-//! step per link, the weighted, global and GP queries, the GP's hyperparameter search as
-//! Cholesky factorisations of its subset. It is an order of magnitude (measured against real
+//! step of each system (`system::Dynamics::step_core_us`), the weighted, global and GP
+//! queries, the GP's hyperparameter search as Cholesky factorisations of its subset. It is an order of magnitude (measured against real
 //! runs: docs/sweep.md), not a promise: divergence ends rollouts early, the GP's search
 //! takes as many likelihood evaluations as it needs, and other machines differ.
 
 use crate::config::{ModelKind, ValidConfig};
 use crate::control::{LawKind, PdReference};
+use crate::system::Dynamics as _;
 
-/// Core-µs of one 10-substep RK4 control step of a chain, per link, on the lane engine
-/// (the open-loop quad pendulum: 6.2 µs per rollout-step).
-const RK4_US_PER_LINK: f64 = 1.55;
-/// Core-µs of one step of the linear system.
-const RK4_US_LINEAR: f64 = 0.6;
 /// Core-µs of the controller's own work per step (law, noise, clipping, shares).
 const CONTROLLER_US: f64 = 0.8;
 /// Core-µs of a weighted-regression query per neighbour and joint (K = 100, double
@@ -62,11 +58,8 @@ pub fn cost(config: &ValidConfig) -> Cost {
     let dof = config.system().dof() as f64;
     let steps = c.time.steps().saturating_sub(1) as f64;
     let n = c.rollouts.n as f64;
-    let rk4 = match c.system.kind {
-        crate::config::SystemKind::Linear => RK4_US_LINEAR,
-        _ => RK4_US_PER_LINK * dof,
-    } * c.time.substeps as f64
-        / 10.0;
+    // The system's own 10-substep step cost (`Dynamics::step_core_us`), per substep.
+    let rk4 = config.system().step_core_us() * c.time.substeps as f64 / 10.0;
     let samples = c.demos.n as f64 * steps;
     let gp_stored = samples.min(c.model.gp.max_samples as f64);
     let query = match c.model.kind {

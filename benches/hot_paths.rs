@@ -98,6 +98,7 @@ fn gp_inverse_query(c: &mut Criterion) {
             via_points: &via,
             via_noise: &noise,
             gains: promp_rollout::demo::tracking_gains(&sys, 0.01),
+            feedforward: false,
             times: &times,
             dt: 0.01,
             torque_noise: vec![0.0; links],

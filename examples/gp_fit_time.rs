@@ -26,6 +26,7 @@ fn demos(system: &System, n: usize, seed: u64) -> Samples {
         via_points: &via,
         via_noise: &noise,
         gains: tracking_gains(system, 0.01),
+        feedforward: false,
         torque_noise: vec![0.0; system.dof()],
         times: &times,
         dt: 0.01,

@@ -22,9 +22,9 @@ fn chain_terms(y: ptr<function, array<f32, 16>>, mass: ptr<function, array<f32, 
     var sn: array<f32, 8>;
     var cs: array<f32, 8>;
     for (var i = 0u; i < D; i++) {
-        let a = reduce_angle(theta[i]);
-        sn[i] = sin(a);
-        cs[i] = cos(a);
+        let sc = sin_cos(theta[i]);
+        sn[i] = sc.x;
+        cs[i] = sc.y;
     }
     let g = setup.gravity;
     for (var i = 0u; i < D; i++) {

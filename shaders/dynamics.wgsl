@@ -1,7 +1,7 @@
 // What every system's shader shares (composed before the system's own file; mirrors
-// src/system/chain.rs's `Cholesky` and `MassTerms::from_terms`): sizes, the angle reduction
-// for sin/cos, the stack Cholesky solve, and the derivative and analytic-model terms from
-// M(q) and b(q, q̇). Each system's file (chain.wgsl, linear.wgsl, rigid_body.wgsl) defines
+// src/system/chain.rs's `Cholesky` and `MassTerms::from_terms`): sizes, the sine and
+// cosine (src/trig.rs's f32 kernel), the stack Cholesky solve, and the derivative and
+// analytic-model terms from M(q) and b(q, q̇). Each system's file (chain.wgsl, linear.wgsl, rigid_body.wgsl) defines
 // the same two functions, behind one signature:
 //   system_derivative(y, u, ydot): ẏ = f(y, u);
 //   system_mass_terms(y, mass, drift): M (row-major 8 × 8) and q̈(u = 0), the analytic
@@ -11,21 +11,32 @@
 const MAX_LINKS: u32 = 8u;
 const MAX_STATE: u32 = 16u;
 
-// 2π split for Cody–Waite reduction: TWO_PI_HI has 8 significant bits, so k · TWO_PI_HI is
-// exact for |k| < 2^16.
-const TWO_PI_HI: f32 = 6.28125;
-const TWO_PI_LO: f32 = 0.0019353071795864769;
-const PI_F: f32 = 3.14159265358979;
-
-// x reduced to about (−π, π] for sin/cos: GPU sin/cos are only accurate there (lavapipe's
-// lose ~1e-5 at |x| ≈ 10, and WGSL only promises 2⁻¹¹ absolute on [−π, π]). Arguments
-// already inside pass unchanged, so the common case stays bit-identical to the CPU.
-fn reduce_angle(x: f32) -> f32 {
-    if abs(x) <= PI_F {
-        return x;
+// (sin x, cos x): the project's f32 kernel, src/trig.rs `sin_cos_f32`, operation by
+// operation (Cephes' sinf/cosf: x − n·π/2 in three parts, minimax polynomials on
+// |r| ≤ π/4). Not WGSL's sin/cos: those are only bounded to 2⁻¹¹ absolute on [−π, π], and
+// nothing outside.
+const PIO2_1: f32 = 1.5703125;
+const PIO2_2: f32 = 4.837513e-4;
+const PIO2_3: f32 = 7.54979e-8;
+const REDUCE_LIMIT_F32: f32 = 4096.0;
+fn sin_cos(x_in: f32) -> vec2<f32> {
+    var x = x_in;
+    if abs(x) > REDUCE_LIMIT_F32 {
+        // WGSL's % is x − y·trunc(x / y): bounded, as the CPU's exact remainder (a rollout
+        // this far out is diverging).
+        x = x % 6.2831855;
     }
-    let k = round(x * 0.15915494309189535);
-    return (x - k * TWO_PI_HI) - k * TWO_PI_LO;
+    let n = round(x * 0.63661975);
+    let r = ((x - n * PIO2_1) - n * PIO2_2) - n * PIO2_3;
+    let z = r * r;
+    let s = ((-1.9515296e-4 * z + 8.332161e-3) * z + -1.6666655e-1) * z * r + r;
+    let c = ((2.4433157e-5 * z + -1.3887316e-3) * z + 4.1666646e-2) * z * z - 0.5 * z + 1.0;
+    switch i32(n) & 3 {
+        case 0: { return vec2<f32>(s, c); }
+        case 1: { return vec2<f32>(c, -s); }
+        case 2: { return vec2<f32>(-s, -c); }
+        default: { return vec2<f32>(-c, s); }
+    }
 }
 
 // Lower Cholesky factor `l` of the leading D × D block of `m` (row-major 8 × 8).

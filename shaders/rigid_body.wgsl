@@ -1,6 +1,6 @@
 // Rigid-body trees of revolute joints (mirrors src/system/rigid_body.rs operation by
-// operation, sin/cos as the chain's): RNEA for the bias forces, CRBA for M. Constants per body
-// in `setup.sys` (`RigidBody::gpu_params`), RB_STRIDE floats each: rotation E (row-major 9),
+// operation, sin/cos the project's f32 kernel): RNEA for the bias forces, CRBA for M.
+// Constants per body in `setup.sys` (`RigidBody::gpu_params`), RB_STRIDE floats each: rotation E (row-major 9),
 // translation p (3), axis a (3), mass m, first moment h = m c (3), inertia about the origin Ī
 // (row-major 9), armature, damping, parent index (−1: the root); gravity in `setup.gravity`.
 
@@ -40,9 +40,9 @@ fn rb_terms(y: ptr<function, array<f32, 16>>, mass: ptr<function, array<f32, 64>
     // R_i = E_i Rot(a_i, q_i), child to parent.
     var rot: array<vec3<f32>, 24>;
     for (var i = 0u; i < D; i++) {
-        let q = reduce_angle(y[2u * i]);
-        let s = sin(q);
-        let c = cos(q);
+        let sc = sin_cos(y[2u * i]);
+        let s = sc.x;
+        let c = sc.y;
         let a = rb3(i, RB_AXIS);
         let oc = 1.0 - c;
         var r0 = vec3<f32>(oc * a.x * a.x, oc * a.x * a.y, oc * a.x * a.z);

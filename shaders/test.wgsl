@@ -19,6 +19,18 @@ fn test_rng(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
+// Item: x → (sin x, cos x) of the systems' kernel.
+@compute @workgroup_size(64)
+fn test_sin_cos(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if i >= params.count {
+        return;
+    }
+    let sc = sin_cos(model[i]);
+    roll[2u * i] = sc.x;
+    roll[2u * i + 1u] = sc.y;
+}
+
 // Item: y (N), u (D) → y after one control step of RK4 (setup.substeps substeps).
 @compute @workgroup_size(64)
 fn test_rk4(@builtin(global_invocation_id) gid: vec3<u32>) {

@@ -57,6 +57,9 @@ pub struct DemoSpec<'a> {
     pub via_noise: &'a [f64],
     /// PD tracking gains.
     pub gains: JointGains,
+    /// Add the inverse-dynamics feedforward `M(q) q̈_ref + b(q, q̇)` to the PD
+    /// ([`Dynamics::tracking_feedforward`]: the robot arms).
+    pub feedforward: bool,
     /// Standard deviation of the white torque noise added to the tracking signal, N·m per
     /// joint (D values; zeros for noise-free tracking).
     pub torque_noise: Vec<f64>,
@@ -147,6 +150,18 @@ impl Spline {
         let value = a * y0 + b * y1 + ((a * a * a - a) * m0 + (b * b * b - b) * m1) * h * h / 6.0;
         let slope = (y1 - y0) / h + (-(3.0 * a * a - 1.0) * m0 + (3.0 * b * b - 1.0) * m1) * h / 6.0;
         (value, slope)
+    }
+
+    /// Second derivative at `t` (clamped to the knot range; 0 outside it).
+    pub fn curvature(&self, t: f64) -> f64 {
+        let n = self.knots.len();
+        if t < self.knots[0] || t > self.knots[n - 1] {
+            return 0.0;
+        }
+        let j = self.knots.iter().rposition(|&k| k <= t).map_or(0, |j| j.min(n - 2));
+        let h = self.knots[j + 1] - self.knots[j];
+        let (a, b) = ((self.knots[j + 1] - t) / h, (t - self.knots[j]) / h);
+        a * self.curvature[j] + b * self.curvature[j + 1]
     }
 }
 
@@ -398,8 +413,9 @@ fn with_velocities(positions: &[Vec<f64>], dt: f64) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// PD tracking of the goal splines from rest at their start, plus `spec.torque_noise` times
-/// the standard normals `normals(k, ·)` writes for step k.
+/// PD tracking of the goal splines from rest at their start (with `spec.feedforward` plus
+/// `M(q) q̈_ref + b(q, q̇)` at the step's start, held over it as the PD is), plus
+/// `spec.torque_noise` times the standard normals `normals(k, ·)` writes for step k.
 fn track(system: &System, splines: &[Spline], spec: &DemoSpec, normals: impl Fn(u32, &mut [f64])) -> Demo {
     let d = splines.len();
     let t_len = spec.times.len();
@@ -419,6 +435,13 @@ fn track(system: &System, splines: &[Spline], spec: &DemoSpec, normals: impl Fn(
             u[i] = spec.gains.q[i] * (q_ref - y[2 * i]) + spec.gains.qd[i] * (qd_ref - y[2 * i + 1]);
             if noisy {
                 u[i] += spec.torque_noise[i] * z[i];
+            }
+        }
+        if spec.feedforward {
+            // M q̈_ref + b = M (q̈_ref − q̈(u = 0)): `drift` is −M⁻¹ b.
+            let terms = system.mass_terms(&y);
+            for (i, ui) in u.iter_mut().enumerate() {
+                *ui += (0..d).map(|j| terms.mass[i][j] * (splines[j].curvature(t) - terms.drift[j])).sum::<f64>();
             }
         }
         rk4(system, &mut y, &u, spec.dt, spec.substeps);
@@ -457,6 +480,7 @@ mod tests {
             via_points: &via,
             via_noise: &[0.1, 0.1, 0.1],
             gains: JointGains::uniform(2, 50.0, 10.0),
+            feedforward: false,
             times: &times,
             dt: 0.01,
             torque_noise: vec![0.0; 2],

@@ -13,7 +13,7 @@ use crate::model::gp::{GpError, GpInverseDynamics, SearchProgress, SearchWatch};
 use crate::model::{AnalyticModel, GlobalModel, Model, ModelError, WeightedModel};
 use crate::promp::{Basis, Promp, PrompError};
 use crate::rng::Rng;
-use crate::system::System;
+use crate::system::{Dynamics, System};
 pub use crate::userdata::RunData;
 pub use outcome::{CurvePoint, Evaluation, Run};
 
@@ -92,6 +92,7 @@ fn generate_demos_on(config: &ValidConfig, system: &System, gains: &crate::contr
         via_points: config.via_points(),
         via_noise: config.via_noise(),
         gains: gains.clone(),
+        feedforward: system.tracking_feedforward(),
         torque_noise: crate::demo::effective_inertia(system).iter().map(|m| config.demos.torque_noise * m).collect(),
         times: &times,
         dt: config.time.dt,

@@ -12,8 +12,9 @@ pub trait Real: RealField + Copy + Send + Sync + std::fmt::Debug + 'static {
     fn of(x: f64) -> Self;
     /// Conversion to `f64` (exact).
     fn to_f64(self) -> f64;
-    /// `(sin x, cos x)` of the chain dynamics: [`crate::trig::sin_cos`] for f64 (the lane
-    /// engine's kernel with one lane), libm's for the f32 mirror of the shaders.
+    /// `(sin x, cos x)` of the dynamics: [`crate::trig::sin_cos`] for f64 (the lane engine's
+    /// kernel with one lane), the shaders' kernel [`crate::trig::sin_cos_f32`] for the f32
+    /// mirror of them.
     fn chain_sin_cos(self) -> (Self, Self);
 }
 
@@ -43,7 +44,7 @@ impl Real for f32 {
     }
     #[inline(always)]
     fn chain_sin_cos(self) -> (Self, Self) {
-        self.sin_cos()
+        crate::trig::sin_cos_f32(self)
     }
 }
 

@@ -27,6 +27,20 @@
 //!   `__kernel_cos`).
 //! - **Accuracy**, measured against glibc over 10⁶ arguments per range in the tests: within
 //!   1 ulp on `|x| ≤ 10⁴`, the same sign of zero, NaN for NaN and ±∞.
+//!
+//! # The f32 kernel of the GPU
+//!
+//! [`sin_cos_f32`] is the kernel of the shaders (`sin_cos` in `shaders/dynamics.wgsl`, the same
+//! operations in the same order) and of the CPU's f32 mirror of them: WGSL's `sin` and `cos`
+//! are only bounded to 2⁻¹¹ absolute on [−π, π] and not at all outside, which would move a
+//! robot's q̈ by up to 3e-3 relative on a GPU that takes the bound. The method is Cephes'
+//! `sinf`/`cosf`: `n = round(x · 2/π)`, `r = x − n·π/2` with π/2 in three f32 parts (the first
+//! two products exact for `|x| ≤` [`REDUCE_LIMIT_F32`]), and minimax polynomials of degree 7
+//! (sin) and 8 (cos) on `|r| ≤ π/4`. Measured within 7.6e-8 absolute of the exact values on
+//! `|x| ≤ 100` (the test's bound: 1.2e-7); beyond the limit the argument is first taken
+//! modulo 2π (bounded, not accurate). A GPU may fuse a multiply and an add: the shader's
+//! answer can then differ from the CPU mirror's in its last bits, never by more than the
+//! kernel's error.
 
 /// Arguments of larger magnitude are reduced modulo 2π first (see the module doc). Below
 /// it `|n| ≤ 2²⁰ · 2/π < 2²⁰`, which keeps the first two products of the reduction exact.
@@ -118,6 +132,37 @@ pub fn sin_cos_lanes<const L: usize>(mut x: [f64; L]) -> ([f64; L], [f64; L]) {
     (sin, cos)
 }
 
+/// Arguments of larger magnitude go to [`sin_cos_f32`]'s modulo-2π branch first. Below it
+/// `|n| < 2¹²`, which keeps the products with the first two parts of π/2 exact.
+pub const REDUCE_LIMIT_F32: f32 = 4096.0;
+
+/// π/2 = `F32_PIO2[0] + F32_PIO2[1] + F32_PIO2[2]` (Cephes' `DP1`–`DP3`, doubled): the first
+/// part has 8 significant bits, the second 12.
+const F32_PIO2: [f32; 3] = [1.570_312_5, 4.837_513e-4, 7.549_79e-8];
+/// Cephes' minimax coefficients of `sinf` (r³, r⁵, r⁷) and `cosf` (r⁴, r⁶, r⁸) on `|r| ≤ π/4`.
+const F32_SIN: [f32; 3] = [-1.666_665_5e-1, 8.332_161e-3, -1.951_529_6e-4];
+const F32_COS: [f32; 3] = [4.166_664_6e-2, -1.388_731_6e-3, 2.443_315_7e-5];
+
+/// `(sin x, cos x)` in f32: the GPU's kernel (module doc), mirrored by `sin_cos` in
+/// `shaders/dynamics.wgsl`.
+pub fn sin_cos_f32(x: f32) -> (f32, f32) {
+    if x.is_nan() {
+        return (f32::NAN, f32::NAN);
+    }
+    let x = if x.abs() > REDUCE_LIMIT_F32 { x % std::f32::consts::TAU } else { x };
+    let n = (x * std::f32::consts::FRAC_2_PI).round_ties_even();
+    let r = ((x - n * F32_PIO2[0]) - n * F32_PIO2[1]) - n * F32_PIO2[2];
+    let z = r * r;
+    let sin_r = ((F32_SIN[2] * z + F32_SIN[1]) * z + F32_SIN[0]) * z * r + r;
+    let cos_r = ((F32_COS[2] * z + F32_COS[1]) * z + F32_COS[0]) * z * z - 0.5 * z + 1.0;
+    match (n as i32) & 3 {
+        0 => (sin_r, cos_r),
+        1 => (cos_r, -sin_r),
+        2 => (-sin_r, -cos_r),
+        _ => (-cos_r, sin_r),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -197,6 +242,29 @@ mod tests {
                 let (s1, c1) = sin_cos(x[l]);
                 assert_eq!((s[l].to_bits(), c[l].to_bits()), (s1.to_bits(), c1.to_bits()), "{}", x[l]);
             }
+        }
+    }
+
+    #[test]
+    fn the_f32_kernel_is_within_its_stated_error() {
+        let mut rng = PhiloxRng::seed_from_u64(21);
+        let mut worst = 0.0f64;
+        for _ in 0..1_000_000 {
+            let x: f32 = rng.random_range(-100.0..100.0);
+            let (s, c) = sin_cos_f32(x);
+            let x64 = x as f64;
+            worst = worst.max((s as f64 - x64.sin()).abs()).max((c as f64 - x64.cos()).abs());
+        }
+        eprintln!("sin_cos_f32 on ±100: worst absolute error {worst:e}");
+        assert!(worst <= 1.2e-7, "worst {worst:e}");
+        // Rounding to f32 alone costs up to 3e-8 near ±1: the bound is not loose.
+        assert!(worst >= 3e-8, "worst {worst:e}");
+        assert_eq!(sin_cos_f32(0.0), (0.0, 1.0));
+        let (s, c) = sin_cos_f32(f32::NAN);
+        assert!(s.is_nan() && c.is_nan());
+        for x in [5e3f32, -1e6, 3e38, f32::INFINITY] {
+            let (s, c) = sin_cos_f32(x);
+            assert!(s.is_nan() || (s.abs() <= 1.0 && c.abs() <= 1.0), "{x}: {s} {c}");
         }
     }
 }

@@ -4,6 +4,7 @@
 
 mod common;
 
+use promp_rollout::config::{Config, SystemKind};
 use promp_rollout::system::{Chain, Dynamics, Link, RigidBody, System, rk4, urdf};
 use serde_json::Value;
 
@@ -311,4 +312,103 @@ fn inertial_origin_rotates_the_tensor() {
     assert!((qdd(&turned) - qdd(&by_hand)).abs() < 1e-12 * qdd(&by_hand).abs());
     assert!((qdd(&pitched) - qdd(&pitched_by_hand)).abs() < 1e-12 * qdd(&pitched_by_hand).abs());
     assert!((qdd(&turned) - qdd(&unturned)).abs() > 1e-3 * qdd(&unturned).abs());
+}
+
+/// The robots' tracking gains hold the sampled PD loop at `eig(M⁻¹ K_d)·dt ≤ 1` all along
+/// the preset movement (`Dynamics::tracking_inertia`); negative control: the Panda's gains
+/// sized at its start pose alone exceed 2 there (joint 3's inertia falls 30-fold where its
+/// axis lines up with joint 1's), where the held-signal loop is unstable.
+#[test]
+fn tracking_gains_keep_the_sampled_loop_stable_along_the_movement() {
+    use nalgebra::{DMatrix, SymmetricEigen};
+    let worst = |system: &System, kd: &[f64]| -> f64 {
+        let d = system.dof();
+        let via = system.via_points();
+        let mut worst = 0.0f64;
+        for w in via.windows(2) {
+            for s in 0..=20 {
+                let q: Vec<f64> = w[0].iter().zip(&w[1]).map(|(a, b)| a + s as f64 / 20.0 * (b - a)).collect();
+                let terms = system.mass_terms(&state(&q, &vec![0.0; d]));
+                // eig(M⁻¹ K_d) = eig(K_d^½ M⁻¹ K_d^½), symmetric.
+                let sym = DMatrix::from_fn(d, d, |i, j| kd[i].sqrt() * terms.mass_inv[i][j] * kd[j].sqrt());
+                worst = worst.max(SymmetricEigen::new(sym).eigenvalues.max());
+            }
+        }
+        worst * 0.01
+    };
+    for kind in [SystemKind::Panda, SystemKind::Ur5] {
+        let mut c = Config::embedded();
+        c.system.kind = kind;
+        let v = c.validate().unwrap();
+        let system = v.system();
+        let tracked = worst(system, &v.demo_gains().qd);
+        eprintln!("{kind:?}: eig(M⁻¹ K_d)·dt ≤ {tracked:.3} along the movement");
+        assert!(tracked <= 1.0, "{kind:?}: {tracked}");
+        if kind == SystemKind::Panda {
+            let omega = 0.5 / (7.0 * 0.01);
+            let at_home: Vec<f64> = system.effective_inertia().iter().map(|m| 2.0 * omega * m).collect();
+            let home = worst(system, &at_home);
+            assert!(home > 2.0, "gains sized at home: {home}");
+        }
+    }
+}
+
+/// The arms' demonstrations stay on their movement: within a few via-point noises of it, at
+/// arm-like speeds and torques. Negative control: the Panda tracked with the PD alone, gains
+/// sized at its start pose (the first version), leaves it within a second.
+#[test]
+fn arm_demonstrations_follow_their_movement() {
+    use promp_rollout::control::JointGains;
+    use promp_rollout::demo::{DemoSpec, Demonstrations};
+    use promp_rollout::rng::Rng;
+    // (largest sd of a joint over the demonstrations at any time, rad; peak |q̇|, rad/s; peak |u|, N·m)
+    let spread = |demos: &Demonstrations| -> (f64, f64, f64) {
+        let d = demos.dof;
+        let (mut sd, mut qd, mut u) = (0.0f64, 0.0f64, 0.0f64);
+        for k in 0..demos.times.len() {
+            for i in 0..d {
+                let x: Vec<f64> = demos.demos.iter().map(|m| m.states[k][2 * i]).collect();
+                let mean = x.iter().sum::<f64>() / x.len() as f64;
+                let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64;
+                sd = sd.max(var.sqrt());
+            }
+        }
+        for m in &demos.demos {
+            qd = m.states.iter().flat_map(|y| y.iter().skip(1).step_by(2)).fold(qd, |a, v| a.max(v.abs()));
+            u = m.controls.iter().flatten().fold(u, |a, v| a.max(v.abs()));
+        }
+        (sd, qd, u)
+    };
+    for kind in [SystemKind::Panda, SystemKind::Ur5] {
+        let mut c = Config::embedded();
+        (c.system.kind, c.demos.n) = (kind, 20);
+        let v = c.validate().unwrap();
+        let demos = promp_rollout::eval::generate_demos(&v);
+        let (sd, qd, u) = spread(&demos);
+        eprintln!("{kind:?}: sd ≤ {sd:.3} rad, |q̇| ≤ {qd:.2} rad/s, |u| ≤ {u:.1} N·m");
+        // The via-point noise is 0.05–0.15 rad.
+        assert!(sd <= 0.3 && qd <= 5.0 && u <= 150.0, "{kind:?}: sd {sd}, q̇ {qd}, u {u}");
+        if kind == SystemKind::Panda {
+            let system = v.system();
+            let omega = 0.5 / (7.0 * 0.01);
+            let m = system.effective_inertia();
+            let times = v.time.times();
+            let spec = DemoSpec {
+                via_points: v.via_points(),
+                via_noise: v.via_noise(),
+                gains: JointGains {
+                    q: m.iter().map(|m| omega * omega * m).collect(),
+                    qd: m.iter().map(|m| 2.0 * omega * m).collect(),
+                },
+                feedforward: false,
+                torque_noise: m.iter().map(|m| 2.0 * m).collect(),
+                times: &times,
+                dt: 0.01,
+                substeps: 10,
+            };
+            let old = Demonstrations::generate(system, &spec, 20, Rng::new(1));
+            let (sd, qd, _) = spread(&old);
+            assert!(sd > 1.0 && qd > 50.0, "PD alone at home gains: sd {sd}, q̇ {qd}");
+        }
+    }
 }

@@ -22,17 +22,41 @@ fn colour(run: &Run) -> RGBColor {
     if run.model == "analytic" { ANALYTIC } else { MODEL }
 }
 
-/// One panel per joint: positions over time.
+/// One panel per joint: positions over time, in two columns from four joints on (a 7-joint
+/// arm is four rows at page width, not seven), under one header line with the runs'
+/// dist_error, p and diverged share, and one legend (in the first panel).
 pub fn distribution_svg(ev: &Evaluation) -> Result<String, ReportError> {
     let title = format!("{} ({} rollouts)", ev.config.system.kind.name(), ev.config.rollouts.n);
-    distribution_grid_svg(&[(title, ev)], 900)
+    let across = if ev.dof > 3 { 2 } else { 1 };
+    let rows = ev.dof.div_ceil(across);
+    let mut svg = String::new();
+    {
+        let size = (if across == 1 { 900 } else { 1200 }, HEADER_HEIGHT + 300 * rows as u32);
+        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+        root.fill(&WHITE).map_err(fig_err)?;
+        let (top, body) = root.split_vertically(HEADER_HEIGHT);
+        let runs: Vec<&Run> = ev.baseline.iter().chain(std::iter::once(&ev.main)).collect();
+        let header = format!("{title}. {}", caption(&runs));
+        top.draw_text(&header, &("sans-serif", 20).into_text_style(&top), (12, 8)).map_err(fig_err)?;
+        let grid = body.split_evenly((rows, across));
+        for (i, area) in grid.iter().take(ev.dof).enumerate() {
+            draw_joint(area, ev, i, &JointPanel { title: format!("joint {}", i + 1), caption: false, legend: i == 0 })?;
+        }
+        root.present().map_err(fig_err)?;
+    }
+    Ok(svg)
 }
+
+/// Height of [`distribution_svg`]'s header line, pixels.
+const HEADER_HEIGHT: u32 = 36;
 
 /// Most `(title, evaluation)` columns side by side; more wrap onto further rows.
 const MAX_COLUMNS: usize = 4;
 
 /// One column per `(title, evaluation)`, `width` pixels wide, with one panel per joint; at
 /// most four columns side by side (`MAX_COLUMNS`), the rest wrapped below in the same order.
+/// Each column's caption line (its runs' dist_error, p and diverged share) heads its first
+/// joint; the legend is drawn once, in the first panel.
 pub fn distribution_grid_svg(columns: &[(String, &Evaluation)], width: u32) -> Result<String, ReportError> {
     let joints = columns.iter().map(|(_, ev)| ev.dof).max().unwrap_or(1);
     let across = columns.len().clamp(1, MAX_COLUMNS);
@@ -47,7 +71,12 @@ pub fn distribution_grid_svg(columns: &[(String, &Evaluation)], width: u32) -> R
         for (c, (title, ev)) in columns.iter().enumerate() {
             let (band, col) = (c / across, c % across);
             for i in 0..ev.dof {
-                draw_joint(&grid[(band * joints + i) * across + col], ev, i, title)?;
+                let panel = JointPanel {
+                    title: format!("joint {} — {title}", i + 1),
+                    caption: i == 0,
+                    legend: c == 0 && i == 0,
+                };
+                draw_joint(&grid[(band * joints + i) * across + col], ev, i, &panel)?;
             }
         }
         root.present().map_err(fig_err)?;
@@ -55,13 +84,21 @@ pub fn distribution_grid_svg(columns: &[(String, &Evaluation)], width: u32) -> R
     Ok(svg)
 }
 
-/// Joint `i` of `ev` on `area`: the caption line, the learned band, single rollouts and the
-/// reproductions' lines.
+/// What one joint's panel carries besides its curves.
+struct JointPanel {
+    title: String,
+    /// The runs' caption line above the chart.
+    caption: bool,
+    legend: bool,
+}
+
+/// Joint `i` of `ev` on `area`: the learned band, single rollouts and the reproductions'
+/// lines, with the caption line and the legend where `panel` asks for them.
 fn draw_joint<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
     ev: &Evaluation,
     i: usize,
-    title: &str,
+    panel: &JointPanel,
 ) -> Result<(), ReportError>
 where
     DB::ErrorType: 'static,
@@ -96,16 +133,25 @@ where
     }
     let pad = 0.1 * (hi - lo).max(1e-3);
     let (lo, hi) = (lo - pad, hi + pad);
-    let (top, area) = area.split_vertically(CAPTION_HEIGHT);
-    top.draw_text(&caption(&runs), &("sans-serif", 14).into_text_style(&top), (60, 6)).map_err(fig_err)?;
+    let (top, area) = area.split_vertically(if panel.caption { CAPTION_HEIGHT } else { 0 });
+    if panel.caption {
+        top.draw_text(&caption(&runs), &("sans-serif", 16).into_text_style(&top), (60, 6)).map_err(fig_err)?;
+    }
     let mut chart = ChartBuilder::on(&area)
-        .caption(format!("joint {} — {title}", i + 1), ("sans-serif", 18))
+        .caption(&panel.title, ("sans-serif", 20))
         .margin(12)
         .x_label_area_size(35)
         .y_label_area_size(60)
         .build_cartesian_2d(0.0..t_end, lo..hi)
         .map_err(fig_err)?;
-    chart.configure_mesh().x_desc("t [s]").y_desc(format!("q{} [rad]", i + 1)).draw().map_err(fig_err)?;
+    chart
+        .configure_mesh()
+        .light_line_style(TRANSPARENT)
+        .label_style(("sans-serif", 15))
+        .x_desc("t [s]")
+        .y_desc(format!("q{} [rad]", i + 1))
+        .draw()
+        .map_err(fig_err)?;
 
     let line = |mean: &[Vec<f64>]| -> Vec<(f64, f64)> {
         times.iter().enumerate().map(|(k, &t)| (t, mean[k][i])).filter(|p| p.1.is_finite()).collect()
@@ -152,25 +198,33 @@ where
         .map_err(fig_err)?
         .label("learned ProMP (mean, ±2σ band)")
         .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 18, y + 5)], LEARNED.mix(0.4).filled()));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(fig_err)?;
+    if panel.legend {
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 15))
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()
+            .map_err(fig_err)?;
+    }
     Ok(())
 }
 
 /// Height of a distribution panel's caption line (the runs' dist_error and p), pixels.
 const CAPTION_HEIGHT: u32 = 22;
 
-/// One line: each run's `dist_error` and `p_value` against the learned distribution.
+/// One line: each run's `dist_error` and `p_value` against the learned distribution, and
+/// its diverged share (the bands and lines describe the rollouts that did not diverge).
 fn caption(runs: &[&Run]) -> String {
     let f = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.3}"));
     let parts: Vec<String> = runs
         .iter()
-        .map(|r| format!("{}: dist_error {}, p {}", r.model, f(r.metrics.dist_error), f(r.metrics.p_value)))
+        .map(|r| {
+            let m = &r.metrics;
+            let diverged = format!("{:.0} %", 100.0 * m.diverged_fraction);
+            format!("{}: dist_error {}, p {}, diverged {diverged}", r.model, f(m.dist_error), f(m.p_value))
+        })
         .collect();
     parts.join("; ")
 }
@@ -257,8 +311,8 @@ mod tests {
     use crate::eval::{Engines, Silent};
 
     /// One filled band per panel (the learned ProMP's): the reproductions are lines, so that
-    /// where the bands coincide each stays visible; and each panel's caption gives the runs'
-    /// dist_error and p.
+    /// where the bands coincide each stays visible; and the header gives the runs'
+    /// dist_error, p and diverged share, once.
     #[test]
     fn only_the_learned_distribution_is_a_filled_band() {
         let mut c = Config::embedded();
@@ -275,12 +329,12 @@ mod tests {
             super::LEARNED.2
         )));
         let caption = format!(
-            "analytic: dist_error {:.3}, p {:.3}; weighted: dist_error {:.3}, p {:.3}",
+            "analytic: dist_error {:.3}, p {:.3}, diverged 0 %; weighted: dist_error {:.3}, p {:.3}, diverged 0 %",
             baseline.dist_error.unwrap(),
             baseline.p_value.unwrap(),
             model.dist_error.unwrap(),
             model.p_value.unwrap()
         );
-        assert_eq!(svg.matches(&caption).count(), ev.dof, "{caption}");
+        assert_eq!(svg.matches(&caption).count(), 1, "{caption}");
     }
 }

@@ -63,29 +63,39 @@ pub trait Dynamics {
     /// A PD loop whose signal is held over `dt` is unstable once `eig(M⁻¹ K_d)·dt` nears 2,
     /// and `M(q)⁻¹` of a chain has large eigenvalues at the tip (one gain for all joints made
     /// the quad-pendulum's demonstrations chatter). So each joint's gains scale with its
-    /// effective inertia at home, `m_i = 1 / (M⁻¹)_ii`: `K_p,i = ω² m_i`, `K_d,i = 2ω m_i`
+    /// effective inertia, `m_i = 1 / (M⁻¹)_ii`: `K_p,i = ω² m_i`, `K_d,i = 2ω m_i`
     /// (critical damping per joint). Then `eig(M⁻¹ K_d) ≤ 2ωD`, and `ω = min(20, 0.5 / (D·dt))`
-    /// keeps the sampled loop at `eig·dt ≤ 1`.
+    /// keeps the sampled loop at `eig·dt ≤ 1` wherever `m_i` is the effective inertia
+    /// ([`Dynamics::tracking_inertia`] says at which poses).
     fn tracking_gains(&self, dt: f64) -> (Vec<f64>, Vec<f64>) {
         let omega = (0.5 / (self.dof() as f64 * dt)).min(20.0);
-        let eff = self.effective_inertia();
+        let eff = self.tracking_inertia();
         (eff.iter().map(|m| omega * omega * m).collect(), eff.iter().map(|m| 2.0 * omega * m).collect())
+    }
+
+    /// Whether the demonstrations' tracking adds the inverse-dynamics feedforward
+    /// `M(q) q̈_ref + b(q, q̇)` to its PD (`demo::DemoSpec::feedforward`). The pendulums track
+    /// with the PD alone (the thesis); a robot arm's controller compensates its dynamics: with
+    /// the PD alone the Panda's demonstrations leave their path within a second (sd of q up to
+    /// 4.9 rad, torques up to 4 000 N·m) and there is no movement left to learn.
+    fn tracking_feedforward(&self) -> bool {
+        false
     }
 
     /// The effective inertia of each joint at home, `m_i = 1 / (M⁻¹)_ii` (kg·m²): the torque
     /// per rad/s² of joint i alone.
     fn effective_inertia(&self) -> Vec<f64> {
-        let d = self.dof();
-        let mut y = vec![0.0; 2 * d];
-        for (i, q) in self.home().into_iter().enumerate() {
-            y[2 * i] = q;
-        }
-        let terms = self.mass_terms(&y);
-        let m = DMatrix::from_fn(d, d, |i, j| terms.mass[i][j]);
-        // Invariant: the mass matrix is SPD, so it is invertible. nalgebra's inverse (not
-        // the Cholesky solves of `mass_inv`): the gains the recorded presets were made with.
-        let minv = m.try_inverse().unwrap_or_else(|| DMatrix::identity(d, d));
-        (0..d).map(|i| 1.0 / minv[(i, i)]).collect()
+        effective_inertia_at(self, &self.home())
+    }
+
+    /// The inertia the tracking gains scale with, kg·m² per joint: the effective inertia at
+    /// home (the pendulums, whose inertia varies little along their stroke). A robot arm's
+    /// varies much more: the Panda's joint 3 drops from 0.53 to 0.018 kg·m² where its axis
+    /// lines up with joint 1's, and gains sized at home made its demonstrations, and the PD
+    /// behind its rollouts, unstable there (`eig·dt` up to 4.7); the arms take the minimum
+    /// along their preset movement.
+    fn tracking_inertia(&self) -> Vec<f64> {
+        self.effective_inertia()
     }
 
     /// Core-µs of one 10-substep RK4 control step on the lane engine, per rollout (the cost
@@ -115,6 +125,21 @@ pub struct GpuShader {
 
 /// The shape of the preset movements in time, at five via-points uniform over the duration.
 pub const STROKE: [f64; 5] = [0.0, 0.6, 1.0, 0.5, 0.2];
+
+/// `1 / (M⁻¹)_ii` at joint positions `q` (rad), kg·m² per joint.
+pub(crate) fn effective_inertia_at<S: Dynamics + ?Sized>(system: &S, q: &[f64]) -> Vec<f64> {
+    let d = system.dof();
+    let mut y = vec![0.0; 2 * d];
+    for (i, &qi) in q.iter().enumerate() {
+        y[2 * i] = qi;
+    }
+    let terms = system.mass_terms(&y);
+    let m = DMatrix::from_fn(d, d, |i, j| terms.mass[i][j]);
+    // Invariant: the mass matrix is SPD, so it is invertible. nalgebra's inverse (not the
+    // Cholesky solves of `mass_inv`): the gains the recorded presets were made with.
+    let minv = m.try_inverse().unwrap_or_else(|| DMatrix::identity(d, d));
+    (0..d).map(|i| 1.0 / minv[(i, i)]).collect()
+}
 
 /// `M⁻¹`, `M` (row-major `[i][j]`, leading `D × D`) and the unforced acceleration
 /// `q̈(u = 0) = −M⁻¹ b` (leading `D`) at one state: [`Dynamics::mass_terms`].
@@ -217,6 +242,14 @@ impl Dynamics for System {
 
     fn effective_inertia(&self) -> Vec<f64> {
         each_system!(self, s => s.effective_inertia())
+    }
+
+    fn tracking_feedforward(&self) -> bool {
+        each_system!(self, s => s.tracking_feedforward())
+    }
+
+    fn tracking_inertia(&self) -> Vec<f64> {
+        each_system!(self, s => s.tracking_inertia())
     }
 
     fn step_core_us(&self) -> f64 {

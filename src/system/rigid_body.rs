@@ -357,6 +357,27 @@ impl super::Dynamics for RigidBody {
     }
 
     #[inline(always)]
+    fn tracking_feedforward(&self) -> bool {
+        true
+    }
+
+    /// The least effective inertia of each joint along the preset movement: at its via-points
+    /// and 7 poses on each straight segment between them.
+    fn tracking_inertia(&self) -> Vec<f64> {
+        let via = super::Dynamics::via_points(self);
+        let mut least = super::Dynamics::effective_inertia(self);
+        for w in via.windows(2) {
+            for s in 1..=8 {
+                let f = s as f64 / 8.0;
+                let q: Vec<f64> = w[0].iter().zip(&w[1]).map(|(a, b)| a + f * (b - a)).collect();
+                for (l, m) in least.iter_mut().zip(super::effective_inertia_at(self, &q)) {
+                    *l = l.min(m);
+                }
+            }
+        }
+        least
+    }
+
     fn mass_terms<T: Arith>(&self, y: &[T]) -> super::MassTerms<T> {
         self.linearisation(y)
     }

@@ -100,6 +100,17 @@ fn dispatch(ctx: &GpuContext, io: &TestIo) -> Result<(Vec<f32>, Vec<u32>), Engin
     Ok((f, u))
 }
 
+/// A kernel test that reads no system: composed with the linear system's file, which it
+/// needs to compile.
+fn systemless(entry: &'static str) -> Variant {
+    Variant {
+        entry,
+        dof: 2,
+        system: crate::system::LinearSystem::preset().gpu_shader(),
+        model_path: ModelPath::AnalyticInShader,
+    }
+}
+
 /// Raw Philox blocks and their Box–Muller normals, one of each per item.
 pub type RngBlocks = (Vec<[u32; 4]>, Vec<[f32; 4]>);
 
@@ -109,12 +120,7 @@ pub fn rng_blocks(ctx: &GpuContext, items: &[[u32; 6]]) -> Result<RngBlocks, Eng
     let ids: Vec<u32> = items.iter().flatten().copied().collect();
     let setup = Setup::zeroed();
     let io = TestIo {
-        variant: Variant {
-            entry: "test_rng",
-            dof: 2,
-            system: crate::system::LinearSystem::preset().gpu_shader(),
-            model_path: ModelPath::AnalyticInShader,
-        },
+        variant: systemless("test_rng"),
         setup: &setup,
         terms: &[],
         ids: &ids,
@@ -127,6 +133,23 @@ pub fn rng_blocks(ctx: &GpuContext, items: &[[u32; 6]]) -> Result<RngBlocks, Eng
     let blocks = u.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]]).collect();
     let normals = f.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]]).collect();
     Ok((blocks, normals))
+}
+
+/// The shaders' `sin_cos` (`shaders/dynamics.wgsl`) at each argument: `(sin, cos)` pairs.
+pub fn sin_cos(ctx: &GpuContext, x: &[f32]) -> Result<Vec<(f32, f32)>, EngineError> {
+    let setup = Setup::zeroed();
+    let io = TestIo {
+        variant: systemless("test_sin_cos"),
+        setup: &setup,
+        terms: &[],
+        ids: &[],
+        model: x,
+        items: x.len(),
+        out_f32: 2 * x.len(),
+        out_u32: 0,
+    };
+    let (f, _) = dispatch(ctx, &io)?;
+    Ok(f.chunks_exact(2).map(|c| (c[0], c[1])).collect())
 }
 
 /// Everything the RK4 and controller kernels read from `setup` and `terms`.

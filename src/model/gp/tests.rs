@@ -17,6 +17,7 @@ fn pendulum_demos(n: usize, seed: u64) -> (Chain, Samples) {
         via_points: &via,
         via_noise: &noise,
         gains: tracking_gains(&system, 0.01),
+        feedforward: false,
         times: &times,
         dt: 0.01,
         torque_noise: vec![0.0; 1],

@@ -13,14 +13,16 @@
 //!
 //! Tolerances: the RNG's u32 stream is compared bit for bit; its normals within 32 f32 ULP
 //! of max(1, |z|) (`log`, `sin`, `cos` are the GPU's; lavapipe's `log` gives up to 15 ULP
-//! where −2 ln u is small, WGSL itself only promises 2⁻¹¹ absolute for sin/cos). RK4 steps and
+//! where −2 ln u is small, WGSL itself only promises 2⁻¹¹ absolute for sin/cos). The
+//! dynamics' sin/cos are the project's kernel, within 2.4e-7 of the CPU mirror's (a fused
+//! multiply-add moves its last bits). RK4 steps and
 //! controller outputs within 1e-5 relative to max(1, |value|) of the vector plus 4× the CPU
 //! f32 controller's own difference to the f64 controller at the same inputs (the chain's
 //! `B⁺ (… − h)` cancels `M(q) M(q)⁻¹ b(q)`, which random quad-pendulum states condition
 //! badly), the PD signal and reference within 1e-5 relative; RK4 steps within
 //! 1e-5 of max(1, |y|) plus 4× the CPU f32 mirror's own worst error against f64 over the
-//! items, and the GPU's worst error against f64 within 4× the mirror's (the chain's sin/cos
-//! differ by an ULP, amplified by the mass-matrix solve over 10 substeps: random states of
+//! items, and the GPU's worst error against f64 within 4× the mirror's (a fused multiply-add
+//! moves an ULP, amplified by the mass-matrix solve over 10 substeps: random states of
 //! the 8-link chain are ill-conditioned enough that the f32 mirror itself is off by ~1e-4;
 //! on 1, 2, 4 links and the linear system GPU and mirror agree to < 4e-7 relative).
 
@@ -96,6 +98,35 @@ fn rng_stream_is_bit_identical_to_cpu() {
     }
     eprintln!("rng normals: worst difference {worst_ulp} ULP");
     assert!(worst_ulp <= 32, "normals differ by {worst_ulp} ULP");
+}
+
+/// The shaders' sine and cosine are the CPU mirror's kernel (`trig::sin_cos_f32`): equal but
+/// for a fused multiply-add the GPU may form, and within the kernel's stated error of the
+/// exact values, where WGSL's own `sin`/`cos` promise only 2⁻¹¹ on [−π, π].
+#[test]
+fn sin_cos_is_the_cpu_kernel() {
+    let Some(ctx) = gpu_or_skip("sin_cos_is_the_cpu_kernel") else { return };
+    let mut lcg = TestRng::new(5);
+    let mut x: Vec<f32> = (0..65_536).map(|i| (lcg.range(-1.0, 1.0) * [4.0, 30.0, 4000.0][i % 3]) as f32).collect();
+    x.extend([0.0, -0.0, std::f32::consts::FRAC_PI_2, -std::f32::consts::PI, 5e3, -1e6, 3e38]);
+    let gpu = kernels::sin_cos(&ctx, &x).unwrap();
+    let (mut same, mut inside, mut to_cpu, mut to_exact) = (0usize, 0usize, 0.0f64, 0.0f64);
+    for (&xi, &(s, c)) in x.iter().zip(&gpu) {
+        let (s1, c1) = crate::trig::sin_cos_f32(xi);
+        assert!(s.abs() <= 1.0 && c.abs() <= 1.0, "x = {xi}: GPU ({s}, {c}) unwritten or unbounded");
+        // Beyond the limit both are only bounded (the remainders differ).
+        if xi.abs() <= crate::trig::REDUCE_LIMIT_F32 {
+            inside += 1;
+            same += usize::from(s == s1 && c == c1);
+            to_cpu = to_cpu.max((s - s1).abs().max((c - c1).abs()) as f64);
+            let x64 = xi as f64;
+            to_exact = to_exact.max((s as f64 - x64.sin()).abs().max((c as f64 - x64.cos()).abs()));
+        }
+    }
+    eprintln!("sin_cos: {same}/{inside} bit-identical to the CPU kernel, worst {to_cpu:e}; vs exact {to_exact:e}");
+    // Two f32 ULPs of 1: a fused multiply-add in the polynomial moves the last bit or two.
+    assert!(to_cpu <= 2.4e-7, "GPU vs CPU kernel {to_cpu:e}");
+    assert!(to_exact <= 2.4e-7, "GPU vs exact {to_exact:e}");
 }
 
 fn systems() -> Vec<(&'static str, System)> {

@@ -22,12 +22,25 @@ pub fn is_stdio(path: &Path) -> bool {
     path.as_os_str() == STDIO
 }
 
-/// The text of the input `path`; `-` reads stdin to its end.
+/// The text of the input `path`; `-` reads stdin to its end. At most
+/// [`crate::limits::MAX_INPUT_BYTES`], checked while reading: `/dev/zero` or an endless pipe
+/// is an error, not a process that grows until the kernel kills it.
 pub fn read_text(path: &Path) -> std::io::Result<String> {
+    use std::io::Read as _;
+    let limit = crate::limits::MAX_INPUT_BYTES;
+    let mut text = String::new();
     if is_stdio(path) {
-        return std::io::read_to_string(std::io::stdin());
+        std::io::stdin().lock().take(limit + 1).read_to_string(&mut text)?;
+    } else {
+        std::fs::File::open(path)?.take(limit + 1).read_to_string(&mut text)?;
     }
-    std::fs::read_to_string(path)
+    if text.len() as u64 > limit {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("longer than {} MiB, the most an input may be (is it the right file?)", limit >> 20),
+        ));
+    }
+    Ok(text)
 }
 
 /// Links followed at most (the kernel's own limit is 40).
@@ -54,6 +67,26 @@ pub enum FileError {
     /// An output that is one of the command's inputs (`flag` names the output's option).
     #[error("invalid config value {flag}: would overwrite the input {path}")]
     OverwritesInput { flag: &'static str, path: String },
+    /// Stdout's reader went away (`| head`): not a failure of the command, which ends
+    /// quietly (`main`: exit code 141, the shell's for a SIGPIPE, and no message).
+    #[error("stdout was closed by its reader")]
+    ClosedPipe,
+}
+
+/// Writes `text` to stdout and flushes it: a closed pipe is [`FileError::ClosedPipe`], any
+/// other failure (a full disk) a [`FileError::Write`] naming stdout.
+pub fn write_stdout(text: &str) -> Result<(), FileError> {
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    out.write_all(text.as_bytes()).and_then(|()| out.flush()).map_err(stdout_error)
+}
+
+fn stdout_error(e: std::io::Error) -> FileError {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        FileError::ClosedPipe
+    } else {
+        FileError::Write { path: "stdout".into(), reason: e.to_string() }
+    }
 }
 
 fn write_error(path: &Path, reason: impl Into<String>) -> FileError {
@@ -164,7 +197,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
     let err = |e: std::io::Error| write_error(path, e.to_string());
     if is_stdio(path) {
         let mut out = std::io::stdout().lock();
-        return out.write_all(bytes).and_then(|()| out.flush()).map_err(err);
+        return out.write_all(bytes).and_then(|()| out.flush()).map_err(stdout_error);
     }
     let t = plain_target(path)?;
     let tmp = tmp_path(&t);

@@ -74,7 +74,8 @@ pub mod tasks;
 pub mod trig;
 pub mod userdata;
 
-/// Every error the library reports; `main` prints it on one line and exits with code 2.
+/// Every error the library reports; `main` prints it on one line and exits with
+/// [`Error::exit_code`].
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     #[error(transparent)]
@@ -102,4 +103,21 @@ pub enum Error {
     /// The caller stopped the run ([`eval::Progress::cancelled`]); nothing was written.
     #[error("interrupted")]
     Cancelled,
+    /// A sweep or `--collect` that finished, with its outputs written, but without a
+    /// successful run for every point: the counts, on one line.
+    #[error("{0}")]
+    Incomplete(String),
+}
+
+impl Error {
+    /// The process exit code: 3 for [`Error::Incomplete`] (outputs written, some runs failed
+    /// or missing: a scheduler can tell it from a bad input), 141 for a closed stdout (the
+    /// shell's code for a SIGPIPE: `| head` ended it), 2 for every other error.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Error::Incomplete(_) => 3,
+            Error::File(files::FileError::ClosedPipe) => 141,
+            _ => 2,
+        }
+    }
 }

@@ -12,12 +12,36 @@ pub const FALLBACK_MEMORY: u64 = 8 << 30;
 /// Control steps per rollout, demonstration or `simulate` run (`T` of docs/math.md §1), at most.
 pub const MAX_STEPS: usize = 1_000_000;
 
+/// Bytes of one input file (config, grid, demonstrations CSV, ProMP JSON, URDF), at most:
+/// 1 GiB, some 8 000 demonstrations of the 7-joint arm as CSV.
+pub const MAX_INPUT_BYTES: u64 = 1 << 30;
+
 /// RK4 substeps per control step, at most (`time.substeps`, `--substeps`).
 pub const MAX_SUBSTEPS: usize = 10_000;
 
 const F64: f64 = 8.0;
 const TEXT: f64 = 25.0;
 const ROW: f64 = 40.0;
+
+/// The worker threads to start for a request of `requested` made through `source` (`--threads`,
+/// `RAYON_NUM_THREADS`, Python's `threads=`): at most the available parallelism (more does
+/// not help, results do not depend on it, and 10 000 threads took 75 s to start and stop for
+/// a 0.06 s run); the second value is a warning when the request was clamped.
+pub fn worker_threads(requested: usize, source: &str) -> (usize, Option<String>) {
+    let available = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if requested > available {
+        let warning =
+            format!("warning: {source} {requested} is more than the {available} available cores; using {available}");
+        return (available, Some(warning));
+    }
+    (requested, None)
+}
+
+/// `RAYON_NUM_THREADS` where it holds a whole number of at least 1 (otherwise rayon, too,
+/// ignores it and uses every core).
+pub fn rayon_env_threads() -> Option<usize> {
+    std::env::var("RAYON_NUM_THREADS").ok()?.trim().parse().ok().filter(|&n| n > 0)
+}
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum LimitError {

@@ -1,5 +1,6 @@
 //! `promp-rollout` command line (README, Command line): parse, run the command
-//! ([`promp_rollout::cli`]), print an error on one line with exit code 2.
+//! ([`promp_rollout::cli`]), print an error on one line with exit code 2 (3 for a sweep that
+//! finished incomplete: `Error::exit_code`).
 
 use clap::Parser;
 use promp_rollout::cli::{self, Cli};
@@ -14,7 +15,13 @@ fn main() -> ExitCode {
         eprintln!("warning: cannot handle SIGINT/SIGTERM ({e}); an interrupted run may leave *.tmp files");
     }
     let cli = Cli::parse();
-    let result = match cli.threads.map(cli::threads) {
+    // --threads, else RAYON_NUM_THREADS, clamped to the cores alike.
+    let requested = match (cli.threads, promp_rollout::limits::rayon_env_threads()) {
+        (Some(n), _) => Some(cli::threads(n)),
+        (None, Some(n)) => Some(Ok(promp_rollout::limits::worker_threads(n, "RAYON_NUM_THREADS"))),
+        (None, None) => None,
+    };
+    let result = match requested {
         Some(Ok((n, warning))) => {
             if let Some(w) = warning {
                 eprintln!("{w}");
@@ -33,9 +40,13 @@ fn main() -> ExitCode {
     }
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        // `| head` closed stdout: quietly, as a tool killed by SIGPIPE.
+        Err(e @ promp_rollout::Error::File(promp_rollout::files::FileError::ClosedPipe)) => {
+            ExitCode::from(e.exit_code())
+        }
         Err(e) => {
             eprintln!("error: {e}");
-            ExitCode::from(2)
+            ExitCode::from(e.exit_code())
         }
     }
 }

@@ -570,3 +570,65 @@ fn verdicts_are_booleans_with_a_reason() {
     let why = narrow["reproduces_thesis_reason"].as_str().unwrap();
     assert!(why.contains("baseline itself diverged"), "{why}");
 }
+
+/// Stdout is written as a file is: a reader that goes away (`| head -1`) ends the command
+/// quietly with the shell's SIGPIPE code 141, a full disk (`> /dev/full`) is one error line
+/// and exit 2; never a panic. `batch-eval` writes its files before its table, so those stay
+/// whole.
+#[test]
+fn a_closed_or_full_stdout_is_not_a_panic() {
+    use std::io::BufRead as _;
+    for args in [
+        &["simulate", "--system", "pendulum", "--state", "0.1,0", "--torque", "0", "--steps", "200000"][..],
+        &["demos", "--system", "linear", "--n", "200", "--out", "-"][..],
+    ] {
+        let mut child =
+            bin().args(args).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+        let mut first = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap()).read_line(&mut first).unwrap();
+        let o = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(141), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked") && !stderr.contains("error"), "{args:?}: {stderr}");
+    }
+    let dir = tmp("full-stdout");
+    for args in [
+        &["simulate", "--system", "pendulum", "--state", "0.1,0", "--torque", "0", "--steps", "20"][..],
+        &[
+            "batch-eval",
+            "--system",
+            "linear",
+            "--model",
+            "analytic",
+            "--rollouts",
+            "10",
+            "--json",
+            "--out",
+            dir.to_str().unwrap(),
+        ][..],
+        &["bench", "--system", "linear", "--rollouts", "20"][..],
+    ] {
+        let full = std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap();
+        let o = bin().args(args).stdout(full).output().unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.lines().last().unwrap().contains("cannot write stdout: No space left"), "{stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Every input is read with a bound (`limits::MAX_INPUT_BYTES`): an endless one is one line
+/// and exit 2, not a process that grows until the kernel kills it.
+#[test]
+fn endless_inputs_are_refused() {
+    let dir = tmp("endless");
+    let out = dir.join("out");
+    for flag in ["--demos-file", "--config", "--promp"] {
+        let o = run(&["batch-eval", flag, "/dev/zero", "--out", out.to_str().unwrap()]);
+        assert_bad_input(&o, "the most an input may be");
+        assert!(!out.exists());
+    }
+    assert_bad_input(&run(&["sweep", "/dev/zero", "--out", out.to_str().unwrap()]), "the most an input may be");
+    let _ = std::fs::remove_dir_all(&dir);
+}

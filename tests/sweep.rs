@@ -182,8 +182,10 @@ fn a_run_that_fails_is_an_error_row_and_the_sweep_goes_on() {
     let grid = write_grid(&dir, &GRID.replace("[3, 4]", "[1, 3]").replace("[1, 2, 3]", "[1]"));
     let out = dir.join("out");
     let o = run(&["sweep", &grid, "--out", out.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("1 runs failed"));
+    // Exit 3: the outputs are written, one run failed (a scheduler tells it from a bad input).
+    assert_eq!(o.status.code(), Some(3), "{}", String::from_utf8_lossy(&o.stderr));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains("error: 1 of 2 runs failed, 0 missing; the outputs are written"), "{stderr}");
     let mut rows = rows(&out);
     rows.sort_by_key(|r| r["index"].as_u64());
     assert_eq!((rows[0]["status"].as_str(), rows[1]["status"].as_str()), (Some("error"), Some("ok")));
@@ -194,6 +196,69 @@ fn a_run_that_fails_is_an_error_row_and_the_sweep_goes_on() {
     // --retry-failed runs it again (and it fails again: an input error is not transient).
     let o = run(&["sweep", &grid, "--resume", "--retry-failed", "--out", out.to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&o.stdout).contains("1 run now (1 failed), 1 already done"));
+    assert_eq!(o.status.code(), Some(3));
+    // A resume with nothing to run still reports the directory's state; --allow-failures: 0.
+    assert_eq!(run(&["sweep", &grid, "--resume", "--out", out.to_str().unwrap()]).status.code(), Some(3));
+    let o = run(&["sweep", &grid, "--resume", "--allow-failures", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("warning: 1 of 2 runs failed"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `--collect` is a writer like any other: refused where a sweep is running, refused where
+/// the output holds runs unless `--force`, which merges by run id and keeps rows of other
+/// grids; missing points exit 3. Nothing is ever replaced silently.
+#[test]
+fn collect_never_replaces_a_log() {
+    let dir = tmp("sweep-collect");
+    let grid = write_grid(&dir, GRID);
+    let other = dir.join("other.toml");
+    std::fs::write(&other, GRID.replace("[1, 2, 3]", "[7]")).unwrap();
+    let other = other.display().to_string();
+    let (s1, s2, out) = (dir.join("s1"), dir.join("s2"), dir.join("out"));
+    let (s1s, s2s, outs) = (s1.to_str().unwrap(), s2.to_str().unwrap(), out.to_str().unwrap());
+    assert!(run(&["sweep", &grid, "--shard", "1/2", "--out", s1s]).status.success());
+    assert!(run(&["sweep", &grid, "--shard", "2/2", "--out", s2s]).status.success());
+    // The output holds a finished sweep of another grid (2 runs).
+    assert!(run(&["sweep", &other, "--out", outs]).status.success());
+    let before = std::fs::read_to_string(out.join("runs.jsonl")).unwrap();
+    let o = run(&["sweep", &grid, "--collect", s1s, "--out", outs]);
+    assert_bad_input(&o, "already holds 2 runs: --force merges");
+    assert_eq!(std::fs::read_to_string(out.join("runs.jsonl")).unwrap(), before, "untouched");
+    // Half the grid, merged: 3 of 6 points, exit 3, the other grid's rows kept.
+    let o = run(&["sweep", &grid, "--collect", s1s, "--force", "--out", outs]);
+    assert_eq!(o.status.code(), Some(3), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("0 of 6 runs failed, 3 missing"));
+    assert_eq!(rows(&out).len(), 3 + 2);
+    // The rest: complete, exit 0, every run id once, the other grid's last.
+    let o = run(&["sweep", &grid, "--collect", s2s, "--force", "--out", outs]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let all = rows(&out);
+    let mut ids: Vec<&str> = all.iter().map(|r| r["run_id"].as_str().unwrap()).collect();
+    assert_eq!(all.len(), 6 + 2);
+    assert!(before.lines().all(|l| all.contains(&serde_json::from_str(l).unwrap())), "the other grid's rows kept");
+    ids.sort();
+    ids.dedup();
+    assert_eq!(ids.len(), 8, "each run id once");
+    // A directory a sweep is writing: its lock refuses the collect, and the sweep's rows stay.
+    let busy = dir.join("busy");
+    let slow = dir.join("slow.toml");
+    std::fs::write(&slow, GRID.replace("\"rollouts.n\" = 20", "\"rollouts.n\" = 5000")).unwrap();
+    let slow = slow.display().to_string();
+    let mut child = bin()
+        .args(["sweep", &slow, "--threads", "1", "--out", busy.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while !busy.join("runs.jsonl").exists() && std::time::Instant::now() < deadline {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let o = run(&["sweep", &slow, "--collect", s1s, "--force", "--out", busy.to_str().unwrap()]);
+    assert_bad_input(&o, "is being written by another sweep");
+    assert!(child.wait().unwrap().success());
+    assert_eq!(rows(&busy).len(), 6, "the running sweep's rows are all there");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

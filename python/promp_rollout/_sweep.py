@@ -86,19 +86,31 @@ def sweep(
         raise ValueError("jobs applies to backend='local' only (Ray and executors run as many as they have slots)")
     plan = _native.SweepPlan(grid, base)
     out = pathlib.Path(plan.default_out if out is None else out)
-    todo, skipped = plan.todo(out, resume, retry_failed)
-    if progress:
-        print(f"sweep: {len(plan)} runs, {skipped} already in runs.jsonl, {len(todo)} to run", file=sys.stderr)
     bar = Bar("sweep", "runs", enabled=progress)
     if is_local:
+        # The native sweep locks runs.jsonl before it plans, as the CLI's.
+        if progress:
+            todo, skipped = plan.todo(out, resume, retry_failed)
+            print(f"sweep: {len(plan)} runs, {skipped} already in runs.jsonl, {len(todo)} to run", file=sys.stderr)
         try:
             plan.run_local(out, resume, retry_failed, jobs, bar)
         finally:
             bar.close()
-    elif is_ray:
-        _on_ray(plan, out, todo, resume, address, threads_per_run, bar)
-    else:
-        _drive(plan, out, todo, resume, _ExecutorPool(backend, threads_per_run), _slots(backend), bar)
+        return _frame(pd, out)
+    # The lock first, then the plan, then Ray or the executor: a directory another sweep
+    # writes is refused before anything starts, and no run is planned twice.
+    log = plan.open_log(out, resume)
+    try:
+        todo, skipped = plan.todo(out, True, retry_failed)
+        if progress:
+            print(f"sweep: {len(plan)} runs, {skipped} already in runs.jsonl, {len(todo)} to run", file=sys.stderr)
+        if is_ray:
+            _on_ray(plan, out, log, todo, address, threads_per_run, bar)
+        else:
+            _drive(plan, out, log, todo, _ExecutorPool(backend, threads_per_run), _slots(backend), bar)
+    finally:
+        log.close()
+        bar.close()
     return _frame(pd, out)
 
 
@@ -184,14 +196,14 @@ def ray_session(address, threads):
             ray.shutdown()
 
 
-def _on_ray(plan, out, todo, resume, address, threads, bar):
+def _on_ray(plan, out, log, todo, address, threads, bar):
     _import_ray()
     if not todo:
         # Nothing to run: no cluster to start.
-        _drive(plan, out, todo, resume, None, 1, bar)
+        _drive(plan, out, log, todo, None, 1, bar)
         return
     with ray_session(address, threads) as (ray, slots):
-        _drive(plan, out, todo, resume, _RayPool(ray, threads), slots, bar)
+        _drive(plan, out, log, todo, _RayPool(ray, threads), slots, bar)
 
 
 class _RayPool:
@@ -268,12 +280,13 @@ def _chunk_size(per_run, remaining, slots):
     return max(1, min(want, share))
 
 
-def _drive(plan, out, todo, resume, pool, slots, bar):
+def _drive(plan, out, log, todo, pool, slots, bar):
     """Runs ``todo`` on ``pool`` with at most TASKS_PER_SLOT × ``slots`` tasks in flight,
-    appending each row to runs.jsonl as its task comes back (in completion order); a task
-    that fails is split into single points, and a single point whose task fails (an
-    exhausted retry, a crashed worker) gets an error row. Then results.csv and sweep.svg."""
-    log = plan.open_log(out, resume)
+    appending each row to ``log`` (the open runs.jsonl) as its task comes back (in completion
+    order); a task that fails is split into single points, and a single point whose task fails
+    (an exhausted retry, a crashed worker) gets an error row. An executor that refuses new work
+    (a broken process pool) gives every point not yet back an error row that says so. Then,
+    whatever happened, results.csv and sweep.svg of what runs.jsonl holds."""
     queue = collections.deque(todo)
     alone = collections.deque()  # points of failed tasks, to run one per task
     pending = {}
@@ -288,8 +301,23 @@ def _drive(plan, out, todo, resume, pool, slots, bar):
                 else:
                     n = _chunk_size(seconds / ran if ran else None, len(queue), slots)
                     chunk = [queue.popleft() for _ in range(min(n, len(queue)))]
-                pending[pool.submit(chunk)] = chunk
-            for handle in pool.ready(list(pending), 0.5):
+                try:
+                    handle = pool.submit(chunk)
+                except Exception as e:
+                    # The executor is broken (BrokenProcessPool, a shut-down pool): what has
+                    # not come back will not; say so in its rows rather than lose it.
+                    why = f"{pool.name} refused new work: {_describe(e)}"
+                    lost = list(chunk) + list(alone) + list(queue) + [p for c in pending.values() for p in c]
+                    queue.clear()
+                    alone.clear()
+                    pending.clear()
+                    for point in lost:
+                        _, ok = log.append(plan.error_row(point, why))
+                        done += 1
+                        failed += not ok
+                    break
+                pending[handle] = chunk
+            for handle in pool.ready(list(pending), 0.5) if pending else []:
                 chunk = pending.pop(handle)
                 try:
                     lines, took = pool.result(handle)
@@ -310,6 +338,5 @@ def _drive(plan, out, todo, resume, pool, slots, bar):
             pool.cancel(list(pending))
         raise
     finally:
-        log.close()
-        bar.close()
-    plan.write_results(out)
+        # Never a results.csv that disagrees with runs.jsonl (an old one beside an emptied log).
+        plan.write_results(out)

@@ -104,6 +104,23 @@ pub fn interruptible<T: Send>(
     })
 }
 
+/// `requested` threads clamped to the cores, the warning on stderr.
+fn clamped(requested: usize, source: &str) -> usize {
+    let (n, warning) = promp_rollout::limits::worker_threads(requested, source);
+    if let Some(w) = warning {
+        eprintln!("{w}");
+    }
+    n
+}
+
+/// Sizes rayon's global pool from `RAYON_NUM_THREADS` clamped to the cores, as the CLI does
+/// (a pool already built stays as it is).
+pub fn clamp_global_pool() {
+    if let Some(n) = promp_rollout::limits::rayon_env_threads() {
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(clamped(n, "RAYON_NUM_THREADS")).build_global();
+    }
+}
+
 /// A rayon pool of `threads` threads for one call (`None`: the global pool, sized by
 /// `RAYON_NUM_THREADS` or the machine's cores once per process).
 pub struct Pool(Option<rayon::ThreadPool>);
@@ -114,7 +131,7 @@ impl Pool {
             None => Ok(Self(None)),
             Some(0) => Err(err("threads must be at least 1 (or None for the global pool)")),
             Some(n) => rayon::ThreadPoolBuilder::new()
-                .num_threads(n)
+                .num_threads(clamped(n, "threads"))
                 .build()
                 .map(|p| Self(Some(p)))
                 .map_err(|e| err(format!("cannot start {n} threads: {e}"))),

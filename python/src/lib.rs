@@ -48,6 +48,17 @@ pub(crate) fn with_system(mut c: Config, system: Option<&Bound<'_, PyAny>>) -> P
     let name: String = system.extract().map_err(|_| {
         err("system must be a preset's name, a dict shaped like the [system] table (a described chain or a URDF robot), or None")
     })?;
+    // The config's own system by its kind's name (`simulate("chain", …, config={…})`): as it is.
+    if c.system.kind.name() == name {
+        return Ok(c);
+    }
+    if name == "chain" || name == "urdf" {
+        return Err(err(format!(
+            "system={name:?} needs its description: a dict shaped like the [system] table, e.g. \
+             {{'kind': 'chain', 'links': [{{'mass': 1.0, 'length': 1.0}}]}} or {{'kind': 'urdf', 'urdf': PATH}}, \
+             or config= holding it"
+        )));
+    }
     let alias = aliases::by_python("system").ok_or_else(|| err("no system alias"))?;
     c.apply_aliases(&[(alias, AliasInput::Json(name.into()))]).map_err(err)?;
     Ok(c)
@@ -82,6 +93,7 @@ pub(crate) fn load_config(config: Option<&Bound<'_, PyAny>>) -> PyResult<Config>
 
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    interrupt::clamp_global_pool();
     m.add("PrompRolloutError", m.py().get_type::<PrompRolloutError>())?;
     // The extension crate's version (python/Cargo.toml), equal to pyproject.toml's (tested).
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

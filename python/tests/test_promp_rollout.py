@@ -322,6 +322,12 @@ def test_a_described_chain_runs_in_demos_simulate_and_batch_eval(tmp_path):
                           "--steps", "3"], check=True, capture_output=True, text=True).stdout
     want = np.array([[float(v) for v in line.split(",")[1:]] for line in out.splitlines()[1:]])
     np.testing.assert_array_equal(y, want)
+    # The chain a config describes, named by its kind or not named at all; a bare "chain" says
+    # what it needs.
+    for name in ["chain", None]:
+        np.testing.assert_array_equal(pr.simulate(name, [0.1, 0.0, 0.0, 0.0], [0.0, 0.0], 3, config=str(toml)), want)
+    with pytest.raises(pr.PrompRolloutError, match="needs its description"):
+        pr.simulate("chain", [0.1, 0.0], [0.0], 3)
     by_keyword = pr.batch_eval(system=CHAIN, rollouts=10, settings={"time.duration": 1.0}).summary
     by_config = pr.batch_eval({"system": CHAIN, "rollouts": {"n": 10}, "time": {"duration": 1.0}}).summary
     assert by_keyword["config"] == by_config["config"] and by_keyword["dist_error"] == by_config["dist_error"]

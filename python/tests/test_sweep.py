@@ -233,6 +233,53 @@ def test_a_run_that_never_comes_back_is_an_error_row(tmp_path, local):
     same_results(frame, local[1])
 
 
+def _die():
+    """A process-pool initializer whose worker dies at once: the pool breaks."""
+    os._exit(1)
+
+
+def test_a_broken_process_pool_gives_error_rows_and_consistent_files(tmp_path, local):
+    out = tmp_path / "b"
+    # An earlier sweep's derived files: a broken one must not leave them beside its rows.
+    pr.sweep(GRID, out=out, progress=False)
+    with cf.ProcessPoolExecutor(1, initializer=_die) as ex:
+        frame = pr.sweep(GRID, out=out, backend=ex, resume=False, progress=False)
+    got = rows(out)
+    assert sorted(r["index"] for r in got) == [0, 1, 2, 3], "every point once, none lost"
+    assert all(r["status"] == "error" for r in got)
+    assert all("BrokenProcessPool" in r["error"] for r in got), [r["error"] for r in got]
+    csv = (out / "results.csv").read_text().splitlines()
+    assert len(csv) == 1 + 4 and all(",error," in line for line in csv[1:]), "results.csv is runs.jsonl's"
+    assert list(frame["status"]) == ["error"] * 4
+    # A fresh pool runs them again: the local numbers.
+    with cf.ProcessPoolExecutor(2) as ex:
+        frame = pr.sweep(GRID, out=out, backend=ex, retry_failed=True, progress=False)
+    same_results(frame, local[1])
+
+
+def test_a_directory_being_written_is_refused_before_planning(tmp_path):
+    """The CLI writes `busy`: a Python sweep on an executor or Ray is refused at once (the lock
+    comes before the plan and before the backend starts), and no run is written twice."""
+    grid = tmp_path / "slow.toml"
+    grid.write_text(GRID_TOML.replace('"rollouts.n" = 20', '"rollouts.n" = 5000'))
+    busy = tmp_path / "busy"
+    cli_sweep = subprocess.Popen([cli(), "sweep", str(grid), "--threads", "1", "--out", str(busy)],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while not (busy / "runs.jsonl").exists() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        for backend in [cf.ThreadPoolExecutor(1), "local"]:
+            started = time.monotonic()
+            with pytest.raises(pr.PrompRolloutError, match="being written by another sweep"):
+                pr.sweep(grid, out=busy, backend=backend, progress=False)
+            assert time.monotonic() - started < 5
+    finally:
+        assert cli_sweep.wait(timeout=300) == 0
+    ids = [r["run_id"] for r in rows(busy)]
+    assert len(ids) == 4 and len(set(ids)) == 4
+
+
 def test_chunks_grow_with_short_runs():
     from promp_rollout._sweep import _chunk_size, _slots
 

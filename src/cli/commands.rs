@@ -170,11 +170,11 @@ pub fn batch_eval(a: BatchEvalArgs) -> Result<(), Error> {
     bar.finish();
     let written = ev.write_outputs(dir)?;
     if a.json {
-        println!("{}", json(&ev.summary(), false)?);
+        outln!("{}", json(&ev.summary(), false)?)?;
     } else {
-        print!("{}", ev.table());
+        out!("{}", ev.table())?;
         let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
-        println!("wrote {}", names.join(", "));
+        outln!("wrote {}", names.join(", "))?;
     }
     Ok(())
 }
@@ -194,7 +194,7 @@ pub fn simulate(a: SimulateArgs) -> Result<(), Error> {
         }
         out.push('\n');
     }
-    print!("{out}");
+    out!("{out}")?;
     Ok(())
 }
 
@@ -277,7 +277,7 @@ pub fn bench(a: BenchArgs) -> Result<(), Error> {
         let reference = a.reference.as_deref().map(parse_reference).transpose()?;
         let scaling = crate::bench::scaling::measure(&opts, &engines, reference, &progress)?;
         let written = scaling.write(dir)?;
-        println!("wrote {}", written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
+        outln!("wrote {}", written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "))?;
         return Ok(());
     }
     let mut rows = Vec::new();
@@ -286,16 +286,16 @@ pub fn bench(a: BenchArgs) -> Result<(), Error> {
     }
     let report = crate::bench::BenchReport { threads: rayon::current_num_threads(), rows };
     if a.json {
-        println!("{}", json(&report, false)?);
+        outln!("{}", json(&report, false)?)?;
     } else {
-        println!(
+        outln!(
             "promp-rollout bench: {} | model {} | controller {} | {} threads",
             opts.config.system_label(),
             opts.model.name(),
             if opts.controller { "on" } else { "off" },
             report.threads
-        );
-        print!("{}", report.table());
+        )?;
+        out!("{}", report.table())?;
     }
     Ok(())
 }
@@ -333,16 +333,16 @@ pub fn reproduce(a: ReproduceArgs) -> Result<(), Error> {
     };
     let Some(result) = reproduce_part(&options, checkpoints, part, &log, &crate::eval::Silent)? else {
         let s = a.shard.map_or(String::new(), |s| format!("shard {}/{}", s.index, s.count));
-        println!("{s}: wrote {}; merge the shards with reproduce --collect DIR...", dir.join(CHECKPOINTS).display());
+        outln!("{s}: wrote {}; merge the shards with reproduce --collect DIR...", dir.join(CHECKPOINTS).display())?;
         return Ok(());
     };
     let written = result.write(&dir)?;
-    println!("| figure | matches the thesis: thesis' controller | project's controller | why (thesis' controller) |");
-    println!("|---|---|---|---|");
+    outln!("| figure | matches the thesis: thesis' controller | project's controller | why (thesis' controller) |")?;
+    outln!("|---|---|---|---|")?;
     for e in &result.experiments {
-        println!("| {} | {} | {} | {} |", e.experiment.id, e.matches.word(), e.matches_best.word(), e.why);
+        outln!("| {} | {} | {} | {} |", e.experiment.id, e.matches.word(), e.matches_best.word(), e.why)?;
     }
     let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
-    println!("wall {:.0} s; wrote {}", result.wall_seconds, names.join(", "));
+    outln!("wall {:.0} s; wrote {}", result.wall_seconds, names.join(", "))?;
     Ok(())
 }

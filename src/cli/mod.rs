@@ -1,6 +1,21 @@
 //! The `promp-rollout` command line (README, Command line): argument definitions here, the
 //! commands in [`commands`]. `main.rs` parses, calls [`run`] and prints an error on one line.
 
+/// `print!` to stdout through [`crate::files::write_stdout`]: a closed pipe or a full disk is
+/// an error the command returns, never a panic.
+macro_rules! out {
+    ($($arg:tt)*) => {
+        $crate::files::write_stdout(&format!($($arg)*))
+    };
+}
+
+/// [`out!`] with a newline.
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        $crate::files::write_stdout(&(format!($($arg)*) + "\n"))
+    };
+}
+
 pub mod aliases;
 pub mod commands;
 pub mod sweep;
@@ -233,18 +248,11 @@ pub fn run(cli: Cli) -> Result<(), crate::Error> {
     }
 }
 
-/// The worker threads to use for `--threads requested`: at most the available parallelism
-/// (more does not help: results do not depend on it); the second value is a warning when
-/// the request was clamped. Zero is an error.
+/// The worker threads to use for `--threads requested` ([`crate::limits::worker_threads`]);
+/// zero is an error.
 pub fn threads(requested: usize) -> Result<(usize, Option<String>), crate::Error> {
     if requested == 0 {
         return Err(commands::usage("--threads", "must be at least 1"));
     }
-    let available = std::thread::available_parallelism().map_or(1, |n| n.get());
-    if requested > available {
-        let warning =
-            format!("warning: --threads {requested} is more than the {available} available cores; using {available}");
-        return Ok((available, Some(warning)));
-    }
-    Ok((requested, None))
+    Ok(crate::limits::worker_threads(requested, "--threads"))
 }

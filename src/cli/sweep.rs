@@ -26,7 +26,8 @@ pub struct SweepArgs {
     /// Continue the sweep in --out: skip the runs its runs.jsonl already holds.
     #[arg(long, conflicts_with = "force")]
     pub resume: bool,
-    /// Start the sweep in --out over: empty its runs.jsonl first.
+    /// Start the sweep in --out over: empty its runs.jsonl first. With --collect: merge the
+    /// collected runs into the runs --out holds, by run id.
     #[arg(long)]
     pub force: bool,
     /// With --resume, run again the points whose last run failed.
@@ -35,9 +36,13 @@ pub struct SweepArgs {
     /// Expand, resolve and validate every point, print them and the run count, run nothing.
     #[arg(long)]
     pub dry_run: bool,
+    /// Exit 0 when runs failed or (--collect) points are missing; without it such a sweep
+    /// exits 3, after writing its outputs.
+    #[arg(long)]
+    pub allow_failures: bool,
     /// Merge the runs.jsonl of these directories (shards, machines) into --out, then write
-    /// results.csv and sweep.svg; runs nothing.
-    #[arg(long, num_args = 1.., value_name = "DIR", conflicts_with_all = ["shard", "resume", "force", "dry_run"])]
+    /// results.csv and sweep.svg; runs nothing. Refused where --out holds runs, unless --force.
+    #[arg(long, num_args = 1.., value_name = "DIR", conflicts_with_all = ["shard", "resume", "dry_run"])]
     pub collect: Vec<PathBuf>,
 }
 
@@ -126,26 +131,20 @@ pub fn sweep(a: SweepArgs) -> Result<(), Error> {
     if a.dry_run {
         for p in &plan.points {
             let mine = a.shard.is_none_or(|s| s.contains(p.index));
-            println!(
-                "{:>6} {} {}{}",
-                p.index,
-                p.run_id,
-                show_point(&p.point),
-                if mine { "" } else { " (other shard)" }
-            );
+            outln!("{:>6} {} {}{}", p.index, p.run_id, show_point(&p.point), if mine { "" } else { " (other shard)" })?;
         }
         let shard = a.shard.map_or(String::new(), |s| {
             let n = plan.points.iter().filter(|p| s.contains(p.index)).count();
             format!(", {n} in shard {}/{}", s.index, s.count)
         });
         let mine = plan.points.iter().filter(|p| a.shard.is_none_or(|s| s.contains(p.index)));
-        println!(
+        outln!(
             "{} runs{shard}; each needs up to about {mib:.0} MiB, {jobs} at a time; about {} in all on {} threads \
              (a rough estimate: docs/sweep.md, Estimates)",
             plan.points.len(),
             estimate::human(estimated_core_seconds(mine) / rayon::current_num_threads() as f64),
             rayon::current_num_threads()
-        );
+        )?;
         return Ok(());
     }
     let names = [sweep::RUNS_FILE, sweep::results::RESULTS_CSV, sweep::results::SWEEP_SVG];
@@ -155,8 +154,8 @@ pub fn sweep(a: SweepArgs) -> Result<(), Error> {
         crate::files::check_not_an_input(&dir.join(name), &inputs, "--out")?;
     }
     if !a.collect.is_empty() {
-        let c = sweep::collect(&plan, &a.collect, &dir)?;
-        println!(
+        let c = sweep::collect(&plan, &a.collect, &dir, a.force)?;
+        outln!(
             "collected {} of {} runs ({} failed, {} missing) from {} directories into {}",
             c.found,
             plan.points.len(),
@@ -164,8 +163,8 @@ pub fn sweep(a: SweepArgs) -> Result<(), Error> {
             c.missing,
             a.collect.len(),
             dir.display()
-        );
-        return Ok(());
+        )?;
+        return incomplete(a.allow_failures, c.failed, c.missing, plan.points.len());
     }
     let existing = match (a.resume, a.force) {
         (true, _) => Existing::Resume,
@@ -191,7 +190,7 @@ pub fn sweep(a: SweepArgs) -> Result<(), Error> {
     let outcome = sweep::run(&plan, &dir, &options, &bar)?;
     bar.bar.finish_and_clear();
     let shard = a.shard.map_or(String::new(), |s| format!(" (shard {}/{})", s.index, s.count));
-    println!(
+    outln!(
         "sweep{shard}: {} runs, {} run now ({} failed), {} already done; {:.1} s; wrote {}",
         outcome.total,
         outcome.ran,
@@ -199,12 +198,29 @@ pub fn sweep(a: SweepArgs) -> Result<(), Error> {
         outcome.skipped,
         started.elapsed().as_secs_f64(),
         names.map(|n| dir.join(n).display().to_string()).join(", ")
-    );
+    )?;
     if outcome.failed > 0 {
-        eprintln!(
-            "warning: {} runs failed: their errors are in results.csv (--resume --retry-failed runs them again)",
-            outcome.failed
-        );
+        eprintln!("their errors are in results.csv (--resume --retry-failed runs them again)");
     }
-    Ok(())
+    // Failed rows of earlier calls count too: the exit code is the directory's state.
+    let (rows, _) = sweep::runs::read(&dir)?;
+    let latest = sweep::latest(rows);
+    let mine: Vec<_> = plan.points.iter().filter(|p| a.shard.is_none_or(|s| s.contains(p.index))).collect();
+    let failed = mine.iter().filter(|p| latest.get(&p.run_id).is_some_and(|r| !r.ok())).count();
+    let missing = mine.iter().filter(|p| !latest.contains_key(&p.run_id)).count();
+    incomplete(a.allow_failures, failed, missing, mine.len())
+}
+
+/// [`Error::Incomplete`] (exit code 3) when some of the `total` points failed or are missing,
+/// unless `allow` (`--allow-failures`) asks for success.
+fn incomplete(allow: bool, failed: usize, missing: usize, total: usize) -> Result<(), Error> {
+    if failed + missing == 0 {
+        return Ok(());
+    }
+    let what = format!("{failed} of {total} runs failed, {missing} missing");
+    if allow {
+        eprintln!("warning: {what} (--allow-failures: exit code 0)");
+        return Ok(());
+    }
+    Err(Error::Incomplete(format!("{what}; the outputs are written (exit code 3; --allow-failures exits 0)")))
 }

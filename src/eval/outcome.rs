@@ -120,6 +120,27 @@ impl Evaluation {
         (reference > 0.0).then(|| run / reference)
     }
 
+    /// Why [`Evaluation::push_ratio`] is `None` although a push was set (`None` otherwise). A
+    /// deflection is measured over the pushed rollouts that did not diverge: a push that
+    /// throws every one out of the divergence band leaves nothing to measure.
+    pub fn push_ratio_reason(&self) -> Option<String> {
+        self.config.control.push.as_ref()?;
+        if self.push_ratio().is_some() {
+            return None;
+        }
+        let of = |what: &str| {
+            format!(
+                "every pushed rollout of {what} left the divergence band (5 max σ of the ProMP, docs/math.md §9): \
+                 a smaller push measures it"
+            )
+        };
+        Some(match (self.main.metrics.push_deflection, self.reference_metrics().push_deflection) {
+            (None, _) => of("the run"),
+            (_, None) => of("the exact-model reference (no feedback)"),
+            _ => "the reference did not move under the push".into(),
+        })
+    }
+
     /// Rollout-steps (one control step with its substeps) per second over all runs.
     pub fn rollout_steps_per_second(&self) -> f64 {
         let steps = (self.times.len() - 1) as f64;

@@ -72,6 +72,8 @@ pub struct Summary<'a> {
     /// `push_deflection` over the reference's (`control.push`; < 1: stiffer than the
     /// exact model without PD).
     pub push_ratio: Option<f64>,
+    /// Why `push_ratio` is `null` although a push was set (`null` otherwise).
+    pub push_ratio_reason: Option<String>,
     /// The thesis-era criterion: `diverged_fraction ≤ 0.02` and `dist_error ≤ baseline + 0.15`.
     pub reproduces_thesis: bool,
     /// Why `reproduces_thesis` is false (`null` when it is true).
@@ -121,6 +123,7 @@ impl Evaluation {
             reference_reproduces: reference.reproduces,
             reference_reproduces_reason: reference.reason,
             push_ratio: self.push_ratio(),
+            push_ratio_reason: self.push_ratio_reason(),
             reproduces_thesis: thesis.reproduces,
             reproduces_thesis_reason: thesis.reason,
             clip_limits: self.clip_limits.as_deref(),
@@ -226,6 +229,8 @@ impl Evaluation {
         if let Some(r) = self.push_ratio() {
             let _ =
                 writeln!(s, "push_deflection / reference's: {r:.3} (below 1: stiffer than the exact model without PD)");
+        } else if let Some(why) = self.push_ratio_reason() {
+            let _ = writeln!(s, "push_deflection / reference's: not measured: {why}");
         }
         let _ = writeln!(
             s,

@@ -35,6 +35,11 @@ pub enum SweepError {
     Exists { path: String, rows: usize },
     #[error("{path} is being written by another sweep")]
     Busy { path: String },
+    /// `--collect` into a directory that holds runs, without `--force`.
+    #[error(
+        "{path} already holds {rows} runs: --force merges the collected runs into it by run id (keeping the others)"
+    )]
+    CollectInto { path: String, rows: usize },
     #[error("expected I/N with 1 <= I <= N (e.g. 2/4), got {0}")]
     Shard(String),
     /// A run `--collect` needs that no collected directory holds.
@@ -321,8 +326,12 @@ pub fn todo<'p>(plan: &'p Plan, dir: &Path, options: &SweepOptions) -> Result<(V
 pub fn run(plan: &Plan, dir: &Path, options: &SweepOptions, progress: &dyn SweepProgress) -> Result<Outcome, Error> {
     let jobs = options.jobs.max(1);
     crate::limits::check_memory(format!("{jobs} runs at a time (--jobs)"), plan.run_bytes * jobs as f64)?;
+    // The lock first, then the plan: a second writer is refused before it reads the log.
+    let mut log = RunLog::open(dir, false)?;
     let (todo, skipped) = todo(plan, dir, options)?;
-    let log = RunLog::open(dir, options.existing == Existing::Restart)?;
+    if options.existing == Existing::Restart {
+        log.replace("")?;
+    }
     progress.start(todo.len(), skipped, todo.len() + skipped);
     let next = AtomicUsize::new(0);
     let (ran, failed) = (AtomicUsize::new(0), AtomicUsize::new(0));
@@ -378,9 +387,13 @@ pub struct Collected {
 
 /// Merges the `runs.jsonl` of `from` (shards, or machines that ran parts of `plan`) into
 /// `out`: the row that counts of every point of the plan ([`latest`]), in plan order, then
-/// `results.csv` and `sweep.svg`. Rows of other grids are left out.
-pub fn collect(plan: &Plan, from: &[PathBuf], out: &Path) -> Result<Collected, Error> {
-    let mut rows = Vec::new();
+/// `results.csv` and `sweep.svg`. Rows of other grids in `from` are left out.
+///
+/// `out`'s log is locked first, as every writer's ([`RunLog`]): a sweep running there is not
+/// overwritten. If it holds rows, `merge` must be set ([`SweepError::CollectInto`]
+/// otherwise); they then take part in the merge like the collected ones, and its rows of
+/// other grids are kept, after the plan's.
+pub fn collect(plan: &Plan, from: &[PathBuf], out: &Path, merge: bool) -> Result<Collected, Error> {
     for dir in from {
         if !dir.join(RUNS_FILE).is_file() {
             return Err(SweepError::Read {
@@ -389,24 +402,52 @@ pub fn collect(plan: &Plan, from: &[PathBuf], out: &Path) -> Result<Collected, E
             }
             .into());
         }
+    }
+    let mut log = RunLog::open(out, false)?;
+    let (mut rows, _) = runs::read(out)?;
+    if !rows.is_empty() && !merge {
+        return Err(
+            SweepError::CollectInto { path: out.join(RUNS_FILE).display().to_string(), rows: rows.len() }.into()
+        );
+    }
+    let kept_order: Vec<String> = rows.iter().map(|r| r.run_id.clone()).collect();
+    for dir in from {
+        // The output among the inputs is read once.
+        if same_dir(dir, out) {
+            continue;
+        }
         rows.extend(runs::read(dir)?.0);
     }
     let mut latest = latest(rows);
     let mut text = String::new();
     let (mut found, mut failed) = (0, 0);
+    let mut line = |row: &Row| -> Result<(), Error> {
+        text.push_str(&serde_json::to_string(row).map_err(|e| crate::report::ReportError::Json(e.to_string()))?);
+        text.push('\n');
+        Ok(())
+    };
     for p in &plan.points {
         if let Some(row) = latest.remove(&p.run_id) {
             found += 1;
             failed += usize::from(!row.ok());
-            text.push_str(&serde_json::to_string(&row).map_err(|e| crate::report::ReportError::Json(e.to_string()))?);
-            text.push('\n');
+            line(&row)?;
         }
     }
-    std::fs::create_dir_all(out)
-        .map_err(|e| SweepError::Read { path: out.display().to_string(), reason: e.to_string() })?;
-    crate::files::write_atomic(&out.join(RUNS_FILE), text.as_bytes())?;
+    let mut others = HashSet::new();
+    for id in kept_order {
+        if let Some(row) = latest.remove(&id).filter(|_| others.insert(id.clone())) {
+            line(&row)?;
+        }
+    }
+    log.replace(&text)?;
+    drop(log);
     results::write(plan, out, None)?;
     Ok(Collected { found, failed, missing: plan.points.len() - found })
+}
+
+/// Whether `a` and `b` name the same existing directory.
+fn same_dir(a: &Path, b: &Path) -> bool {
+    matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y)
 }
 
 #[cfg(test)]

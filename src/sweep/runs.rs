@@ -146,20 +146,51 @@ impl RunLog {
             std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
         }
         let path = path.to_path_buf();
-        let file =
-            std::fs::OpenOptions::new().read(true).append(true).create(true).open(&path).map_err(|e| io(&path, e))?;
-        if let Err(e) = file.try_lock() {
-            return Err(match e {
-                std::fs::TryLockError::WouldBlock => SweepError::Busy { path: path.display().to_string() },
-                std::fs::TryLockError::Error(e) => io(&path, e),
-            });
-        }
+        let file = loop {
+            let file = std::fs::OpenOptions::new()
+                .read(true)
+                .append(true)
+                .create(true)
+                .open(&path)
+                .map_err(|e| io(&path, e))?;
+            if let Err(e) = file.try_lock() {
+                return Err(match e {
+                    std::fs::TryLockError::WouldBlock => SweepError::Busy { path: path.display().to_string() },
+                    std::fs::TryLockError::Error(e) => io(&path, e),
+                });
+            }
+            // A file replaced under its name between the open and the lock is not the log:
+            // lock the one the name holds now.
+            if same_file(&file, &path) {
+                break file;
+            }
+        };
         let text = std::fs::read_to_string(&path).map_err(|e| io(&path, e))?;
         let keep = if truncate { 0 } else { text.rfind('\n').map_or(0, |i| i + 1) };
         if keep < text.len() {
             file.set_len(keep as u64).map_err(|e| io(&path, e))?;
         }
         Ok(Self { file: std::sync::Mutex::new(file), path })
+    }
+
+    /// Replaces the whole log by `text` (lines as [`RunLog::append`] writes them), still under
+    /// the lock: written beside it and renamed over it, so that a crash leaves the old log or
+    /// the new one, never a part; the lock moves to the new file.
+    pub fn replace(&mut self, text: &str) -> Result<(), SweepError> {
+        let tmp = self.path.with_extension("jsonl.tmp");
+        let new = std::fs::OpenOptions::new()
+            .read(true)
+            .append(true)
+            .create(true)
+            .truncate(false)
+            .open(&tmp)
+            .map_err(|e| io(&tmp, e))?;
+        new.lock().map_err(|e| io(&tmp, e))?;
+        new.set_len(0).map_err(|e| io(&tmp, e))?;
+        (&new).write_all(text.as_bytes()).and_then(|()| new.sync_data()).map_err(|e| io(&tmp, e))?;
+        std::fs::rename(&tmp, &self.path).map_err(|e| io(&self.path, e))?;
+        *self.file.get_mut().unwrap_or_else(|e| e.into_inner()) = new;
+        Ok(())
     }
 
     /// Appends `row` as one line and flushes it to the disk.
@@ -173,6 +204,23 @@ impl RunLog {
     pub fn append_line(&self, line: &str) -> Result<(), SweepError> {
         let mut f = self.file.lock().unwrap_or_else(|e| e.into_inner());
         f.write_all(line.as_bytes()).and_then(|()| f.sync_data()).map_err(|e| io(&self.path, e))
+    }
+}
+
+/// Whether the open `file` is the file `path` names now.
+fn same_file(file: &std::fs::File, path: &Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt as _;
+        match (file.metadata(), std::fs::metadata(path)) {
+            (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+            _ => false,
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = (file, path);
+        true
     }
 }
 

@@ -22,7 +22,8 @@ pub fn is_stdio(path: &Path) -> bool {
     path.as_os_str() == STDIO
 }
 
-/// The text of the input `path`; `-` reads stdin to its end. At most
+/// The text of the input `path`, without a leading byte-order mark; `-` reads stdin to its
+/// end. At most
 /// [`crate::limits::MAX_INPUT_BYTES`], checked while reading: `/dev/zero` or an endless pipe
 /// is an error, not a process that grows until the kernel kills it.
 pub fn read_text(path: &Path) -> std::io::Result<String> {
@@ -39,6 +40,10 @@ pub fn read_text(path: &Path) -> std::io::Result<String> {
             std::io::ErrorKind::InvalidData,
             format!("longer than {} MiB, the most an input may be (is it the right file?)", limit >> 20),
         ));
+    }
+    // A UTF-8 byte-order mark (editors on Windows write one) is not part of the text.
+    if text.starts_with('\u{feff}') {
+        text.drain(..'\u{feff}'.len_utf8());
     }
     Ok(text)
 }

@@ -58,12 +58,12 @@ fn quick_reproduction_runs_every_experiment_and_draws_every_figure() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// `v` without wall times (the only thing a machine's load changes).
+/// `v` without wall and run times (the only things a machine's load changes).
 fn without_walls(mut v: Value) -> Value {
     fn strip(v: &mut Value) {
         match v {
             Value::Object(m) => {
-                m.retain(|k, _| !k.ends_with("wall_seconds"));
+                m.retain(|k, _| !k.ends_with("wall_seconds") && k != "run_seconds");
                 m.values_mut().for_each(strip);
             }
             Value::Array(a) => a.iter_mut().for_each(strip),

@@ -223,5 +223,7 @@ def reproduce_report(
     resume: bool = True,
     collect: Sequence[Union[str, PathLike]] = ...,
     progress: bool = True,
+    earlier_seconds: float = 0.0,
 ) -> Tuple[List[str], List[str], float]:
-    """Writes the report (running what out/runs.jsonl lacks, or nothing with `collect`)."""
+    """Writes the report (running what out/runs.jsonl lacks, or nothing with `collect`);
+    `earlier_seconds` (pairs the caller ran elsewhere first) is added to its wall time."""

@@ -9,12 +9,12 @@ report.json and SVGs as one ``promp-rollout reproduce``, up to wall times.
 """
 
 import collections
-import concurrent.futures as cf
 import pathlib
 import sys
+import time
 
 from . import _native
-from ._sweep import TASKS_PER_SLOT, ray_session
+from ._sweep import TASKS_PER_SLOT, _slots, _wait_any, ray_session
 
 
 def _run_pair(options, index, threads):
@@ -45,39 +45,37 @@ def reproduce(
     already holds; ``False`` starts it over. A pair that fails raises (the report needs every
     pair); the pairs finished stay in ``runs.jsonl``.
     """
+    started = time.monotonic()
     options = _native.reproduce_options(quick, seeds, list(set), list(only))
     out = pathlib.Path(out)
     if isinstance(backend, str) and backend == "local":
         if threads_per_run != 1:
             raise ValueError("threads_per_run applies to backend='ray' or an executor; 'local' uses every core")
         return _report(options, out, resume, progress)
-    done = frozenset(_native.reproduce_done(out)) if resume else frozenset()
-    todo = [p for p in _native.reproduce_pairs(options) if p[1] not in done]
-    if backend == "ray":
-        _on_ray(options, out, todo, resume, address, threads_per_run, progress)
-    elif hasattr(backend, "submit"):
-        _drive(options, out, todo, resume, lambda i: backend.submit(_run_pair, options, i, threads_per_run),
-               _executor_ready, lambda h: h.result(), lambda h: h.cancel(), _slots(backend), progress)
-    else:
+    if not (backend == "ray" or hasattr(backend, "submit")):
         raise ValueError(f"backend must be 'local', 'ray' or an executor with submit(), got {backend!r}")
-    return _report(options, out, True, progress)
+    # The lock first, then the plan, then Ray or the executor (as the sweep's).
+    log = _native.ReproduceLog(out, not resume)
+    try:
+        done = frozenset(_native.reproduce_done(out))
+        todo = [p for p in _native.reproduce_pairs(options) if p[1] not in done]
+        if backend == "ray":
+            _on_ray(options, log, todo, address, threads_per_run, progress)
+        else:
+            _drive(log, todo, lambda i: backend.submit(_run_pair, options, i, threads_per_run), _wait_any,
+                   lambda h: h.result(), lambda h: h.cancel(), _slots(backend), progress)
+    finally:
+        log.close()
+    return _report(options, out, True, progress, time.monotonic() - started)
 
 
-def _report(options, out, resume, progress):
-    table, written, wall = _native.reproduce_report(options, out, resume, progress=progress)
+def _report(options, out, resume, progress, earlier_seconds=0.0):
+    table, written, wall = _native.reproduce_report(options, out, resume, progress=progress,
+                                                    earlier_seconds=earlier_seconds)
     return {"table": table, "written": [str(p) for p in written], "wall_seconds": wall}
 
 
-def _slots(executor):
-    return max(1, getattr(executor, "_max_workers", 1) or 1)
-
-
-def _executor_ready(handles, timeout):
-    done, _ = cf.wait(handles, timeout=timeout, return_when=cf.FIRST_COMPLETED)
-    return list(done)
-
-
-def _on_ray(options, out, todo, resume, address, threads, progress):
+def _on_ray(options, log, todo, address, threads, progress):
     if not todo:
         return
     with ray_session(address, threads) as (ray, slots):
@@ -86,20 +84,16 @@ def _on_ray(options, out, todo, resume, address, threads, progress):
         def ready(handles, timeout):
             return ray.wait(handles, num_returns=1, timeout=timeout)[0]
 
-        def cancel(handle):
-            try:
-                ray.cancel(handle)
-            except Exception:  # already finished, or the cluster is gone
-                pass
-
-        _drive(options, out, todo, resume, lambda i: task.remote(options, i, threads), ready, ray.get, cancel,
-               slots, progress)
+        # No `ray.cancel`: it races with a completing task and aborts the driver (the sweep's
+        # `_RayPool.cancel` says how); the Ray this call started is shut down anyway.
+        _drive(log, todo, lambda i: task.remote(options, i, threads), ready, ray.get, lambda h: None, slots,
+               progress)
 
 
-def _drive(options, out, todo, resume, submit, ready, result, cancel, slots, progress):
+def _drive(log, todo, submit, ready, result, cancel, slots, progress):
     """Runs the pairs ``todo`` with at most TASKS_PER_SLOT × ``slots`` in flight, appending
-    each line to runs.jsonl as it comes back; a failed pair cancels the rest and raises."""
-    log = _native.ReproduceLog(out, not resume)
+    each line to ``log`` (the open runs.jsonl) as it comes back; a failed pair cancels the rest
+    and raises."""
     queue = collections.deque(todo)
     pending = {}
     done = 0
@@ -118,5 +112,3 @@ def _drive(options, out, todo, resume, submit, ready, result, cancel, slots, pro
         for handle in pending:
             cancel(handle)
         raise
-    finally:
-        log.close()

@@ -240,16 +240,7 @@ class _ExecutorPool:
         return self.executor.submit(_run_chunk, chunk, self.threads)
 
     def ready(self, handles, timeout):
-        if all(isinstance(h, cf.Future) for h in handles):
-            done, _ = cf.wait(handles, timeout=timeout, return_when=cf.FIRST_COMPLETED)
-            return list(done)
-        # Futures of another kind (Dask's, submitit's jobs): poll their done().
-        deadline = time.monotonic() + timeout
-        while True:
-            done = [h for h in handles if h.done()]
-            if done or time.monotonic() >= deadline:
-                return done
-            time.sleep(0.02)
+        return _wait_any(handles, timeout)
 
     def result(self, handle):
         return handle.result()
@@ -257,6 +248,21 @@ class _ExecutorPool:
     def cancel(self, handles):
         for h in handles:
             h.cancel()
+
+
+def _wait_any(handles, timeout):
+    """The handles among ``handles`` that are done, waiting up to ``timeout`` s for one:
+    concurrent.futures' own wait for its futures; others (Dask's futures, submitit's jobs)
+    polled through their ``done()``."""
+    if all(isinstance(h, cf.Future) for h in handles):
+        done, _ = cf.wait(handles, timeout=timeout, return_when=cf.FIRST_COMPLETED)
+        return list(done)
+    deadline = time.monotonic() + timeout
+    while True:
+        done = [h for h in handles if h.done()]
+        if done or time.monotonic() >= deadline:
+            return done
+        time.sleep(0.02)
 
 
 def _describe(e):

@@ -31,6 +31,9 @@ enum Times {
 
 fn times(t: &Bound<'_, PyAny>) -> PyResult<Times> {
     if let Ok(x) = t.extract::<f64>() {
+        if !x.is_finite() {
+            return Err(err(format!("t must be finite, got {x}")));
+        }
         return Ok(Times::One(x));
     }
     let v = crate::arrays::floats("t", t, 1, "[len(t)]")

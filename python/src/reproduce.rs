@@ -94,7 +94,7 @@ impl ReproduceLog {
 /// report.json and the SVGs into `out`; returns (the summary table's lines, the files
 /// written, the wall seconds). `progress`: a line per pair on stderr.
 #[pyfunction]
-#[pyo3(signature = (options_json, out, resume=true, collect=Vec::new(), progress=true))]
+#[pyo3(signature = (options_json, out, resume=true, collect=Vec::new(), progress=true, earlier_seconds=0.0))]
 pub fn reproduce_report(
     py: Python<'_>,
     options_json: &str,
@@ -102,6 +102,7 @@ pub fn reproduce_report(
     resume: bool,
     collect: Vec<PathBuf>,
     progress: bool,
+    earlier_seconds: f64,
 ) -> PyResult<(Vec<String>, Vec<PathBuf>, f64)> {
     let options = options(options_json)?;
     promp_rollout::files::check_output_dir(&out, &[CHECKPOINTS]).map_err(err)?;
@@ -118,9 +119,11 @@ pub fn reproduce_report(
     };
     // The report holds `Rc`s: it is written and summarised on the worker thread.
     interruptible(py, None, |watch| {
-        let Some(report) = reproduce::reproduce_part(&options, checkpoints, part, &log, watch)? else {
+        let Some(mut report) = reproduce::reproduce_part(&options, checkpoints, part, &log, watch)? else {
             return Err(promp_rollout::tasks::usage("--collect", "no report of a part of the chapter"));
         };
+        // The pairs the caller ran on Ray or an executor before: part of the command's time.
+        report.wall_seconds += earlier_seconds.max(0.0);
         let written = report.write(&out)?;
         let table = report
             .experiments

@@ -85,6 +85,9 @@ def test_arrays_have_the_documented_shapes_and_dtypes():
     ts = np.linspace(0, 3, 7)
     assert p.mean(ts).shape == (7, 2) and p.std(ts).shape == (7, 2) and p.cov(ts).shape == (7, 2, 2)
     np.testing.assert_allclose(np.sqrt(np.diagonal(p.cov(ts), axis1=1, axis2=2)), p.std(ts))
+    for bad in [float("nan"), float("inf")]:
+        with pytest.raises(pr.PrompRolloutError, match="t must be finite"):
+            p.mean(bad)
     assert p.sample(4, seed=5).shape == (4, T, 2)
     np.testing.assert_array_equal(p.sample(4, seed=5), p.sample(4, seed=5))
     assert p.mu_w.shape == (60,) and p.sigma_w.shape == (60, 60)

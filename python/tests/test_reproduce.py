@@ -23,11 +23,11 @@ def cli():
 
 
 def report(out):
-    """report.json without wall times (the only thing a machine's load changes)."""
+    """report.json without wall and run times (the only things a machine's load changes)."""
 
     def strip(v):
         if isinstance(v, dict):
-            return {k: strip(x) for k, x in v.items() if not k.endswith("wall_seconds")}
+            return {k: strip(x) for k, x in v.items() if not k.endswith(("wall_seconds", "run_seconds"))}
         if isinstance(v, list):
             return [strip(x) for x in v]
         return v
@@ -74,6 +74,26 @@ def test_executor_and_ray_give_the_local_report(local, tmp_path):
     assert report(tmp_path / "ray") == report(out)
     for svg in ("fig4.2.svg", "fig4.3.svg"):
         assert (tmp_path / "ray" / svg).read_text() == (out / svg).read_text()
+
+
+def test_dask_and_submitit_give_the_local_report(local, tmp_path):
+    """The executor layer the sweep uses: Dask's futures and submitit's jobs are polled, their
+    slots read per backend (a Dask client's worker threads)."""
+    out, _ = local
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as c:
+        with distributed.Client(c) as client:
+            from promp_rollout._sweep import _slots
+
+            assert _slots(client) == 2
+            pr.reproduce(out=tmp_path / "dask", backend=client, **SCALE)
+    assert report(tmp_path / "dask") == report(out) and lines(tmp_path / "dask") == 3
+    submitit = pytest.importorskip("submitit")
+    pr.reproduce(out=tmp_path / "submitit", backend=submitit.DebugExecutor(tmp_path / "jobs"), **SCALE)
+    assert report(tmp_path / "submitit") == report(out)
+    # The report's wall time is the command's, the runs' summed seconds beside it.
+    doc = json.loads((tmp_path / "submitit" / "report.json").read_text())
+    assert doc["wall_seconds"] > 0 and doc["run_seconds"] > 0
 
 
 def test_bad_options_are_one_line(tmp_path):

@@ -28,6 +28,21 @@ fn load<S: AliasSet + Send + Sync>(a: &ConfigArgs<S>) -> Result<Config, Error> {
     let sets = a.set.iter().map(|s| s.parse::<Setting>()).collect::<Result<Vec<_>, _>>()?;
     c.set(&sets)?;
     c.apply_aliases(&a.aliases.given)?;
+    // Stdin holds one input: a second reader would see its end.
+    let from_stdin: Vec<&str> = [
+        (a.config.as_deref().is_some_and(crate::files::is_stdio), "--config"),
+        (c.demos.file.as_deref() == Some(crate::files::STDIO), "--demos-file (demos.file)"),
+        (c.promp.file.as_deref() == Some(crate::files::STDIO), "--promp (promp.file)"),
+    ]
+    .into_iter()
+    .filter_map(|(is, name)| is.then_some(name))
+    .collect();
+    if from_stdin.len() > 1 {
+        return Err(usage(
+            from_stdin[1],
+            &format!("stdin is used twice ({}): give all but one a file", from_stdin.join(", ")),
+        ));
+    }
     Ok(c)
 }
 
@@ -343,6 +358,11 @@ pub fn reproduce(a: ReproduceArgs) -> Result<(), Error> {
         outln!("| {} | {} | {} | {} |", e.experiment.id, e.matches.word(), e.matches_best.word(), e.why)?;
     }
     let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
-    outln!("wall {:.0} s; wrote {}", result.wall_seconds, names.join(", "))?;
+    outln!(
+        "wall {:.0} s ({:.0} s of runs, summed); wrote {}",
+        result.wall_seconds,
+        result.run_seconds,
+        names.join(", ")
+    )?;
     Ok(())
 }

@@ -32,7 +32,8 @@ use std::path::PathBuf;
 #[command(
     name = "promp-rollout",
     version,
-    about = "Execute Probabilistic Movement Primitives with learned dynamics, in batches"
+    about = "Execute Probabilistic Movement Primitives with learned dynamics, in batches",
+    allow_negative_numbers = true
 )]
 pub struct Cli {
     /// Worker threads (default: all cores). Results do not depend on it.
@@ -47,21 +48,28 @@ pub struct Cli {
 pub enum Command {
     /// Learn a ProMP and a dynamics model from demonstrations, execute it in a batch of
     /// rollouts and report how well the rollouts reproduce the learned distribution.
+    #[command(allow_negative_numbers = true)]
     BatchEval(BatchEvalArgs),
     /// Simulate a system under constant torques; prints CSV `t,q1,dq1,…`.
+    #[command(allow_negative_numbers = true)]
     Simulate(SimulateArgs),
     /// Generate demonstrations and write them as CSV.
+    #[command(allow_negative_numbers = true)]
     Demos(DemosArgs),
     /// Fit a ProMP to demonstrations from a CSV file and write it as JSON.
+    #[command(allow_negative_numbers = true)]
     Fit(FitArgs),
     /// Measure rollout throughput and where the time goes.
+    #[command(allow_negative_numbers = true)]
     Bench(BenchArgs),
     /// Run every experiment of the thesis' chapter 4 (figures 4.1–4.10, 5.1) over seeds,
     /// under the thesis' and the project's controller; writes report.md, report.json and
     /// one SVG per figure.
+    #[command(allow_negative_numbers = true)]
     Reproduce(ReproduceArgs),
     /// Run many batch-evals from a grid file of dotted settings (docs/sweep.md): runs.jsonl
     /// (one line per run, resumable), results.csv and sweep.svg.
+    #[command(allow_negative_numbers = true)]
     Sweep(sweep::SweepArgs),
 }
 

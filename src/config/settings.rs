@@ -51,6 +51,15 @@ impl std::str::FromStr for Setting {
             text.split_once('=').ok_or_else(|| ConfigError::Parse(format!("--set {text:?} is not KEY=VALUE")))?;
         let value = match toml::from_str::<toml::Table>(&format!("v = {raw}")) {
             Ok(mut t) if t.len() == 1 => t.remove("v").unwrap_or_else(|| toml::Value::String(raw.to_string())),
+            // A whole number TOML cannot hold is not a string (`seed=18446744073709551615`).
+            _ if raw.trim().parse::<i128>().is_ok_and(|v| i64::try_from(v).is_err()) => {
+                return Err(ConfigError::Parse(format!(
+                    "--set {}: {} is beyond TOML's whole numbers (at most {})",
+                    key.trim(),
+                    raw.trim(),
+                    i64::MAX
+                )));
+            }
             _ => toml::Value::String(raw.trim().to_string()),
         };
         Self::new(key.trim(), value)

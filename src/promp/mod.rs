@@ -39,6 +39,12 @@ pub enum PrompError {
     TooFewDemonstrations { n: usize },
     #[error("promp.basis = {basis} basis functions on {steps} time steps cannot be fitted: use at most {steps}")]
     TooManyBasisFunctions { basis: usize, steps: usize },
+    /// A width so small against the centres' spacing that the features are steps and their
+    /// time derivative (the velocity rows of Ψ) is spikes of size ~1/h.
+    #[error(
+        "promp.width = {width:e} s² is too narrow for basis centres {spacing:.3e} s apart: use at least {min:.1e} (spacing² / 1000; the default is 0.2)"
+    )]
+    BasisTooNarrow { width: f64, spacing: f64, min: f64 },
     #[error("the ProMP's {what}: it cannot describe a distribution ({fix})")]
     Degenerate { what: &'static str, fix: &'static str },
     #[error("the fitted ProMP's {what} is not finite: the demonstrations' values are too large")]
@@ -84,6 +90,13 @@ impl Promp {
         let m = basis.len();
         if m > times.len() {
             return Err(PrompError::TooManyBasisFunctions { basis: m, steps: times.len() });
+        }
+        if let [c0, c1, ..] = basis.centres[..] {
+            let spacing = c1 - c0;
+            let min = spacing * spacing / 1000.0;
+            if basis.width < min {
+                return Err(PrompError::BasisTooNarrow { width: basis.width, spacing, min });
+            }
         }
         let phi = basis.phi_matrix(times);
         let solver = fit::RidgeFit::new(phi, ridge)?;

@@ -289,9 +289,13 @@ pub struct ExperimentResult {
 pub struct Reproduction {
     pub options: Options,
     pub experiments: Vec<ExperimentResult>,
-    /// Seconds the runs took, wherever and whenever they ran (a pair restored from a
-    /// checkpoint counts the seconds it took when it was run).
+    /// Wall seconds of the command that made the report (a caller that ran pairs elsewhere
+    /// first, Python's Ray and executor backends, adds its own time).
     pub wall_seconds: f64,
+    /// Seconds the runs took, summed wherever and whenever they ran (a pair restored from a
+    /// checkpoint counts the seconds it took when it was run): more than the wall time when
+    /// runs ran side by side.
+    pub run_seconds: f64,
 }
 
 /// Which runs of the chapter a call makes.
@@ -327,6 +331,7 @@ pub fn reproduce_part(
     watch: &dyn Progress,
 ) -> Result<Option<Reproduction>, Error> {
     options.check()?;
+    let started = std::time::Instant::now();
     let experiments = selected(options);
     let mut runner = Runner::new(options, &experiments, checkpoints, part != Part::Collected, watch)?;
     log(&format!("reproduce: {} runs (preset × seed, each under both controllers)", runner.total));
@@ -374,7 +379,12 @@ pub fn reproduce_part(
         let wall_seconds = runner.busy_seconds - before;
         out.push(ExperimentResult { experiment, measured, matches, why, matches_best, why_best, wall_seconds });
     }
-    Ok(Some(Reproduction { options: options.clone(), experiments: out, wall_seconds: runner.busy_seconds }))
+    Ok(Some(Reproduction {
+        options: options.clone(),
+        experiments: out,
+        wall_seconds: started.elapsed().as_secs_f64(),
+        run_seconds: runner.busy_seconds,
+    }))
 }
 
 /// One (preset, seed) pair of a chapter: what a shard or a remote worker runs.

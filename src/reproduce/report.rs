@@ -51,13 +51,14 @@ impl Reproduction {
         let _ = writeln!(
             s,
             "`{}`: {} rollouts per run, {} (online experiments: {} demonstration sets, {}), CPU engine (f64), \
-             {:.0} s wall.{}\n",
+             {:.0} s wall ({:.0} s of runs, summed over the pairs wherever and whenever they ran).{}\n",
             self.command(),
             o.rollouts,
             seed_range(o.seeds),
             o.curve_sets,
             seed_range(o.curve_sets),
             self.wall_seconds,
+            self.run_seconds,
             if o.quick {
                 " **Quick run**: a smoke test at a reduced scale (the GP's hyperparameters searched on 50·d \
                  samples from one start, at most 500 samples); its numbers are not the chapter's."
@@ -117,6 +118,7 @@ impl Reproduction {
             command: self.command(),
             options: &self.options,
             wall_seconds: self.wall_seconds,
+            run_seconds: self.run_seconds,
             experiments: self.experiments.iter().map(JsonExperiment::of).collect(),
         };
         serde_json::to_string_pretty(&doc).map_err(|e| ReportError::Json(e.to_string()))
@@ -228,7 +230,10 @@ fn cells(s: &mut String, arm: &ArmResult, columns: &[Column]) {
 struct JsonReport<'a> {
     command: String,
     options: &'a Options,
+    /// The command's own wall time.
     wall_seconds: f64,
+    /// The runs' seconds, summed.
+    run_seconds: f64,
     experiments: Vec<JsonExperiment<'a>>,
 }
 

@@ -89,9 +89,8 @@ impl Grid {
     pub fn from_file(path: &Path) -> Result<Self, SweepError> {
         let text = crate::files::read_text(path)
             .map_err(|e| SweepError::Read { path: path.display().to_string(), reason: e.to_string() })?;
-        let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
         let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        Self::from_toml_str(text, dir).map_err(|e| e.in_file(path))
+        Self::from_toml_str(&text, dir).map_err(|e| e.in_file(path))
     }
 
     /// The grid of a JSON object shaped like the file (`{"set": {...}, "grid": {...},

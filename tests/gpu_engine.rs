@@ -119,6 +119,22 @@ fn plan_law_matches_reference() {
     }
 }
 
+/// A URDF arm (RNEA + CRBA in `shaders/rigid_body.wgsl`, the project's f32 sin/cos) under the
+/// default controller: states and controls as the CPU's within 4× the CPU f32 mirror's
+/// own distance to f64 (plus 1e-4), metrics within 0.02.
+#[test]
+fn robot_arms_match_reference() {
+    if !gpu_available("robot_arms_match_reference") {
+        return;
+    }
+    // The Panda only: the UR5's pipeline alone took another 3 minutes to compile on lavapipe
+    // (its kernel tests run in `kernels::tests`). Measured: GPU 4.7e-4, CPU f32 5.2e-4 from f64.
+    let mut c = Config::embedded();
+    (c.system.kind, c.model.kind, c.demos.n, c.rollouts.n) = (SystemKind::Panda, ModelKind::Analytic, 20, 100);
+    (c.time.duration, c.output.csv_rollouts) = (2.99, 100);
+    compare(&c, 1e-4);
+}
+
 /// The plan law with a learned model on the per-step host path (the host draws its own copy
 /// of each slot's plan to aim the queries), online with the exploration torque.
 #[test]

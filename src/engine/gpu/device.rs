@@ -132,14 +132,14 @@ async fn adapter(instance: &wgpu::Instance) -> Result<wgpu::Adapter, EngineError
 fn open() -> Result<GpuContext, EngineError> {
     // wgpu drops the names it does not know without a word: an unknown WGPU_BACKEND would read
     // as a machine without a GPU driver.
-    if let Ok(v) = std::env::var("WGPU_BACKEND") {
-        if wgpu::Backends::from_comma_list(&v).is_empty() {
-            return Err(EngineError::NoAdapter {
-                reason: format!(
-                    "WGPU_BACKEND={v:?} names no backend wgpu knows: use vulkan, metal, dx12 or gl, or unset it"
-                ),
-            });
-        }
+    if let Ok(v) = std::env::var("WGPU_BACKEND")
+        && wgpu::Backends::from_comma_list(&v).is_empty()
+    {
+        return Err(EngineError::NoAdapter {
+            reason: format!(
+                "WGPU_BACKEND={v:?} names no backend wgpu knows: use vulkan, metal, dx12 or gl, or unset it"
+            ),
+        });
     }
     let primary = wgpu::InstanceDescriptor {
         backends: wgpu::Backends::PRIMARY,

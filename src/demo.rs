@@ -325,6 +325,8 @@ impl Demonstrations {
         let width = if has_dq { 2 * d } else { d };
         let mut demos: Vec<Demo> = Vec::new();
         let mut times: Vec<Vec<f64>> = Vec::new();
+        // The line of each time, for errors.
+        let mut time_lines: Vec<Vec<usize>> = Vec::new();
         let mut ids: Vec<String> = Vec::new();
         let mut open_last = false;
         for (idx, line) in lines {
@@ -346,12 +348,14 @@ impl Demonstrations {
                 ids.push(fields[0].to_string());
                 demos.push(Demo { states: Vec::new(), controls: Vec::new() });
                 times.push(Vec::new());
+                time_lines.push(Vec::new());
                 open_last = false;
             } else if open_last {
                 return Err(fmt(ln, "only the last row of a demo may have empty u".into()));
             }
             let demo = demos.last_mut().ok_or(DemoError::Empty)?;
             times.last_mut().ok_or(DemoError::Empty)?.push(num(1)?);
+            time_lines.last_mut().ok_or(DemoError::Empty)?.push(ln);
             demo.states.push((0..width).map(|c| num(2 + c)).collect::<Result<_, _>>()?);
             if has_u {
                 let u_cols = 2 + width..2 + width + d;
@@ -374,12 +378,27 @@ impl Demonstrations {
             return Err(fmt(2, format!("a demo of {} time steps is more than the {max} a run may have", grid.len())));
         }
         let dt = grid[1] - grid[0];
-        if dt.is_nan() || dt <= 0.0 || grid.windows(2).any(|w| ((w[1] - w[0]) - dt).abs() > 1e-9 * dt.max(1.0)) {
-            return Err(fmt(2, "times must be uniformly spaced and increasing".into()));
+        // Times as f64 hold about 16 digits: at t = 1.7e9 s (epoch seconds) a step of 0.01 s
+        // is only resolved to ~2e-7 s, which the tolerance must allow.
+        let resolution = 4.0 * f64::EPSILON * grid.iter().fold(0.0f64, |m, t| m.max(t.abs()));
+        let tol = 1e-9 * dt.abs().max(1.0) + resolution;
+        // Every time is finite (checked as read).
+        let bad_step = grid.windows(2).position(|w| ((w[1] - w[0]) - dt).abs() > tol);
+        if dt.is_nan() || dt <= 0.0 || bad_step.is_some() {
+            let k = if dt.is_nan() || dt <= 0.0 { 0 } else { bad_step.unwrap_or(0) };
+            let (a, b) = (grid[k], grid[k + 1]);
+            return Err(fmt(
+                time_lines[0][k + 1],
+                format!(
+                    "t = {b} after t = {a}: times must be uniformly spaced (dt = {dt} from the first two) and increasing"
+                ),
+            ));
         }
         for (j, (t, demo)) in times.iter().zip(demos.iter_mut()).enumerate() {
-            if t.len() != grid.len() || t.iter().zip(&grid).any(|(a, b)| (a - b).abs() > 1e-9 * dt) {
-                return Err(fmt(1, format!("demo {} does not share the time grid of demo {}", ids[j], ids[0])));
+            if t.len() != grid.len() || t.iter().zip(&grid).any(|(a, b)| (a - b).abs() > 1e-9 * dt + resolution) {
+                let k = t.iter().zip(&grid).position(|(a, b)| (a - b).abs() > 1e-9 * dt + resolution);
+                let line = k.map_or(*time_lines[j].last().unwrap_or(&1), |k| time_lines[j][k]);
+                return Err(fmt(line, format!("demo {} does not share the time grid of demo {}", ids[j], ids[0])));
             }
             if !has_dq {
                 demo.states = with_velocities(&demo.states, dt);
@@ -392,6 +411,16 @@ impl Demonstrations {
                 }
             }
         }
+        // Times far from 0 (epoch seconds) carry their rounding into every step: the run's
+        // grid is relative (`userdata::check_demos`), so they are taken from the first time,
+        // at the mean step.
+        let span = grid[grid.len() - 1] - grid[0];
+        let grid = if grid[0].abs() > span {
+            let dt = span / (grid.len() - 1) as f64;
+            (0..grid.len()).map(|k| k as f64 * dt).collect()
+        } else {
+            grid
+        };
         Ok(Self { dof: d, times: grid, demos })
     }
 }
@@ -507,6 +536,20 @@ mod tests {
         assert_eq!(Demonstrations::parse_csv(nan), Err(DemoError::NonFinite { line: 2, column: "dq1".into() }));
         let header = "demo,t,q1,dq2,u1\n0,0,0,0,1\n";
         assert!(matches!(Demonstrations::parse_csv(header), Err(DemoError::Format { line: 1, .. })));
+        // A time error names the row where the grid breaks: a duplicated row (line 5), two
+        // swapped rows (lines 4–5), a second demo's row off the first's grid (line 7).
+        let rows = |id: usize, t: &[f64]| t.iter().map(|t| format!("{id},{t},0\n")).collect::<String>();
+        let line = |text: &str| match Demonstrations::parse_csv(text) {
+            Err(DemoError::Format { line, .. }) => line,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(line(&format!("demo,t,q1\n{}", rows(0, &[0.0, 0.1, 0.2, 0.2, 0.3]))), 5);
+        assert_eq!(line(&format!("demo,t,q1\n{}", rows(0, &[0.0, 0.1, 0.3, 0.2, 0.4]))), 4);
+        assert_eq!(line(&format!("demo,t,q1\n{}{}", rows(0, &[0.0, 0.1, 0.2]), rows(1, &[0.0, 0.1, 0.25]))), 7);
+        // Epoch seconds (t0 = 1.7e9 s, dt = 0.01 s): f64 resolves them to ~2e-7 s, enough.
+        let epoch: Vec<f64> = (0..50).map(|k| 1.7e9 + 0.01 * k as f64).collect();
+        let d = Demonstrations::parse_csv(&format!("demo,t,q1\n{}{}", rows(0, &epoch), rows(1, &epoch))).unwrap();
+        assert!((d.dt() - 0.01).abs() < 1e-6 && d.demos.len() == 2, "{}", d.dt());
     }
 
     #[test]

@@ -52,16 +52,32 @@ fn bad(reason: impl Into<String>) -> SweepError {
     SweepError::Grid(reason.into())
 }
 
-/// The leaves of `table` as dotted keys (`{a: {b: v}}` → `a.b = v`), in file order; a leaf
-/// is anything but a table, so an array (of values, of tables) is one leaf.
+/// The leaves of `table` as dotted keys (`{a: {b: v}}` → `a.b = v`), in file order. A table
+/// is descended into only where the config has a section of that name (`control`, `demos`);
+/// elsewhere it is the value of its key (`"control.pd_gains" = { q = 50.0, qd = 5.0 }`, as
+/// `--set` takes it). An array (of values, of tables) is one leaf.
 fn leaves(prefix: &str, table: &toml::Table, out: &mut Vec<(String, toml::Value)>) {
     for (k, v) in table {
         let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
         match v {
-            toml::Value::Table(t) => leaves(&key, t, out),
+            toml::Value::Table(t) if is_section(&key) => leaves(&key, t, out),
             v => out.push((key, v.clone())),
         }
     }
+}
+
+/// Whether the dotted `key` names a table of the embedded config (a section, not a value).
+fn is_section(key: &str) -> bool {
+    static SECTIONS: std::sync::OnceLock<toml::Table> = std::sync::OnceLock::new();
+    let root = SECTIONS.get_or_init(|| toml::Table::try_from(crate::config::Config::embedded()).unwrap_or_default());
+    let mut at = root;
+    for part in key.split('.') {
+        match at.get(part) {
+            Some(toml::Value::Table(t)) => at = t,
+            _ => return false,
+        }
+    }
+    true
 }
 
 fn table<'a>(v: &'a toml::Value, what: &str) -> Result<&'a toml::Table, SweepError> {

@@ -90,3 +90,20 @@ fn resume_skips_what_the_log_holds_and_retries_failures_on_request() {
     assert_eq!((t.len(), skipped), (19, 2));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A key whose value is a table takes it whole, in every spelling (`--set` takes it so);
+/// a section's table is still descended into.
+#[test]
+fn table_valued_keys_are_values() {
+    for text in [
+        "[set]\n\"control.pd_gains\" = { q = 50.0, qd = 5.0 }\n[grid]\nseed = [1]\n",
+        "[set]\ncontrol.pd_gains = { q = 50.0, qd = 5.0 }\n[grid]\nseed = [1]\n",
+        "[set.control.pd_gains]\nq = 50.0\nqd = 5.0\n[grid]\nseed = [1]\n",
+        "[set]\ncontrol = { pd_gains = { q = 50.0, qd = 5.0 } }\n[grid]\nseed = [1]\n",
+        "[grid]\n\"control.pd_gains\" = [{ q = 50.0, qd = 5.0 }]\n",
+    ] {
+        let p = plan(text);
+        let gains = p.points[0].config.control.pd_gains.as_ref().unwrap_or_else(|| panic!("{text}"));
+        assert_eq!(serde_json::to_value(gains).unwrap(), serde_json::json!({"q": 50.0, "qd": 5.0}), "{text}");
+    }
+}

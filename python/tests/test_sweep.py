@@ -280,6 +280,13 @@ def test_a_directory_being_written_is_refused_before_planning(tmp_path):
     assert len(ids) == 4 and len(set(ids)) == 4
 
 
+def test_a_table_valued_key_in_a_dict_grid_is_a_value(tmp_path):
+    grid = {"set": {**SET, "control.pd_gains": {"q": 50.0, "qd": 5.0}}, "grid": {"seed": [1]}}
+    frame = pr.sweep(grid, out=tmp_path / "t", progress=False)
+    assert list(frame["status"]) == ["ok"]
+    assert rows(tmp_path / "t")[0]["summary"]["config"]["control"]["pd_gains"] == {"q": 50.0, "qd": 5.0}
+
+
 def test_chunks_grow_with_short_runs():
     from promp_rollout._sweep import _chunk_size, _slots
 

@@ -52,7 +52,7 @@ fn bad(reason: impl Into<String>) -> SweepError {
     SweepError::Grid(reason.into())
 }
 
-/// The leaves of `table` as dotted keys (`{a: {b: v}}` → `a.b = v`), in file order. A table
+/// The leaves of `table` as dotted keys (`{demos: {n: 5}}` → `demos.n = 5`), in file order. A table
 /// is descended into only where the config has a section of that name (`control`, `demos`);
 /// elsewhere it is the value of its key (`"control.pd_gains" = { q = 50.0, qd = 5.0 }`, as
 /// `--set` takes it). An array (of values, of tables) is one leaf.
@@ -274,7 +274,7 @@ mod tests {
             ("[grid]\nseed = []\n", "has no values"),
             ("[set]\nseed = 1\n[grid]\nseed = [1, 2]\n", "given twice"),
             ("[grid]\nseed = [1]\n[[zip]]\nseed = [2]\n", "given twice"),
-            ("[[zip]]\na.b = [1, 2]\nc = [1]\n", "as many values"),
+            ("[[zip]]\ndemos.n = [1, 2]\nc = [1]\n", "as many values"),
             ("[grids]\nseed = [1]\n", "unknown section"),
             ("base = 3\n", "base must be a file name"),
             ("[grid]\nseed = [1, 2\n", "TOML parse error"),

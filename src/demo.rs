@@ -411,11 +411,12 @@ impl Demonstrations {
                 }
             }
         }
-        // Times far from 0 (epoch seconds) carry their rounding into every step: the run's
-        // grid is relative (`userdata::check_demos`), so they are taken from the first time,
-        // at the mean step.
+        // Times so far from 0 that f64 does not resolve their step to 1e-9 of it (epoch
+        // seconds) carry that rounding into every step: the run's grid is relative
+        // (`userdata::check_demos`), so they are taken from the first time, at the mean step.
+        // Other times are kept as they are (`fit` writes its centres at them).
         let span = grid[grid.len() - 1] - grid[0];
-        let grid = if grid[0].abs() > span {
+        let grid = if resolution > 1e-9 * dt {
             let dt = span / (grid.len() - 1) as f64;
             (0..grid.len()).map(|k| k as f64 * dt).collect()
         } else {

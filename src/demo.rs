@@ -454,6 +454,8 @@ fn track(system: &System, splines: &[Spline], spec: &DemoSpec, normals: impl Fn(
     let mut controls = Vec::with_capacity(t_len - 1);
     let mut u = vec![0.0; d];
     let mut z = vec![0.0; d];
+    // q̈_ref − q̈(u = 0) of the feedforward, per step.
+    let mut accel = vec![0.0; d];
     let noisy = spec.torque_noise.iter().any(|&s| s > 0.0);
     states.push(y.clone());
     for (k, &t) in spec.times[..t_len - 1].iter().enumerate() {
@@ -470,8 +472,11 @@ fn track(system: &System, splines: &[Spline], spec: &DemoSpec, normals: impl Fn(
         if spec.feedforward {
             // M q̈_ref + b = M (q̈_ref − q̈(u = 0)): `drift` is −M⁻¹ b.
             let terms = system.mass_terms(&y);
+            for (j, a) in accel.iter_mut().enumerate() {
+                *a = splines[j].curvature(t) - terms.drift[j];
+            }
             for (i, ui) in u.iter_mut().enumerate() {
-                *ui += (0..d).map(|j| terms.mass[i][j] * (splines[j].curvature(t) - terms.drift[j])).sum::<f64>();
+                *ui += (0..d).map(|j| terms.mass[i][j] * accel[j]).sum::<f64>();
             }
         }
         rk4(system, &mut y, &u, spec.dt, spec.substeps);

@@ -97,7 +97,7 @@ fn gp_inverse_query(c: &mut Criterion) {
         let spec = promp_rollout::demo::DemoSpec {
             via_points: &via,
             via_noise: &noise,
-            gains: promp_rollout::demo::tracking_gains(&sys, 0.01),
+            gains: promp_rollout::demo::tracking_gains(&sys, 0.01, &via),
             feedforward: false,
             times: &times,
             dt: 0.01,

@@ -25,7 +25,7 @@ fn demos(system: &System, n: usize, seed: u64) -> Samples {
     let spec = DemoSpec {
         via_points: &via,
         via_noise: &noise,
-        gains: tracking_gains(system, 0.01),
+        gains: tracking_gains(system, 0.01, &via),
         feedforward: false,
         torque_noise: vec![0.0; system.dof()],
         times: &times,

@@ -53,7 +53,7 @@ fn test_rk4(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
-// Item: ids (k, rollout), model floats y (N), μᶜ (N), uᶜ_{k−1} (D), p_k (N), p_{k+1} (N),
+// Item i (also its slot): ids (k, rollout), traj floats y (N), μᶜ (N), uᶜ_{k−1} (D), p_k (N), p_{k+1} (N),
 // shadow r_k (N) → u, u_MB, uᶜ, u_PD (4D), then the advanced state μᶜ (N), uᶜ (D), r (N).
 @compute @workgroup_size(64)
 fn test_control(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -65,14 +65,14 @@ fn test_control(@builtin(global_invocation_id) gid: vec3<u32>) {
     var y: array<f32, 16>;
     var state: ControlState;
     for (var j = 0u; j < N; j++) {
-        y[j] = model[b + j];
-        state.pd_reference[j] = model[b + N + j];
-        state.plan_now[j] = model[b + 2u * N + D + j];
-        state.plan_next[j] = model[b + 3u * N + D + j];
-        state.shadow[j] = model[b + 4u * N + D + j];
+        y[j] = traj[b + j];
+        state.pd_reference[j] = traj[b + N + j];
+        state.plan_now[j] = traj[b + 2u * N + D + j];
+        state.plan_next[j] = traj[b + 3u * N + D + j];
+        state.shadow[j] = traj[b + 4u * N + D + j];
     }
     for (var j = 0u; j < D; j++) {
-        state.prev_clipped[j] = model[b + 2u * N + j];
+        state.prev_clipped[j] = traj[b + 2u * N + j];
     }
     let c = control(ids[2u * i], ids[2u * i + 1u], i, y, &state);
     let o = (5u * D + 2u * N) * i;

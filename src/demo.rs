@@ -78,10 +78,11 @@ pub fn preset_via_points(system: &System) -> (Vec<Vec<f64>>, Vec<f64>) {
     (system.via_points(), vec![0.05, 0.1, 0.15, 0.1, 0.05])
 }
 
-/// Preset PD tracking gains of the demonstrations: [`Dynamics::tracking_gains`] (by each
-/// joint's effective inertia; fixed on the linear system).
-pub fn tracking_gains(system: &System, dt: f64) -> JointGains {
-    let (q, qd) = system.tracking_gains(dt);
+/// Preset PD tracking gains of demonstrations through the via-points `via`:
+/// [`Dynamics::tracking_gains`] (by each joint's effective inertia along the movement; fixed
+/// on the linear system).
+pub fn tracking_gains(system: &System, dt: f64, via: &[Vec<f64>]) -> JointGains {
+    let (q, qd) = system.tracking_gains(dt, via);
     JointGains { q, qd }
 }
 

@@ -353,6 +353,27 @@ fn tracking_gains_keep_the_sampled_loop_stable_along_the_movement() {
     }
 }
 
+/// The tracking gains follow the configured movement, not the preset's: a user's
+/// `demos.via_points` that stay at the Panda's start pose give the gains sized there (larger
+/// on joint 3, whose inertia falls along the preset reach), the preset's give the least along
+/// the reach.
+#[test]
+fn tracking_gains_follow_the_configured_via_points() {
+    let mut c = Config::embedded();
+    c.system.kind = SystemKind::Panda;
+    let preset = c.validate().unwrap();
+    let home = preset.system().home();
+    c.demos.via_points = Some(vec![home.clone(), home.iter().map(|q| q + 0.01).collect(), home.clone()]);
+    c.demos.via_noise = Some(vec![0.05; 3]);
+    let still = c.validate().unwrap();
+    let kd_at = |v: &promp_rollout::config::ValidConfig| v.demo_gains().qd.clone();
+    let (a, b) = (kd_at(&preset), kd_at(&still));
+    eprintln!("K_d along the preset reach {a:.3?}, at the start pose {b:.3?}");
+    assert!(b[2] > 3.0 * a[2], "joint 3: {} vs {}", b[2], a[2]);
+    // The control PD follows the demonstrations' gains.
+    assert_eq!(still.pd_gains().qd, b.iter().map(|g| g * c.control.pd_gain_scale).collect::<Vec<_>>());
+}
+
 /// The arms' demonstrations stay on their movement: within a few via-point noises of it, at
 /// arm-like speeds and torques. Negative control: the Panda tracked with the PD alone, gains
 /// sized at its start pose (the first version), leaves it within a second.

@@ -533,12 +533,12 @@ impl Config {
         self.check_verdict_settings(d)?;
         let demo_gains = match &self.demos.gains {
             Some(g) => g.resolve(d),
-            None => demo::tracking_gains(&system, self.time.dt),
+            None => demo::tracking_gains(&system, self.time.dt, via),
         };
         let learned_on = learned_on_system.map(|other| {
             let gains = match &self.demos.gains {
                 Some(g) => g.resolve(d),
-                None => demo::tracking_gains(&other, self.time.dt),
+                None => demo::tracking_gains(&other, self.time.dt, via),
             };
             (other, gains)
         });

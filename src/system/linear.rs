@@ -91,7 +91,7 @@ impl Dynamics for LinearSystem {
     }
 
     /// `M⁻¹ = Bu` is O(1): fixed gains.
-    fn tracking_gains(&self, _dt: f64) -> (Vec<f64>, Vec<f64>) {
+    fn tracking_gains(&self, _dt: f64, _via: &[Vec<f64>]) -> (Vec<f64>, Vec<f64>) {
         (vec![50.0; self.dof], vec![10.0; self.dof])
     }
 

@@ -66,10 +66,10 @@ pub trait Dynamics {
     /// effective inertia, `m_i = 1 / (M⁻¹)_ii`: `K_p,i = ω² m_i`, `K_d,i = 2ω m_i`
     /// (critical damping per joint). Then `eig(M⁻¹ K_d) ≤ 2ωD`, and `ω = min(20, 0.5 / (D·dt))`
     /// keeps the sampled loop at `eig·dt ≤ 1` wherever `m_i` is the effective inertia
-    /// ([`Dynamics::tracking_inertia`] says at which poses).
-    fn tracking_gains(&self, dt: f64) -> (Vec<f64>, Vec<f64>) {
+    /// ([`Dynamics::tracking_inertia`] says at which poses of the movement through `via`).
+    fn tracking_gains(&self, dt: f64, via: &[Vec<f64>]) -> (Vec<f64>, Vec<f64>) {
         let omega = (0.5 / (self.dof() as f64 * dt)).min(20.0);
-        let eff = self.tracking_inertia();
+        let eff = self.tracking_inertia(via);
         (eff.iter().map(|m| omega * omega * m).collect(), eff.iter().map(|m| 2.0 * omega * m).collect())
     }
 
@@ -93,8 +93,9 @@ pub trait Dynamics {
     /// varies much more: the Panda's joint 3 drops from 0.53 to 0.018 kg·m² where its axis
     /// lines up with joint 1's, and gains sized at home made its demonstrations, and the PD
     /// behind its rollouts, unstable there (`eig·dt` up to 4.7); the arms take the minimum
-    /// along their preset movement.
-    fn tracking_inertia(&self) -> Vec<f64> {
+    /// along the movement through the via-points `via` (rad, one pose per via-point).
+    fn tracking_inertia(&self, via: &[Vec<f64>]) -> Vec<f64> {
+        let _ = via;
         self.effective_inertia()
     }
 
@@ -236,8 +237,8 @@ impl Dynamics for System {
         each_system!(self, s => s.via_points())
     }
 
-    fn tracking_gains(&self, dt: f64) -> (Vec<f64>, Vec<f64>) {
-        each_system!(self, s => s.tracking_gains(dt))
+    fn tracking_gains(&self, dt: f64, via: &[Vec<f64>]) -> (Vec<f64>, Vec<f64>) {
+        each_system!(self, s => s.tracking_gains(dt, via))
     }
 
     fn effective_inertia(&self) -> Vec<f64> {
@@ -248,8 +249,8 @@ impl Dynamics for System {
         each_system!(self, s => s.tracking_feedforward())
     }
 
-    fn tracking_inertia(&self) -> Vec<f64> {
-        each_system!(self, s => s.tracking_inertia())
+    fn tracking_inertia(&self, via: &[Vec<f64>]) -> Vec<f64> {
+        each_system!(self, s => s.tracking_inertia(via))
     }
 
     fn step_core_us(&self) -> f64 {

@@ -361,10 +361,9 @@ impl super::Dynamics for RigidBody {
         true
     }
 
-    /// The least effective inertia of each joint along the preset movement: at its via-points
-    /// and 7 poses on each straight segment between them.
-    fn tracking_inertia(&self) -> Vec<f64> {
-        let via = super::Dynamics::via_points(self);
+    /// The least effective inertia of each joint along the movement through `via`: at the
+    /// via-points and 7 poses on each straight segment between them.
+    fn tracking_inertia(&self, via: &[Vec<f64>]) -> Vec<f64> {
         let mut least = super::Dynamics::effective_inertia(self);
         for w in via.windows(2) {
             for s in 1..=8 {

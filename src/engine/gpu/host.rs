@@ -85,6 +85,47 @@ pub(super) fn observe_recorded(
         .unzip()
 }
 
+/// Where a slot's local models are queried before controlled step `k`.
+pub(super) struct SlotQuery<'s> {
+    pub k: usize,
+    /// The slot's state `y_k` (n).
+    pub y: &'s [f32],
+    /// With the shadow PD reference, the slot's shadow state `r_k` (n).
+    pub shadow: Option<&'s [f32]>,
+    /// The slot's controller state (only its plan is read, by [`Controller::aim`]).
+    pub state: &'s ControlState<f32>,
+}
+
+/// One slot's upload in the layout of [`buffers::model_stride`] (the shaders' `local_at` and
+/// `shadow_local_at` read it): B⁺ (d × n) and h (n) of `model` at the query point
+/// [`Controller::aim`] gives for `y_k`, and with a shadow B⁺, h and B (n × d) at the shadow's.
+/// Leaves the first local model in `local` and returns its query point.
+pub(super) fn upload_local_models(
+    controller: &Controller<'_, f32>,
+    model: &Model,
+    at: &SlotQuery,
+    up: &mut [f32],
+    local: &mut LocalModel<f32>,
+) -> [f32; MAX_STATE] {
+    let d = controller.dof();
+    let n = 2 * d;
+    let prediction = DynamicsModel::<f32>::prediction(model);
+    let query = controller.aim(at.k, at.y, at.state, prediction).query;
+    DynamicsModel::<f32>::local_model(model, &query[..n], local);
+    up[..n * d].copy_from_slice(&local.b_pinv[..n * d]);
+    up[n * d..n * d + n].copy_from_slice(&local.h[..n]);
+    if let Some(r) = at.shadow {
+        let q = controller.aim(at.k, r, at.state, prediction).query;
+        let mut shadow_local = LocalModel::<f32>::new(d);
+        DynamicsModel::<f32>::local_model(model, &q[..n], &mut shadow_local);
+        let up = &mut up[n * d + n..];
+        up[..n * d].copy_from_slice(&shadow_local.b_pinv[..n * d]);
+        up[n * d..n * d + n].copy_from_slice(&shadow_local.h[..n]);
+        up[n * d + n..].copy_from_slice(&shadow_local.b[..n * d]);
+    }
+    query
+}
+
 /// The host-model work of one group of slots, step by step.
 pub(super) struct HostModel<'a> {
     inputs: HostInputs<'a>,
@@ -132,29 +173,16 @@ impl<'a> HostModel<'a> {
         }
         let HostInputs { model, controller, .. } = self.inputs;
         let d = controller.dof();
-        let n = 2 * d;
         let shadow = controller.has_shadow();
-        let ms = buffers::model_stride(n, d, shadow);
-        let prediction = DynamicsModel::<f32>::prediction(model);
+        let ms = buffers::model_stride(2 * d, d, shadow);
         let fill = |s: usize, up: &mut [f32], q: &mut Queried, state: &ControlState<f32>| {
             let y = cur.y(s);
             if !cur.alive(s) || !y.iter().all(|v| v.is_finite()) {
                 up.fill(0.0);
                 return;
             }
-            q.at = controller.aim(k, y, state, prediction).query;
-            DynamicsModel::<f32>::local_model(model, &q.at[..n], &mut q.local);
-            up[..n * d].copy_from_slice(&q.local.b_pinv[..n * d]);
-            up[n * d..n * d + n].copy_from_slice(&q.local.h[..n]);
-            if shadow {
-                let at = controller.aim(k, cur.shadow(s), state, prediction).query;
-                let mut local = LocalModel::<f32>::new(d);
-                DynamicsModel::<f32>::local_model(model, &at[..n], &mut local);
-                let up = &mut up[n * d + n..];
-                up[..n * d].copy_from_slice(&local.b_pinv[..n * d]);
-                up[n * d..n * d + n].copy_from_slice(&local.h[..n]);
-                up[n * d + n..].copy_from_slice(&local.b[..n * d]);
-            }
+            let at = SlotQuery { k, y, shadow: shadow.then(|| cur.shadow(s)), state };
+            q.at = upload_local_models(controller, model, &at, up, &mut q.local);
         };
         let slots = self.upload.par_chunks_mut(ms).zip(self.queried.par_iter_mut());
         if controller.uses_plan() {

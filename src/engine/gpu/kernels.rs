@@ -1,5 +1,6 @@
 //! Single-kernel dispatches for the equivalence tests (unit tests only, in [`tests`]): the
-//! RNG, one RK4 control step and one controller evaluation, on the engine's composed shader
+//! RNG, one RK4 control step and one controller evaluation (on each model path the device
+//! runs a controller on), on the engine's composed shader
 //! followed by the kernel-test entry points of `shaders/test.wgsl`. Outputs are poisoned (f32
 //! NaN, u32 `0xDEADBEEF`) before each dispatch so an unwritten element fails the comparison.
 //!
@@ -28,6 +29,8 @@ struct TestIo<'a> {
     terms: &'a [f32],
     ids: &'a [u32],
     model: &'a [f32],
+    /// Inputs read through `traj` (`test_control`'s: `model` holds the model's data there).
+    traj: &'a [f32],
     items: usize,
     out_f32: usize,
     out_u32: usize,
@@ -61,7 +64,7 @@ fn dispatch(ctx: &GpuContext, io: &TestIo) -> Result<(Vec<f32>, Vec<u32>), Engin
     let status = mk("out_u32", bytemuck::cast_slice(&poison_u));
     let partials = mk("partials", &[]);
     let model = mk("model", bytemuck::cast_slice(io.model));
-    let traj = mk("traj", &[]);
+    let traj = mk("traj", bytemuck::cast_slice(io.traj));
     let bind = buffers::bind_group(
         ctx,
         &layout.0,
@@ -125,6 +128,7 @@ pub fn rng_blocks(ctx: &GpuContext, items: &[[u32; 6]]) -> Result<RngBlocks, Eng
         terms: &[],
         ids: &ids,
         model: &[],
+        traj: &[],
         items: items.len(),
         out_f32: 4 * items.len(),
         out_u32: 4 * items.len(),
@@ -144,6 +148,7 @@ pub fn sin_cos(ctx: &GpuContext, x: &[f32]) -> Result<Vec<(f32, f32)>, EngineErr
         terms: &[],
         ids: &[],
         model: x,
+        traj: &[],
         items: x.len(),
         out_f32: 2 * x.len(),
         out_u32: 0,
@@ -179,8 +184,8 @@ fn setup_and_terms(s: &KernelSetup) -> (Setup, Vec<f32>) {
     (setup, terms)
 }
 
-fn variant(entry: &'static str, system: &System) -> Variant {
-    Variant { entry, dof: system.dof() as u32, system: system.gpu_shader(), model_path: ModelPath::AnalyticInShader }
+fn variant(entry: &'static str, system: &System, model_path: ModelPath) -> Variant {
+    Variant { entry, dof: system.dof() as u32, system: system.gpu_shader(), model_path }
 }
 
 /// One control step of RK4 (`s.substeps` substeps of `s.terms.dt / substeps`) from each
@@ -194,11 +199,12 @@ pub fn rk4_steps(
     let n = s.system.state_dim();
     let model: Vec<f32> = items.iter().flat_map(|(y, u)| y.iter().chain(u).copied()).collect();
     let io = TestIo {
-        variant: variant("test_rk4", s.system),
+        variant: variant("test_rk4", s.system, ModelPath::AnalyticInShader),
         setup: &setup,
         terms: &terms,
         ids: &[],
         model: &model,
+        traj: &[],
         items: items.len(),
         out_f32: n * items.len(),
         out_u32: 0,
@@ -222,13 +228,29 @@ pub struct ControlResult {
     pub state: ControlState<f32>,
 }
 
-/// The analytic-model controller (`control()` of control.wgsl) at each item.
-pub fn control(ctx: &GpuContext, s: &KernelSetup, items: &[ControlItem]) -> Result<Vec<ControlResult>, EngineError> {
+/// The model a controller kernel test evaluates: its path (the shaders' `MODEL_SRC`) and the
+/// `model` buffer's contents there, as the engine fills it: nothing for the analytic model,
+/// the global linear model's block, or per item (slot) the host's uploads
+/// ([`buffers::model_stride`]).
+pub struct ControlModel<'a> {
+    pub path: ModelPath,
+    pub data: &'a [f32],
+}
+
+/// The controller (`control()` of control.wgsl) on `model`'s path at each item (its slot is
+/// its index). The host-controller path runs no controller on the device and is refused.
+pub fn control(
+    ctx: &GpuContext,
+    s: &KernelSetup,
+    model: &ControlModel,
+    items: &[ControlItem],
+) -> Result<Vec<ControlResult>, EngineError> {
+    assert_ne!(model.path, ModelPath::HostController, "the host-controller path has no device controller");
     let (setup, terms) = setup_and_terms(s);
     let d = s.system.dof();
     let n = 2 * d;
     let ids: Vec<u32> = items.iter().flat_map(|c| [c.k, c.rollout]).collect();
-    let model: Vec<f32> = items
+    let inputs: Vec<f32> = items
         .iter()
         .flat_map(|c| {
             let st = &c.state;
@@ -243,11 +265,12 @@ pub fn control(ctx: &GpuContext, s: &KernelSetup, items: &[ControlItem]) -> Resu
         .collect();
     let per_item = 4 * d + n + d + n;
     let io = TestIo {
-        variant: variant("test_control", s.system),
+        variant: variant("test_control", s.system, model.path),
         setup: &setup,
         terms: &terms,
         ids: &ids,
-        model: &model,
+        model: model.data,
+        traj: &inputs,
         items: items.len(),
         out_f32: per_item * items.len(),
         out_u32: 0,

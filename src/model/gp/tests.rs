@@ -16,7 +16,7 @@ fn pendulum_demos(n: usize, seed: u64) -> (Chain, Samples) {
     let spec = DemoSpec {
         via_points: &via,
         via_noise: &noise,
-        gains: tracking_gains(&system, 0.01),
+        gains: tracking_gains(&system, 0.01, &via),
         feedforward: false,
         times: &times,
         dt: 0.01,

@@ -28,9 +28,12 @@
 
 use crate::config::{Config, SystemKind};
 use crate::control::{ClipMode, ControlSettings, Controller, JointGains, LawKind, PdReference, TimeTerms};
+use crate::engine::gpu::buffers;
+use crate::engine::gpu::host::{SlotQuery, upload_local_models};
+use crate::engine::gpu::path::ModelPath;
 use crate::engine::gpu::{context, device::GpuContext, kernels};
 use crate::eval::{fit_promp, generate_demos};
-use crate::model::{AnalyticModel, LocalModel};
+use crate::model::{AnalyticModel, GlobalModel, LocalModel, Model, WeightedModel};
 use crate::rng::{Rng, Stream, TestRng, box_muller4};
 use crate::system::{Chain, LinearSystem, Link, System, rk4};
 use std::sync::Arc;
@@ -155,22 +158,33 @@ fn robot(urdf: &str) -> System {
     System::RigidBody(crate::system::urdf::parse(urdf, 9.81).expect("a vendored robot"))
 }
 
-/// Per-time terms of a small ProMP of `system` (from the embedded default's demos).
-fn terms_of(kind: SystemKind) -> (System, TimeTerms<f64>) {
+/// Per-time terms of a small ProMP of `system` (from the embedded default's demos), and a
+/// model of each path the device runs a controller on: the analytic model in-shader, the
+/// global linear model in-shader (learned from the demos) and the weighted model on the host
+/// path (learned from the demos; the path of every learned forward model).
+fn terms_of(kind: SystemKind) -> (System, TimeTerms<f64>, Vec<(ModelPath, Model)>) {
     let mut c = Config::embedded();
     c.system.kind = kind;
     c.time.duration = 0.5;
+    c.model.neighbours = 200;
     let c = c.validate().unwrap();
     let demos = generate_demos(&c);
     let promp = fit_promp(&demos, &c.promp).unwrap();
     let t = TimeTerms::new(&promp, demos.times.len(), c.time.dt).unwrap();
-    (c.system().clone(), t)
+    let system = c.system().clone();
+    let (dof, samples, reg) = (system.dof(), demos.samples(), c.model.regression(c.time.dt));
+    let models = vec![
+        (ModelPath::AnalyticInShader, Model::Analytic(AnalyticModel::new(system.clone()))),
+        (ModelPath::GlobalLinearInShader, Model::Global(GlobalModel::fit(dof, &samples, &reg).unwrap())),
+        (ModelPath::HostModel, Model::Weighted(WeightedModel::fit(dof, &samples, &reg).unwrap())),
+    ];
+    (system, t, models)
 }
 
 #[test]
 fn rk4_step_matches_cpu_f32() {
     let Some(ctx) = gpu_or_skip("rk4_step_matches_cpu_f32") else { return };
-    let (_, terms) = terms_of(SystemKind::Linear);
+    let (_, terms, _) = terms_of(SystemKind::Linear);
     let control = ControlSettings { law: LawKind::Continuous, ..ControlSettings::default() };
     let mut lcg = TestRng::new(7);
     for (name, system) in systems() {
@@ -221,125 +235,165 @@ fn rk4_step_matches_cpu_f32() {
     }
 }
 
+/// The device's controller against the CPU f32 controller on every model path it runs one
+/// on (the host-controller path of inverse models runs [`Controller::step`] itself on the
+/// host), every law × PD reference × clip mode, four systems.
 #[test]
 fn controller_matches_cpu_f32() {
     let Some(ctx) = gpu_or_skip("controller_matches_cpu_f32") else { return };
     let mut lcg = TestRng::new(3);
     for kind in [SystemKind::Linear, SystemKind::DoublePendulum, SystemKind::QuadPendulum, SystemKind::Panda] {
-        let (system, terms) = terms_of(kind);
-        let (n, d) = (system.state_dim(), system.dof());
-        let t32: TimeTerms<f32> = terms.cast();
-        let model = AnalyticModel::new(system.clone());
-        // Every law × PD reference the GPU runs, and with the shadow reference both clip
-        // modes (the other references clip the signal whatever the mode).
-        let mut cases = Vec::new();
-        for &law in LawKind::ALL {
-            for &pd_reference in PdReference::ALL {
-                cases.push((law, pd_reference, ClipMode::Signal));
-                if pd_reference == PdReference::Shadow {
-                    cases.push((law, pd_reference, ClipMode::Shadow));
-                }
+        let (system, terms, models) = terms_of(kind);
+        for (path, model) in &models {
+            for &case in &control_cases() {
+                let s = CaseSetup { kind, system: &system, terms: &terms, path: *path, model, case };
+                check_controller(&ctx, &s, &mut lcg);
             }
         }
-        for &(law_kind, pd_reference, clip_mode) in &cases {
-            let control = ControlSettings {
-                law: law_kind,
-                pd: Some(JointGains {
-                    q: (0..d).map(|i| 20.0 + 5.0 * i as f64).collect(),
-                    qd: (0..d).map(|i| 3.0 - 0.5 * i as f64).collect(),
-                }),
-                pd_reference,
-                clip_mode,
-                clip: Some(vec![40.0; d]),
-                excitation: Some((0..d).map(|i| 0.5 + 0.1 * i as f64).collect()),
-                ..ControlSettings::default()
-            };
-            let rng = Rng::new(11);
-            let s = kernels::KernelSetup { system: &system, terms: &terms, control: &control, rng, substeps: 10 };
-            let controller = Controller::new(&t32, &control, rng, 10);
-            let controller64 = Controller::new(&terms, &control, rng, 10);
-            let items: Vec<kernels::ControlItem> = (0..256)
-                .map(|i| {
-                    let k = (i * 7 % (terms.steps - 1)) as u32;
-                    let mu = t32.mean(k as usize);
-                    let y: Vec<f32> = (0..n).map(|j| mu[j] + (0.2 * lcg.range(-1.0, 1.0)) as f32).collect();
-                    let mut state = controller.start(i as u32 * 13, &y);
-                    for (r, m) in state.pd_reference.iter_mut().zip(mu) {
-                        *r = m + (0.1 * lcg.range(-1.0, 1.0)) as f32;
-                    }
-                    // A shadow off the rollout (one on it would follow it, not step).
-                    for (r, m) in state.shadow.iter_mut().zip(mu) {
-                        *r = m + (0.1 * lcg.range(-1.0, 1.0)) as f32;
-                    }
-                    for p in &mut state.prev_clipped[..d] {
-                        *p = (10.0 * lcg.range(-1.0, 1.0)) as f32;
-                    }
-                    // A plan near the mean (the law aims about it, the PD may pull towards it).
-                    let next = t32.mean((k as usize + 1).min(terms.steps - 1));
-                    for j in 0..n {
-                        state.plan.now[j] = mu[j] + (0.1 * lcg.range(-1.0, 1.0)) as f32;
-                        state.plan.next[j] = next[j] + (0.1 * lcg.range(-1.0, 1.0)) as f32;
-                    }
-                    kernels::ControlItem { k, rollout: i as u32 * 13, y, state }
-                })
-                .collect();
-            let gpu = kernels::control(&ctx, &s, &items).unwrap();
-            for (i, it) in items.iter().enumerate() {
-                // The CPU f32 controller, the Rust mirror of the shader's `control()`.
-                let mut local = LocalModel::<f32>::new(d);
-                let mut state = it.state;
-                let (cpu, _) = controller.step(it.k as usize, it.rollout, &it.y, &model, &mut local, &mut state);
-                // The same inputs through the f64 controller: how far f32 rounding alone moves
-                // the signals here (the chain's B⁺ (… − h) cancels M(q) M(q)⁻¹ b(q), badly
-                // conditioned on the quad pendulum).
-                let y64: Vec<f64> = it.y.iter().map(|&v| v as f64).collect();
-                let mut state64 = controller64.start(it.rollout, &y64);
-                for (a, b) in state64.pd_reference.iter_mut().zip(&it.state.pd_reference) {
-                    *a = *b as f64;
-                }
-                for (a, b) in state64.prev_clipped.iter_mut().zip(&it.state.prev_clipped) {
-                    *a = *b as f64;
-                }
-                for (a, b) in state64.plan.now.iter_mut().zip(&it.state.plan.now) {
-                    *a = *b as f64;
-                }
-                for (a, b) in state64.plan.next.iter_mut().zip(&it.state.plan.next) {
-                    *a = *b as f64;
-                }
-                for (a, b) in state64.shadow.iter_mut().zip(&it.state.shadow) {
-                    *a = *b as f64;
-                }
-                let mut local64 = LocalModel::<f64>::new(d);
-                let (cpu64, _) = controller64.step(it.k as usize, it.rollout, &y64, &model, &mut local64, &mut state64);
-                let f32_error = (0..d)
-                    .flat_map(|j| {
-                        [(cpu.u[j], cpu64.u[j]), (cpu.u_mb[j], cpu64.u_mb[j]), (cpu.u_clipped[j], cpu64.u_clipped[j])]
-                    })
-                    .fold(0.0f64, |m, (a, b)| m.max((a as f64 - b).abs()));
-                let floor = 4.0 * f32_error as f32;
-                let what = format!("{kind:?} {law_kind:?} {pd_reference:?} {clip_mode:?} item {i}");
-                // The discrete and plan laws form (y* − y)/dt: one f32 rounding of |y| ≈ 1 is
-                // amplified by 1/dt = 100 and by |B⁺| (up to ~20 on the quad pendulum), so
-                // their stated bound is 20 × the continuous law's 1e-5.
-                let rel = if law_kind == LawKind::Continuous { 1e-5 } else { 2e-4 };
-                let (g, sg) = (&gpu[i].signals, &gpu[i].state);
-                assert_close_plus(&format!("{what} u_mb"), &g.u_mb[..d], &cpu.u_mb[..d], rel, floor);
-                assert_close_plus(&format!("{what} u_clipped"), &g.u_clipped[..d], &cpu.u_clipped[..d], rel, floor);
-                assert_close(&format!("{what} u_pd"), &g.u_pd[..d], &cpu.u_pd[..d], 1e-5);
-                assert_close_plus(&format!("{what} u"), &g.u[..d], &cpu.u[..d], rel, floor);
-                assert_close(&format!("{what} pd_reference"), &sg.pd_reference[..n], &state.pd_reference[..n], 1e-5);
-                // The shadow's RK4 step under its own signal (1e-5 as the rk4 kernel test).
-                let shadow_floor =
-                    4.0 * (0..n).fold(0.0f64, |m, j| m.max((state.shadow[j] as f64 - state64.shadow[j]).abs())) as f32;
-                assert_close_plus(&format!("{what} shadow"), &sg.shadow[..n], &state.shadow[..n], 1e-5, shadow_floor);
-                assert_close_plus(
-                    &format!("{what} prev_clipped"),
-                    &sg.prev_clipped[..d],
-                    &state.prev_clipped[..d],
-                    rel,
-                    floor,
-                );
+    }
+}
+
+/// Every law × PD reference the GPU runs, and with the shadow reference both clip modes (the
+/// other references clip the signal whatever the mode).
+fn control_cases() -> Vec<(LawKind, PdReference, ClipMode)> {
+    let mut cases = Vec::new();
+    for &law in LawKind::ALL {
+        for &pd_reference in PdReference::ALL {
+            cases.push((law, pd_reference, ClipMode::Signal));
+            if pd_reference == PdReference::Shadow {
+                cases.push((law, pd_reference, ClipMode::Shadow));
             }
         }
+    }
+    cases
+}
+
+/// One case of [`controller_matches_cpu_f32`].
+struct CaseSetup<'a> {
+    kind: SystemKind,
+    system: &'a System,
+    terms: &'a TimeTerms<f64>,
+    path: ModelPath,
+    model: &'a Model,
+    case: (LawKind, PdReference, ClipMode),
+}
+
+/// The `model` buffer of a case, as the engine fills it for its path.
+fn model_data(s: &CaseSetup, controller: &Controller<f32>, items: &[kernels::ControlItem]) -> Vec<f32> {
+    match s.path {
+        ModelPath::AnalyticInShader => Vec::new(),
+        ModelPath::GlobalLinearInShader => match s.model {
+            Model::Global(m) => m.device_block(),
+            _ => unreachable!("the global linear path runs the global model"),
+        },
+        ModelPath::HostModel => {
+            let d = s.system.dof();
+            let shadow = controller.has_shadow();
+            let ms = buffers::model_stride(2 * d, d, shadow);
+            let mut data = vec![0f32; ms * items.len()];
+            let mut local = LocalModel::<f32>::new(d);
+            for (it, up) in items.iter().zip(data.chunks_exact_mut(ms)) {
+                let at = SlotQuery {
+                    k: it.k as usize,
+                    y: &it.y,
+                    shadow: shadow.then_some(&it.state.shadow[..2 * d]),
+                    state: &it.state,
+                };
+                upload_local_models(controller, s.model, &at, up, &mut local);
+            }
+            data
+        }
+        ModelPath::HostController => unreachable!("no device controller"),
+    }
+}
+
+fn check_controller(ctx: &GpuContext, s: &CaseSetup, lcg: &mut TestRng) {
+    let (system, terms, model) = (s.system, s.terms, s.model);
+    let (law_kind, pd_reference, clip_mode) = s.case;
+    let (n, d) = (system.state_dim(), system.dof());
+    let t32: TimeTerms<f32> = terms.cast();
+    let control = ControlSettings {
+        law: law_kind,
+        pd: Some(JointGains {
+            q: (0..d).map(|i| 20.0 + 5.0 * i as f64).collect(),
+            qd: (0..d).map(|i| 3.0 - 0.5 * i as f64).collect(),
+        }),
+        pd_reference,
+        clip_mode,
+        clip: Some(vec![40.0; d]),
+        excitation: Some((0..d).map(|i| 0.5 + 0.1 * i as f64).collect()),
+        ..ControlSettings::default()
+    };
+    let rng = Rng::new(11);
+    let ks = kernels::KernelSetup { system, terms, control: &control, rng, substeps: 10 };
+    let controller = Controller::new(&t32, &control, rng, 10);
+    let controller64 = Controller::new(terms, &control, rng, 10);
+    let items: Vec<kernels::ControlItem> = (0..256)
+        .map(|i| {
+            let k = (i * 7 % (terms.steps - 1)) as u32;
+            let mu = t32.mean(k as usize);
+            let y: Vec<f32> = (0..n).map(|j| mu[j] + (0.2 * lcg.range(-1.0, 1.0)) as f32).collect();
+            let mut state = controller.start(i as u32 * 13, &y);
+            for (r, m) in state.pd_reference.iter_mut().zip(mu) {
+                *r = m + (0.1 * lcg.range(-1.0, 1.0)) as f32;
+            }
+            // A shadow off the rollout (one on it would follow it, not step).
+            for (r, m) in state.shadow.iter_mut().zip(mu) {
+                *r = m + (0.1 * lcg.range(-1.0, 1.0)) as f32;
+            }
+            for p in &mut state.prev_clipped[..d] {
+                *p = (10.0 * lcg.range(-1.0, 1.0)) as f32;
+            }
+            // A plan near the mean (the law aims about it, the PD may pull towards it).
+            let next = t32.mean((k as usize + 1).min(terms.steps - 1));
+            for j in 0..n {
+                state.plan.now[j] = mu[j] + (0.1 * lcg.range(-1.0, 1.0)) as f32;
+                state.plan.next[j] = next[j] + (0.1 * lcg.range(-1.0, 1.0)) as f32;
+            }
+            kernels::ControlItem { k, rollout: i as u32 * 13, y, state }
+        })
+        .collect();
+    let data = model_data(s, &controller, &items);
+    let gpu = kernels::control(ctx, &ks, &kernels::ControlModel { path: s.path, data: &data }, &items).unwrap();
+    for (i, it) in items.iter().enumerate() {
+        // The CPU f32 controller, the Rust mirror of the shader's `control()`.
+        let mut local = LocalModel::<f32>::new(d);
+        let mut state = it.state;
+        let (cpu, _) = controller.step(it.k as usize, it.rollout, &it.y, model, &mut local, &mut state);
+        // The same inputs through the f64 controller: how far f32 rounding alone moves the
+        // signals here (the chain's B⁺ (… − h) cancels M(q) M(q)⁻¹ b(q), badly conditioned on
+        // the quad pendulum).
+        let y64: Vec<f64> = it.y.iter().map(|&v| v as f64).collect();
+        let mut state64 = controller64.start(it.rollout, &y64);
+        let widen = |dst: &mut [f64], src: &[f32]| dst.iter_mut().zip(src).for_each(|(a, &b)| *a = b as f64);
+        widen(&mut state64.pd_reference, &it.state.pd_reference);
+        widen(&mut state64.prev_clipped, &it.state.prev_clipped);
+        widen(&mut state64.plan.now, &it.state.plan.now);
+        widen(&mut state64.plan.next, &it.state.plan.next);
+        widen(&mut state64.shadow, &it.state.shadow);
+        let mut local64 = LocalModel::<f64>::new(d);
+        let (cpu64, _) = controller64.step(it.k as usize, it.rollout, &y64, model, &mut local64, &mut state64);
+        let f32_error = (0..d)
+            .flat_map(|j| {
+                [(cpu.u[j], cpu64.u[j]), (cpu.u_mb[j], cpu64.u_mb[j]), (cpu.u_clipped[j], cpu64.u_clipped[j])]
+            })
+            .fold(0.0f64, |m, (a, b)| m.max((a as f64 - b).abs()));
+        let floor = 4.0 * f32_error as f32;
+        let what = format!("{:?} {:?} {law_kind:?} {pd_reference:?} {clip_mode:?} item {i}", s.kind, s.path);
+        // The discrete and plan laws form (y* − y)/dt: one f32 rounding of |y| ≈ 1 is amplified
+        // by 1/dt = 100 and by |B⁺| (up to ~20 on the quad pendulum), so their stated bound is
+        // 20 × the continuous law's 1e-5.
+        let rel = if law_kind == LawKind::Continuous { 1e-5 } else { 2e-4 };
+        let (g, sg) = (&gpu[i].signals, &gpu[i].state);
+        assert_close_plus(&format!("{what} u_mb"), &g.u_mb[..d], &cpu.u_mb[..d], rel, floor);
+        assert_close_plus(&format!("{what} u_clipped"), &g.u_clipped[..d], &cpu.u_clipped[..d], rel, floor);
+        assert_close(&format!("{what} u_pd"), &g.u_pd[..d], &cpu.u_pd[..d], 1e-5);
+        assert_close_plus(&format!("{what} u"), &g.u[..d], &cpu.u[..d], rel, floor);
+        assert_close(&format!("{what} pd_reference"), &sg.pd_reference[..n], &state.pd_reference[..n], 1e-5);
+        // The shadow's step under its own signal (1e-5 as the rk4 kernel test).
+        let shadow_floor =
+            4.0 * (0..n).fold(0.0f64, |m, j| m.max((state.shadow[j] as f64 - state64.shadow[j]).abs())) as f32;
+        assert_close_plus(&format!("{what} shadow"), &sg.shadow[..n], &state.shadow[..n], 1e-5, shadow_floor);
+        assert_close_plus(&format!("{what} prev_clipped"), &sg.prev_clipped[..d], &state.prev_clipped[..d], rel, floor);
     }
 }

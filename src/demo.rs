@@ -19,13 +19,17 @@ pub enum DemoError {
     Format { line: usize, reason: String },
     #[error("demonstration CSV line {line}, column {column}: value is not a finite number")]
     NonFinite { line: usize, column: String },
+    #[error(
+        "demonstration CSV line {line}, column {column}: {value:e} is beyond ±{max:e}, no state or torque of a movement (an outlier or a unit error?)"
+    )]
+    TooLarge { line: usize, column: String, value: f64, max: f64 },
     #[error("demonstration CSV has no data rows")]
     Empty,
     #[error("demonstration arrays: {reason}")]
     Arrays { reason: String },
     #[error(
-        "demonstration {demo} is not finite from step {step} on: the system diverges under its tracking \
-         controller (check system.gravity, system.links and time.dt)"
+        "demonstration {demo} is not finite, or beyond ±1e6, from step {step} on: the system diverges under its \
+         tracking controller (check system.gravity, system.links, time.dt and demos.torque_noise), or the data holds an outlier"
     )]
     Diverged { demo: usize, step: usize },
 }
@@ -194,11 +198,13 @@ impl Demonstrations {
         self.times.len()
     }
 
-    /// The first demonstration and step whose state or motor signal is not finite, as an error.
+    /// The first demonstration and step whose state or motor signal is not finite or beyond
+    /// [`crate::limits::MAX_MAGNITUDE`], as an error.
     pub fn check_finite(&self) -> Result<(), DemoError> {
+        let fine = |v: &f64| v.abs() <= crate::limits::MAX_MAGNITUDE;
         for (j, demo) in self.demos.iter().enumerate() {
-            let bad_state = demo.states.iter().position(|y| !y.iter().all(|v| v.is_finite()));
-            let bad_control = demo.controls.iter().position(|u| !u.iter().all(|v| v.is_finite()));
+            let bad_state = demo.states.iter().position(|y| !y.iter().all(fine));
+            let bad_control = demo.controls.iter().position(|u| !u.iter().all(fine));
             let step = match (bad_state, bad_control) {
                 (Some(a), Some(b)) => Some(a.min(b)),
                 (a, b) => a.or(b),
@@ -340,7 +346,14 @@ impl Demonstrations {
                 let v: f64 = fields[c]
                     .parse()
                     .map_err(|_| fmt(ln, format!("column {}: not a number: {:?}", cols[c], fields[c])))?;
-                if v.is_finite() { Ok(v) } else { Err(DemoError::NonFinite { line: ln, column: cols[c].to_string() }) }
+                let max = crate::limits::MAX_MAGNITUDE;
+                match v {
+                    v if !v.is_finite() => Err(DemoError::NonFinite { line: ln, column: cols[c].to_string() }),
+                    v if v.abs() > max => {
+                        Err(DemoError::TooLarge { line: ln, column: cols[c].to_string(), value: v, max })
+                    }
+                    v => Ok(v),
+                }
             };
             if ids.last().map(String::as_str) != Some(fields[0]) {
                 if ids.iter().any(|id| id == fields[0]) {

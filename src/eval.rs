@@ -192,6 +192,7 @@ impl Prepared {
             None => generate_demos(config),
         };
         demos.check_finite()?;
+        let from_file = data.promp.is_some();
         let mut promp = match data.promp {
             Some(p) => crate::userdata::check_promp(
                 config,
@@ -206,7 +207,14 @@ impl Prepared {
             promp = promp.condition(v.t, &v.q, v.std)?;
         }
         let times = &demos.times;
-        let terms = TimeTerms::new(&promp, times.len(), config.time.dt)?;
+        let terms = TimeTerms::new(&promp, times.len(), config.time.dt).map_err(|e| match e {
+            crate::promp::PrompError::SingularCovariance { step } if from_file => crate::userdata::singular_promp_file(
+                config.promp.file.as_deref().unwrap_or("the ProMP"),
+                step as f64 * config.time.dt,
+                promp.obs_noise,
+            ),
+            e => e.into(),
+        })?;
         let dof = system.dof();
         let (state_mean, state_std) = promp.state_marginals(times);
         let learned_mean: Vec<Vec<f64>> = state_mean.iter().map(|r| (0..dof).map(|i| r[2 * i]).collect()).collect();

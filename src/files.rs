@@ -301,8 +301,33 @@ fn create_temporary(tmp: &Path) -> std::io::Result<std::fs::File> {
     Ok(file)
 }
 
+/// Opens the temporary file `tmp` with `options` and registers it, for a caller that writes
+/// and renames it itself (the sweep log's replacement, which must hold the log's lock while
+/// it writes): a stop before [`rename_temporary`] removes it.
+pub fn open_temporary(tmp: &Path, options: &std::fs::OpenOptions) -> std::io::Result<std::fs::File> {
+    let mut t = temporaries();
+    if t.stopping {
+        return Err(stopping());
+    }
+    let file = options.open(tmp)?;
+    t.files.push(tmp.to_path_buf());
+    Ok(file)
+}
+
+/// Renames the temporary file `tmp` of [`open_temporary`] to `target` and forgets it, under
+/// the lock (a stop removes it before or finds it renamed); on an error it is removed.
+pub fn rename_temporary(tmp: &Path, target: &Path) -> std::io::Result<()> {
+    let mut t = temporaries();
+    let renamed = if t.stopping { Err(stopping()) } else { std::fs::rename(tmp, target) };
+    if renamed.is_err() {
+        let _ = std::fs::remove_file(tmp);
+    }
+    t.files.retain(|p| p != tmp);
+    renamed
+}
+
 /// Removes the temporary file `tmp` (a failed or probing write) and forgets it.
-fn discard_temporary(tmp: &Path) {
+pub fn discard_temporary(tmp: &Path) {
     let mut t = temporaries();
     let _ = std::fs::remove_file(tmp);
     t.files.retain(|p| p != tmp);

@@ -16,6 +16,14 @@ pub const MAX_STEPS: usize = 1_000_000;
 /// 1 GiB, some 8 000 demonstrations of the 7-joint arm as CSV.
 pub const MAX_INPUT_BYTES: u64 = 1 << 30;
 
+/// Largest magnitude of a state, torque or ProMP mean the inputs may hold (rad, rad/s, N·m,
+/// or the linear system's own units). Beyond it no movement is resolved: the GPU's f32
+/// steps by ≥ 0.06 there, and a ProMP's covariance (the values squared, summed over
+/// demonstrations) keeps none of a movement's digits; a value past it is an outlier or a
+/// unit error, refused with where it is rather than run into a singular covariance or a
+/// batch of diverged rollouts.
+pub const MAX_MAGNITUDE: f64 = 1e6;
+
 /// RK4 substeps per control step, at most (`time.substeps`, `--substeps`).
 pub const MAX_SUBSTEPS: usize = 10_000;
 

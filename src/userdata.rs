@@ -142,5 +142,30 @@ pub fn check_promp(config: &ValidConfig, json: PrompJson, name: &str, times: &[f
     for c in &mut promp.basis.centres {
         *c -= t0;
     }
+    // A mean no movement has would run to a batch of diverged rollouts.
+    let (mean, std) = promp.state_marginals(times);
+    let max = crate::limits::MAX_MAGNITUDE;
+    for (k, (m, s)) in mean.iter().zip(&std).enumerate() {
+        if let Some(v) = m.iter().chain(s).find(|v| v.is_nan() || v.abs() > max) {
+            return Err(invalid(
+                name,
+                format!(
+                    "its state mean or standard deviation is {v:e} at t = {} s, beyond ±{max:e}: no movement (check the file's units)",
+                    json.times[k]
+                ),
+            ));
+        }
+    }
     Ok(promp)
+}
+
+/// The error of a ProMP file `name` whose state covariance is singular at run time `t`: the
+/// fitted ProMP's advice (raise `promp.obs_noise`) cannot work, the file's value overrides it.
+pub fn singular_promp_file(name: &str, t: f64, obs_noise: f64) -> Error {
+    invalid(
+        name,
+        format!(
+            "its state covariance Σ_t is singular at t = {t} s (obs_noise {obs_noise:e} with a rank-deficient Σ_w there): set obs_noise > 0 in the file (it overrides promp.obs_noise)"
+        ),
+    )
 }

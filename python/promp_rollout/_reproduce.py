@@ -14,10 +14,10 @@ import sys
 import time
 
 from . import _native
-from ._sweep import TASKS_PER_SLOT, _slots, _wait_any, ray_session
+from ._sweep import TASKS_PER_SLOT, backend_pool
 
 
-def _run_pair(options, index, threads):
+def _run_pair(index, options, threads):
     """What a Ray task or an executor runs: pair ``index``'s checkpoint line."""
     return _native.reproduce_run_pair(options, index, threads)
 
@@ -59,11 +59,9 @@ def reproduce(
     try:
         done = frozenset(_native.reproduce_done(out))
         todo = [p for p in _native.reproduce_pairs(options) if p[1] not in done]
-        if backend == "ray":
-            _on_ray(options, log, todo, address, threads_per_run, progress)
-        else:
-            _drive(log, todo, lambda i: backend.submit(_run_pair, options, i, threads_per_run), _wait_any,
-                   lambda h: h.result(), lambda h: h.cancel(), _slots(backend), progress)
+        if todo:
+            with backend_pool(backend, address, threads_per_run, _run_pair, options, threads_per_run) as (pool, slots):
+                _drive(log, todo, pool, slots, progress)
     finally:
         log.close()
     return _report(options, out, True, progress, time.monotonic() - started)
@@ -75,40 +73,43 @@ def _report(options, out, resume, progress, earlier_seconds=0.0):
     return {"table": table, "written": [str(p) for p in written], "wall_seconds": wall}
 
 
-def _on_ray(options, log, todo, address, threads, progress):
-    if not todo:
-        return
-    with ray_session(address, threads) as (ray, slots):
-        task = ray.remote(num_cpus=threads, max_retries=3)(_run_pair)
-
-        def ready(handles, timeout):
-            return ray.wait(handles, num_returns=1, timeout=timeout)[0]
-
-        # No `ray.cancel`: it races with a completing task and aborts the driver (the sweep's
-        # `_RayPool.cancel` says how); the Ray this call started is shut down anyway.
-        _drive(log, todo, lambda i: task.remote(options, i, threads), ready, ray.get, lambda h: None, slots,
-               progress)
-
-
-def _drive(log, todo, submit, ready, result, cancel, slots, progress):
-    """Runs the pairs ``todo`` with at most TASKS_PER_SLOT × ``slots`` in flight, appending
-    each line to ``log`` (the open runs.jsonl) as it comes back; a failed pair cancels the rest
-    and raises."""
+def _drive(log, todo, pool, slots, progress):
+    """Runs the pairs ``todo`` on ``pool`` (``_sweep.backend_pool``) with at most
+    TASKS_PER_SLOT × ``slots`` in flight, appending each line to ``log`` (the open runs.jsonl)
+    as it comes back. A process pool that breaks is re-created (at most once per pair) and
+    the pairs in flight run again; any other failure cancels the rest and raises."""
     queue = collections.deque(todo)
     pending = {}
     done = 0
+    renewals_left = len(todo)
     try:
         while queue or pending:
             while queue and len(pending) < TASKS_PER_SLOT * slots:
                 pair = queue.popleft()
-                pending[submit(pair[0])] = pair
-            for handle in ready(list(pending), 0.5):
-                index, _, experiment, preset, seed = pending.pop(handle)
-                log.append(result(handle))
+                pending[pool.submit(pair[0])] = pair
+            for handle in pool.ready(list(pending), 0.5):
+                pair = pending.pop(handle)
+                try:
+                    line = pool.result(handle)
+                except Exception as e:
+                    if renewals_left <= 0 or not pool.renew(e):
+                        raise
+                    renewals_left -= 1
+                    lost = [pair]
+                    for other, p in pending.items():
+                        try:
+                            log.append(pool.result(other))
+                            done += 1
+                        except Exception:
+                            lost.append(p)
+                    pending.clear()
+                    queue.extendleft(reversed(lost))
+                    break
+                log.append(line)
                 done += 1
+                _, experiment, preset, seed = pair[1:]
                 if progress:
                     print(f"reproduce: [{done}/{len(todo)}] {experiment} {preset} seed {seed}", file=sys.stderr)
     except BaseException:
-        for handle in pending:
-            cancel(handle)
+        pool.cancel(list(pending))
         raise

@@ -105,9 +105,12 @@ def sweep(
         if progress:
             print(f"sweep: {len(plan)} runs, {skipped} already in runs.jsonl, {len(todo)} to run", file=sys.stderr)
         if is_ray:
-            _on_ray(plan, out, log, todo, address, threads_per_run, bar)
+            _import_ray()  # missing Ray is said even when nothing is left to run
+        if not todo:
+            _drive(plan, out, log, todo, None, 1, bar)  # nothing to run: no cluster to start
         else:
-            _drive(plan, out, log, todo, _ExecutorPool(backend, threads_per_run), _slots(backend), bar)
+            with backend_pool(backend, address, threads_per_run, _run_chunk, threads_per_run) as (pool, slots):
+                _drive(plan, out, log, todo, pool, slots, bar)
     finally:
         log.close()
         bar.close()
@@ -196,25 +199,33 @@ def ray_session(address, threads):
             ray.shutdown()
 
 
-def _on_ray(plan, out, log, todo, address, threads, bar):
-    _import_ray()
-    if not todo:
-        # Nothing to run: no cluster to start.
-        _drive(plan, out, log, todo, None, 1, bar)
+@contextlib.contextmanager
+def backend_pool(backend, address, threads, fn, *args):
+    """The one executor layer of ``sweep`` and ``reproduce``: ``(pool, slots)`` for ``backend``
+    (``"ray"`` or an executor), whose ``submit(item)`` runs ``fn(item, *args)`` as a Ray task
+    of ``threads`` CPUs or on the executor, and how many such tasks run at once."""
+    if isinstance(backend, str):
+        with ray_session(address, threads) as (ray, slots):
+            yield _RayPool(ray, threads, fn, args), slots
         return
-    with ray_session(address, threads) as (ray, slots):
-        _drive(plan, out, log, todo, _RayPool(ray, threads), slots, bar)
+    pool = _ExecutorPool(backend, fn, args)
+    try:
+        yield pool, _slots(backend)
+    finally:
+        pool.close()
 
 
 class _RayPool:
     name = "Ray"
 
-    def __init__(self, ray, threads):
-        self.ray, self.threads = ray, threads
-        self.task = ray.remote(num_cpus=threads, max_retries=3)(_run_chunk)
+    def __init__(self, ray, threads, fn, args):
+        self.ray, self.args = ray, args
+        self.task = ray.remote(num_cpus=threads, max_retries=3)(fn)
+        # Ray retries a lost worker's task itself (max_retries): nothing to renew.
+        self.renewals = 0
 
-    def submit(self, chunk):
-        return self.task.remote(chunk, self.threads)
+    def submit(self, item):
+        return self.task.remote(item, *self.args)
 
     def ready(self, handles, timeout):
         done, _ = self.ray.wait(handles, num_returns=1, timeout=timeout)
@@ -223,6 +234,9 @@ class _RayPool:
     def result(self, handle):
         return self.ray.get(handle)
 
+    def renew(self, error):
+        return False
+
     def cancel(self, handles):
         """Nothing: Ray 2.61's `ray.cancel` races with a task that is completing and then
         aborts the driver ("Check failed: ... Tried to complete task that was not pending",
@@ -230,14 +244,20 @@ class _RayPool:
         the tasks anyway; on a caller's cluster the tasks in flight (at most 2 per slot)
         finish and their results are dropped."""
 
+    def close(self):
+        pass
+
 
 class _ExecutorPool:
-    def __init__(self, executor, threads):
-        self.executor, self.threads = executor, threads
+    def __init__(self, executor, fn, args):
+        self.executor, self.fn, self.args = executor, fn, args
         self.name = type(executor).__name__
+        # Process pools created here in place of a broken one (shut down by close()).
+        self.renewals = 0
+        self._owned = []
 
-    def submit(self, chunk):
-        return self.executor.submit(_run_chunk, chunk, self.threads)
+    def submit(self, item):
+        return self.executor.submit(self.fn, item, *self.args)
 
     def ready(self, handles, timeout):
         return _wait_any(handles, timeout)
@@ -245,9 +265,37 @@ class _ExecutorPool:
     def result(self, handle):
         return handle.result()
 
+    def renew(self, error):
+        """After ``error``: a fresh ProcessPoolExecutor like the broken one (its workers,
+        start method and initializer), if ``error`` says the pool broke (a worker process
+        died: a crash, the OOM killer) and it was a ProcessPoolExecutor. Other executors
+        are not re-created (whatever broke them is theirs to mend)."""
+        if not isinstance(error, cf.process.BrokenProcessPool) or not isinstance(self.executor, cf.ProcessPoolExecutor):
+            return False
+        old = self.executor
+        try:
+            fresh = cf.ProcessPoolExecutor(
+                max_workers=old._max_workers,
+                mp_context=getattr(old, "_mp_context", None),
+                initializer=getattr(old, "_initializer", None),
+                initargs=getattr(old, "_initargs", ()),
+            )
+        except Exception:
+            return False
+        if old in self._owned:
+            old.shutdown(wait=False, cancel_futures=True)
+        self.executor = fresh
+        self._owned.append(fresh)
+        self.renewals += 1
+        return True
+
     def cancel(self, handles):
         for h in handles:
             h.cancel()
+
+    def close(self):
+        for ex in self._owned:
+            ex.shutdown(wait=True, cancel_futures=True)
 
 
 def _wait_any(handles, timeout):
@@ -290,44 +338,95 @@ def _drive(plan, out, log, todo, pool, slots, bar):
     """Runs ``todo`` on ``pool`` with at most TASKS_PER_SLOT × ``slots`` tasks in flight,
     appending each row to ``log`` (the open runs.jsonl) as its task comes back (in completion
     order); a task that fails is split into single points, and a single point whose task fails
-    (an exhausted retry, a crashed worker) gets an error row. An executor that refuses new work
-    (a broken process pool) gives every point not yet back an error row that says so. Then,
-    whatever happened, results.csv and sweep.svg of what runs.jsonl holds."""
+    (an exhausted retry, a crashed worker) gets an error row.
+
+    A process pool that breaks (a worker process died) is re-created and the points that were
+    in flight run again one at a time, so that a point which kills its worker is named by its
+    own error row and the healthy points beside it keep their results (at most two
+    re-creations per point, which a crash in its initializer exhausts). An executor that refuses new work and cannot be
+    re-created gives every point not yet back an error row that says so. Then, whatever
+    happened, results.csv and sweep.svg of what runs.jsonl holds."""
     queue = collections.deque(todo)
     alone = collections.deque()  # points of failed tasks, to run one per task
+    suspects = collections.deque()  # points in flight when a pool broke: one at a time
     pending = {}
     done = failed = 0
     ran = seconds = 0.0
+    renewals_left = 2 * len(todo)
+
+    def book(line):
+        nonlocal done, failed
+        _, ok = log.append(line)
+        done += 1
+        failed += not ok
+
+    def broke(chunk, error, ran):
+        """A pool that broke: re-created, or False. ``chunk`` ran on it (its result raised
+        ``error``) or did not (``submit`` raised). Every point that was in flight becomes a
+        suspect (tasks that finished before the break keep their rows); when a single point
+        was running, it broke the pool and gets its error row. A chunk never submitted is
+        queued again."""
+        nonlocal renewals_left
+        if renewals_left <= 0 or not pool.renew(error):
+            return False
+        renewals_left -= 1
+        running = list(chunk) if ran else []
+        for handle, (other, _) in pending.items():
+            try:
+                lines, _ = pool.result(handle)
+            except Exception:
+                running.extend(other)
+            else:
+                for line in lines:
+                    book(line)
+        pending.clear()
+        if not ran:
+            suspects.extend(chunk)
+        if len(running) == 1:
+            why = f"the run crashed its worker process ({pool.name} re-created): {_describe(error)}"
+            book(plan.error_row(running[0], why))
+        else:
+            suspects.extend(running)
+        return True
+
     bar.update(0, len(todo), 0)
     try:
-        while queue or alone or pending:
-            while (queue or alone) and len(pending) < TASKS_PER_SLOT * slots:
-                if alone:
-                    chunk = [alone.popleft()]
+        while queue or alone or suspects or pending:
+            isolating = bool(suspects) or any(c[1] for c in pending.values())
+            limit = 1 if isolating else TASKS_PER_SLOT * slots
+            while (queue or alone or suspects) and len(pending) < limit:
+                if suspects:
+                    chunk, suspect = [suspects.popleft()], True
+                elif alone:
+                    chunk, suspect = [alone.popleft()], False
                 else:
                     n = _chunk_size(seconds / ran if ran else None, len(queue), slots)
-                    chunk = [queue.popleft() for _ in range(min(n, len(queue)))]
+                    chunk, suspect = [queue.popleft() for _ in range(min(n, len(queue)))], False
                 try:
                     handle = pool.submit(chunk)
                 except Exception as e:
-                    # The executor is broken (BrokenProcessPool, a shut-down pool): what has
-                    # not come back will not; say so in its rows rather than lose it.
+                    if broke(chunk, e, ran=False):
+                        break
+                    # Broken for good (BrokenProcessPool of an executor not re-created here, a
+                    # shut-down pool): what has not come back will not; say so in its rows
+                    # rather than lose it.
                     why = f"{pool.name} refused new work: {_describe(e)}"
-                    lost = list(chunk) + list(alone) + list(queue) + [p for c in pending.values() for p in c]
-                    queue.clear()
-                    alone.clear()
+                    lost = list(chunk) + list(suspects) + list(alone) + list(queue)
+                    lost += [p for c, _ in pending.values() for p in c]
+                    for q in (queue, alone, suspects):
+                        q.clear()
                     pending.clear()
                     for point in lost:
-                        _, ok = log.append(plan.error_row(point, why))
-                        done += 1
-                        failed += not ok
+                        book(plan.error_row(point, why))
                     break
-                pending[handle] = chunk
+                pending[handle] = (chunk, suspect)
             for handle in pool.ready(list(pending), 0.5) if pending else []:
-                chunk = pending.pop(handle)
+                chunk, _ = pending.pop(handle)
                 try:
                     lines, took = pool.result(handle)
                 except Exception as e:
+                    if broke(chunk, e, ran=True):
+                        break
                     if len(chunk) > 1:
                         alone.extend(chunk)
                         continue
@@ -335,9 +434,7 @@ def _drive(plan, out, log, todo, pool, slots, bar):
                 else:
                     ran, seconds = ran + len(lines), seconds + took
                 for line in lines:
-                    _, ok = log.append(line)
-                    done += 1
-                    failed += not ok
+                    book(line)
             bar.update(done, len(todo), failed)
     except BaseException:
         if pool is not None:

@@ -213,7 +213,7 @@ pub struct ReproduceArgs {
     #[arg(long)]
     pub seeds: Option<u64>,
     /// The smoke-test scale: 100 rollouts per run, 1 seed, 2 demonstration sets, a cheaper
-    /// GP hyperparameter search (measured on 2 cores: 13–54 s, the full run 15–28 min).
+    /// GP hyperparameter search (on 2 cores 13 s, the full run 15 min: docs/sweep.md, Estimates).
     #[arg(long)]
     pub quick: bool,
     /// Output directory (default out/reproduce).

@@ -190,7 +190,7 @@ pub const ALIASES: &[Alias] = &[
         value: AliasValue::Name(|| names(Backend::ALL, Backend::name)),
         value_name: "BACKEND",
         conflicts: &[],
-        help: "Rollout engine: cpu (f64), gpu (wgpu, f32), or auto (the GPU on a hardware adapter, else the CPU)",
+        help: "Rollout engine: cpu (f64, four rollouts per SIMD lane group), cpu-scalar (f64, one rollout at a time: the reference the lanes are checked against), gpu (wgpu, f32), or auto (the GPU on a hardware adapter, else the CPU)",
     },
     Alias {
         flag: "seed",

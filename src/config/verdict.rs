@@ -95,8 +95,15 @@ impl Config {
                 return Err(invalid(key, format!("must be >= 0, got {x}")));
             }
         }
-        if !(self.demos.torque_noise.is_finite() && self.demos.torque_noise >= 0.0) {
-            return Err(invalid("demos.torque_noise", format!("must be >= 0, got {}", self.demos.torque_noise)));
+        let noise = self.demos.torque_noise;
+        if !(noise.is_finite() && noise >= 0.0) {
+            return Err(invalid("demos.torque_noise", format!("must be >= 0, got {noise}")));
+        }
+        if noise > crate::limits::MAX_MAGNITUDE {
+            return Err(invalid(
+                "demos.torque_noise",
+                format!("{noise:e} rad/s² swamps every movement: use at most 1e6 (the default is 2)"),
+            ));
         }
         let b = self.model.b_scale;
         if !(b.is_finite() && b > 0.0) {

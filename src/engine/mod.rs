@@ -24,6 +24,10 @@ pub enum EngineError {
     OutOfOrder { first: usize, end: usize, done: usize },
     #[error("no GPU adapter: {reason} (use --backend cpu, or install a Vulkan driver such as mesa-vulkan-drivers)")]
     NoAdapter { reason: String },
+    /// An adapter setting of the environment (`WGPU_BACKEND`, `WGPU_ADAPTER_NAME`) that
+    /// selects none: the setting is what to change, not the driver.
+    #[error("no GPU adapter: {reason}")]
+    AdapterSetting { reason: String },
     #[error("GPU error: {reason}")]
     Gpu { reason: String },
     #[error("the run does not fit the GPU adapter's limits: {reason}")]

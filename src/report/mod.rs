@@ -179,14 +179,21 @@ impl Evaluation {
             }
             s.push('\n');
         };
+        let is_reference = |r: &Run| self.reference.as_ref().is_some_and(|x| std::ptr::eq(r, x));
+        // The correlation test is the plan law's: elsewhere its p is shown, not tested.
+        let corr_untested = |r: &Run| {
+            is_reference(r) || (std::ptr::eq(r, &self.main) && c.control.law != crate::control::LawKind::Plan)
+        };
         for m in METRICS {
             row(&mut s, m.label, &|r| {
                 // The baseline runs without PD and clipping; an action that is off has no share.
                 let main = std::ptr::eq(r, &self.main);
-                if m.needs.on(main && c.control.pd, main && c.control.clip) {
-                    f((m.get)(&r.metrics))
-                } else {
+                if !m.needs.on(main && c.control.pd, main && c.control.clip) {
                     OFF.into()
+                } else if std::ptr::eq(m, &crate::metrics::registry::CORR_P_VALUE) && corr_untested(r) {
+                    (m.get)(&r.metrics).map_or(OFF.to_string(), |x| format!("({x:.4})"))
+                } else {
+                    f((m.get)(&r.metrics))
                 }
             });
             if let Some(null) = m.null {
@@ -197,7 +204,14 @@ impl Evaluation {
             }
         }
         // Each run's rollouts alone; the fit before them and the total are on the last line.
-        row(&mut s, "rollout_seconds", &|r| format!("{:.3}", r.wall_seconds));
+        row(&mut s, "rollout_seconds", &|r| {
+            // A reference that is the baseline's configuration reuses its rollouts.
+            if is_reference(r) && r.wall_seconds == 0.0 {
+                "(baseline's)".into()
+            } else {
+                format!("{:.3}", r.wall_seconds)
+            }
+        });
         let say = |v: &crate::metrics::Verdict| match &v.reason {
             None => "yes".to_string(),
             Some(why) => format!("no ({why})"),
@@ -226,6 +240,16 @@ impl Evaluation {
                 say(&self.reference_reproduces())
             );
         }
+        if let Some(push) = &c.control.push {
+            let torque: Vec<String> = push.torque.iter().map(|t| format!("{t}")).collect();
+            let _ = writeln!(
+                s,
+                "push: every metric above but push_deflection is of the unpushed rollouts; push_deflection is of the first {} rollouts, again, pushed by [{}] N·m over the step at t = {} s",
+                c.rollouts.n.min(crate::eval::PUSH_ROLLOUTS),
+                torque.join(", "),
+                push.t
+            );
+        }
         if let Some(r) = self.push_ratio() {
             let _ =
                 writeln!(s, "push_deflection / reference's: {r:.3} (below 1: stiffer than the exact model without PD)");
@@ -238,6 +262,11 @@ impl Evaluation {
             crate::metrics::REPRODUCE_MAX_DIVERGED,
             crate::metrics::THESIS_MARGIN,
             say(&self.reproduces_thesis())
+        );
+        let _ = writeln!(
+            s,
+            "reading it: a p_value is the share of the null's replicates (samples of the learned distribution itself) at least as far from it as the rollouts; high is good, below {} fails; it is not a share of good rollouts. In parentheses: a corr p_value the verdict does not test (only the plan law reproduces the correlation across time)",
+            v.p_min
         );
         let _ = writeln!(
             s,

@@ -178,17 +178,20 @@ impl RunLog {
     /// the new one, never a part; the lock moves to the new file.
     pub fn replace(&mut self, text: &str) -> Result<(), SweepError> {
         let tmp = self.path.with_extension("jsonl.tmp");
-        let new = std::fs::OpenOptions::new()
-            .read(true)
-            .append(true)
-            .create(true)
-            .truncate(false)
-            .open(&tmp)
-            .map_err(|e| io(&tmp, e))?;
-        new.lock().map_err(|e| io(&tmp, e))?;
-        new.set_len(0).map_err(|e| io(&tmp, e))?;
-        (&new).write_all(text.as_bytes()).and_then(|()| new.sync_data()).map_err(|e| io(&tmp, e))?;
-        std::fs::rename(&tmp, &self.path).map_err(|e| io(&self.path, e))?;
+        // Registered: an interrupt before the rename removes it (files.rs).
+        let mut options = std::fs::OpenOptions::new();
+        options.read(true).append(true).create(true).truncate(false);
+        let new = crate::files::open_temporary(&tmp, &options).map_err(|e| io(&tmp, e))?;
+        let written = new
+            .lock()
+            .and_then(|()| new.set_len(0))
+            .and_then(|()| (&new).write_all(text.as_bytes()))
+            .and_then(|()| new.sync_data());
+        if let Err(e) = written {
+            crate::files::discard_temporary(&tmp);
+            return Err(io(&tmp, e));
+        }
+        crate::files::rename_temporary(&tmp, &self.path).map_err(|e| io(&self.path, e))?;
         *self.file.get_mut().unwrap_or_else(|e| e.into_inner()) = new;
         Ok(())
     }

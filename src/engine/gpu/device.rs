@@ -115,7 +115,7 @@ async fn adapter(instance: &wgpu::Instance) -> Result<wgpu::Adapter, EngineError
         return adapters
             .into_iter()
             .find(|a| a.get_info().name.to_lowercase().contains(&wanted.to_lowercase()))
-            .ok_or_else(|| EngineError::NoAdapter {
+            .ok_or_else(|| EngineError::AdapterSetting {
                 reason: format!(
                     "WGPU_ADAPTER_NAME={wanted:?} matches none of the adapters ({})",
                     if names.is_empty() { "none found".to_string() } else { names.join(", ") }
@@ -135,7 +135,7 @@ fn open() -> Result<GpuContext, EngineError> {
     if let Ok(v) = std::env::var("WGPU_BACKEND")
         && wgpu::Backends::from_comma_list(&v).is_empty()
     {
-        return Err(EngineError::NoAdapter {
+        return Err(EngineError::AdapterSetting {
             reason: format!(
                 "WGPU_BACKEND={v:?} names no backend wgpu knows: use vulkan, metal, dx12 or gl, or unset it"
             ),

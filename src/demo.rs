@@ -349,7 +349,8 @@ impl Demonstrations {
                 let max = crate::limits::MAX_MAGNITUDE;
                 match v {
                     v if !v.is_finite() => Err(DemoError::NonFinite { line: ln, column: cols[c].to_string() }),
-                    v if v.abs() > max => {
+                    // Times are any (epoch seconds too); states and torques are bounded.
+                    v if c >= 2 && v.abs() > max => {
                         Err(DemoError::TooLarge { line: ln, column: cols[c].to_string(), value: v, max })
                     }
                     v => Ok(v),

@@ -308,7 +308,9 @@ fn non_finite_results_are_errors() {
     let big =
         write(&dir, "big.csv", "demo,t,q1,dq1,u1\n0,0,1e308,0,1\n0,0.01,-1e308,0,\n1,0,-1e308,0,1\n1,0.01,1e308,0,\n");
     let json = dir.join("p.json");
-    assert_bad_input(&run(&["fit", "--demos", &big, "--basis", "2", "--out", json.to_str().unwrap()]), "not finite");
+    // Values no movement has are named where they are, before any fit.
+    let fit = run(&["fit", "--demos", &big, "--basis", "2", "--out", json.to_str().unwrap()]);
+    assert_bad_input(&fit, "line 2, column q1: 1e308 is beyond ±1e6");
     assert!(!json.exists());
 }
 

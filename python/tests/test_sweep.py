@@ -258,7 +258,7 @@ def test_a_broken_process_pool_gives_error_rows_and_consistent_files(tmp_path, l
 
 
 def test_a_directory_being_written_is_refused_before_planning(tmp_path):
-    """The CLI writes `busy`: a Python sweep on an executor or Ray is refused at once (the lock
+    """The CLI writes `busy`: a Python sweep on an executor, locally or on Ray is refused at once (the lock
     comes before the plan and before the backend starts), and no run is written twice."""
     grid = tmp_path / "slow.toml"
     grid.write_text(GRID_TOML.replace('"rollouts.n" = 20', '"rollouts.n" = 5000'))
@@ -269,11 +269,13 @@ def test_a_directory_being_written_is_refused_before_planning(tmp_path):
         deadline = time.monotonic() + 60
         while not (busy / "runs.jsonl").exists() and time.monotonic() < deadline:
             time.sleep(0.02)
-        for backend in [cf.ThreadPoolExecutor(1), "local"]:
+        for backend in [cf.ThreadPoolExecutor(1), "local", "ray"]:
             started = time.monotonic()
             with pytest.raises(pr.PrompRolloutError, match="being written by another sweep"):
                 pr.sweep(grid, out=busy, backend=backend, progress=False)
             assert time.monotonic() - started < 5
+            if backend == "ray" and "ray" in sys.modules:
+                assert not sys.modules["ray"].is_initialized(), "refused before Ray started"
     finally:
         assert cli_sweep.wait(timeout=300) == 0
     ids = [r["run_id"] for r in rows(busy)]

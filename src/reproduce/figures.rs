@@ -7,7 +7,7 @@
 use super::{ArmResult, ExperimentResult, FigureKind};
 use crate::metrics::registry::{Metric, PRED_ERR_B, PRED_ERR_H, PRED_ERR_YDOT};
 use crate::report::ReportError;
-use crate::report::figure::{ANALYTIC, Band, CURVE_PANELS, MODEL, Panel, bands_svg, distribution_grid_svg};
+use crate::report::figure::{ANALYTIC, Band, CURVE_PANELS, MODEL, Panel, axis_label, bands_svg, distribution_grid_svg};
 use plotters::prelude::*;
 
 /// The thesis' cyan of figure 5.1's ẏ error.
@@ -29,7 +29,9 @@ pub fn svg(result: &ExperimentResult) -> Result<String, ReportError> {
                     }
                 }
             }
-            distribution_grid_svg(&columns, 560)
+            // A variant's two controllers side by side, one variant a row: two panels across
+            // are readable at page width.
+            distribution_grid_svg(&columns, 2, 560)
         }
         FigureKind::LearningCurve => {
             let arms: Vec<(&ArmResult, RGBColor)> = vec![(&variants[0].thesis, MODEL), (&variants[0].best, BEST)];
@@ -38,9 +40,10 @@ pub fn svg(result: &ExperimentResult) -> Result<String, ReportError> {
                     .iter()
                     .map(|m| Panel {
                         title: m.title.to_string(),
+                        y_desc: axis_label(m),
                         series: arms
                             .iter()
-                            .map(|&(a, c)| (format!("{} (mean ± sd)", a.arm.name()), c, band(a, m)))
+                            .map(|&(a, c)| (format!("{} (mean over demonstration sets)", a.arm.name()), c, band(a, m)))
                             .collect(),
                     })
                     .collect(),
@@ -54,11 +57,15 @@ pub fn svg(result: &ExperimentResult) -> Result<String, ReportError> {
                     .iter()
                     .map(|v| {
                         let a = if arm == super::Arm::Thesis { &v.thesis } else { &v.best };
-                        let s: [(&str, RGBColor, &Metric); 3] =
-                            [("ẏ", CYAN, &PRED_ERR_YDOT), ("B", ANALYTIC, &PRED_ERR_B), ("h", MODEL, &PRED_ERR_H)];
+                        let s: [(RGBColor, &Metric); 3] =
+                            [(CYAN, &PRED_ERR_YDOT), (ANALYTIC, &PRED_ERR_B), (MODEL, &PRED_ERR_H)];
                         Panel {
                             title: format!("{}, {}", v.variant.label, a.arm.name()),
-                            series: s.iter().map(|&(n, c, m)| (format!("{n} (mean ± sd)"), c, band(a, m))).collect(),
+                            y_desc: "prediction error [relative]".to_string(),
+                            series: s
+                                .iter()
+                                .map(|&(c, m)| (format!("{} (mean over demonstration sets)", m.title), c, band(a, m)))
+                                .collect(),
                         }
                     })
                     .collect();

@@ -24,12 +24,14 @@ import promp_rollout as pr
 
 pd = pytest.importorskip("pandas")
 
-# Runs of about 0.1-0.2 s: the linear system over 1 s, 20 rollouts.
+# Runs of about 0.1 s: the linear system over 1 s, 20 rollouts; the kill tests' runs take
+# about 0.8 s (1 000 rollouts), so that a kill lands while runs are in flight.
 SET = {"rollouts.n": 20, "system.kind": "linear", "time.duration": 1.0}
+SLOW = {**SET, "rollouts.n": 1000}
 
 
-def grid(seeds):
-    return {"set": SET, "grid": {"seed": list(range(1, seeds + 1))}}
+def grid(seeds, settings=SET):
+    return {"set": settings, "grid": {"seed": list(range(1, seeds + 1))}}
 
 
 def rows(out):
@@ -57,12 +59,22 @@ def assert_consistent(out, seeds):
     return {r["point"]["seed"]: r for r in got}
 
 
+def local_numbers(tmp_path_factory, settings):
+    out = tmp_path_factory.mktemp("local") / "sweep"
+    pr.sweep(grid(8, settings), out=out, progress=False)
+    return {r["point"]["seed"]: numbers(r) for r in rows(out)}
+
+
 @pytest.fixture(scope="module")
 def local(tmp_path_factory):
     """The local sweep of 8 seeds: each seed's numbers."""
-    out = tmp_path_factory.mktemp("local") / "sweep"
-    pr.sweep(grid(8), out=out, progress=False)
-    return {r["point"]["seed"]: numbers(r) for r in rows(out)}
+    return local_numbers(tmp_path_factory, SET)
+
+
+@pytest.fixture(scope="module")
+def slow(tmp_path_factory):
+    """The local sweep of 8 seeds of the kill tests' runs: each seed's numbers."""
+    return local_numbers(tmp_path_factory, SLOW)
 
 
 def assert_local_numbers(by_seed, local, failed=()):
@@ -104,7 +116,7 @@ def test_a_crashing_pool_worker_is_named_and_the_rest_runs(tmp_path, local):
     assert_local_numbers(rerun, local)
 
 
-def _driver(backend, seeds, out, jobs_note=""):
+def _driver(backend, seeds, out):
     """A Python driver running a sweep in its own session (killable as a group)."""
     make = {
         "pool": "import concurrent.futures as cf\nbackend = cf.ProcessPoolExecutor(2)\n",
@@ -115,7 +127,7 @@ def _driver(backend, seeds, out, jobs_note=""):
         "import sys, promp_rollout as pr\n"
         + make
         + "try:\n"
-        + f"    pr.sweep({grid(seeds)!r}, out=sys.argv[1], backend=backend, progress=False"
+        + f"    pr.sweep({grid(seeds, SLOW)!r}, out=sys.argv[1], backend=backend, progress=False"
         + (", jobs=1" if backend == "local" else "")
         + ")\n"
         + "    print('finished', flush=True)\n"
@@ -126,6 +138,21 @@ def _driver(backend, seeds, out, jobs_note=""):
                             stderr=subprocess.DEVNULL, text=True, start_new_session=True)
 
 
+def kill_group(p):
+    """SIGKILLs the driver's process group and waits until none of it is left: a forked
+    pool worker shares the driver's open runs.jsonl, and with it the lock, until it dies."""
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait(timeout=30)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(p.pid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.02)
+    raise AssertionError("the driver's processes outlived SIGKILL")
+
+
 def wait_rows(out, n, p, limit=120):
     deadline = time.monotonic() + limit
     while not ((out / "runs.jsonl").is_file() and (out / "runs.jsonl").read_text().count("\n") >= n):
@@ -134,21 +161,20 @@ def wait_rows(out, n, p, limit=120):
 
 
 @pytest.mark.parametrize("backend", ["local", "pool"])
-def test_a_killed_driver_resumes_with_nothing_lost(tmp_path, local, backend):
+def test_a_killed_driver_resumes_with_nothing_lost(tmp_path, slow, backend):
     out = tmp_path / backend
     p = _driver(backend, 8, out)
-    wait_rows(out, 3, p)
-    os.killpg(p.pid, signal.SIGKILL)
-    p.wait(timeout=30)
+    wait_rows(out, 2, p)
+    kill_group(p)
     kept = rows(out)
-    assert 3 <= len(kept) < 8
-    pr.sweep(grid(8), out=out, progress=False)  # the lock died with the driver
+    assert 2 <= len(kept) < 8
+    pr.sweep(grid(8, SLOW), out=out, progress=False)  # the lock died with the driver
     by_seed = assert_consistent(out, 8)
-    assert_local_numbers(by_seed, local)
+    assert_local_numbers(by_seed, slow)
     assert all(r in rows(out) for r in kept), "the rows before the kill are kept as they were"
 
 
-def test_sigint_stops_an_executor_sweep_and_it_resumes(tmp_path, local):
+def test_sigint_stops_an_executor_sweep_and_it_resumes(tmp_path, slow):
     out = tmp_path / "int"
     p = _driver("pool", 8, out)
     wait_rows(out, 2, p)
@@ -160,8 +186,8 @@ def test_sigint_stops_an_executor_sweep_and_it_resumes(tmp_path, local):
     assert 2 <= n <= 8
     csv = pd.read_csv(out / "results.csv", dtype={"run_id": str})
     assert len(csv) == n, "results.csv of the rows written before the interrupt"
-    pr.sweep(grid(8), out=out, progress=False)
-    assert_local_numbers(assert_consistent(out, 8), local)
+    pr.sweep(grid(8, SLOW), out=out, progress=False)
+    assert_local_numbers(assert_consistent(out, 8), slow)
 
 
 # ---- Ray (skipped without it). ----
@@ -209,30 +235,29 @@ def ray_workers_running_a_task():
     return found
 
 
-def test_killed_ray_workers_are_retried(ray, tmp_path, local):
+def test_killed_ray_workers_are_retried(ray, tmp_path, slow):
     ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     out = tmp_path / "w"
     stop = threading.Event()
     try:
-        t, killed = kill_when(ray_workers_running_a_task, 2, stop)
-        pr.sweep(grid(8), out=out, backend="ray", progress=False)
+        t, killed = kill_when(ray_workers_running_a_task, 2, stop, gap=0.05)
+        pr.sweep(grid(8, SLOW), out=out, backend="ray", progress=False)
     finally:
         stop.set()
         ray.shutdown()
     assert len(killed) == 2, "two task workers were killed mid-task"
-    assert_local_numbers(assert_consistent(out, 8), local)
+    assert_local_numbers(assert_consistent(out, 8), slow)
 
 
-def test_a_ray_driver_killed_resumes(ray, tmp_path, local):
+def test_a_ray_driver_killed_resumes(ray, tmp_path, slow):
     out = tmp_path / "d"
     p = _driver("ray", 8, out)
     wait_rows(out, 2, p)
-    os.killpg(p.pid, signal.SIGKILL)
-    p.wait(timeout=30)
+    kill_group(p)
     subprocess.run([shutil.which("ray", path=str(pathlib.Path(sys.executable).parent)) or "ray", "stop", "--force"],
                    capture_output=True, timeout=120)
-    pr.sweep(grid(8), out=out, progress=False)
-    assert_local_numbers(assert_consistent(out, 8), local)
+    pr.sweep(grid(8, SLOW), out=out, progress=False)
+    assert_local_numbers(assert_consistent(out, 8), slow)
 
 
 def free_port():
@@ -241,7 +266,7 @@ def free_port():
         return s.getsockname()[1]
 
 
-def test_a_killed_raylet_s_tasks_are_retried(ray, tmp_path, local):
+def test_a_killed_raylet_s_tasks_are_retried(ray, tmp_path, slow):
     import psutil
 
     exe = shutil.which("ray", path=str(pathlib.Path(sys.executable).parent)) or "ray"
@@ -263,10 +288,10 @@ def test_a_killed_raylet_s_tasks_are_retried(ray, tmp_path, local):
             return second if any(w.pid in kids for w in ray_workers_running_a_task()) else []
 
         t, killed = kill_when(second_busy, 1, stop, gap=0.05)
-        pr.sweep(grid(8), out=out, backend="ray", address=f"127.0.0.1:{port}", progress=False)
+        pr.sweep(grid(8, SLOW), out=out, backend="ray", address=f"127.0.0.1:{port}", progress=False)
         stop.set()
         assert killed == [second[0].pid], "the second raylet was killed mid-sweep"
     finally:
         stop.set()
         subprocess.run([exe, "stop", "--force"], env=env, capture_output=True, timeout=120)
-    assert_local_numbers(assert_consistent(out, 8), local)
+    assert_local_numbers(assert_consistent(out, 8), slow)

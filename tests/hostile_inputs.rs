@@ -106,9 +106,9 @@ fn careless_inputs_get_a_line_that_names_them() {
 }
 
 /// Values no movement has are named where they are, not blamed on too little variation: a
-/// 1e300 in a CSV (its line and column), a torque noise of 1e300 (its key), a ProMP file
-/// whose mean is 1e300 (it ran to every rollout diverged) or whose Σ_t is singular with
-/// `obs_noise` 0 (the advice is the file's value, which `promp.obs_noise` cannot override).
+/// 1e300 in a CSV (its line and column), a torque noise of 1e300 (its key). The ProMP-file
+/// cases (a mean of 1e300, a singular Σ_t with `obs_noise` 0) are in `safety.rs` beside the
+/// other degenerate ProMP files.
 #[test]
 fn huge_values_are_named_where_they_are() {
     let dir = tmp("huge");
@@ -127,31 +127,6 @@ fn huge_values_are_named_where_they_are() {
     let o = run(&[&fast[..], &["--demos-file", big.to_str().unwrap()]].concat());
     assert_bad_input(&o, "CSV line 8, column q1: 1e300 is beyond ±1e6");
     assert_bad_input(&run(&[&fast[..], &["--set", "demos.torque_noise=1e300"]].concat()), "demos.torque_noise: 1e300");
-    // ProMP files: fitted, then edited.
-    let promp = dir.join("p.json");
-    assert!(run(&["fit", "--demos", demos.to_str().unwrap(), "--out", promp.to_str().unwrap()]).status.success());
-    let fitted: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&promp).unwrap()).unwrap();
-    let edit = |name: &str, f: &dyn Fn(&mut serde_json::Value)| {
-        let mut p = fitted.clone();
-        f(&mut p);
-        let path = dir.join(name);
-        std::fs::write(&path, p.to_string()).unwrap();
-        run(&[&fast[..], &["--demos-file", demos.to_str().unwrap(), "--promp", path.to_str().unwrap()]].concat())
-    };
-    let o = edit("big.json", &|p| {
-        let n = p["mu_w"].as_array().unwrap().len();
-        p["mu_w"] = serde_json::json!(vec![1e300; n]);
-    });
-    assert_bad_input(&o, "its state mean or standard deviation is 1e300 at t = 0 s, beyond ±1e6");
-    // Σ_w of rank one and no observation noise: Σ_t is singular.
-    let o = edit("rank1.json", &|p| {
-        let n = p["mu_w"].as_array().unwrap().len();
-        let v: Vec<f64> = (0..n).map(|i| 0.01 * ((i % 7) as f64 - 3.0)).collect();
-        p["sigma_w"] =
-            serde_json::json!(v.iter().map(|a| v.iter().map(|b| a * b).collect::<Vec<_>>()).collect::<Vec<_>>());
-        p["obs_noise"] = serde_json::json!(0.0);
-    });
-    assert_bad_input(&o, "set obs_noise > 0 in the file (it overrides promp.obs_noise)");
     assert!(!out.exists(), "nothing written");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -90,6 +90,24 @@ fn degenerate_promps_are_refused() {
         v["centres"].as_array_mut().unwrap().iter_mut().for_each(|c| *c = 1.0.into());
     };
     assert_bad_input(&edited("centres.json", &centres), "centres are all equal");
+    // A mean no movement has (it ran to every rollout diverged), named with its time.
+    let huge = |v: &mut serde_json::Value| {
+        v["mu_w"].as_array_mut().unwrap().iter_mut().for_each(|x| *x = 1e300.into());
+    };
+    assert_bad_input(
+        &edited("huge.json", &huge),
+        "its state mean or standard deviation is 1e300 at t = 0 s, beyond ±1e6",
+    );
+    // Σ_w of rank one and no observation noise: Σ_t is singular, and the advice is the file's
+    // obs_noise (promp.obs_noise cannot override it).
+    let rank_one = |v: &mut serde_json::Value| {
+        let n = v["mu_w"].as_array().unwrap().len();
+        let w: Vec<f64> = (0..n).map(|i| 0.01 * ((i % 7) as f64 - 3.0)).collect();
+        v["sigma_w"] =
+            serde_json::json!(w.iter().map(|a| w.iter().map(|b| a * b).collect::<Vec<_>>()).collect::<Vec<_>>());
+        v["obs_noise"] = 0.0.into();
+    };
+    assert_bad_input(&edited("rank1.json", &rank_one), "set obs_noise > 0 in the file (it overrides promp.obs_noise)");
     assert!(!out.exists(), "no run created its output directory");
 }
 

@@ -462,6 +462,7 @@ fn legend_rows(entries: &[(Swatch, String)], width: u32, font: u32) -> Vec<Vec<u
             rows.push(vec![]);
             x = 0;
         }
+        // A row was pushed above whenever there was none.
         rows.last_mut().expect("a row").push(i);
         x += w + ENTRY_GAP;
     }
